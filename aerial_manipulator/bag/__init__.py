@@ -1,0 +1,1 @@
+"""rosbag2 record / play / read with rosbags (mcap default, sqlite3)."""

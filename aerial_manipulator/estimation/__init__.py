@@ -1,0 +1,1 @@
+"""Thesis 3.5, ROS-free: angular-acceleration complementary filter, mocap checks + velocity."""

@@ -1,0 +1,1 @@
+"""Thesis ch. 2, ROS-free: rotations, quadrotor rigid body and mixing, servo, 2-link arm."""

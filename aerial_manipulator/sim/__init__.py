@@ -1,0 +1,1 @@
+"""The simulated vehicle, ROS-free: MuJoCo physics, firmware model, sensors, scenarios."""

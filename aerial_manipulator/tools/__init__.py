@@ -1,0 +1,1 @@
+"""Command-line tools: main job, scenario reproduction, figures, design maps, benchmarks."""

@@ -1,0 +1,121 @@
+# The vehicle build, described once: airframe, rotors, arm, servos and the onboard tune.
+# Read by aerial_manipulator.vehicle_config.load_vehicle_config(); every node, tool and the
+# simulator take their physical numbers from here. SI units throughout (m, s, kg, rad, N, N·m).
+#
+# Numbers from the thesis (ch. 4) are marked [thesis]; every other value is an ASSUMPTION
+# with its reasoning beside it, chosen to be consistent with those figures.
+schema_version: 1
+
+quadrotor:
+  # [thesis] T/W > 7 before the manipulator with > 1.6 kg total thrust  =>  mass < 0.23 kg.
+  # ASSUMPTION 0.220 kg: 2 mm carbon frame ~45 g, 4x MT-1306 ~46 g, 4 ESC + CF 2.0 + Bigquad
+  # deck ~40 g, 3S 800 mAh pack ~68 g, props/wiring ~21 g. Gives T/W = 7.5 (see max thrust).
+  mass_kg: 0.220
+  # ASSUMPTION: motors+props (4 x 15 g) at 0.09 m from the centre on the diagonals,
+  # plus ~0.3e-4 for the board/battery stack. I_xz from the arm mount sitting below centre.
+  inertia_kg_m2: {xx: 2.7e-4, yy: 2.7e-4, zz: 5.2e-4, xz: 1.5e-6}
+  # ASSUMPTION: centre to motor axis for 5x3 props (127 mm) on a ~180 mm diagonal frame.
+  arm_length_m: 0.09
+  # Motor command u_i is the squared rotor speed (rad/s)^2: thrust_i = k_F u_i,
+  # drag torque_i = k_Q u_i (thesis 2.1.4).
+  # [thesis] max total thrust > 1.6 kg: ASSUMPTION 4.05 N per rotor (1.65 kgf total) at
+  # 2800 rad/s (MT-1306 3100 KV on 3S, loaded) => k_F = 4.05 / 2800^2.
+  thrust_coefficient_n_per_rad2_s2: 5.166e-7
+  # ASSUMPTION: k_Q / k_F = 8.5 mm, typical of 5-inch 3-blade props.
+  torque_coefficient_nm_per_rad2_s2: 4.39e-9
+  rotor_speed_min_rad_s: 0.0
+  rotor_speed_max_rad_s: 2800.0
+  # ASSUMPTION: first-order lag of a small brushless motor with a 5-inch prop.
+  motor_time_constant_s: 0.025
+  battery:
+    capacity_mah: 800.0        # [thesis]
+    cells: 3                   # [thesis] 3S, 11.1 V nominal
+    nominal_voltage_v: 11.1    # [thesis]
+    # ASSUMPTION: usable fraction before the low-voltage cut-off.
+    usable_fraction: 0.8
+
+manipulator:
+  # Both servos sit on the airframe at the first joint A (the thesis' counterbalanced design);
+  # link 2 is cable-driven, so both joint angles are globally defined (from the vertical).
+  # ASSUMPTION: two 9 g micro servos, lumped into the airframe at A.
+  servo_mass_kg: 0.018
+  # ASSUMPTION: A sits at the airframe's centre of mass, as the thesis' model assumes.
+  # The simulator can move it (sim config) to test against physics the model did not write.
+  base_offset_m: {x: 0.0, z: 0.0}
+  link1:
+    length_m: 0.12             # l_a, A to B. ASSUMPTION (workspace ~ one rotor diameter).
+    com_distance_m: 0.055      # l_1, from A. ASSUMPTION (truss, heavier near the hub).
+    mass_kg: 0.016             # m_1. ASSUMPTION (printed open-truss link with cable).
+    inertia_com_kg_m2: 1.92e-5 # J_1 about link 1's own centre of mass: m l_a^2 / 12.
+  link2:
+    length_m: 0.10             # l_b, B to the end effector. ASSUMPTION.
+    com_distance_m: 0.045      # l_2, from B. ASSUMPTION.
+    mass_kg: 0.010             # m_2, incl. end effector. ASSUMPTION.
+    inertia_com_kg_m2: 8.3e-6  # J_2 about link 2's own centre of mass: m l_b^2 / 12.
+  # Body-relative servo limits (rad). Angle 0 hangs straight down; positive about +y_B.
+  joint1_limits_rad: [-1.745, 1.745]   # ASSUMPTION: +-100 deg servo travel.
+  joint2_limits_rad: [-1.745, 1.745]   # ASSUMPTION: +-100 deg servo travel.
+  # ASSUMPTION: the links cannot fold closer than 45 deg: |beta - alpha| <= 135 deg.
+  relative_limit_rad: 2.356
+  # Payload the controllers know about (the "modelled" payload), kg.
+  modelled_payload_kg: 0.0
+
+servo:
+  # Servo law of thesis 2.2.1: acc = sat(-k_vis rate + sat(k_p (cmd - angle), T_c), T_a).
+  # ASSUMPTION: a fast digital micro servo, omega_n = 20 rad/s, zeta = 0.7,
+  # top speed T_c / k_vis = 8.9 rad/s (about 0.12 s per 60 deg).
+  k_vis_1_s: 28.0
+  k_p_1_s2: 400.0
+  control_saturation_rad_s2: 250.0   # T_c
+  torque_saturation_rad_s2: 300.0    # T_a
+  # ASSUMPTION: stall torque of a metal-gear micro servo, ~2 kg·cm.
+  torque_limit_nm: 0.2
+
+estimator:
+  # Complementary angular-acceleration filter (thesis 3.5.1): s^2 + K_P s + K_I.
+  # ASSUMPTION: omega_n = 20 rad/s, zeta = 1.
+  k_p_1_s: 40.0
+  k_i_1_s2: 400.0
+
+feedforward:
+  mode: full          # off | static | full
+
+baseline_pi:
+  # Thesis eq. 3.1 per axis [roll, pitch, yaw]; the Crazyflie's PID cascade, both at 500 Hz.
+  # ASSUMPTION: retuned for this inertia (thesis 4.1.5 says the CF tune was retuned).
+  rate_hz: 500.0
+  k_p1: [0.016, 0.016, 0.02]     # rate P, N·m/(rad/s)
+  k_i1: [0.08, 0.08, 0.05]       # rate I, N·m/rad
+  k_p2: [7.0, 7.0, 4.0]          # attitude P, 1/s
+  k_i2: [2.0, 2.0, 0.5]          # attitude I, 1/s^2
+  k_d: [0.0, 0.0, 0.0]           # attitude D on the rate (q_c = ... + k_D q), dimensionless
+  # Anti-windup clamps on the integrator states x_I1 (rad) and x_I2 (rad·s).
+  rate_integral_limit: [0.5, 0.5, 0.5]
+  attitude_integral_limit: [0.35, 0.35, 0.35]
+
+position_pi:
+  # 100 Hz position loop above the PI baseline: world-frame PID -> tilt + thrust.
+  rate_hz: 100.0
+  k_p_1_s2: [6.0, 6.0, 8.0]
+  k_i_1_s3: [1.0, 1.0, 2.0]
+  k_d_1_s: [4.0, 4.0, 5.0]
+  tilt_limit_rad: 0.5
+  integral_limit_m_s: [0.5, 0.5, 0.5]
+
+geometric:
+  # Lee et al. SE(3) controller (thesis 3.2.2). The Crazyflie's Lee gains (K_R 0.0055,
+  # K_Omega 0.0013 for I ~ 1.66e-5 kg m^2) scaled by this vehicle's inertia ratio keep the
+  # same attitude closed loop; position gains scale with mass.
+  rate_hz: 500.0
+  k_x_n_per_m: [2.0, 2.0, 3.0]
+  k_v_n_s_per_m: [1.2, 1.2, 1.6]
+  k_r_nm_per_rad: [0.09, 0.09, 0.06]
+  k_omega_nm_s_per_rad: [0.021, 0.021, 0.015]
+
+l1:
+  # L1 augmentation (thesis 3.4) on the axes listed; pitch as in the thesis.
+  axes: [pitch]
+  adaptation_period_s: 0.002       # T_s
+  filter_bandwidth_rad_s: 30.0     # C(s) bandwidth
+  filter_order: 3                  # relative degree of C(s)
+  sigma_limit_nm: 0.2              # clamp on sigma_hat (documented projection)

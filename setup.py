@@ -1,0 +1,48 @@
+"""ament_python packaging for aerial_manipulator (colcon build / ros2 run, or pip)."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+PACKAGE = 'aerial_manipulator'
+
+# Every executable of DESIGN.md's node graph, plus the tools. colcon installs
+# them to lib/aerial_manipulator/ (see setup.cfg), which is what `ros2 run` execs.
+EXECUTABLES = {
+    'mocap_node': 'nodes.mocap_node',
+    'accel_estimator_node': 'nodes.accel_estimator_node',
+    'feedforward_node': 'nodes.feedforward_node',
+    'l1_node': 'nodes.l1_node',
+    'sim_node': 'nodes.sim_node',
+    'bridge_node': 'nodes.bridge_node',
+    'virtual_crazyflie': 'nodes.virtual_crazyflie_node',
+    'composed': 'nodes.composed',
+    'bag_record': 'bag.record_cli',
+    'bag_play': 'bag.play_cli',
+    'bag_rerun': 'bag.rerun_cli',
+    'bag_figures': 'tools.bag_figures',
+    'flight': 'tools.main_job',
+    'reproduce': 'tools.reproduce',
+    'design': 'tools.design_cli',
+}
+
+setup(
+    name=PACKAGE,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
+        (f'share/{PACKAGE}', ['package.xml']),
+        (f'share/{PACKAGE}/config', glob('config/*.yaml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='aerial_manipulator developers',
+    maintainer_email='aerial-manipulator@example.org',
+    description='Flight control, estimation, simulation and tools for a Crazyflie-based '
+                'quadrotor with a 2-link servo arm (ROS 2 Jazzy).',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [f'{exe} = {PACKAGE}.{mod}:main' for exe, mod in EXECUTABLES.items()],
+    },
+)
