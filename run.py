@@ -69,7 +69,8 @@ def main(argv: list[str]) -> int:
     env = dict(os.environ)
     # Keep DDS on this host unless the user chose otherwise (bench default).
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    env['PATH'] = f"{VENV / 'bin'}{os.pathsep}{env.get('PATH', '')}"
+    env['PATH'] = os.pathsep.join([str(VENV / 'lib' / 'aerial_manipulator'), str(VENV / 'bin'),
+                           env.get('PATH', '')])
     return subprocess.call([str(PY), *command, *argv[1:]], cwd=ROOT, env=env)
 
 
