@@ -66,12 +66,17 @@ def main(argv: list[str]) -> int:
     except subprocess.CalledProcessError as exc:
         print(f'run.py: set-up failed: {exc}', file=sys.stderr)
         return 1
-    env = dict(os.environ)
-    # Keep DDS on this host unless the user chose otherwise (bench default).
+    return subprocess.call([str(PY), *command, *argv[1:]], cwd=ROOT, env=job_env(os.environ))
+
+
+def job_env(base) -> dict:
+    """The job's environment: ``base`` plus the venv's executables on PATH and, unless the
+    user chose otherwise, DDS discovery kept on this host (the bench default)."""
+    env = dict(base)
     env.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     env['PATH'] = os.pathsep.join([str(VENV / 'lib' / 'aerial_manipulator'), str(VENV / 'bin'),
-                           env.get('PATH', '')])
-    return subprocess.call([str(PY), *command, *argv[1:]], cwd=ROOT, env=env)
+                                   env.get('PATH', '')])
+    return env
 
 
 if __name__ == '__main__':
