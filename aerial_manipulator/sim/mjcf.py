@@ -44,7 +44,7 @@ from aerial_manipulator.errors import InputError
 ROTOR_NAMES = ('rotor1', 'rotor2', 'rotor3', 'rotor4')
 #: Rotor position signs (x, y) and yaw-drag sign, motor order M1 FR, M2 BR, M3 BL, M4 FL.
 ROTOR_LAYOUT = ((1.0, -1.0, -1.0), (-1.0, -1.0, 1.0), (-1.0, 1.0, -1.0), (1.0, 1.0, 1.0))
-_POINT_INERTIA = 1e-10  # kg·m², keeps the payload body's inertia positive (a point mass)
+_POINT_INERTIA = 1e-13  # kg·m², keeps inertias positive; negligible (1e-8 of J_2) for a point mass
 
 
 def arm_base(vcfg, scfg) -> tuple[float, float]:
