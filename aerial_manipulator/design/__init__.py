@@ -1,0 +1,1 @@
+"""Vehicle design tools (thesis ch. 4)."""
