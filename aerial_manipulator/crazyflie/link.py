@@ -1,0 +1,293 @@
+"""The bridge's cflib side: connect, log, send, and reconnect after a link loss.
+
+:class:`CrazyflieLink` owns one ``cflib.crazyflie.Crazyflie`` per connection attempt on its
+own manager thread. cflib calls back on its threads; every callback here only puts an item
+on a queue (:attr:`CrazyflieLink.samples`, :attr:`~CrazyflieLink.events`,
+:attr:`~CrazyflieLink.app_packets`) or sets a flag, so the ROS node drains them on its own
+thread. Sends are thread-safe (cflib serialises them) and return False while disconnected.
+
+Link loss is declared when cflib reports it or when nothing arrived for ``link_timeout_s``
+(UDP and radio links can go silent without an error: a log stream at 100 Hz and cflib's
+10 Hz ping make silence unambiguous). The manager then tears the connection down *without*
+cflib's ``close_link`` zero-thrust setpoint (that would stop the motors of a vehicle whose
+link only stalled) and reconnects with exponential backoff, downloading the TOCs from the
+cache directory when their CRC matches.
+"""
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+
+from aerial_manipulator.crazyflie import protocol as p
+from aerial_manipulator.crazyflie.log_plan import BlockPlan
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class LogSample:
+    """One log packet: block name, values per group key, vehicle time ms, wall receive time."""
+
+    block: str
+    values: dict
+    vehicle_ms: int
+    received_wall_s: float
+
+
+@dataclass(frozen=True)
+class LinkEvent:
+    """'connected', 'lost' or 'connect_failed', with a human-readable detail."""
+
+    kind: str
+    detail: str = ''
+
+
+@dataclass
+class LinkStatus:
+    """Counters of a :class:`CrazyflieLink` (written by its threads, read by anyone)."""
+
+    state: str = 'disconnected'
+    connects: int = 0
+    losses: int = 0
+    failed_attempts: int = 0
+    last_error: str = ''
+    samples_dropped: int = 0
+    block_samples: dict = field(default_factory=dict)
+
+
+class CrazyflieLink:
+    """A self-reconnecting cflib connection to ``uri`` with the log blocks of ``plan``.
+
+    Parameters
+    ----------
+    uri : str
+        ``radio://…``, ``usb://…`` or ``udp://host:port``.
+    plan : list of BlockPlan
+        Log blocks to create and start on every connection.
+    cache_dir : str or None
+        cflib's TOC cache (read-write), or None for no cache.
+    link_timeout_s, connect_timeout_s : float
+        Silence that counts as a lost link; time allowed for TOCs on connect, s.
+    backoff_initial_s, backoff_max_s : float
+        Reconnect delays: doubled after every failed attempt up to the maximum, s.
+    """
+
+    def __init__(self, uri: str, plan: list[BlockPlan], *, cache_dir: str | None = None,
+                 link_timeout_s: float = 0.5, connect_timeout_s: float = 30.0,
+                 backoff_initial_s: float = 0.2, backoff_max_s: float = 2.0) -> None:
+        import cflib.crtp
+        cflib.crtp.init_drivers()
+        self.uri = uri
+        self._plan = list(plan)
+        self._cache_dir = cache_dir
+        self._link_timeout_s = link_timeout_s
+        self._connect_timeout_s = connect_timeout_s
+        self._backoff = (backoff_initial_s, backoff_max_s)
+        self.samples: queue.Queue[LogSample] = queue.Queue(maxsize=4000)
+        self.events: queue.Queue[LinkEvent] = queue.Queue()
+        self.app_packets: queue.Queue[tuple[float, bytes]] = queue.Queue(maxsize=1000)
+        self.status = LinkStatus()
+        self._cf = None
+        self._connected = threading.Event()
+        self._lost = threading.Event()
+        self._stop = threading.Event()
+        self._last_rx = 0.0
+        self._arm_reply: tuple[bool, bool] | None = None
+        self._arm_event = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    # --- lifecycle ----------------------------------------------------------------------
+    def start(self) -> 'CrazyflieLink':
+        self._thread = threading.Thread(target=self._manage, name='CrazyflieLink', daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Disconnect (cleanly: cflib's close sends its zero setpoint) and end the thread."""
+        self._stop.set()
+        self._lost.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+
+    @property
+    def connected(self) -> bool:
+        return self._connected.is_set()
+
+    def _manage(self) -> None:
+        delay = self._backoff[0]
+        while not self._stop.is_set():
+            if not self._connect_once():
+                self.status.failed_attempts += 1
+                self._stop.wait(delay)
+                delay = min(2.0 * delay, self._backoff[1])
+                continue
+            delay = self._backoff[0]
+            reason = self._monitor()
+            self._teardown(clean=self._stop.is_set())
+            if not self._stop.is_set():
+                self.status.losses += 1
+                self.status.last_error = reason
+                self.events.put(LinkEvent('lost', reason))
+                _log.warning('link to %s lost: %s', self.uri, reason)
+
+    def _monitor(self) -> str:
+        while not self._stop.is_set():
+            if self._lost.wait(0.05):
+                return self.status.last_error or 'cflib reported the link lost'
+            silence = time.monotonic() - self._last_rx
+            if silence > self._link_timeout_s:
+                return f'nothing received for {silence:.2f} s'
+        return 'stopped'
+
+    def _connect_once(self) -> bool:
+        from cflib.crazyflie import Crazyflie
+        self.status.state = 'connecting'
+        self._lost.clear()
+        ready, failure = threading.Event(), []
+        cf = Crazyflie(rw_cache=self._cache_dir)
+        cf.connected.add_callback(lambda uri: ready.set())
+        cf.connection_failed.add_callback(lambda uri, msg: (failure.append(msg), ready.set()))
+        cf.connection_lost.add_callback(self._on_lost)
+        cf.packet_received.add_callback(self._on_packet)
+        cf.appchannel.packet_received.add_callback(self._on_app_packet)
+        cf.add_port_callback(p.Port.SUPERVISOR, self._on_supervisor)
+        self._cf = cf
+        self._last_rx = time.monotonic()
+        cf.open_link(self.uri)
+        why = self._wait_connected(ready, failure)
+        if why:
+            self.status.last_error = why.splitlines()[0] if why else 'connect failed'
+            self.events.put(LinkEvent('connect_failed', self.status.last_error))
+            self._teardown(clean=False)
+            return False
+        try:
+            self._start_logging(cf)
+        except (KeyError, AttributeError) as exc:    # a variable missing from this vehicle
+            self.status.last_error = f'log setup failed: {exc}'
+            self.events.put(LinkEvent('connect_failed', self.status.last_error))
+            self._teardown(clean=False)
+            self._stop.wait(self._backoff[1])
+            return False
+        cf.commander.send_setpoint(0, 0, 0, 0)      # release the firmware's thrust lock
+        self._connected.set()
+        self.status.state = 'connected'
+        self.status.connects += 1
+        self.events.put(LinkEvent('connected', self.uri))
+        return True
+
+    def _wait_connected(self, ready: threading.Event, failure: list) -> str:
+        """'' once the TOCs are in; else why not (failure, silence, timeout or stop).
+
+        TOC download is a stream of request/answer pairs, so silence longer than the link
+        timeout (at least 1 s) means a lost request (UDP has no resend): fail fast, retry.
+        """
+        start = time.monotonic()
+        while not ready.wait(0.05):
+            now = time.monotonic()
+            if self._stop.is_set():
+                return 'stopped'
+            if now - self._last_rx > max(self._link_timeout_s, 1.0):
+                return f'no answer for {now - self._last_rx:.1f} s while connecting'
+            if now - start > self._connect_timeout_s:
+                return f'no TOC within {self._connect_timeout_s} s'
+        return failure[0] if failure else ''
+
+    def _start_logging(self, cf) -> None:
+        from cflib.crazyflie.log import LogConfig
+        for block in self._plan:
+            conf = LogConfig(block.name, block.period_ms)
+            for name, fetch in block.variables:
+                conf.add_variable(name, fetch)
+            conf.data_received_cb.add_callback(self._make_log_cb(block))
+            cf.log.add_config(conf)
+            conf.start()
+
+    def _teardown(self, *, clean: bool) -> None:
+        self._connected.clear()
+        self.status.state = 'disconnected'
+        cf, self._cf = self._cf, None
+        if cf is None:
+            return
+        if not clean:
+            link, cf.link = cf.link, None           # skip close_link's zero-thrust setpoint
+            if link is not None:
+                link.close()
+        try:
+            cf.close_link()
+        except Exception as exc:                    # cflib teardown of a dead link
+            _log.debug('close_link: %s', exc)
+
+    # --- cflib callbacks (cflib threads: queue or flag only) ----------------------------
+    def _on_lost(self, uri, msg) -> None:
+        self.status.last_error = str(msg).splitlines()[0] if msg else 'link lost'
+        self._lost.set()
+
+    def _on_packet(self, pk) -> None:
+        self._last_rx = time.monotonic()
+
+    def _on_app_packet(self, data) -> None:
+        try:
+            self.app_packets.put_nowait((time.monotonic(), bytes(data)))
+        except queue.Full:
+            pass
+
+    def _on_supervisor(self, pk) -> None:
+        d = pk.data
+        if len(d) >= 3 and d[0] == (p.SupervisorCommand.RESPONSE | p.SupervisorCommand.ARM):
+            self._arm_reply = (bool(d[1]), bool(d[2]))
+            self._arm_event.set()
+
+    def _make_log_cb(self, block: BlockPlan):
+        def on_data(timestamp, data, conf) -> None:
+            values = {g.key: tuple(data[v] for v in g.variables) for g in block.groups}
+            counts = self.status.block_samples
+            counts[block.name] = counts.get(block.name, 0) + 1
+            try:
+                self.samples.put_nowait(LogSample(block.name, values, int(timestamp),
+                                                  time.monotonic()))
+            except queue.Full:
+                self.status.samples_dropped += 1
+        return on_data
+
+    # --- sends (any thread) -------------------------------------------------------------
+    def _with_cf(self, action) -> bool:
+        cf = self._cf
+        if cf is None or not self._connected.is_set():
+            return False
+        try:
+            action(cf)
+            return True
+        except Exception as exc:                    # the link died under us
+            _log.debug('send failed: %s', exc)
+            return False
+
+    def send_position_setpoint(self, x: float, y: float, z: float, yaw_deg: float) -> bool:
+        """Position setpoint, world frame m, yaw in degrees (cflib's unit)."""
+        return self._with_cf(lambda cf: cf.commander.send_position_setpoint(x, y, z, yaw_deg))
+
+    def send_notify_setpoint_stop(self) -> bool:
+        """Hand setpoint priority back to the firmware (its supervisor then levels and lands)."""
+        return self._with_cf(lambda cf: cf.commander.send_notify_setpoint_stop())
+
+    def send_extpose(self, position, quat_xyzw) -> bool:
+        """External pose: position m world, quaternion (x, y, z, w)."""
+        x, y, z = (float(v) for v in position)
+        qx, qy, qz, qw = (float(v) for v in quat_xyzw)
+        return self._with_cf(lambda cf: cf.extpos.send_extpose(x, y, z, qx, qy, qz, qw))
+
+    def send_app_packet(self, data: bytes) -> bool:
+        return self._with_cf(lambda cf: cf.appchannel.send_packet(data))
+
+    def emergency_stop(self) -> bool:
+        return self._with_cf(lambda cf: cf.supervisor.send_emergency_stop())
+
+    def request_arming(self, arm: bool, *, timeout_s: float = 1.0) -> tuple[bool, bool] | None:
+        """Arm/disarm through the supervisor; (accepted, armed) or None without an answer."""
+        self._arm_event.clear()
+        self._arm_reply = None
+        if not self._with_cf(lambda cf: cf.supervisor.send_arming_request(bool(arm))):
+            return None
+        return self._arm_reply if self._arm_event.wait(timeout_s) else None

@@ -1,0 +1,106 @@
+"""Which Crazyflie log variables the bridge reads, and how they are packed into log blocks.
+
+A log block carries at most 26 data bytes and runs at a period of at least 10 ms, so the
+bridge's variables are grouped (one group per quantity, whose values must come from the same
+sample) and the groups packed into as few blocks as fit, first-fit by decreasing size.
+
+Variables and units on the wire (what the vehicle logs)
+-------------------------------------------------------
+* ``gyro.x/y/z`` — body rates, **deg/s**, body frame (the stock firmware's gyro group).
+* ``acc.x/y/z`` — specific force, **g** (9.80665 m/s²), body frame.
+* ``stateEstimate.qx/qy/qz/qw`` — onboard attitude estimate, quaternion (x, y, z, w),
+  body → world.
+* ``amctl.*`` — the out-of-tree controller app (see
+  :mod:`aerial_manipulator.crazyflie.appchannel_packet`), SI units: ``thrust`` N,
+  ``mx/my/mz`` the commanded body moment N·m (augmentation included), ``rollRef/pitchRef/
+  yawRef`` the attitude reference rad (pitch nose-down positive, as
+  :mod:`aerial_manipulator.model.manipulator`), ``xI1*`` the rate integrators x_I1 rad,
+  ``xI2*`` the attitude integrators x_I2 rad·s (thesis eq. 3.1).
+* ``pm.vbat`` — battery voltage, V.
+"""
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass
+
+from aerial_manipulator.checks import positive_scalar
+from aerial_manipulator.crazyflie import protocol as p
+from aerial_manipulator.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class LogGroup:
+    """Variables read together (``group.name`` each, fetched as ``fetch`` C type)."""
+
+    key: str
+    variables: tuple[str, ...]
+    fetch: str = 'float'
+
+    @property
+    def size(self) -> int:
+        fmt = p.LOG_TYPES[p.type_code(p.LOG_TYPES, self.fetch)][1]
+        return len(self.variables) * struct.calcsize(fmt)
+
+
+_AXES = ('Roll', 'Pitch', 'Yaw')
+#: The fast groups (one sample per control period).
+FAST_GROUPS = (
+    LogGroup('gyro', ('gyro.x', 'gyro.y', 'gyro.z')),
+    LogGroup('acc', ('acc.x', 'acc.y', 'acc.z')),
+    LogGroup('quat', tuple(f'stateEstimate.q{c}' for c in 'xyzw')),
+    LogGroup('moment', ('amctl.thrust', 'amctl.mx', 'amctl.my', 'amctl.mz')),
+    LogGroup('attitude_ref', tuple(f'amctl.{a.lower()}Ref' for a in _AXES)),
+    LogGroup('rate_integral', tuple(f'amctl.xI1{a}' for a in _AXES)),
+    LogGroup('attitude_integral', tuple(f'amctl.xI2{a}' for a in _AXES)),
+)
+#: The slow groups (battery and the like).
+SLOW_GROUPS = (LogGroup('battery', ('pm.vbat',)),)
+
+
+@dataclass(frozen=True)
+class BlockPlan:
+    """One log block: its name, period in ms, and the groups it carries."""
+
+    name: str
+    period_ms: int
+    groups: tuple[LogGroup, ...]
+
+    @property
+    def size(self) -> int:
+        return sum(g.size for g in self.groups)
+
+    @property
+    def variables(self) -> list[tuple[str, str]]:
+        """(name, fetch type) pairs in block order."""
+        return [(v, g.fetch) for g in self.groups for v in g.variables]
+
+
+def plan_blocks(groups, *, period_ms: int, name: str,
+                max_bytes: int = p.MAX_LOG_DATA) -> list[BlockPlan]:
+    """Pack ``groups`` into log blocks of ≤ ``max_bytes`` bytes at ``period_ms`` (≥ 10 ms).
+
+    First-fit decreasing: a group never straddles two blocks, so every group's values come
+    from one sample. Raises ConfigError for a period below 10 ms or a group too large.
+    """
+    period = int(period_ms)
+    if period < 10 or period > 2550:
+        raise ConfigError(f'log period_ms must be in [10, 2550] ms, got {period_ms!r}')
+    bins: list[list[LogGroup]] = []
+    for g in sorted(groups, key=lambda g: -g.size):
+        if g.size > max_bytes:
+            raise ConfigError(f'log group {g.key!r} is {g.size} bytes, a block holds {max_bytes}')
+        for b in bins:
+            if sum(x.size for x in b) + g.size <= max_bytes:
+                b.append(g)
+                break
+        else:
+            bins.append([g])
+    return [BlockPlan(f'{name}{i}', period, tuple(b)) for i, b in enumerate(bins)]
+
+
+def bridge_plan(*, rate_hz: float = 100.0, battery_rate_hz: float = 2.0) -> list[BlockPlan]:
+    """The bridge's blocks: the fast groups at ``rate_hz``, the battery at ``battery_rate_hz``."""
+    fast = int(round(1000.0 / positive_scalar('rate_hz', rate_hz)))
+    slow = int(round(1000.0 / positive_scalar('battery_rate_hz', battery_rate_hz)))
+    return (plan_blocks(FAST_GROUPS, period_ms=fast, name='fast')
+            + plan_blocks(SLOW_GROUPS, period_ms=slow, name='slow'))
