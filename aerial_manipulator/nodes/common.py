@@ -1,0 +1,218 @@
+"""Shared node infrastructure: QoS, the graph node base class, guarded callbacks, ``main()``.
+
+* QoS (DESIGN.md): sensor streams best-effort depth 10 (:data:`SENSOR_QOS`); commands and
+  control outputs reliable depth 10 (:data:`COMMAND_QOS`); subscribers that must accept both
+  a best-effort and a reliable publisher subscribe best-effort (:data:`SUBSCRIBE_ANY_QOS`) —
+  a reliable subscriber on a best-effort publisher receives nothing.
+* :class:`GraphNode`: declares its typed, ranged parameters (:mod:`.params`), refuses to
+  start on an unknown key, loads the vehicle build, publishes ``/diagnostics``
+  (:mod:`.diagnostics`), and wraps every subscription callback so that a
+  :class:`~.convert.RejectedMessage` or a domain error is counted by reason, logged
+  rate-limited and the message dropped: nothing on the wire crashes a node.
+* :func:`run`: the standard ``main()`` — ``rclpy.init`` with the command line, one
+  SingleThreadedExecutor for one or several nodes, clean exit on SIGINT/SIGTERM, exit code 2
+  and a one-line reason on stderr when a node refuses to start.
+"""
+from __future__ import annotations
+
+import sys
+from typing import Callable, Sequence
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
+                              ParameterException)
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from aerial_manipulator.errors import AerialManipulatorError, ConfigError
+from aerial_manipulator.nodes.convert import RejectedMessage, StampGuard
+from aerial_manipulator.nodes.diagnostics import Diagnostics
+from aerial_manipulator.nodes.params import NodeParams, ParameterSet, unknown_overrides
+from aerial_manipulator.vehicle_config import default_config_path, load_vehicle_config
+
+SENSOR_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST,
+                        depth=10, durability=DurabilityPolicy.VOLATILE)
+COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                         depth=10, durability=DurabilityPolicy.VOLATILE)
+SUBSCRIBE_ANY_QOS = SENSOR_QOS
+EXIT_REFUSED = 2
+STARTUP_ERRORS = (AerialManipulatorError, ParameterException, InvalidParameterTypeException,
+                  InvalidParameterValueException)
+
+
+class GraphNode(Node):
+    """Base of the graph's nodes. Subclasses set ``PARAMS`` (a :class:`NodeParams` subclass).
+
+    Parameters
+    ----------
+    name : str
+        Default node name (``-r __node:=…`` renames).
+    context : rclpy.context.Context, optional
+        Private context (tests); default the global one.
+    check_unknown : bool
+        Refuse to start on a parameter override no declaration claims. The composed
+        executable turns it off per node and checks the union of all nodes instead.
+    parameter_overrides : list of rclpy.parameter.Parameter, optional
+        In-process overrides (tests), merged over the command line's.
+    """
+
+    PARAMS: type[NodeParams] = NodeParams
+
+    def __init__(self, name: str, *, context=None, check_unknown: bool = True,
+                 parameter_overrides=None) -> None:
+        super().__init__(name, context=context, parameter_overrides=parameter_overrides)
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        try:
+            self.params_set = ParameterSet(
+                self, self.PARAMS, defaults={'vehicle_config': str(default_config_path())},
+                on_change=self._params_changed)
+        except ConfigError as exc:
+            raise ConfigError(f'{self.get_name()}: parameter {exc}') from None
+        if check_unknown:
+            bad = unknown_overrides(self, self.params_set.names)
+            if bad:
+                raise ConfigError(f'{self.get_name()}: parameter {bad[0]}: unknown key '
+                                  f'(known: {sorted(self.params_set.names)})')
+        self.vehicle = load_vehicle_config(self.params.vehicle_config)
+        self.diag = Diagnostics(self, self.params.diagnostics_period_s)
+        self._stamp_guards: dict[str, StampGuard] = {}
+
+    # ------------------------------------------------------------------ parameters
+    @property
+    def params(self):
+        """The current parameter values (a frozen instance of ``PARAMS``)."""
+        return self.params_set.values
+
+    def _params_changed(self, new) -> None:
+        self.diag.set_period(new.diagnostics_period_s)
+        for g in self._stamp_guards.values():
+            g.max_future_ns = int(new.max_future_stamp_s * 1e9)
+        self.on_params_changed(new)
+
+    def on_params_changed(self, new) -> None:
+        """Hook: apply an accepted runtime parameter change (already validated)."""
+
+    # ------------------------------------------------------------------ time
+    def now_ns(self) -> int:
+        """Node clock (ROS time: /clock under ``use_sim_time``), ns."""
+        return self.get_clock().now().nanoseconds
+
+    def steady_timer(self, period_s: float, callback, *, autostart: bool = True):
+        """A wall-clock (steady) timer, independent of ``/clock``: for timeouts of a graph
+        that may be in lockstep, where sim time stops while the simulator waits."""
+        return self.create_timer(period_s, callback, clock=self._steady, autostart=autostart)
+
+    def steady_ns(self) -> int:
+        return self._steady.now().nanoseconds
+
+    # ------------------------------------------------------------------ inputs
+    def check_stamp(self, topic: str, stamp_ns: int) -> int:
+        """Per-topic stamp checks (zero, backwards, duplicate, future); returns the stamp."""
+        return self._stamp_guards[topic].check(stamp_ns, self.now_ns())
+
+    def subscribe(self, msg_type, topic: str, handler: Callable, *, qos=SUBSCRIBE_ANY_QOS,
+                  nominal_rate_hz: float | None = None, stale_after_s: float | None = None):
+        """Subscribe with the guarded callback: received/rejected counted, errors contained."""
+        self.diag.add_input(topic, nominal_rate_hz=nominal_rate_hz, stale_after_s=stale_after_s)
+        self._stamp_guards[topic] = StampGuard(max_future_s=self.params.max_future_stamp_s)
+        return self.create_subscription(msg_type, topic, self.guarded(topic, handler), qos)
+
+    def guarded(self, topic: str, handler: Callable) -> Callable:
+        """Wrap ``handler(msg)``: count, catch RejectedMessage / domain errors, drop, log."""
+        def callback(msg) -> None:
+            self.diag.received(topic)
+            try:
+                handler(msg)
+            except RejectedMessage as exc:
+                self.rejected(topic, exc.reason, str(exc))
+            except AerialManipulatorError as exc:
+                self.rejected(topic, 'invalid', str(exc))
+            except Exception as exc:  # a bug must not take the control path down with it
+                self.diag.internal_error(f'{topic}: {type(exc).__name__}: {exc}')
+                self.get_logger().error(f'internal error on {topic}: {type(exc).__name__}: '
+                                        f'{exc}', throttle_duration_sec=self._throttle())
+        return callback
+
+    def rejected(self, topic: str, reason: str, text: str) -> None:
+        """Count a rejection by reason and log it, rate-limited."""
+        self.diag.reject(topic, reason, text)
+        self.get_logger().warning(
+            f'{topic}: dropped ({text}); {self.diag.rejected_count()} rejected so far',
+            throttle_duration_sec=self._throttle())
+
+    def warn(self, text: str) -> None:
+        """A rate-limited warning (one call site: one throttle)."""
+        self.get_logger().warning(text, throttle_duration_sec=self._throttle())
+
+    def _throttle(self) -> float:
+        return max(self.params.log_throttle_s, 1e-3)
+
+
+# --------------------------------------------------------------------------- running
+
+NodeFactory = Callable[..., Node]
+
+
+def _refuse(prog: str, why: str) -> int:
+    print(f'{prog}: refused to start: {why}', file=sys.stderr, flush=True)
+    return EXIT_REFUSED
+
+
+def build_nodes(factories: Sequence[NodeFactory], *, context=None) -> list[Node]:
+    """Construct several nodes; with more than one, an override is unknown only if no node
+    declares it. Raises ConfigError (named key) or the node's own start-up error."""
+    composed = len(factories) > 1
+    nodes: list[Node] = []
+    try:
+        for f in factories:
+            nodes.append(f(context=context, check_unknown=not composed))
+        if composed:
+            known = set().union(*(set(n._parameters) for n in nodes))
+            for n in nodes:
+                bad = unknown_overrides(n, known)
+                if bad:
+                    raise ConfigError(f'parameter {bad[0]}: unknown key (no node here '
+                                      f'declares it)')
+    except BaseException:
+        for n in nodes:
+            n.destroy_node()
+        raise
+    return nodes
+
+
+def run(factories: Sequence[NodeFactory], args: Sequence[str] | None = None, *,
+        prog: str = 'node') -> int:
+    """Init rclpy with ``args`` (the command line), build the nodes, spin one
+    SingleThreadedExecutor until SIGINT/SIGTERM; return the process exit code."""
+    args = list(sys.argv if args is None else args)
+    try:
+        rclpy.init(args=args)
+    except Exception as exc:  # malformed --ros-args or params file: rcl says why
+        return _refuse(prog, f'bad --ros-args: {exc}'.replace('\n', ' '))
+    try:
+        nodes = build_nodes(factories)
+    except STARTUP_ERRORS as exc:
+        rclpy.try_shutdown()
+        return _refuse(prog, str(exc).replace('\n', ' '))
+    executor = SingleThreadedExecutor()
+    for n in nodes:
+        executor.add_node(n)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown()
+        for n in nodes:
+            n.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def main_for(factory: NodeFactory, prog: str) -> Callable[[], None]:
+    """A console-script ``main()`` running one node."""
+    def main(args: Sequence[str] | None = None) -> None:
+        sys.exit(run([factory], args, prog=prog))
+    return main

@@ -1,0 +1,425 @@
+"""Messages ↔ numpy, in one place (after Nav2's ``nav2_loopback_sim/utils.py``).
+
+Every ``*_from_msg`` converter validates what it reads and raises :class:`RejectedMessage`
+with a short machine-readable ``reason`` code (counted per reason in ``/diagnostics``) and a
+human-readable text naming the field. Every ``*_msg`` builder takes arrays and a stamp in
+integer nanoseconds and returns a filled message. The math never sees a message.
+
+Conventions: SI units; quaternions are ROS order **(x, y, z, w)**; ``world`` is the mocap /
+odometry frame (z up), ``base_link`` the body frame (x forward, y left, z up). A frame id
+matches if it equals the expected name or ends in ``/<name>`` (a tf prefix such as
+``cf1/base_link``).
+
+Reason codes
+------------
+``non_finite``, ``out_of_range`` (beyond :data:`LIMITS`, physically impossible for this
+vehicle), ``quat_zero``, ``quat_not_unit``, ``no_orientation``, ``frame_id``,
+``child_frame_id``, ``joint_names``, ``joint_lengths``, ``stamp_zero``, ``stamp_backwards``,
+``stamp_duplicate``, ``stamp_future``; the mocap filter adds ``outlier_jump``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import NamedTuple, Sequence
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import AccelStamped, PoseStamped, Vector3Stamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import BatteryState, Imu, JointState
+
+from aerial_manipulator.errors import InputError
+
+FRAME_WORLD = 'world'
+FRAME_BODY = 'base_link'
+JOINT_NAMES = ('joint1', 'joint2')
+NS_PER_S = 1_000_000_000
+
+
+class RejectedMessage(InputError):
+    """A message failed validation; ``reason`` is a short code, ``str(exc)`` the detail."""
+
+    def __init__(self, reason: str, detail: str) -> None:
+        super().__init__(f'{reason}: {detail}')
+        self.reason = reason
+        self.detail = detail
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Magnitudes beyond which a value cannot be real on this vehicle (reason ``out_of_range``).
+
+    Each is a generous multiple of the physical bound: the gyro saturates at 2000 °/s
+    (34.9 rad/s); the accelerometer at 24 g; the rotors give < 1.1 N·m about any axis and
+    < 17 N of thrust; a Vicon room is < 20 m across.
+    """
+
+    position_m: float = 100.0
+    velocity_m_s: float = 50.0
+    rate_rad_s: float = 40.0
+    accel_m_s2: float = 250.0
+    angular_accel_rad_s2: float = 1.0e4
+    force_n: float = 50.0
+    moment_nm: float = 2.0
+    angle_rad: float = 2.0 * math.pi
+    integrator: float = 1.0e3
+    joint_rate_rad_s: float = 100.0
+    joint_effort_nm: float = 10.0
+
+
+LIMITS = Limits()
+
+
+# --------------------------------------------------------------------------- stamps
+
+
+def stamp_to_ns(stamp: Time) -> int:
+    """Header stamp → integer nanoseconds."""
+    return int(stamp.sec) * NS_PER_S + int(stamp.nanosec)
+
+
+def stamp_to_s(stamp: Time) -> float:
+    """Header stamp → float seconds."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def ns_to_stamp(ns: int) -> Time:
+    """Integer nanoseconds (≥ 0) → ``builtin_interfaces/Time``."""
+    sec, nsec = divmod(int(ns), NS_PER_S)
+    return Time(sec=sec, nanosec=nsec)
+
+
+def s_to_ns(t_s: float) -> int:
+    """Float seconds → integer nanoseconds (rounded)."""
+    return int(round(t_s * NS_PER_S))
+
+
+class StampGuard:
+    """Per-topic stamp checks: zero, backwards, duplicate, far in the future.
+
+    Parameters
+    ----------
+    max_future_s : float
+        A stamp more than this ahead of the receiver's clock is rejected (``stamp_future``).
+        Skipped while the clock reads zero (sim time before the first ``/clock``).
+    """
+
+    def __init__(self, *, max_future_s: float = 0.5) -> None:
+        self.max_future_ns = s_to_ns(max_future_s)
+        self.last_ns: int | None = None
+
+    def check(self, stamp_ns: int, now_ns: int) -> int:
+        """Raise :class:`RejectedMessage` for a bad stamp, else remember and return it."""
+        if stamp_ns <= 0:
+            raise RejectedMessage('stamp_zero', 'header stamp is zero (unstamped message)')
+        if now_ns > 0 and stamp_ns - now_ns > self.max_future_ns:
+            raise RejectedMessage(
+                'stamp_future', f'stamp {(stamp_ns - now_ns) * 1e-9:.3f} s ahead of the clock')
+        if self.last_ns is not None:
+            if stamp_ns == self.last_ns:
+                raise RejectedMessage('stamp_duplicate', f'stamp {stamp_ns} ns seen already')
+            if stamp_ns < self.last_ns:
+                raise RejectedMessage(
+                    'stamp_backwards', f'stamp {(self.last_ns - stamp_ns) * 1e-9:.6f} s '
+                    'before the previous one')
+        self.last_ns = stamp_ns
+        return stamp_ns
+
+    def reset(self) -> None:
+        self.last_ns = None
+
+
+# --------------------------------------------------------------------------- field checks
+
+
+def check_frame(frame_id: str, expected: str, *, field: str = 'header.frame_id') -> None:
+    """Accept ``expected`` or a tf-prefixed ``…/expected``; else reason ``frame_id``."""
+    if frame_id == expected or frame_id.endswith('/' + expected):
+        return
+    code = 'child_frame_id' if field == 'child_frame_id' else 'frame_id'
+    raise RejectedMessage(code, f'{field} is {frame_id!r}, expected {expected!r}')
+
+
+def bounded(name: str, values: Sequence[float], limit: float) -> np.ndarray:
+    """Values as a float array; ``non_finite`` / ``out_of_range`` (|v| > limit) otherwise."""
+    arr = np.array(values, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise RejectedMessage('non_finite', f'{name} = {arr.tolist()}')
+    if np.any(np.abs(arr) > limit):
+        raise RejectedMessage('out_of_range', f'|{name}| > {limit:g}: {arr.tolist()}')
+    return arr
+
+
+def unit_quaternion(q_xyzw: Sequence[float], *, tolerance: float = 0.05,
+                    name: str = 'orientation') -> np.ndarray:
+    """Return the quaternion (x, y, z, w) normalised; reject zero or norm off 1 by > tolerance."""
+    q = np.array(q_xyzw, dtype=float)
+    if not np.all(np.isfinite(q)):
+        raise RejectedMessage('non_finite', f'{name} = {q.tolist()}')
+    n = float(np.linalg.norm(q))
+    if n < 1e-9:
+        raise RejectedMessage('quat_zero', f'{name} is the zero quaternion')
+    if abs(n - 1.0) > tolerance:
+        raise RejectedMessage('quat_not_unit', f'|{name}| = {n:.6g}, off 1 by > {tolerance:g}')
+    return q / n
+
+
+def _xyz(v) -> tuple[float, float, float]:
+    return (v.x, v.y, v.z)
+
+
+def _quat(q) -> tuple[float, float, float, float]:
+    return (q.x, q.y, q.z, q.w)
+
+
+# --------------------------------------------------------------------------- inbound
+
+
+class Pose(NamedTuple):
+    """A pose sample: stamp (ns), position (3,) m, orientation (4,) (x, y, z, w)."""
+
+    stamp_ns: int
+    position: np.ndarray
+    quaternion: np.ndarray
+
+
+class ImuSample(NamedTuple):
+    """Stamp (ns); attitude (4,) (x, y, z, w) body→world; gyro (3,) rad/s and specific force
+    (3,) m/s², body frame."""
+
+    stamp_ns: int
+    quaternion: np.ndarray
+    gyro: np.ndarray
+    accel: np.ndarray
+
+
+class Stamped3(NamedTuple):
+    """Stamp (ns) and one 3-vector."""
+
+    stamp_ns: int
+    vector: np.ndarray
+
+
+class Wrench(NamedTuple):
+    """Stamp (ns), force (3,) N and torque (3,) N·m, body frame."""
+
+    stamp_ns: int
+    force: np.ndarray
+    torque: np.ndarray
+
+
+class Joints(NamedTuple):
+    """Stamp (ns) and per-joint arrays in :data:`JOINT_NAMES` order (rad, rad/s, N·m);
+    ``velocity`` / ``effort`` are None when the message left them empty."""
+
+    stamp_ns: int
+    position: np.ndarray
+    velocity: np.ndarray | None
+    effort: np.ndarray | None
+
+
+class Battery(NamedTuple):
+    """Stamp (ns), voltage V, current A (NaN when unmeasured), percentage 0–1 (NaN unknown)."""
+
+    stamp_ns: int
+    voltage_v: float
+    current_a: float
+    percentage: float
+
+
+def pose_from_msg(msg: PoseStamped, *, frame: str = FRAME_WORLD,
+                  quat_tolerance: float = 0.05, limits: Limits = LIMITS) -> Pose:
+    """``PoseStamped`` → :class:`Pose` (normalised quaternion)."""
+    check_frame(msg.header.frame_id, frame)
+    p = bounded('pose.position', _xyz(msg.pose.position), limits.position_m)
+    q = unit_quaternion(_quat(msg.pose.orientation), tolerance=quat_tolerance,
+                        name='pose.orientation')
+    return Pose(stamp_to_ns(msg.header.stamp), p, q)
+
+
+def imu_from_msg(msg: Imu, *, frame: str = FRAME_BODY, quat_tolerance: float = 0.05,
+                 limits: Limits = LIMITS) -> ImuSample:
+    """``sensor_msgs/Imu`` → :class:`ImuSample`; the attitude estimate is required
+    (``orientation_covariance[0] == -1`` means none, reason ``no_orientation``)."""
+    check_frame(msg.header.frame_id, frame)
+    if msg.orientation_covariance[0] == -1.0:
+        raise RejectedMessage('no_orientation', 'imu carries no orientation estimate')
+    q = unit_quaternion(_quat(msg.orientation), tolerance=quat_tolerance,
+                        name='imu.orientation')
+    w = bounded('imu.angular_velocity', _xyz(msg.angular_velocity), limits.rate_rad_s)
+    a = bounded('imu.linear_acceleration', _xyz(msg.linear_acceleration), limits.accel_m_s2)
+    return ImuSample(stamp_to_ns(msg.header.stamp), q, w, a)
+
+
+def wrench_from_msg(msg: WrenchStamped, *, frame: str = FRAME_BODY,
+                    limits: Limits = LIMITS) -> Wrench:
+    """``WrenchStamped`` → :class:`Wrench` (force N, torque N·m)."""
+    check_frame(msg.header.frame_id, frame)
+    f = bounded('wrench.force', _xyz(msg.wrench.force), limits.force_n)
+    t = bounded('wrench.torque', _xyz(msg.wrench.torque), limits.moment_nm)
+    return Wrench(stamp_to_ns(msg.header.stamp), f, t)
+
+
+def vector3_from_msg(msg: Vector3Stamped, *, limit: float, frame: str = FRAME_BODY,
+                     name: str = 'vector') -> Stamped3:
+    """``Vector3Stamped`` → :class:`Stamped3`, each |component| ≤ ``limit``."""
+    check_frame(msg.header.frame_id, frame)
+    return Stamped3(stamp_to_ns(msg.header.stamp), bounded(name, _xyz(msg.vector), limit))
+
+
+def angular_accel_from_msg(msg: AccelStamped, *, frame: str = FRAME_BODY,
+                           limits: Limits = LIMITS) -> Stamped3:
+    """``AccelStamped`` → its angular part (3,), rad/s², body frame."""
+    check_frame(msg.header.frame_id, frame)
+    bounded('accel.linear', _xyz(msg.accel.linear), limits.accel_m_s2)
+    w = bounded('accel.angular', _xyz(msg.accel.angular), limits.angular_accel_rad_s2)
+    return Stamped3(stamp_to_ns(msg.header.stamp), w)
+
+
+def _joint_field(name: str, values, order: list[int], n: int, limit: float,
+                 required: bool) -> np.ndarray | None:
+    if len(values) == 0 and not required:
+        return None
+    if len(values) != n:
+        raise RejectedMessage('joint_lengths', f'{len(values)} {name} values for {n} names')
+    arr = bounded(f'joint_state.{name}', values, limit)
+    return arr[order]
+
+
+def joint_state_from_msg(msg: JointState, *, names: Sequence[str] = JOINT_NAMES,
+                         limits: Limits = LIMITS) -> Joints:
+    """``JointState`` → :class:`Joints` reordered to ``names`` (any order in the message).
+
+    Positions are required; velocity / effort may be empty. ``frame_id`` is not checked
+    (JointState leaves it empty by convention).
+    """
+    got = list(msg.name)
+    if sorted(got) != sorted(names):
+        raise RejectedMessage('joint_names', f'names {got}, expected {list(names)}')
+    order = [got.index(n) for n in names]
+    n = len(got)
+    pos = _joint_field('position', msg.position, order, n, limits.angle_rad, True)
+    vel = _joint_field('velocity', msg.velocity, order, n, limits.joint_rate_rad_s, False)
+    eff = _joint_field('effort', msg.effort, order, n, limits.joint_effort_nm, False)
+    return Joints(stamp_to_ns(msg.header.stamp), pos, vel, eff)
+
+
+def battery_from_msg(msg: BatteryState) -> Battery:
+    """``BatteryState`` → :class:`Battery`; voltage must be finite and in [0, 60] V
+    (the message allows NaN for the unmeasured current and percentage)."""
+    v = float(msg.voltage)
+    if not math.isfinite(v):
+        raise RejectedMessage('non_finite', f'battery.voltage = {v!r}')
+    if not 0.0 <= v <= 60.0:
+        raise RejectedMessage('out_of_range', f'battery.voltage = {v!r} V')
+    return Battery(stamp_to_ns(msg.header.stamp), v, float(msg.current), float(msg.percentage))
+
+
+# --------------------------------------------------------------------------- outbound
+
+
+def _fill_xyz(dst, v) -> None:
+    dst.x, dst.y, dst.z = float(v[0]), float(v[1]), float(v[2])
+
+
+def _fill_quat(dst, q) -> None:
+    dst.x, dst.y, dst.z, dst.w = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+
+
+def pose_msg(stamp_ns: int, position, quaternion_xyzw, *, frame: str = FRAME_WORLD) -> PoseStamped:
+    """Position (3,) m and orientation (x, y, z, w) → ``PoseStamped``."""
+    msg = PoseStamped()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = frame
+    _fill_xyz(msg.pose.position, position)
+    _fill_quat(msg.pose.orientation, quaternion_xyzw)
+    return msg
+
+
+def odometry_msg(stamp_ns: int, position, quaternion_xyzw, velocity_body, rate_body, *,
+                 pose_covariance=None, twist_covariance=None, frame: str = FRAME_WORLD,
+                 child_frame: str = FRAME_BODY) -> Odometry:
+    """Pose in ``frame`` and twist (m/s, rad/s) in ``child_frame`` → ``nav_msgs/Odometry``.
+
+    Covariances are 6×6, order (x, y, z, rot x, rot y, rot z), row-major in the message.
+    """
+    msg = Odometry()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = frame
+    msg.child_frame_id = child_frame
+    _fill_xyz(msg.pose.pose.position, position)
+    _fill_quat(msg.pose.pose.orientation, quaternion_xyzw)
+    _fill_xyz(msg.twist.twist.linear, velocity_body)
+    _fill_xyz(msg.twist.twist.angular, rate_body)
+    if pose_covariance is not None:
+        msg.pose.covariance = np.asarray(pose_covariance, dtype=float).reshape(36).tolist()
+    if twist_covariance is not None:
+        msg.twist.covariance = np.asarray(twist_covariance, dtype=float).reshape(36).tolist()
+    return msg
+
+
+def imu_msg(stamp_ns: int, quaternion_xyzw, gyro, accel, *, frame: str = FRAME_BODY) -> Imu:
+    """Attitude (x, y, z, w), gyro rad/s, specific force m/s² (body frame) → ``Imu``."""
+    msg = Imu()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = frame
+    _fill_quat(msg.orientation, quaternion_xyzw)
+    _fill_xyz(msg.angular_velocity, gyro)
+    _fill_xyz(msg.linear_acceleration, accel)
+    return msg
+
+
+def wrench_msg(stamp_ns: int, force, torque, *, frame: str = FRAME_BODY) -> WrenchStamped:
+    """Force (3,) N and torque (3,) N·m → ``WrenchStamped``."""
+    msg = WrenchStamped()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = frame
+    _fill_xyz(msg.wrench.force, force)
+    _fill_xyz(msg.wrench.torque, torque)
+    return msg
+
+
+def vector3_msg(stamp_ns: int, vector, *, frame: str = FRAME_BODY) -> Vector3Stamped:
+    """A 3-vector → ``Vector3Stamped``."""
+    msg = Vector3Stamped()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = frame
+    _fill_xyz(msg.vector, vector)
+    return msg
+
+
+def angular_accel_msg(stamp_ns: int, angular, *, frame: str = FRAME_BODY) -> AccelStamped:
+    """Angular acceleration (3,) rad/s² (linear part zero) → ``AccelStamped``."""
+    msg = AccelStamped()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.header.frame_id = frame
+    _fill_xyz(msg.accel.angular, angular)
+    return msg
+
+
+def joint_state_msg(stamp_ns: int, position, velocity=None, effort=None, *,
+                    names: Sequence[str] = JOINT_NAMES) -> JointState:
+    """Per-joint arrays (rad, rad/s, N·m) in ``names`` order → ``JointState``."""
+    msg = JointState()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.name = list(names)
+    msg.position = [float(v) for v in position]
+    msg.velocity = [] if velocity is None else [float(v) for v in velocity]
+    msg.effort = [] if effort is None else [float(v) for v in effort]
+    return msg
+
+
+def battery_msg(stamp_ns: int, voltage_v: float, *, current_a: float = math.nan,
+                percentage: float = math.nan, cells: int = 0) -> BatteryState:
+    """Voltage V (current A, charge 0–1 NaN when unknown) → ``BatteryState`` (LiPo)."""
+    msg = BatteryState()
+    msg.header.stamp = ns_to_stamp(stamp_ns)
+    msg.voltage = float(voltage_v)
+    msg.current = float(current_a)
+    msg.percentage = float(percentage)
+    msg.power_supply_technology = BatteryState.POWER_SUPPLY_TECHNOLOGY_LIPO
+    msg.present = True
+    if cells > 0:
+        msg.cell_voltage = [float(voltage_v) / cells] * cells
+    return msg

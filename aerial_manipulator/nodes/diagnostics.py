@@ -1,0 +1,126 @@
+"""Per-node health on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, default 1 Hz).
+
+One ``DiagnosticStatus`` per node, named by its fully qualified name. Key/values:
+
+* ``<topic>.received``, ``<topic>.rate_hz`` (over the last period, node clock),
+  ``<topic>.age_s`` (since the last message; ``never`` before the first),
+* ``rejected.<topic>.<reason>`` (cumulative counts), ``rejected.total``,
+* ``event.<name>`` (cumulative counts of fallbacks and other notable events),
+* ``over_rate.<topic>`` (periods in which a topic came faster than 3× its nominal rate),
+* any ``value.<key>`` a node sets, and ``last_error``.
+
+Level: ERROR after an internal error, WARN when something was rejected in the last period,
+an input is stale or over rate, or the node set a warning; OK otherwise.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+OVER_RATE_FACTOR = 3.0
+DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+@dataclass
+class _Input:
+    nominal_rate_hz: float | None
+    stale_after_s: float | None
+    received: int = 0
+    window: int = 0
+    last_rx_ns: int | None = None
+    over_rate: int = 0
+
+
+class Diagnostics:
+    """Counters of one node, published on ``/diagnostics`` by a node-clock timer."""
+
+    def __init__(self, node, period_s: float) -> None:
+        self._node = node
+        self._pub = node.create_publisher(DiagnosticArray, '/diagnostics', DIAGNOSTICS_QOS)
+        self._inputs: dict[str, _Input] = {}
+        self.rejected: Counter[tuple[str, str]] = Counter()
+        self.events: Counter[str] = Counter()
+        self.values: dict[str, str] = {}
+        self.warning: str = ''
+        self.last_error: str = ''
+        self._internal_errors = 0
+        self._rejected_in_window = 0
+        self._window_start_ns = node.get_clock().now().nanoseconds
+        self._timer = node.create_timer(period_s, self.publish)
+
+    def set_period(self, period_s: float) -> None:
+        self._timer.timer_period_ns = int(period_s * 1e9)
+        self._timer.reset()
+
+    def add_input(self, topic: str, *, nominal_rate_hz: float | None = None,
+                  stale_after_s: float | None = None) -> None:
+        self._inputs[topic] = _Input(nominal_rate_hz, stale_after_s)
+
+    def received(self, topic: str) -> None:
+        s = self._inputs[topic]
+        s.received += 1
+        s.window += 1
+        s.last_rx_ns = self._node.get_clock().now().nanoseconds
+
+    def reject(self, topic: str, reason: str, text: str) -> None:
+        self.rejected[(topic, reason)] += 1
+        self._rejected_in_window += 1
+        self.last_error = f'{topic}: {text}'
+
+    def internal_error(self, text: str) -> None:
+        self._internal_errors += 1
+        self.last_error = text
+
+    def event(self, name: str, n: int = 1) -> None:
+        self.events[name] += n
+
+    def rejected_count(self, reason: str | None = None) -> int:
+        return sum(v for (_, r), v in self.rejected.items() if reason in (None, r))
+
+    def status(self) -> DiagnosticStatus:
+        """Build the status and start a new rate window."""
+        now = self._node.get_clock().now().nanoseconds
+        elapsed = (now - self._window_start_ns) * 1e-9
+        kv, warnings = [], []
+        for topic, s in self._inputs.items():
+            rate = s.window / elapsed if elapsed > 0 else float('nan')
+            age = 'never' if s.last_rx_ns is None else f'{(now - s.last_rx_ns) * 1e-9:.3f}'
+            if s.nominal_rate_hz and elapsed > 0 and rate > OVER_RATE_FACTOR * s.nominal_rate_hz:
+                s.over_rate += 1
+                warnings.append(f'{topic} over rate ({rate:.0f} Hz)')
+            if (s.stale_after_s is not None and s.last_rx_ns is not None
+                    and (now - s.last_rx_ns) * 1e-9 > s.stale_after_s):
+                warnings.append(f'{topic} stale')
+            kv += [(f'{topic}.received', str(s.received)), (f'{topic}.rate_hz', f'{rate:.1f}'),
+                   (f'{topic}.age_s', age), (f'over_rate.{topic}', str(s.over_rate))]
+            s.window = 0
+        for (topic, reason), n in sorted(self.rejected.items()):
+            kv.append((f'rejected.{topic}.{reason}', str(n)))
+        kv.append(('rejected.total', str(sum(self.rejected.values()))))
+        kv += [(f'event.{k}', str(v)) for k, v in sorted(self.events.items())]
+        kv += [(f'value.{k}', v) for k, v in sorted(self.values.items())]
+        kv.append(('last_error', self.last_error))
+        if self._rejected_in_window:
+            warnings.append(f'{self._rejected_in_window} message(s) rejected')
+        if self.warning:
+            warnings.append(self.warning)
+        self._rejected_in_window = 0
+        self._window_start_ns = now
+        level, message = DiagnosticStatus.OK, 'ok'
+        if warnings:
+            level, message = DiagnosticStatus.WARN, '; '.join(warnings)
+        if self._internal_errors:
+            level, message = DiagnosticStatus.ERROR, f'internal errors: {self._internal_errors}'
+        return DiagnosticStatus(
+            level=level, name=self._node.get_fully_qualified_name(), message=message,
+            hardware_id=self._node.get_namespace(),
+            values=[KeyValue(key=k, value=v) for k, v in kv])
+
+    def publish(self) -> None:
+        msg = DiagnosticArray()
+        msg.header.stamp = self._node.get_clock().now().to_msg()
+        msg.status = [self.status()]
+        self._pub.publish(msg)
