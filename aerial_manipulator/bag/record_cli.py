@@ -59,7 +59,8 @@ def _print_summary(out, meta: dict) -> None:
         print(f'  {md["name"]}  {md["type"]}  {t["message_count"]}', flush=True)
 
 
-def _record(argv: list[str], opts: argparse.Namespace, out, stop: threading.Event) -> dict:
+def _record(argv: list[str], opts: argparse.Namespace, writer: BagWriter,
+            stop: threading.Event) -> dict:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
@@ -70,13 +71,10 @@ def _record(argv: list[str], opts: argparse.Namespace, out, stop: threading.Even
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = Node('bag_recorder')
-        writer = BagWriter(out, storage=opts.storage, max_bytes=opts.max_bag_size,
-                           max_duration_s=opts.max_bag_duration)
-        writer.open()
         recorder = Recorder(node, writer, topics=None if opts.all else opts.topics)
         executor = SingleThreadedExecutor()
         executor.add_node(node)
-        print(f'{PROG}: recording to {out}', flush=True)
+        print(f'{PROG}: recording to {writer.path}', flush=True)
         while not stop.is_set():
             executor.spin_once(timeout_sec=0.05)
         recorder.drain(executor)
@@ -95,12 +93,16 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     try:
-        out = check_output_path(opts.output)
-        meta = _record(argv, opts, out, stop)
+        # The bag directory and its first file are created before ROS starts, so a refused
+        # path is reported at once and nothing else has happened.
+        writer = BagWriter(check_output_path(opts.output), storage=opts.storage,
+                           max_bytes=opts.max_bag_size, max_duration_s=opts.max_bag_duration)
+        writer.open()
+        meta = _record(argv, opts, writer, stop)
     except BagError as exc:
         print(f'{PROG}: error: {exc}', file=sys.stderr)
         return 1
-    _print_summary(out, meta)
+    _print_summary(writer.path, meta)
     return 0
 
 

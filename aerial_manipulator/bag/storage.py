@@ -144,9 +144,9 @@ class BagWriter:
         check_output_path(self.path)
         try:
             self.path.mkdir(mode=0o755)
+            self._open_file()
         except OSError as exc:
             raise BagError(f'cannot create {str(self.path)!r}: {exc.strerror}') from None
-        self._open_file()
 
     def close(self) -> dict:
         """Finish the current file and write ``metadata.yaml``; return the metadata dict."""
