@@ -82,40 +82,58 @@ feedforward:
 
 baseline_pi:
   # Thesis eq. 3.1 per axis [roll, pitch, yaw]; the Crazyflie's PID cascade, both at 500 Hz.
-  # ASSUMPTION: retuned for this inertia (thesis 4.1.5 says the CF tune was retuned).
+  # ASSUMPTION, retuned for this airframe (thesis 4.1.5 says the CF tune was retuned):
+  # the 25 ms motor lag (quadrotor.motor_time_constant_s) caps the rate loop, so the rate P is
+  # k_p1 = I * 20 rad/s (crossover ~19 rad/s, ~38 deg phase margin with the lag and a 2 ms
+  # delay; roll/pitch I = 2.7e-4, yaw I = 5.2e-4 kg m^2). Attitude P/I then give a closed
+  # loop theta/theta_c of ~7.7 rad/s bandwidth on roll/pitch, ~4 rad/s on yaw; A_m's
+  # eigenvalues (control.l1.closed_loop_matrices) are -8.2+-5.9j, -2.3, -1.2 on roll/pitch.
   rate_hz: 500.0
-  k_p1: [0.016, 0.016, 0.02]     # rate P, N·m/(rad/s)
-  k_i1: [0.08, 0.08, 0.05]       # rate I, N·m/rad
-  k_p2: [7.0, 7.0, 4.0]          # attitude P, 1/s
-  k_i2: [2.0, 2.0, 0.5]          # attitude I, 1/s^2
-  k_d: [0.0, 0.0, 0.0]           # attitude D on the rate (q_c = ... + k_D q), dimensionless
-  # Anti-windup clamps on the integrator states x_I1 (rad) and x_I2 (rad·s).
-  rate_integral_limit: [0.5, 0.5, 0.5]
+  k_p1: [0.0054, 0.0054, 0.0104]  # rate P, N·m/(rad/s)
+  k_i1: [0.02, 0.02, 0.03]        # rate I, N·m/rad
+  k_p2: [4.5, 4.5, 3.0]           # attitude P, 1/s
+  k_i2: [4.0, 4.0, 1.0]           # attitude I, 1/s^2
+  k_d: [0.0, 0.0, 0.0]            # q_c = ... + k_D q exactly as eq. 3.1 prints, dimensionless
+  # Anti-windup: clamping of the integrator states x_I1 (rad) and x_I2 (rad·s). The steady
+  # moment the integrators can hold is k_i1*L1 + k_p1*k_i2*L2 = 0.040 + 0.0076 N·m on pitch:
+  # the extended empty arm (0.025 N·m) fits, the arm plus a 25 g payload at full reach
+  # (~0.079 N·m) does not, which is the case the L1 augmentation is for. L2 = 20 deg·s as the
+  # Crazyflie's attitude iLimit.
+  rate_integral_limit: [2.0, 2.0, 2.0]
   attitude_integral_limit: [0.35, 0.35, 0.35]
 
 position_pi:
-  # 100 Hz position loop above the PI baseline: world-frame PID -> tilt + thrust.
+  # 100 Hz position loop above the PI baseline: world-frame PID on position -> desired
+  # acceleration -> tilt (yaw-rotated, limited) + collective thrust / cos(tilt).
+  # ASSUMPTION: omega_n ~ 1.7-2 rad/s, damping ~0.9-1, about 4x below the
+  # attitude loop (7.7 rad/s) so the cascade separates; the integral is slow (~0.2 rad/s).
   rate_hz: 100.0
-  k_p_1_s2: [6.0, 6.0, 8.0]
-  k_i_1_s3: [1.0, 1.0, 2.0]
-  k_d_1_s: [4.0, 4.0, 5.0]
+  k_p_1_s2: [3.0, 3.0, 4.0]
+  k_i_1_s3: [0.6, 0.6, 1.0]
+  k_d_1_s: [3.0, 3.0, 4.0]
   tilt_limit_rad: 0.5
   integral_limit_m_s: [0.5, 0.5, 0.5]
 
 geometric:
-  # Lee et al. SE(3) controller (thesis 3.2.2). The Crazyflie's Lee gains (K_R 0.0055,
-  # K_Omega 0.0013 for I ~ 1.66e-5 kg m^2) scaled by this vehicle's inertia ratio keep the
-  # same attitude closed loop; position gains scale with mass.
+  # Lee et al. SE(3) controller (thesis 3.2.2) as the Crazyflie's controller_lee.
+  # Scaling: the CF's K_R 0.0055 N·m/rad, K_Omega 0.0013 N·m·s/rad for I ~ 1.66e-5 kg m^2 are
+  # K_R/I = 331 1/s^2, K_Omega/I = 78 1/s. Scaling by the inertia ratio (16x) would keep that
+  # loop (K_R 0.089, K_Omega 0.021) but its ~50 rad/s crossover leaves only ~28 deg phase
+  # margin with this vehicle's 25 ms motor lag, so the per-inertia gains are lowered to
+  # K_R/I = 120 1/s^2, K_Omega/I = 25 1/s (roll/pitch: crossover ~22 rad/s, ~46 deg margin);
+  # yaw K_R/I = 60, K_Omega/I = 15 on I_zz = 5.2e-4.
+  # Position gains scale with mass (0.264 kg total): K_x = m * 2^2, K_v = m * 2*0.9*2 on x/y
+  # (omega 2 rad/s), z: m * 2.5^2, m * 2*0.9*2.5.
   rate_hz: 500.0
-  k_x_n_per_m: [2.0, 2.0, 3.0]
-  k_v_n_s_per_m: [1.2, 1.2, 1.6]
-  k_r_nm_per_rad: [0.09, 0.09, 0.06]
-  k_omega_nm_s_per_rad: [0.021, 0.021, 0.015]
+  k_x_n_per_m: [1.06, 1.06, 1.65]
+  k_v_n_s_per_m: [0.95, 0.95, 1.19]
+  k_r_nm_per_rad: [0.0324, 0.0324, 0.0312]
+  k_omega_nm_s_per_rad: [0.00675, 0.00675, 0.0078]
 
 l1:
   # L1 augmentation (thesis 3.4) on the axes listed; pitch as in the thesis.
   axes: [pitch]
-  adaptation_period_s: 0.002       # T_s
-  filter_bandwidth_rad_s: 30.0     # C(s) bandwidth
-  filter_order: 3                  # relative degree of C(s)
-  sigma_limit_nm: 0.2              # clamp on sigma_hat (documented projection)
+  adaptation_period_s: 0.002       # T_s, the 500 Hz loop
+  filter_bandwidth_rad_s: 30.0     # omega of C(s) = (omega / (s + omega))^n
+  filter_order: 3                  # n, relative degree of C(s); C*H1^-1*H2 needs n >= 2
+  sigma_limit_nm: 0.2              # clamp on each sigma_hat component (N·m-equivalent)
