@@ -106,13 +106,15 @@ position_pi:
   # 100 Hz position loop above the PI baseline: world-frame PID on position -> desired
   # acceleration -> tilt (yaw-rotated, limited) + collective thrust / cos(tilt).
   # ASSUMPTION: omega_n ~ 1.7-2 rad/s, damping ~0.9-1, about 4x below the
-  # attitude loop (7.7 rad/s) so the cascade separates; the integral is slow (~0.2 rad/s).
+  # attitude loop (7.7 rad/s) so the cascade separates. The integrand is the error clipped to
+  # +-0.1 m (no wind-up on steps); the clamp gives z an authority of k_i*limit = 1.5 m/s^2,
+  # enough to carry an unknown payload up to ~15 % of the vehicle's weight (~40 g).
   rate_hz: 100.0
   k_p_1_s2: [3.0, 3.0, 4.0]
-  k_i_1_s3: [0.6, 0.6, 1.0]
+  k_i_1_s3: [0.3, 0.3, 0.6]
   k_d_1_s: [3.0, 3.0, 4.0]
   tilt_limit_rad: 0.5
-  integral_limit_m_s: [0.5, 0.5, 0.5]
+  integral_limit_m_s: [0.5, 0.5, 2.5]
 
 geometric:
   # Lee et al. SE(3) controller (thesis 3.2.2) as the Crazyflie's controller_lee.
