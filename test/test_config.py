@@ -1,4 +1,5 @@
-"""Vehicle config: the default build loads and meets the thesis' figures; bad configs name the key."""
+"""Vehicle config: the default build loads and meets the thesis' figures; bad configs name
+the key."""
 import copy
 import math
 import re

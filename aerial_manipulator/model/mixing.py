@@ -20,10 +20,11 @@ printed inverse, which is right)
 .. math::
     \\begin{bmatrix} u_f \\\\ u_φ \\\\ u_θ \\\\ u_ψ \\end{bmatrix} =
     \\begin{bmatrix} k_F & k_F & k_F & k_F \\\\
-    -\\tfrac{k_F L}{\\sqrt2} & -\\tfrac{k_F L}{\\sqrt2} & \\tfrac{k_F L}{\\sqrt2} & \\tfrac{k_F L}{\\sqrt2} \\\\
-    -\\tfrac{k_F L}{\\sqrt2} & \\tfrac{k_F L}{\\sqrt2} & \\tfrac{k_F L}{\\sqrt2} & -\\tfrac{k_F L}{\\sqrt2} \\\\
+    -a & -a & a & a \\\\
+    -a & a & a & -a \\\\
     -k_Q & k_Q & -k_Q & k_Q \\end{bmatrix}
-    \\begin{bmatrix} u_1 \\\\ u_2 \\\\ u_3 \\\\ u_4 \\end{bmatrix}
+    \\begin{bmatrix} u_1 \\\\ u_2 \\\\ u_3 \\\\ u_4 \\end{bmatrix},
+    \\qquad a = \\frac{k_F L}{\\sqrt 2}
 
 The thesis prints this matrix with a first row of only three k_F and the row label u_θ twice
 (five rows on the left, four on the right); the inverse printed below it,
