@@ -1,0 +1,348 @@
+"""sim_node: the simulated vehicle on the ROS graph, in wall-clock time or in lockstep.
+
+Wraps :class:`~aerial_manipulator.sim.simulator.Simulator` (MuJoCo plant, onboard firmware,
+IMU, Vicon, radio link) and stands in for ``bridge_node`` + the vehicle + the Vicon room.
+
+Every control tick (``control_rate_hz``, 500 Hz: the firmware's attitude rate and the L1
+adaptation period the in-process graph of :mod:`aerial_manipulator.sim.graph` uses), stamped
+with the tick's sim time t_k, it publishes ``/clock`` and the vehicle topics from the
+firmware's state at t_k: ``imu`` (onboard attitude estimate (x, y, z, w), gyro rad/s,
+specific force m/s², ``base_link``), ``control/moment`` (thrust N in force.z, commanded body
+moment N·m, augmentation included), ``control/attitude_reference`` (roll, pitch, yaw rad),
+``control/rate_integral`` x_I1 and ``control/attitude_integral`` x_I2; ``mocap/pose`` as
+each Vicon pose comes out of its latency (stamped with its capture time, ``world``,
+best-effort, 240 Hz); ``sim/ground_truth`` (Odometry: pose in ``world``, twist in
+``base_link``) and ``sim/arm_joint_states`` (body-relative angles rad, rates rad/s, joint
+torques N·m) at ``truth_rate_hz``; ``battery`` at 1 Hz; ``/diagnostics``.
+
+It takes ``control/feedforward`` and ``control/l1`` (torque N·m, body frame) into the
+firmware's augmentation input, ``cmd/pose`` (position setpoint, yaw from the orientation),
+``arm/command`` (servo angles, body-relative), and ``sim/payload`` (std_msgs/Float64, kg, the
+physical tip payload — unknown to the controllers); services ``arm`` (SetBool) and
+``emergency_stop`` (Trigger). It starts landed and disarmed unless ``start_airborne``.
+
+Time
+----
+``real_time_factor`` > 0: ticks are paced by a steady (wall) clock at that multiple of real
+time; augmentation is used as it arrives. ``real_time_factor`` 0: lockstep
+(:mod:`aerial_manipulator.nodes.lockstep`): after publishing tick k the node waits — spinning
+its executor — until every matched publisher of ``control/feedforward`` and ``control/l1``
+has answered with stamp t_k (``lockstep_timeout_s`` of wall time at most), then steps on.
+Nothing in the simulation depends on the wall clock (it only paces and measures latency),
+so lockstep runs are deterministic across processes. Tick 0 is held, its samples republished
+every ``lockstep_timeout_s``, until each topic in ``lockstep_expect`` has answered it, so a
+graph started alongside the simulator sees the run from its first sample.
+
+Missions (``mission``): :mod:`aerial_manipulator.nodes.mission`. While one runs it owns the
+commands: ``cmd/pose`` and ``arm/command`` from other publishers are ignored.
+
+Latency: the steady time from publishing ``imu`` of tick k to each answer stamped t_k
+arriving here is kept per answer topic (``latency_s``) and summarised on ``/diagnostics``.
+"""
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import BatteryState, Imu, JointState
+from std_msgs.msg import Float64
+from std_srvs.srv import SetBool, Trigger
+
+from aerial_manipulator.model.rotation import quat_to_euler_zyx, quat_to_matrix
+from aerial_manipulator.nodes import convert as cv
+from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS, GraphNode, main_for
+from aerial_manipulator.nodes.lockstep import LockstepGate
+from aerial_manipulator.nodes.mission import MISSIONS, mission_scenario
+from aerial_manipulator.nodes.params import NodeParams, param
+from aerial_manipulator.sim.config import default_sim_config_path, load_sim_config
+from aerial_manipulator.sim.simulator import Simulator
+
+ANSWERS = {'control/feedforward': 'ff', 'control/l1': 'l1'}
+LATENCY_KEEP = 200_000
+
+
+@dataclass(frozen=True)
+class SimNodeParams(NodeParams):
+    """sim_node's parameters (see the module doc)."""
+
+    sim_config: str = param('', 'Simulation YAML; empty = the package\'s config/sim.yaml.',
+                            read_only=True)
+    payload_mass: float = param(0.0, 'Physical tip payload at start, kg (unknown to the '
+                                'controllers).', lo=0.0, hi=0.2, read_only=True)
+    real_time_factor: float = param(1.0, 'Sim time per wall time; 0 = lockstep, as fast as '
+                                    'the graph answers.', lo=0.0, hi=1000.0, read_only=True)
+    seed: int = param(0, 'Seed of every noise stream (same seed, same run).', lo=0,
+                      hi=2 ** 31 - 1, read_only=True)
+    control_rate_hz: float = param(500.0, 'Rate of the vehicle topics and of the lockstep '
+                                   'ticks, Hz (must divide the physics rate).', lo=10.0,
+                                   hi=1000.0, read_only=True)
+    truth_rate_hz: float = param(100.0, 'Rate of sim/ground_truth and sim/arm_joint_states, '
+                                 'Hz (must divide control_rate_hz).', lo=1.0, hi=1000.0,
+                                 read_only=True)
+    lockstep_timeout_s: float = param(1.0, 'Longest wall-clock wait for the answers to one '
+                                      'tick, s.', lo=1e-3, hi=60.0)
+    lockstep_expect: str = param('', 'Comma-separated answer topics that must answer tick 0 '
+                                 'before the run starts (lockstep only).', read_only=True)
+    start_airborne: bool = param(False, 'Start hovering at the mission\'s hold point (else '
+                                 'landed, disarmed).', read_only=True)
+    mission: str = param('none', 'Scripted ground-station mission flown tick-exact.',
+                         choices=MISSIONS, read_only=True)
+    mission_duration_s: float = param(6.0, 'Mission length, s of sim time (then the node '
+                                      'keeps holding).', lo=4.0, hi=3600.0, read_only=True)
+
+    def check(self) -> str | None:
+        ratio = self.control_rate_hz / self.truth_rate_hz
+        if abs(ratio - round(ratio)) > 1e-9:
+            return 'truth_rate_hz: must divide control_rate_hz'
+        if self.start_airborne and self.mission == 'none':
+            return 'start_airborne: needs a mission (it gives the hold point)'
+        return None
+
+
+class SimNode(GraphNode):
+    """The simulated vehicle (see the module doc)."""
+
+    PARAMS = SimNodeParams
+
+    def __init__(self, **kw) -> None:
+        super().__init__('sim_node', **kw)
+        p = self.params
+        scfg = load_sim_config(p.sim_config or default_sim_config_path())
+        self.sim = Simulator(self.vehicle, scfg, seed=p.seed, payload_kg=p.payload_mass)
+        self._steps = self._steps_per_tick(scfg, p.control_rate_hz)
+        self.period_ns = int(round(1e9 / p.control_rate_hz))
+        self._truth_every = int(round(p.control_rate_hz / p.truth_rate_hz))
+        self.scenario = mission_scenario(p.mission, duration_s=p.mission_duration_s,
+                                         payload_kg=p.payload_mass)
+        if self.scenario is not None:
+            self.sim.reset(airborne=p.start_airborne, position=self.scenario.hold,
+                           arm_angles=self.scenario.arm(0.0))
+        self.tick = 0
+        self.gate = LockstepGate(self._answer_topics())
+        self.latency_s = {t: deque(maxlen=LATENCY_KEEP) for t in self.gate.topics}
+        self._sent_at: dict[int, float] = {}
+        self._last_aug_ns = {'ff': -1, 'l1': -1}
+        self._pending_mocap = ()
+        self._make_io()
+        self._expect = [self.resolve_topic_name(t.strip())
+                        for t in p.lockstep_expect.split(',') if t.strip()]
+        self._started = not (self.lockstep and self._expect)
+        self._wall0 = time.perf_counter()
+        self._advance_gc = self.create_guard_condition(self._advance)
+        if self.lockstep:
+            self.steady_timer(min(p.lockstep_timeout_s, 0.2), self._watchdog)
+        else:
+            self.steady_timer(self.period_ns * 1e-9 / p.real_time_factor, self._paced)
+        self._publish_tick()
+
+    # ------------------------------------------------------------------ set-up
+    @staticmethod
+    def _steps_per_tick(scfg, rate_hz: float) -> int:
+        steps = 1.0 / (rate_hz * scfg.physics.timestep_s)
+        if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
+            raise ValueError(f'control_rate_hz {rate_hz} must divide the physics rate '
+                             f'{1.0 / scfg.physics.timestep_s:g} Hz')
+        return int(round(steps))
+
+    @property
+    def lockstep(self) -> bool:
+        return self.params.real_time_factor == 0.0
+
+    def _answer_topics(self) -> list[str]:
+        return [self.resolve_topic_name(t) for t in ANSWERS]
+
+    def _make_io(self) -> None:
+        pub = self.create_publisher
+        self.pub_clock = pub(Clock, '/clock', COMMAND_QOS)
+        self.pub_imu = pub(Imu, 'imu', SENSOR_QOS)
+        self.pub_moment = pub(WrenchStamped, 'control/moment', COMMAND_QOS)
+        self.pub_ref = pub(Vector3Stamped, 'control/attitude_reference', COMMAND_QOS)
+        self.pub_xi1 = pub(Vector3Stamped, 'control/rate_integral', COMMAND_QOS)
+        self.pub_xi2 = pub(Vector3Stamped, 'control/attitude_integral', COMMAND_QOS)
+        self.pub_mocap = pub(PoseStamped, 'mocap/pose', SENSOR_QOS)
+        self.pub_truth = pub(Odometry, 'sim/ground_truth', COMMAND_QOS)
+        self.pub_joints = pub(JointState, 'sim/arm_joint_states', COMMAND_QOS)
+        self.pub_battery = pub(BatteryState, 'battery', COMMAND_QOS)
+        self.pub_cmd_pose = pub(PoseStamped, 'cmd/pose', COMMAND_QOS)
+        self.pub_arm_cmd = pub(JointState, 'arm/command', COMMAND_QOS)
+        self.answer_subs = {}
+        for rel, source in ANSWERS.items():
+            topic = self.resolve_topic_name(rel)
+            self.answer_subs[topic] = self.subscribe(
+                WrenchStamped, rel, self._answer_handler(topic, source), qos=COMMAND_QOS)
+        self.subscribe(PoseStamped, 'cmd/pose', self._on_cmd_pose, qos=COMMAND_QOS)
+        self.subscribe(JointState, 'arm/command', self._on_arm_command, qos=COMMAND_QOS)
+        self.subscribe(Float64, 'sim/payload', self._on_payload, qos=COMMAND_QOS)
+        self.create_service(SetBool, 'arm', self._srv_arm)
+        self.create_service(Trigger, 'emergency_stop', self._srv_estop)
+
+    # ------------------------------------------------------------------ inputs
+    def _answer_handler(self, topic: str, source: str):
+        def handler(msg: WrenchStamped) -> None:
+            w = cv.wrench_from_msg(msg)
+            sent = self._sent_at.get(w.stamp_ns)
+            if sent is not None:
+                self.latency_s[topic].append(time.perf_counter() - sent)
+            if w.stamp_ns > self._last_aug_ns[source]:
+                self._last_aug_ns[source] = w.stamp_ns
+                self.sim.set_augmentation(w.torque, w.stamp_ns * 1e-9, source=source)
+            self.gate.note(topic, w.stamp_ns)
+            if self.lockstep and self.gate.complete():
+                self._advance()
+        return handler
+
+    def _on_cmd_pose(self, msg: PoseStamped) -> None:
+        if self.scenario is not None:
+            self.diag.event('ignored_cmd_pose_during_mission')
+            return
+        pose = cv.pose_from_msg(msg)
+        yaw = quat_to_euler_zyx(pose.quaternion)[2]
+        self.sim.set_position_setpoint(pose.position, yaw, pose.stamp_ns * 1e-9)
+
+    def _on_arm_command(self, msg: JointState) -> None:
+        if self.scenario is not None:
+            return  # the mission publishes arm/command itself; its own echo lands here too
+        joints = cv.joint_state_from_msg(msg)
+        self.sim.set_arm_command(joints.position, self.tick * self.period_ns * 1e-9)
+
+    def _on_payload(self, msg: Float64) -> None:
+        kg = float(msg.data)
+        if not (math.isfinite(kg) and 0.0 <= kg <= 1.0):
+            raise cv.RejectedMessage('out_of_range', f'sim/payload = {kg!r} kg')
+        self.sim.set_payload(kg)
+
+    def _srv_arm(self, req: SetBool.Request, res: SetBool.Response) -> SetBool.Response:
+        self.sim.arm(bool(req.data))
+        res.success, res.message = True, f'state {self.sim.firmware.state}'
+        return res
+
+    def _srv_estop(self, req: Trigger.Request, res: Trigger.Response) -> Trigger.Response:
+        self.sim.emergency_stop()
+        res.success, res.message = True, f'state {self.sim.firmware.state}'
+        return res
+
+    # ------------------------------------------------------------------ ticking
+    def _advance(self) -> None:
+        """Close the open tick: mission commands at t_k, physics to t_{k+1}, publish it."""
+        if not self._started:
+            return
+        self._mission_commands()
+        self._pending_mocap = self.sim.step(self._steps).mocap
+        self.tick += 1
+        self._publish_tick()
+
+    def _publish_tick(self) -> None:
+        stamp_ns = self.tick * self.period_ns
+        self._publish_samples(stamp_ns)
+        if self.lockstep:
+            self.gate.open(stamp_ns, {t: s.get_publisher_count()
+                                      for t, s in self.answer_subs.items()})
+            if self._started and self.gate.complete():
+                self._advance_gc.trigger()
+
+    def _watchdog(self) -> None:
+        """Lockstep: start once tick 0 is answered; give up on a tick after the timeout."""
+        if not self._started:
+            if all(self.gate._arrived[t].get(0, 0) > 0 for t in self._expect):
+                self._started = True
+                if self.gate.complete():
+                    self._advance_gc.trigger()
+            else:
+                self._publish_samples(0)   # late subscribers get tick 0 again
+            return
+        sent = self._sent_at.get(self.tick * self.period_ns)
+        if sent is not None and time.perf_counter() - sent > self.params.lockstep_timeout_s:
+            self.gate.give_up()
+            self.diag.event('lockstep_timeout')
+            self.warn(f'lockstep: no answer from {self.gate.missing()} for tick {self.tick}')
+            self._advance()
+
+    def _paced(self) -> None:
+        """real_time_factor > 0: step as many ticks as the wall clock says are due."""
+        due = (time.perf_counter() - self._wall0) * self.params.real_time_factor
+        for _ in range(50):
+            if (self.tick + 1) * self.period_ns * 1e-9 > due:
+                break
+            self._advance()
+
+    def _mission_commands(self) -> None:
+        sc = self.scenario
+        if sc is None:
+            return
+        t = self.tick * self.period_ns * 1e-9
+        stamp_ns = self.tick * self.period_ns
+        cmd = sc.arm(t)
+        if self.tick % round(0.01 * 1e9 / self.period_ns) == 0:   # 100 Hz to the vehicle
+            self.sim.set_arm_command(cmd, t)
+            self.sim.set_position_setpoint(sc.hold, 0.0, t)
+            self.pub_cmd_pose.publish(cv.pose_msg(stamp_ns, sc.hold, (0.0, 0.0, 0.0, 1.0)))
+        self.pub_arm_cmd.publish(cv.joint_state_msg(stamp_ns, cmd))
+        if sc.payload_kg > 0.0 and abs(t - sc.payload_time_s) < 0.5 * self.period_ns * 1e-9:
+            self.sim.set_payload(sc.payload_kg)
+
+    # ------------------------------------------------------------------ outputs
+    def _publish_samples(self, stamp_ns: int) -> None:
+        sim = self.sim
+        t = stamp_ns * 1e-9
+        tel = sim.firmware.telemetry(t)
+        stamp = cv.ns_to_stamp(stamp_ns)
+        self.pub_clock.publish(Clock(clock=stamp))
+        for pose in self._pending_mocap:
+            self.pub_mocap.publish(cv.pose_msg(cv.s_to_ns(pose.stamp), pose.position,
+                                               pose.quaternion))
+        self._pending_mocap = ()
+        self.pub_moment.publish(cv.wrench_msg(stamp_ns, (0.0, 0.0, tel.thrust_n), tel.moment))
+        self.pub_ref.publish(cv.vector3_msg(stamp_ns, tel.attitude_ref))
+        self.pub_xi1.publish(cv.vector3_msg(stamp_ns, tel.rate_integral))
+        self.pub_xi2.publish(cv.vector3_msg(stamp_ns, tel.attitude_integral))
+        self._sent_at[stamp_ns] = time.perf_counter()
+        self._sent_at.pop(stamp_ns - 64 * self.period_ns, None)
+        self.pub_imu.publish(cv.imu_msg(stamp_ns, tel.quaternion, tel.gyro, tel.accel))
+        if self.tick % self._truth_every == 0:
+            self._publish_truth(stamp_ns)
+        if stamp_ns % 1_000_000_000 == 0:
+            self._publish_battery(stamp_ns)
+            self._diag_values()
+
+    def _publish_truth(self, stamp_ns: int) -> None:
+        g = self.sim.ground_truth()
+        R = quat_to_matrix(g.quaternion)
+        v_body = R.T @ np.asarray(g.velocity)
+        self.pub_truth.publish(cv.odometry_msg(stamp_ns, g.position, g.quaternion, v_body,
+                                               g.body_rates))
+        self.pub_joints.publish(cv.joint_state_msg(stamp_ns, g.arm_angles, g.arm_rates,
+                                                   self.sim.plant.joint_torques()))
+
+    def _publish_battery(self, stamp_ns: int) -> None:
+        # The simulator models no discharge: the pack reads its nominal voltage, charge unknown.
+        b = self.vehicle.quadrotor.battery
+        self.pub_battery.publish(cv.battery_msg(stamp_ns, b.nominal_voltage_v, cells=b.cells))
+
+    def _diag_values(self) -> None:
+        v = self.diag.values
+        wall = time.perf_counter() - self._wall0
+        v['sim_time_s'] = f'{self.tick * self.period_ns * 1e-9:.3f}'
+        v['real_time_factor_achieved'] = f'{self.tick * self.period_ns * 1e-9 / wall:.2f}'
+        v['vehicle_state'] = self.sim.firmware.state
+        s = self.gate.stats
+        v['lockstep.ticks'], v['lockstep.timeouts'] = str(s.ticks), str(s.timeouts)
+        v['lockstep.late_answers'] = str(s.late)
+        for topic, lat in self.latency_s.items():
+            if lat:
+                a = np.fromiter(lat, float)
+                v[f'latency_ms.{topic}.median'] = f'{np.median(a) * 1e3:.3f}'
+                v[f'latency_ms.{topic}.p99'] = f'{np.percentile(a, 99) * 1e3:.3f}'
+
+
+def make(**kw) -> SimNode:
+    """Factory for :func:`aerial_manipulator.nodes.common.run` and the composed executable."""
+    return SimNode(**kw)
+
+
+main = main_for(make, 'sim_node')
