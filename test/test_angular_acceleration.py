@@ -79,7 +79,8 @@ def test_continuous_design_is_the_observer():
     assert (s * s + k_p * s + k_i) / (s * s + k_p * s + k_i) == pytest.approx(1.0)
 
 
-@pytest.mark.parametrize('gains', [(40.0, 400.0), (40.0, 100.0), (10.0, 900.0)])
+@pytest.mark.parametrize('gains', [(40.0, 400.0), (40.0, 100.0), (10.0, 900.0),
+                                   (1500.0, 400.0)])
 def test_jittered_steps_match_matrix_exponential(gains):
     """Series / closed-form triangle hold (critically, over- and under-damped) against
     scipy expm of the augmented system, random dt from 0.1 ms to 50 ms."""

@@ -77,19 +77,22 @@ def _dt(dt) -> float:
     return dt
 
 
-def _cs(delta: float, t: float) -> tuple[float, float]:
-    """c = cosh(√δ t), s = sinh(√δ t)/√δ (analytically continued for δ < 0 and δ → 0)."""
+def _ecs(mu: float, delta: float, t: float) -> tuple[float, float]:
+    """e^{μt} cosh(√δ t) and e^{μt} sinh(√δ t)/√δ, continued analytically to δ ≤ 0
+    (series near δ t² = 0; exponentials combined so that nothing overflows for μ + √δ < 0)."""
     x = delta * t * t
     if abs(x) < 1e-2:
+        e = math.exp(mu * t)
         c = 1.0 + x / 2.0 * (1.0 + x / 12.0 * (1.0 + x / 30.0 * (1.0 + x / 56.0)))
         s = t * (1.0 + x / 6.0 * (1.0 + x / 20.0 * (1.0 + x / 42.0 * (1.0 + x / 72.0))))
-    elif delta > 0.0:
+        return e * c, e * s
+    if delta > 0.0:
         w = math.sqrt(delta)
-        c, s = math.cosh(w * t), math.sinh(w * t) / w
-    else:
-        w = math.sqrt(-delta)
-        c, s = math.cos(w * t), math.sin(w * t) / w
-    return c, s
+        hi, lo = math.exp((mu + w) * t), math.exp((mu - w) * t)
+        return 0.5 * (hi + lo), 0.5 * (hi - lo) / w
+    w = math.sqrt(-delta)
+    e = math.exp(mu * t)
+    return e * math.cos(w * t), e * math.sin(w * t) / w
 
 
 def observer_matrices(k_p: float, k_i: float) -> tuple[np.ndarray, ...]:
@@ -130,9 +133,8 @@ def _series(k_p: float, k_i: float, dt: float) -> tuple[float, ...]:
 def _closed_form(k_p: float, k_i: float, dt: float) -> tuple[float, ...]:
     """Φ, Ψ, Ψ₁ in closed form: Φ = e^{μT}(cI + sN); Ψ = A⁻¹(Φ − I);
     Ψ₁ = Ψ − A⁻¹Φ + A⁻¹Ψ / T (used for ‖A‖ dt ≥ 0.5, where nothing cancels)."""
-    c, s = _cs(0.25 * k_p * k_p - k_i, dt)
-    e = math.exp(-0.5 * k_p * dt)
-    phi = e * np.array([[c - s * 0.5 * k_p, s], [-s * k_i, c + s * 0.5 * k_p]])
+    c, s = _ecs(-0.5 * k_p, 0.25 * k_p * k_p - k_i, dt)     # both include e^{μT}
+    phi = np.array([[c - s * 0.5 * k_p, s], [-s * k_i, c + s * 0.5 * k_p]])
     a_inv = np.array([[0.0, -1.0], [k_i, -k_p]]) / k_i
     psi = a_inv @ (phi - np.eye(2))
     psi1 = psi - a_inv @ phi + a_inv @ psi / dt
