@@ -73,11 +73,15 @@ class CrazyflieLink:
         Silence that counts as a lost link; time allowed for TOCs on connect, s.
     backoff_initial_s, backoff_max_s : float
         Reconnect delays: doubled after every failed attempt up to the maximum, s.
+    notify : callable, optional
+        Called (no arguments, from cflib's or the manager's thread) after anything is queued,
+        e.g. a ROS guard condition's ``trigger`` so the node drains at once.
     """
 
     def __init__(self, uri: str, plan: list[BlockPlan], *, cache_dir: str | None = None,
                  link_timeout_s: float = 0.5, connect_timeout_s: float = 30.0,
-                 backoff_initial_s: float = 0.2, backoff_max_s: float = 2.0) -> None:
+                 backoff_initial_s: float = 0.2, backoff_max_s: float = 2.0,
+                 notify=None) -> None:
         import cflib.crtp
         cflib.crtp.init_drivers()
         self.uri = uri
@@ -98,6 +102,12 @@ class CrazyflieLink:
         self._arm_reply: tuple[bool, bool] | None = None
         self._arm_event = threading.Event()
         self._thread: threading.Thread | None = None
+        self._notify = notify or (lambda: None)
+        self._unlocked = False
+
+    def _event(self, kind: str, detail: str = '') -> None:
+        self.events.put(LinkEvent(kind, detail))
+        self._notify()
 
     # --- lifecycle ----------------------------------------------------------------------
     def start(self) -> 'CrazyflieLink':
@@ -130,7 +140,7 @@ class CrazyflieLink:
             if not self._stop.is_set():
                 self.status.losses += 1
                 self.status.last_error = reason
-                self.events.put(LinkEvent('lost', reason))
+                self._event('lost', reason)
                 _log.warning('link to %s lost: %s', self.uri, reason)
 
     def _monitor(self) -> str:
@@ -160,22 +170,24 @@ class CrazyflieLink:
         why = self._wait_connected(ready, failure)
         if why:
             self.status.last_error = why.splitlines()[0] if why else 'connect failed'
-            self.events.put(LinkEvent('connect_failed', self.status.last_error))
+            self._event('connect_failed', self.status.last_error)
             self._teardown(clean=False)
             return False
         try:
             self._start_logging(cf)
         except (KeyError, AttributeError) as exc:    # a variable missing from this vehicle
             self.status.last_error = f'log setup failed: {exc}'
-            self.events.put(LinkEvent('connect_failed', self.status.last_error))
+            self._event('connect_failed', self.status.last_error)
             self._teardown(clean=False)
             self._stop.wait(self._backoff[1])
             return False
-        cf.commander.send_setpoint(0, 0, 0, 0)      # release the firmware's thrust lock
+        if not self._unlocked:                      # release the firmware's thrust lock
+            cf.commander.send_setpoint(0, 0, 0, 0)  # once: mid-flight it would cut thrust
+            self._unlocked = True
         self._connected.set()
         self.status.state = 'connected'
         self.status.connects += 1
-        self.events.put(LinkEvent('connected', self.uri))
+        self._event('connected', self.uri)
         return True
 
     def _wait_connected(self, ready: threading.Event, failure: list) -> str:
@@ -231,6 +243,7 @@ class CrazyflieLink:
     def _on_app_packet(self, data) -> None:
         try:
             self.app_packets.put_nowait((time.monotonic(), bytes(data)))
+            self._notify()
         except queue.Full:
             pass
 
@@ -248,6 +261,7 @@ class CrazyflieLink:
             try:
                 self.samples.put_nowait(LogSample(block.name, values, int(timestamp),
                                                   time.monotonic()))
+                self._notify()
             except queue.Full:
                 self.status.samples_dropped += 1
         return on_data

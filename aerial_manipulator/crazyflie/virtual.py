@@ -62,16 +62,19 @@ class VirtualCrazyflie:
         as the loop allows, advancing ``lockstep_s`` of vehicle time per loop pass.
     lockstep_s : float
         Vehicle time per pass when ``real_time_factor`` is 0, s.
+    on_advance : callable, optional
+        ``on_advance(t_s)`` after every advance of the vehicle (on this object's thread).
     """
 
     def __init__(self, backend: VehicleBackend, *, host: str = '127.0.0.1',
                  port: int = DEFAULT_PORT, real_time_factor: float = 1.0,
-                 lockstep_s: float = 0.002) -> None:
+                 lockstep_s: float = 0.002, on_advance=None) -> None:
         self._rtf = finite_scalar('real_time_factor', real_time_factor)
         if self._rtf < 0.0:
             raise InputError(f'real_time_factor must be >= 0, got {self._rtf}')
         self._lockstep_s = finite_scalar('lockstep_s', lockstep_s)
         self._backend = backend
+        self._on_advance = on_advance
         self._services = Services(backend)
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind((host, int(port)))
@@ -135,6 +138,8 @@ class VirtualCrazyflie:
                 target = self._backend.time_s() + self._lockstep_s
             try:
                 self._backend.advance(target)
+                if self._on_advance is not None:
+                    self._on_advance(self._backend.time_s())
                 self._send_due_logs()
             except Exception:                       # keep answering; a backend bug is logged
                 _log.exception('vehicle backend failed')

@@ -1,0 +1,119 @@
+"""The bridge's decisions, free of ROS and cflib: what to send, when, and what the logs mean.
+
+* :class:`AugmentationMixer` — the latest feedforward and L1 torques (each dropped to zero
+  once older than its timeout) and the latest servo command, into one
+  :class:`~aerial_manipulator.crazyflie.appchannel_packet.AugmentationCommand` per tick.
+* :class:`RateGate` — decimation: at most one event per period.
+* :class:`SetpointGuard` — position setpoints flow only while the pose feed (``odom``) is
+  fresh; a lost feed drops the target, so the vehicle's supervisor levels and lands, and
+  only a new ``cmd/pose`` flies again.
+* :func:`vehicle_values` — log units (deg/s, g) to SI (rad/s, m/s²).
+
+Times are the node clock's, s.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from aerial_manipulator.checks import finite_array, positive_scalar
+from aerial_manipulator.crazyflie.appchannel_packet import AugmentationCommand
+
+G_M_S2 = 9.80665
+
+
+class AugmentationMixer:
+    """Sum of the fresh augmentation torques (N·m, body frame) and the servo command (rad)."""
+
+    def __init__(self, *, torque_timeout_s: float) -> None:
+        self.torque_timeout_s = positive_scalar('torque_timeout_s', torque_timeout_s)
+        self._torques: dict[str, tuple[float, np.ndarray]] = {}
+        self._servo: np.ndarray | None = None
+        self._seq = 0
+        self.stale_drops = 0
+
+    def set_torque(self, source: str, t_s: float, torque_nm) -> None:
+        """The latest torque of ``source`` ('feedforward' or 'l1'), received at ``t_s``."""
+        self._torques[source] = (t_s, finite_array(f'{source} torque', torque_nm, (3,)))
+
+    def set_servos(self, angles_rad) -> None:
+        """The latest body-relative servo command (joint1, joint2), rad."""
+        self._servo = finite_array('arm command', angles_rad, (2,))
+
+    def torque(self, t_s: float) -> np.ndarray:
+        """Sum of the sources no older than the timeout at ``t_s``."""
+        total = np.zeros(3)
+        for source, (t_rx, tau) in list(self._torques.items()):
+            if t_s - t_rx <= self.torque_timeout_s:
+                total += tau
+            else:
+                del self._torques[source]
+                self.stale_drops += 1
+        return total
+
+    def fresh_sources(self, t_s: float) -> list[str]:
+        return sorted(s for s, (t, _) in self._torques.items()
+                      if t_s - t <= self.torque_timeout_s)
+
+    def command(self, t_s: float, *, ack: bool = False) -> AugmentationCommand:
+        """The next packet: torque valid always (zero once stale), servos once commanded."""
+        self._seq = (self._seq + 1) & 0xFFFF
+        servo = (0.0, 0.0) if self._servo is None else tuple(float(v) for v in self._servo)
+        return AugmentationCommand(self._seq, tuple(float(v) for v in self.torque(t_s)), servo,
+                                   torque_valid=True, servos_valid=self._servo is not None,
+                                   ack_requested=ack)
+
+
+class RateGate:
+    """Lets an event through at most once per ``1 / rate_hz`` (with 5 % slack for jitter)."""
+
+    def __init__(self, rate_hz: float) -> None:
+        self.period_s = 1.0 / positive_scalar('rate_hz', rate_hz)
+        self._last = -math.inf
+
+    def ready(self, t_s: float) -> bool:
+        if t_s - self._last >= 0.95 * self.period_s:
+            self._last = t_s
+            return True
+        return False
+
+
+class SetpointGuard:
+    """Position target (x, y, z m world, yaw rad) gated by the freshness of the pose feed."""
+
+    def __init__(self, *, odom_timeout_s: float) -> None:
+        self.odom_timeout_s = positive_scalar('odom_timeout_s', odom_timeout_s)
+        self.target: tuple[float, float, float, float] | None = None
+        self._last_odom = -math.inf
+        self.odom_losses = 0
+
+    def odom(self, t_s: float) -> None:
+        self._last_odom = t_s
+
+    def set_target(self, position, yaw_rad: float) -> None:
+        x, y, z = finite_array('cmd/pose position', position, (3,)).tolist()
+        self.target = (x, y, z, float(yaw_rad))
+
+    def odom_fresh(self, t_s: float) -> bool:
+        return t_s - self._last_odom <= self.odom_timeout_s
+
+    def due(self, t_s: float) -> tuple[tuple[float, float, float, float] | None, bool]:
+        """(target to send or None, True if the feed was just lost and the target dropped)."""
+        if self.target is None:
+            return None, False
+        if not self.odom_fresh(t_s):
+            self.target = None
+            self.odom_losses += 1
+            return None, True
+        return self.target, False
+
+
+def vehicle_values(group: str, values) -> np.ndarray:
+    """A log group's values in SI: gyro deg/s → rad/s, acc g → m/s²; others as logged."""
+    v = np.asarray(values, dtype=float)
+    if group == 'gyro':
+        return np.radians(v)
+    if group == 'acc':
+        return v * G_M_S2
+    return v

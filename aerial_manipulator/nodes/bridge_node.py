@@ -1,0 +1,276 @@
+"""``bridge_node``: the real vehicle (or a virtual Crazyflie) through cflib.
+
+Link: ``uri`` (``radio://0/80/2M/E7E7E7E7E7``, ``usb://0``, ``udp://127.0.0.1:19850``), TOC
+cache in ``toc_cache_dir``, log blocks of :func:`aerial_manipulator.crazyflie.log_plan.
+bridge_plan` (≤ 26 B, ≥ 10 ms each). cflib's callbacks only queue; a guard condition wakes
+this node's executor, which drains the queues on its own thread.
+
+Publishes from the logs (stamped with the node clock at receipt): ``imu`` (best-effort),
+``control/moment`` (force.z thrust N, torque N·m, augmentation included),
+``control/attitude_reference``, ``control/rate_integral`` (x_I1), ``control/attitude_integral``
+(x_I2), ``battery``; ``/diagnostics`` (link state, reconnects, log rates, app-channel RTT).
+
+Sends: ``odom`` → extpose, at most ``extpose_rate_hz``; the latest ``cmd/pose`` → position
+setpoint at ``setpoint_rate_hz``; ``control/feedforward`` + ``control/l1`` (torque) and
+``arm/command`` (joint1, joint2) → one app-channel packet
+(:mod:`aerial_manipulator.crazyflie.appchannel_packet`) per control output received (at most
+``app_max_rate_hz``) and at ``app_rate_hz`` in between. Services ``arm`` (SetBool, through the
+supervisor) and ``emergency_stop`` (Trigger) exist only while the link is up.
+
+Safety: a torque source older than ``torque_timeout_s`` counts as zero; ``odom`` older than
+``odom_timeout_s`` drops the position target (no more setpoints: the vehicle's supervisor
+levels after 0.5 s and lands) until a new ``cmd/pose``; link loss → reconnect with backoff
+in the background, diagnostics saying so; the thrust-lock zero setpoint on the first
+connect only (after a mid-flight reconnect it would cut the thrust).
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import BatteryState, Imu, JointState
+from std_srvs.srv import SetBool, Trigger
+
+from aerial_manipulator.crazyflie import appchannel_packet as ap
+from aerial_manipulator.crazyflie.bridge_logic import (AugmentationMixer, RateGate,
+                                                       SetpointGuard, vehicle_values)
+from aerial_manipulator.crazyflie.link import CrazyflieLink
+from aerial_manipulator.crazyflie.log_plan import bridge_plan
+from aerial_manipulator.errors import InputError
+from aerial_manipulator.model.rotation import quat_to_euler_zyx
+from aerial_manipulator.nodes import convert
+from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS, GraphNode, main_for
+from aerial_manipulator.nodes.params import NodeParams, param
+
+_VECTOR_TOPICS = {'attitude_ref': 'control/attitude_reference',
+                  'rate_integral': 'control/rate_integral',
+                  'attitude_integral': 'control/attitude_integral'}
+
+
+@dataclass(frozen=True)
+class BridgeParams(NodeParams):
+    uri: str = param('udp://127.0.0.1:19850', 'cflib URI: radio://…, usb://… or udp://…',
+                     read_only=True)
+    toc_cache_dir: str = param('', "cflib TOC cache directory; '' = ~/.cache/aerial_manipulator"
+                               '/cf_toc.', read_only=True)
+    log_rate_hz: float = param(100.0, 'Rate of the fast log blocks, Hz (≥ 10 ms period).',
+                               lo=1.0, hi=100.0, read_only=True)
+    battery_rate_hz: float = param(2.0, 'Rate of the battery log block, Hz.', lo=0.4, hi=10.0,
+                                   read_only=True)
+    extpose_rate_hz: float = param(100.0, 'Most extpose packets per second from odom, Hz.',
+                                   lo=1.0, hi=250.0)
+    setpoint_rate_hz: float = param(20.0, 'Position setpoint resend rate, Hz (the vehicle '
+                                    'levels without one for 0.5 s).', lo=4.0, hi=100.0)
+    app_rate_hz: float = param(50.0, 'App-channel packets per second without new control '
+                               'outputs, Hz.', lo=5.0, hi=500.0)
+    app_max_rate_hz: float = param(200.0, 'Most app-channel packets per second, Hz.',
+                                   lo=10.0, hi=1000.0)
+    ack_every: int = param(10, 'Ask the vehicle app to ack every n-th packet (RTT in '
+                           'diagnostics); 0 = never.', lo=0, hi=10000)
+    torque_timeout_s: float = param(0.1, 'A torque command older than this counts as zero, s.',
+                                    lo=0.005, hi=5.0)
+    odom_timeout_s: float = param(0.3, 'odom older than this stops setpoints (vehicle '
+                                  'lands), s.', lo=0.02, hi=10.0)
+    link_timeout_s: float = param(0.5, 'Silence on the link that counts as lost, s (wall).',
+                                  lo=0.1, hi=10.0, read_only=True)
+    reconnect_backoff_s: float = param(0.2, 'First reconnect delay, doubled up to 2 s, s.',
+                                       lo=0.01, hi=2.0, read_only=True)
+
+    def check(self) -> str | None:
+        if self.app_max_rate_hz < self.app_rate_hz:
+            return 'app_max_rate_hz must be >= app_rate_hz'
+        return None
+
+
+class BridgeNode(GraphNode):
+    """cflib ↔ ROS for one vehicle (see module docstring)."""
+
+    PARAMS = BridgeParams
+
+    def __init__(self, *, context=None, name: str = 'bridge_node', **kw) -> None:
+        super().__init__(name, context=context, **kw)
+        prm = self.params
+        self.mixer = AugmentationMixer(torque_timeout_s=prm.torque_timeout_s)
+        self.guard = SetpointGuard(odom_timeout_s=prm.odom_timeout_s)
+        self._extpose_gate = RateGate(prm.extpose_rate_hz)
+        self._app_gate = RateGate(prm.app_max_rate_hz)
+        self._latest: dict[str, tuple] = {}
+        self._sent_at: dict[int, float] = {}
+        self._rtt_ms: list[float] = []
+        self._services: list = []
+        self._make_publishers()
+        self._make_subscriptions()
+        self._wake = self.create_guard_condition(self.drain)
+        cache = prm.toc_cache_dir or os.path.expanduser('~/.cache/aerial_manipulator/cf_toc')
+        self.link = CrazyflieLink(
+            prm.uri, bridge_plan(rate_hz=prm.log_rate_hz, battery_rate_hz=prm.battery_rate_hz),
+            cache_dir=cache, link_timeout_s=prm.link_timeout_s,
+            backoff_initial_s=prm.reconnect_backoff_s, notify=self._wake.trigger)
+        self.diag.warning = f'connecting to {prm.uri}'
+        self.create_timer(1.0 / prm.setpoint_rate_hz, self.send_setpoint)
+        self.create_timer(1.0 / prm.app_rate_hz, self.send_app_heartbeat)
+        self.create_timer(0.5, self.update_diagnostics)
+        self.link.start()
+
+    def destroy_node(self) -> None:
+        self.link.stop()
+        super().destroy_node()
+
+    def _make_publishers(self) -> None:
+        self.pub_imu = self.create_publisher(Imu, 'imu', SENSOR_QOS)
+        self.pub_moment = self.create_publisher(WrenchStamped, 'control/moment', COMMAND_QOS)
+        self.pub_vec = {k: self.create_publisher(Vector3Stamped, t, COMMAND_QOS)
+                        for k, t in _VECTOR_TOPICS.items()}
+        self.pub_battery = self.create_publisher(BatteryState, 'battery', COMMAND_QOS)
+
+    def _make_subscriptions(self) -> None:
+        self.subscribe(Odometry, 'odom', self.on_odom, stale_after_s=self.params.odom_timeout_s)
+        self.subscribe(PoseStamped, 'cmd/pose', self.on_cmd_pose, qos=COMMAND_QOS)
+        self.subscribe(JointState, 'arm/command', self.on_arm_command, qos=COMMAND_QOS)
+        for topic, source in (('control/feedforward', 'feedforward'), ('control/l1', 'l1')):
+            self.subscribe(WrenchStamped, topic,
+                           lambda msg, s=source: self.on_torque(s, msg), qos=COMMAND_QOS)
+
+    # --- inputs -------------------------------------------------------------------------
+    def on_odom(self, msg: Odometry) -> None:
+        pose = convert.pose_from_msg(PoseStamped(header=msg.header, pose=msg.pose.pose))
+        t = self.now_ns() * 1e-9
+        self.guard.odom(t)
+        if self._extpose_gate.ready(t):
+            self.link.send_extpose(pose.position, pose.quaternion)
+
+    def on_cmd_pose(self, msg: PoseStamped) -> None:
+        pose = convert.pose_from_msg(msg)
+        self.guard.set_target(pose.position, quat_to_euler_zyx(pose.quaternion)[2])
+        self.send_setpoint()
+
+    def on_arm_command(self, msg: JointState) -> None:
+        self.mixer.set_servos(convert.joint_state_from_msg(msg).position)
+
+    def on_torque(self, source: str, msg: WrenchStamped) -> None:
+        self.mixer.set_torque(source, self.now_ns() * 1e-9, convert.wrench_from_msg(msg).torque)
+        if self._app_gate.ready(self.now_ns() * 1e-9):
+            self.send_app_packet()
+
+    # --- outputs to the vehicle ---------------------------------------------------------
+    def send_setpoint(self) -> None:
+        target, lost = self.guard.due(self.now_ns() * 1e-9)
+        if lost:
+            self.diag.event('odom_lost_setpoints_stopped')
+            self.diag.warning = 'odom lost: setpoints stopped, the vehicle levels and lands'
+            self.link.send_notify_setpoint_stop()
+        if target is not None:
+            x, y, z, yaw = target
+            self.link.send_position_setpoint(x, y, z, yaw * 57.29577951308232)
+
+    def send_app_heartbeat(self) -> None:
+        if self._app_gate.ready(self.now_ns() * 1e-9):
+            self.send_app_packet()
+
+    def send_app_packet(self) -> None:
+        n = self.params.ack_every
+        cmd = self.mixer.command(self.now_ns() * 1e-9, ack=False)
+        if n and cmd.seq % n == 0:
+            cmd = ap.AugmentationCommand(cmd.seq, cmd.torque_nm, cmd.servo_rad,
+                                         cmd.torque_valid, cmd.servos_valid, True)
+            self._sent_at[cmd.seq] = self.steady_ns() * 1e-9
+        if self.link.send_app_packet(ap.encode_command(cmd)):
+            self.diag.event('app_packets')
+
+    # --- from the vehicle ---------------------------------------------------------------
+    def drain(self) -> None:
+        """Empty the link's queues (runs on the executor thread when cflib queued)."""
+        while not self.link.events.empty():
+            self.on_link_event(self.link.events.get_nowait())
+        while not self.link.app_packets.empty():
+            self.on_app_packet(*self.link.app_packets.get_nowait())
+        while not self.link.samples.empty():
+            sample = self.link.samples.get_nowait()
+            for group, values in sample.values.items():
+                self.on_log_group(group, vehicle_values(group, values))
+
+    def on_log_group(self, group: str, v) -> None:
+        now = self.now_ns()
+        self._latest[group] = v
+        if group == 'gyro' and 'quat' in self._latest and 'acc' in self._latest:
+            self.pub_imu.publish(convert.imu_msg(now, self._latest['quat'], v,
+                                                 self._latest['acc']))
+        elif group == 'moment':
+            self.pub_moment.publish(convert.wrench_msg(now, (0.0, 0.0, v[0]), v[1:4]))
+        elif group in self.pub_vec:
+            self.pub_vec[group].publish(convert.vector3_msg(now, v))
+        elif group == 'battery':
+            self.pub_battery.publish(convert.battery_msg(
+                now, float(v[0]), cells=self.vehicle.quadrotor.battery.cells))
+
+    def on_app_packet(self, wall_s: float, data: bytes) -> None:
+        try:
+            ack = ap.decode_ack(data)
+        except InputError as exc:
+            self.diag.event('app_answers_unreadable')
+            self.warn(f'app channel: unreadable answer ({exc})')
+            return
+        if ack.status & ap.ACK_REFUSED:
+            self.diag.event('app_packets_refused')
+        sent = self._sent_at.pop(ack.seq, None)
+        if sent is not None:
+            self._rtt_ms = (self._rtt_ms + [(wall_s - sent) * 1e3])[-50:]
+
+    def on_link_event(self, event) -> None:
+        self.diag.event(f'link_{event.kind}')
+        if event.kind == 'connected':
+            self.diag.warning = ''
+            self._advertise(True)
+            self.get_logger().info(f'connected to {event.detail}')
+        elif event.kind == 'lost':
+            self._advertise(False)
+            self.diag.warning = f'link lost ({event.detail}); reconnecting'
+            self.warn(f'link lost: {event.detail}; reconnecting with backoff')
+        else:
+            self.diag.warning = f'connect failed ({event.detail}); retrying'
+
+    def _advertise(self, up: bool) -> None:
+        for srv in self._services:
+            self.destroy_service(srv)
+        self._services = [] if not up else [
+            self.create_service(SetBool, 'arm', self.on_arm),
+            self.create_service(Trigger, 'emergency_stop', self.on_emergency_stop)]
+
+    def on_arm(self, request, response):
+        reply = self.link.request_arming(bool(request.data))
+        if reply is None:
+            response.success, response.message = False, 'no answer from the vehicle'
+        else:
+            response.success = reply[0] and reply[1] == bool(request.data)
+            response.message = f'accepted={reply[0]} armed={reply[1]}'
+        return response
+
+    def on_emergency_stop(self, request, response):
+        self.guard.target = None
+        response.success = self.link.emergency_stop()
+        response.message = 'sent' if response.success else 'link down'
+        self.diag.event('emergency_stop')
+        return response
+
+    def update_diagnostics(self) -> None:
+        s = self.link.status
+        self.diag.values.update({
+            'link.state': s.state, 'link.uri': self.link.uri, 'link.connects': str(s.connects),
+            'link.losses': str(s.losses), 'link.failed_attempts': str(s.failed_attempts),
+            'link.last_error': s.last_error, 'link.samples_dropped': str(s.samples_dropped),
+            'augmentation.fresh_sources': ','.join(self.mixer.fresh_sources(
+                self.now_ns() * 1e-9)) or 'none',
+            'augmentation.stale_drops': str(self.mixer.stale_drops),
+            'setpoint.active': str(self.guard.target is not None)})
+        for block, n in s.block_samples.items():
+            self.diag.values[f'log.{block}.samples'] = str(n)
+        if self._rtt_ms:
+            self.diag.values['app.rtt_ms_last50_max'] = f'{max(self._rtt_ms):.2f}'
+
+
+main = main_for(BridgeNode, 'bridge_node')
+
+if __name__ == '__main__':
+    main()
