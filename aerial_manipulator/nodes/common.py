@@ -30,7 +30,7 @@ from aerial_manipulator.errors import AerialManipulatorError, ConfigError
 from aerial_manipulator.nodes.convert import RejectedMessage, StampGuard
 from aerial_manipulator.nodes.diagnostics import Diagnostics
 from aerial_manipulator.nodes.params import NodeParams, ParameterSet, unknown_overrides
-from aerial_manipulator.vehicle_config import default_config_path, load_vehicle_config
+from aerial_manipulator.vehicle_config import load_vehicle_config
 
 SENSOR_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST,
                         depth=10, durability=DurabilityPolicy.VOLATILE)
@@ -64,10 +64,11 @@ class GraphNode(Node):
                  parameter_overrides=None) -> None:
         super().__init__(name, context=context, parameter_overrides=parameter_overrides)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.vehicle = load_vehicle_config(self._vehicle_config_override())
+        defaults = {'vehicle_config': self.vehicle.source, **self.vehicle_defaults(self.vehicle)}
         try:
-            self.params_set = ParameterSet(
-                self, self.PARAMS, defaults={'vehicle_config': str(default_config_path())},
-                on_change=self._params_changed)
+            self.params_set = ParameterSet(self, self.PARAMS, defaults=defaults,
+                                           on_change=self._params_changed)
         except ConfigError as exc:
             raise ConfigError(f'{self.get_name()}: parameter {exc}') from None
         if check_unknown:
@@ -75,11 +76,20 @@ class GraphNode(Node):
             if bad:
                 raise ConfigError(f'{self.get_name()}: parameter {bad[0]}: unknown key '
                                   f'(known: {sorted(self.params_set.names)})')
-        self.vehicle = load_vehicle_config(self.params.vehicle_config)
         self.diag = Diagnostics(self, self.params.diagnostics_period_s)
         self._stamp_guards: dict[str, StampGuard] = {}
 
     # ------------------------------------------------------------------ parameters
+    def _vehicle_config_override(self) -> str | None:
+        """The ``vehicle_config`` override if it is a non-empty string (else the default;
+        a wrongly typed one is refused by the parameter declaration that follows)."""
+        p = self._parameter_overrides.get('vehicle_config')
+        return p.value if p is not None and isinstance(p.value, str) and p.value else None
+
+    def vehicle_defaults(self, cfg) -> dict:
+        """Hook: parameter defaults taken from the vehicle build (name → value)."""
+        return {}
+
     @property
     def params(self):
         """The current parameter values (a frozen instance of ``PARAMS``)."""

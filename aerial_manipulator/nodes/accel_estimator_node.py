@@ -1,0 +1,116 @@
+"""``accel_estimator_node``: body angular acceleration from the gyro and the moment (3.5.1).
+
+Subscribes ``imu`` (Imu), ``control/moment`` and ``control/feedforward`` (WrenchStamped,
+body frame); publishes ``angular_acceleration`` (AccelStamped, angular part, rad/s²,
+``base_link``, best-effort) once per imu sample, stamped with that sample's stamp, from
+:class:`~aerial_manipulator.estimation.angular_acceleration.AngularAccelerationFilter`.
+
+Which moment the model prediction uses
+--------------------------------------
+Euler's equation needs the *total* moment on the airframe, ``u_c = u_m + τ_m`` (thesis 2.1):
+the rotors' moment u_m plus the arm's reaction τ_m. ``control/moment`` is the body moment the
+onboard controller commanded, augmentation included (DESIGN.md), i.e. u_m = baseline + u_ff +
+u_a. The feedforward exists to cancel the arm, ``u_ff = −τ̂_m``, so the best estimate of the
+arm's reaction is ``−u_ff`` and
+
+.. math:: \\hat u_c = u_m + \\hat τ_m = \\text{control/moment} - \\text{control/feedforward}
+
+on pitch. Adding the feedforward (instead of subtracting it) would count it twice; feeding
+``control/moment`` alone closes the loop u_ff → θ̈̂ → u_ff with the gain (arm inertia about A) /
+I_yy ≈ 1.7 here, which diverges (found by the in-process graph, ``sim/graph.py``, which uses
+the same rule). With ``moment_includes_augmentation: false`` (a vehicle reporting only its
+baseline moment), u_m = control/moment + u_ff and the two feedforward terms cancel:
+û_c = control/moment. Without any ``control/moment`` the prediction uses zero moment (the
+gyro-coupling terms only) and the PI on the gyro does the rest; this is counted.
+
+Timing: the moment that acted over the interval ending at imu sample t is the latest one
+stamped before t (``Need.BEFORE``, :mod:`.matching`), paired with the latest feedforward
+stamped at or before it (the one that was inside it).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from geometry_msgs.msg import AccelStamped, WrenchStamped
+from sensor_msgs.msg import Imu
+
+from aerial_manipulator.estimation.angular_acceleration import AngularAccelerationFilter
+from aerial_manipulator.nodes import convert
+from aerial_manipulator.nodes.common import SENSOR_QOS, GraphNode, main_for
+from aerial_manipulator.nodes.matching import Need, StampMatcher
+from aerial_manipulator.nodes.params import NodeParams, param
+
+MOMENT, FEEDFORWARD = 'control/moment', 'control/feedforward'
+
+
+@dataclass(frozen=True)
+class AccelEstimatorParams(NodeParams):
+    moment_includes_augmentation: bool = param(
+        True, 'control/moment already contains feedforward + L1 (DESIGN.md: true).')
+    match_timeout_s: float = param(
+        0.02, 'Longest wall-clock wait for control/moment and control/feedforward, s.',
+        lo=0.0, hi=1.0)
+    max_gap_s: float = param(0.5, 'A longer gap between imu samples restarts the filter, s.',
+                             lo=0.001, hi=1.0)
+
+
+class AccelEstimatorNode(GraphNode):
+    """Thin adapter over AngularAccelerationFilter (see module docstring)."""
+
+    PARAMS = AccelEstimatorParams
+
+    def __init__(self, *, context=None, name: str = 'accel_estimator_node', **kw) -> None:
+        super().__init__(name, context=context, **kw)
+        self.filter = AngularAccelerationFilter.from_config(self.vehicle)
+        self._last_stamp: int | None = None
+        self.pub = self.create_publisher(AccelStamped, 'angular_acceleration', SENSOR_QOS)
+        self.matcher = StampMatcher(self, {MOMENT: Need.BEFORE, FEEDFORWARD: Need.BEFORE},
+                                    self.on_matched, timeout_s=self.params.match_timeout_s)
+        self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1)
+        self.subscribe(WrenchStamped, MOMENT, self.on_aux(MOMENT))
+        self.subscribe(WrenchStamped, FEEDFORWARD, self.on_aux(FEEDFORWARD))
+
+    def on_params_changed(self, new: AccelEstimatorParams) -> None:
+        self.matcher.set_timeout(new.match_timeout_s)
+
+    def on_imu(self, msg: Imu) -> None:
+        s = convert.imu_from_msg(msg)
+        self.check_stamp('imu', s.stamp_ns)
+        self.matcher.add_primary(s.stamp_ns, s.gyro)
+
+    def on_aux(self, topic: str):
+        def handler(msg: WrenchStamped) -> None:
+            w = convert.wrench_from_msg(msg)
+            self.check_stamp(topic, w.stamp_ns)
+            self.matcher.add_aux(topic, w.stamp_ns, w.torque)
+        return handler
+
+    def total_moment(self, matched: dict) -> np.ndarray:
+        """û_c (3,), N·m, body frame, from the matched moment and feedforward."""
+        m = matched[MOMENT]
+        if m is None:
+            self.diag.event('no_moment')
+            return np.zeros(3)
+        if not self.params.moment_includes_augmentation:
+            return m[1]
+        ff = self.matcher.buffers[FEEDFORWARD].last_before(m[0], inclusive=True)
+        return m[1] if ff is None else m[1] - ff[1]
+
+    def on_matched(self, stamp_ns: int, gyro: np.ndarray, matched: dict, missing) -> None:
+        moment = self.total_moment(matched)
+        if self._last_stamp is None or (stamp_ns - self._last_stamp) * 1e-9 > self.params.max_gap_s:
+            if self._last_stamp is not None:
+                self.diag.event('reset_gap')
+            self.filter.reset(gyro)
+            est = np.zeros(3)
+        else:
+            est = self.filter.update(gyro, moment, (stamp_ns - self._last_stamp) * 1e-9)
+        self._last_stamp = stamp_ns
+        self.pub.publish(convert.angular_accel_msg(stamp_ns, est))
+
+
+main = main_for(AccelEstimatorNode, 'accel_estimator_node')
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,132 @@
+"""``feedforward_node``: the arm's reaction torque, cancelled (thesis 3.3).
+
+Subscribes ``arm/command`` (JointState ``joint1``/``joint2``, body-relative rad), ``imu``
+(attitude, gyro) and ``angular_acceleration`` (AccelStamped, rad/s²); publishes, per imu
+sample t and stamped t:
+
+* ``control/feedforward`` (WrenchStamped, ``base_link``, reliable): torque.y = u_ff, N·m,
+  from :class:`~aerial_manipulator.control.feedforward.TorqueFeedforward` (signs in
+  :mod:`aerial_manipulator.model.manipulator`: u_ff = τ̂1 + τ̂2 = −τ_m);
+* ``arm/joint_states`` (JointState): the servo estimate — body-relative angles (rad) and
+  rates (rad/s) — with effort = the estimated joint torques τ̂1, τ̂2 (N·m, full model).
+
+Inputs per sample: θ from the imu attitude (ZYX Euler pitch, > 0 nose down), θ̇ ≈ gyro q (the
+pitch-rate term of the Euler-angle kinematics; exact at zero roll), θ̈ from
+``angular_acceleration`` stamped t (waited for, :mod:`.matching`). Fallback when it does not
+come (no ``accel_estimator_node`` publishing, or ``accel_timeout_s`` passed): θ̈ = 0, counted
+as ``event.accel_fallback``. Zero rather than a backward difference of the gyro: the
+difference amplifies gyro noise by 1/dt (thesis fig. 3.3) straight into the torque, while
+zero only drops the M·θ̈ coupling term, which is small and bounded. The arm command is the
+latest one received (a held set-point); the servo estimator is stepped by the imu stamps'
+dt. After a gap longer than ``max_gap_s`` the servo estimate restarts at the command
+(settled: the servo reaches a set-point within ~0.3 s).
+
+Output bound: each servo can exert at most ``servo.torque_limit_nm`` on its link, so the
+arm's reaction — and u_ff — cannot exceed twice that; u_ff is clamped there (counted as
+``event.torque_clamped``), which keeps a wild input from becoming a torque spike.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from geometry_msgs.msg import AccelStamped, WrenchStamped
+from sensor_msgs.msg import Imu, JointState
+
+from aerial_manipulator.control.feedforward import MODES, TorqueFeedforward
+from aerial_manipulator.model.rotation import quat_to_euler_zyx
+from aerial_manipulator.nodes import convert
+from aerial_manipulator.nodes.common import COMMAND_QOS, GraphNode, main_for
+from aerial_manipulator.nodes.matching import Need, StampMatcher
+from aerial_manipulator.nodes.params import NodeParams, param
+
+ACCEL = 'angular_acceleration'
+
+
+@dataclass(frozen=True)
+class FeedforwardParams(NodeParams):
+    mode: str = param('full', 'off | static (gravity only) | full (eq. 3.3); default the '
+                      'vehicle config\'s feedforward.mode.', choices=MODES)
+    payload_mass: float = param(0.0, 'The modelled payload at the tip, kg; default the vehicle '
+                                'config\'s manipulator.modelled_payload_kg.', lo=0.0, hi=1.0)
+    accel_timeout_s: float = param(0.02, 'Longest wall-clock wait for angular_acceleration(t), s.',
+                                   lo=0.0, hi=1.0)
+    max_gap_s: float = param(0.5, 'A longer gap between imu samples restarts the servo '
+                             'estimate at the command, s.', lo=0.001, hi=1.0)
+
+
+class FeedforwardNode(GraphNode):
+    """Thin adapter over TorqueFeedforward (see module docstring)."""
+
+    PARAMS = FeedforwardParams
+
+    def __init__(self, *, context=None, name: str = 'feedforward_node', **kw) -> None:
+        super().__init__(name, context=context, **kw)
+        self.ff = TorqueFeedforward(self.vehicle, mode=self.params.mode,
+                                    payload_kg=self.params.payload_mass)
+        m = self.vehicle.manipulator
+        self._limits = np.array([m.joint1_limits_rad, m.joint2_limits_rad])
+        self.command = np.clip(np.zeros(2), self._limits[:, 0], self._limits[:, 1])
+        self._torque_bound = 2.0 * self.vehicle.servo.torque_limit_nm
+        self._last_stamp: int | None = None
+        self.pub_ff = self.create_publisher(WrenchStamped, 'control/feedforward', COMMAND_QOS)
+        self.pub_js = self.create_publisher(JointState, 'arm/joint_states', COMMAND_QOS)
+        self.matcher = StampMatcher(self, {ACCEL: Need.SAME}, self.on_matched,
+                                    timeout_s=self.params.accel_timeout_s)
+        self.subscribe(JointState, 'arm/command', self.on_command)
+        self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1)
+        self.subscribe(AccelStamped, ACCEL, self.on_accel)
+
+    def vehicle_defaults(self, cfg) -> dict:
+        return {'mode': cfg.feedforward.mode, 'payload_mass': cfg.manipulator.modelled_payload_kg}
+
+    def on_params_changed(self, new: FeedforwardParams) -> None:
+        self.ff.set_mode(new.mode)
+        self.ff.set_payload(new.payload_mass)
+        self.matcher.set_timeout(new.accel_timeout_s)
+
+    def on_command(self, msg: JointState) -> None:
+        j = convert.joint_state_from_msg(msg)
+        self.check_stamp('arm/command', j.stamp_ns)
+        clipped = np.clip(j.position, self._limits[:, 0], self._limits[:, 1])
+        if np.any(clipped != j.position):
+            self.diag.event('command_clipped')
+        self.command = clipped
+
+    def on_imu(self, msg: Imu) -> None:
+        s = convert.imu_from_msg(msg)
+        self.check_stamp('imu', s.stamp_ns)
+        self.matcher.add_primary(s.stamp_ns, s)
+
+    def on_accel(self, msg: AccelStamped) -> None:
+        a = convert.angular_accel_from_msg(msg)
+        self.check_stamp(ACCEL, a.stamp_ns)
+        self.matcher.add_aux(ACCEL, a.stamp_ns, a.vector)
+
+    def on_matched(self, stamp_ns: int, imu, matched: dict, missing) -> None:
+        if matched[ACCEL] is None:
+            self.diag.event('accel_fallback')
+            pitch_accel = 0.0
+        else:
+            pitch_accel = float(matched[ACCEL][1][1])
+        _, pitch, _ = quat_to_euler_zyx(imu.quaternion)
+        gap = None if self._last_stamp is None else (stamp_ns - self._last_stamp) * 1e-9
+        if gap is None or gap > self.params.max_gap_s:
+            if gap is not None:
+                self.diag.event('reset_gap')
+            self.ff.reset(self.command)
+            gap = 1e-3   # a settled servo: the first update only evaluates the model
+        self._last_stamp = stamp_ns
+        out = self.ff.update(self.command, pitch, float(imu.gyro[1]), pitch_accel, gap)
+        u_ff = min(max(out.torque_nm, -self._torque_bound), self._torque_bound)
+        if u_ff != out.torque_nm:
+            self.diag.event('torque_clamped')
+        self.pub_ff.publish(convert.wrench_msg(stamp_ns, np.zeros(3), (0.0, u_ff, 0.0)))
+        self.pub_js.publish(convert.joint_state_msg(stamp_ns, out.body_angles, out.body_rates,
+                                                    out.joint_torques))
+
+
+main = main_for(FeedforwardNode, 'feedforward_node')
+
+if __name__ == '__main__':
+    main()

@@ -1,0 +1,135 @@
+"""``l1_node``: L1 adaptive augmentation of the PI baseline (thesis 3.4).
+
+Subscribes ``imu`` (attitude, gyro) and the vehicle's ``control/attitude_reference``,
+``control/rate_integral`` (x_I1) and ``control/attitude_integral`` (x_I2), all
+Vector3Stamped (roll, pitch, yaw components, ``base_link``). For each imu sample t it waits
+for the three vehicle samples stamped t (:mod:`.matching`), forms per axis
+x = [angle (rad, ZYX Euler), body rate (rad/s, gyro), x_I1 (rad), x_I2 (rad·s)] and the
+reference r, runs :class:`~aerial_manipulator.control.l1.L1Augmentation` with dt from the
+imu stamps, and publishes, stamped t, on reliable QoS:
+
+* ``control/l1`` (WrenchStamped, ``base_link``): torque = u_a, N·m;
+* ``l1/disturbance`` (WrenchStamped): torque = σ̂₁ per axis, N·m (the matched estimate).
+
+A vehicle sample that does not come within ``match_timeout_s`` is replaced by the last one
+received (``event.held.<topic>``). Under the geometric baseline the integrator topics are
+absent (no publisher, nothing received): there is no x_I1, x_I2 to predict with, so the node
+says so (log + ``/diagnostics`` warning) and publishes zero, as DESIGN.md asks. The design
+is checked at start-up (A_m Hurwitz, H₁ minimum-phase, C(s) stable): a failing one makes the
+node refuse to start with the reason.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from sensor_msgs.msg import Imu
+
+from aerial_manipulator.control.l1 import L1Augmentation
+from aerial_manipulator.model.rotation import quat_to_euler_zyx
+from aerial_manipulator.nodes import convert
+from aerial_manipulator.nodes.common import COMMAND_QOS, GraphNode, main_for
+from aerial_manipulator.nodes.matching import Need, StampMatcher
+from aerial_manipulator.nodes.params import NodeParams, param
+
+REFERENCE = 'control/attitude_reference'
+RATE_INT = 'control/rate_integral'
+ATT_INT = 'control/attitude_integral'
+LIMIT = {REFERENCE: convert.LIMITS.angle_rad, RATE_INT: convert.LIMITS.integrator,
+         ATT_INT: convert.LIMITS.integrator}
+ABSENT = 'integrator topics absent (geometric baseline?): publishing zero augmentation'
+
+
+@dataclass(frozen=True)
+class L1NodeParams(NodeParams):
+    matched_only: bool = param(False, 'Drop the unmatched term C H1⁻¹ H2 σ̂₂ of eq. 3.7.',
+                               read_only=True)
+    match_timeout_s: float = param(0.02, 'Longest wall-clock wait for the vehicle topics, s.',
+                                   lo=0.0, hi=1.0)
+    max_gap_s: float = param(0.5, 'A longer gap between imu samples restarts the predictor, s.',
+                             lo=0.001, hi=1.0)
+
+
+class L1Node(GraphNode):
+    """Thin adapter over L1Augmentation (see module docstring)."""
+
+    PARAMS = L1NodeParams
+
+    def __init__(self, *, context=None, name: str = 'l1_node', **kw) -> None:
+        super().__init__(name, context=context, **kw)
+        self.l1 = L1Augmentation.from_config(self.vehicle, matched_only=self.params.matched_only)
+        self._last_stamp: int | None = None
+        self.pub = self.create_publisher(WrenchStamped, 'control/l1', COMMAND_QOS)
+        self.pub_sigma = self.create_publisher(WrenchStamped, 'l1/disturbance', COMMAND_QOS)
+        needs = {REFERENCE: Need.SAME, RATE_INT: Need.SAME, ATT_INT: Need.SAME}
+        self.matcher = StampMatcher(self, needs, self.on_matched,
+                                    timeout_s=self.params.match_timeout_s)
+        self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1)
+        for topic in needs:
+            self.subscribe(Vector3Stamped, topic, self.on_vehicle(topic))
+
+    def on_params_changed(self, new: L1NodeParams) -> None:
+        self.matcher.set_timeout(new.match_timeout_s)
+
+    def on_imu(self, msg: Imu) -> None:
+        s = convert.imu_from_msg(msg)
+        self.check_stamp('imu', s.stamp_ns)
+        self.matcher.add_primary(s.stamp_ns, s)
+
+    def on_vehicle(self, topic: str):
+        def handler(msg: Vector3Stamped) -> None:
+            v = convert.vector3_from_msg(msg, limit=LIMIT[topic], name=topic)
+            self.check_stamp(topic, v.stamp_ns)
+            self.matcher.add_aux(topic, v.stamp_ns, v.vector)
+        return handler
+
+    def _vehicle_value(self, stamp_ns: int, topic: str, matched: dict) -> np.ndarray | None:
+        if matched[topic] is not None:
+            return matched[topic][1]
+        held = self.matcher.buffers[topic].last_before(stamp_ns, inclusive=True)
+        if held is None:
+            return None
+        self.diag.event(f'held.{topic}')
+        return held[1]
+
+    def on_matched(self, stamp_ns: int, imu, matched: dict, missing) -> None:
+        values = {t: self._vehicle_value(stamp_ns, t, matched) for t in matched}
+        if values[RATE_INT] is None or values[ATT_INT] is None or values[REFERENCE] is None:
+            self._publish_zero(stamp_ns, values)
+            return
+        self.diag.warning = ''
+        self.diag.values['mode'] = 'augmenting'
+        gap = None if self._last_stamp is None else (stamp_ns - self._last_stamp) * 1e-9
+        if gap is None or gap > self.params.max_gap_s:
+            if gap is not None:
+                self.diag.event('reset_gap')
+            self.l1.reset()
+            gap = self.vehicle.l1.adaptation_period_s
+        self._last_stamp = stamp_ns
+        angles = np.array(quat_to_euler_zyx(imu.quaternion))
+        states = np.column_stack([angles, imu.gyro, values[RATE_INT], values[ATT_INT]])
+        u_a = self.l1.update(states, values[REFERENCE], gap)
+        self.pub.publish(convert.wrench_msg(stamp_ns, np.zeros(3), u_a))
+        self.pub_sigma.publish(convert.wrench_msg(stamp_ns, np.zeros(3),
+                                                  self.l1.disturbance_torque_nm))
+
+    def _publish_zero(self, stamp_ns: int, values: dict) -> None:
+        absent = [t for t, v in values.items() if v is None]
+        if values[RATE_INT] is None and values[ATT_INT] is None:
+            why = ABSENT
+        else:
+            why = f'no sample yet on {", ".join(absent)}: publishing zero augmentation'
+        self.diag.warning = why
+        self.diag.values['mode'] = 'zero'
+        self.diag.event('zero_output')
+        self.warn(why)
+        self._last_stamp = None
+        self.pub.publish(convert.wrench_msg(stamp_ns, np.zeros(3), np.zeros(3)))
+        self.pub_sigma.publish(convert.wrench_msg(stamp_ns, np.zeros(3), np.zeros(3)))
+
+
+main = main_for(L1Node, 'l1_node')
+
+if __name__ == '__main__':
+    main()

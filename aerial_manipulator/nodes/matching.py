@@ -1,0 +1,167 @@
+"""Stamp matching: process a primary sample once the samples it needs have arrived.
+
+Determinism across processes (``sim_node`` in lockstep) needs every node to compute its
+output for sample t from the *same* inputs on every run, whatever order DDS delivers the
+topics in. A :class:`StampMatcher` therefore holds each primary sample (``imu``) until every
+auxiliary topic has delivered what the sample needs:
+
+* ``Need.SAME`` — the auxiliary sample stamped exactly t (the answer to, or the companion
+  of, the same tick: ``angular_acceleration`` for ``feedforward_node``, the integrator
+  topics for ``l1_node``);
+* ``Need.BEFORE`` — the latest auxiliary sample stamped before t, which is final once one
+  stamped at or after the previous primary stamp has arrived (``control/moment`` and
+  ``control/feedforward`` for ``accel_estimator_node``: the moment that acted over the
+  interval ending at t).
+
+It stops waiting for a topic without publishers (``count_publishers``, cached 0.2 s), and
+after ``timeout_s`` of wall-clock (steady) time, so that a dead node delays the graph but
+cannot stall it; a sample resolved without its auxiliary is passed on with that topic
+missing and counted. Samples leave in stamp order.
+"""
+from __future__ import annotations
+
+import enum
+from bisect import bisect_left, bisect_right
+from collections import deque
+from typing import Any, Callable
+
+from aerial_manipulator.errors import AerialManipulatorError
+
+PUBLISHER_CACHE_S = 0.2
+MAX_PENDING = 32
+
+
+class Need(enum.Enum):
+    SAME = 'same'
+    BEFORE = 'before'
+
+
+class StampBuffer:
+    """The last ``maxlen`` samples of one topic, in stamp order (integer ns)."""
+
+    def __init__(self, maxlen: int = 64) -> None:
+        self._stamps: deque[int] = deque(maxlen=maxlen)
+        self._values: deque[Any] = deque(maxlen=maxlen)
+
+    def add(self, stamp_ns: int, value) -> None:
+        """Append (stamps arrive increasing: the StampGuard rejected the others)."""
+        self._stamps.append(stamp_ns)
+        self._values.append(value)
+
+    @property
+    def latest_stamp(self) -> int | None:
+        return self._stamps[-1] if self._stamps else None
+
+    def exact(self, stamp_ns: int):
+        """The value stamped exactly ``stamp_ns``, or None."""
+        s = list(self._stamps)
+        i = bisect_left(s, stamp_ns)
+        return self._values[i] if i < len(s) and s[i] == stamp_ns else None
+
+    def last_before(self, stamp_ns: int, *, inclusive: bool = False):
+        """``(stamp, value)`` of the latest sample stamped before (or at) ``stamp_ns``."""
+        s = list(self._stamps)
+        i = (bisect_right if inclusive else bisect_left)(s, stamp_ns)
+        return (s[i - 1], self._values[i - 1]) if i > 0 else None
+
+
+class StampMatcher:
+    """Holds primary samples until their auxiliaries are in (see module doc).
+
+    Parameters
+    ----------
+    node : GraphNode
+    needs : dict
+        Auxiliary topic → :class:`Need`.
+    on_ready : callable
+        ``on_ready(stamp_ns, primary_value, matched: dict, missing: list[str])``; ``matched``
+        maps each topic to the matched ``(stamp, value)`` (or None when missing).
+    timeout_s : float
+        Longest wall-clock wait for one sample's auxiliaries, s (0: never wait).
+    primary_topic : str
+        Where a domain error raised by ``on_ready`` is counted as a rejection.
+    """
+
+    def __init__(self, node, needs: dict[str, Need], on_ready: Callable, *,
+                 timeout_s: float, primary_topic: str = 'imu') -> None:
+        self.node = node
+        self.primary_topic = primary_topic
+        self.needs = dict(needs)
+        self.buffers = {t: StampBuffer() for t in needs}
+        self.on_ready = on_ready
+        self.timeout_ns = int(timeout_s * 1e9)
+        self._pending: deque[tuple[int, Any, int]] = deque()   # (stamp, value, arrival)
+        self._prev_stamp: int | None = None
+        self._pub_cache: dict[str, tuple[int, int]] = {}
+        self._timer = node.steady_timer(max(timeout_s / 2.0, 1e-3), self._poll, autostart=False)
+
+    def set_timeout(self, timeout_s: float) -> None:
+        self.timeout_ns = int(timeout_s * 1e9)
+        self._timer.timer_period_ns = int(max(timeout_s / 2.0, 1e-3) * 1e9)
+
+    def add_aux(self, topic: str, stamp_ns: int, value) -> None:
+        self.buffers[topic].add(stamp_ns, value)
+        self._drain()
+
+    def add_primary(self, stamp_ns: int, value) -> None:
+        self._pending.append((stamp_ns, value, self.node.steady_ns()))
+        while len(self._pending) > MAX_PENDING:
+            self._release(force=True)
+            self.node.diag.event('match_overflow')
+        self._drain()
+
+    def _publishers(self, topic: str) -> int:
+        now = self.node.steady_ns()
+        cached = self._pub_cache.get(topic)
+        if cached is None or now - cached[0] > PUBLISHER_CACHE_S * 1e9:
+            cached = (now, self.node.count_publishers(topic))
+            self._pub_cache[topic] = cached
+        return cached[1]
+
+    def _waiting_for(self, stamp_ns: int, topic: str) -> bool:
+        """True while ``topic`` may still deliver what sample ``stamp_ns`` needs."""
+        latest = self.buffers[topic].latest_stamp
+        if self.needs[topic] is Need.SAME:
+            done = latest is not None and latest >= stamp_ns
+        else:
+            done = self._prev_stamp is None or (latest is not None
+                                                and latest >= self._prev_stamp)
+        return not done and self._publishers(topic) > 0
+
+    def _drain(self) -> None:
+        while self._pending:
+            stamp, _, arrived = self._pending[0]
+            waiting = [t for t in self.needs if self._waiting_for(stamp, t)]
+            expired = self.node.steady_ns() - arrived >= self.timeout_ns
+            if waiting and not expired:
+                break
+            for t in waiting:
+                self.node.diag.event(f'timeout.{t}')
+            self._release(force=False)
+        if self._pending and self._timer.is_canceled():
+            self._timer.reset()
+        elif not self._pending and not self._timer.is_canceled():
+            self._timer.cancel()
+
+    def _release(self, *, force: bool) -> None:
+        stamp, value, _ = self._pending.popleft()
+        matched, missing = {}, []
+        for t, need in self.needs.items():
+            buf = self.buffers[t]
+            hit = None
+            if need is Need.SAME:
+                v = buf.exact(stamp)
+                hit = (stamp, v) if v is not None else None
+            else:
+                hit = buf.last_before(stamp)
+            matched[t] = hit
+            if hit is None:
+                missing.append(t)
+        self._prev_stamp = stamp
+        try:
+            self.on_ready(stamp, value, matched, missing)
+        except AerialManipulatorError as exc:   # e.g. an input the core refuses
+            self.node.rejected(self.primary_topic, 'invalid', str(exc))
+
+    def _poll(self) -> None:
+        self._drain()
