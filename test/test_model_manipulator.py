@@ -177,3 +177,9 @@ def test_angle_conventions_and_bad_payload(params):
         ArmModel(params, -0.01)
     with pytest.raises(InputError, match='payload_kg'):
         ArmModel(params, math.nan)
+    arm = ArmModel(params, 0.02)
+    before = arm.mass_matrix(0.1, 0.2)
+    with pytest.raises(InputError, match='payload_kg'):
+        arm.set_payload(-1.0)
+    assert arm.payload_kg == 0.02                      # a rejected payload changes nothing
+    np.testing.assert_array_equal(arm.mass_matrix(0.1, 0.2), before)

@@ -124,8 +124,9 @@ class ArmModel:
     def set_payload(self, payload_kg: float) -> None:
         """Change the (modelled) tip payload, kg."""
         p = self.params
-        self.payload_kg = finite_scalar('payload_kg', payload_kg)
-        self.link2 = lump_payload(p, payload_kg)
+        link2 = lump_payload(p, payload_kg)      # validates before anything changes
+        self.payload_kg = float(payload_kg)
+        self.link2 = link2
         m2c, l2c = self.link2.mass_kg, self.link2.com_m
         self._m11 = p.link1_mass_kg * p.link1_com_m ** 2 + m2c * p.link1_length_m ** 2 \
             + p.link1_inertia_kg_m2
