@@ -238,9 +238,9 @@ class AngularAccelerationFilter:
     def update(self, gyro, moment, dt: float) -> np.ndarray:
         """New estimate from the gyro (rad/s) and the total moment (N·m), both body frame.
 
-        ``dt`` (s, in (0, 1]) is the time since the previous sample (after a reset, the
-        inputs are taken constant over that first interval). Returns ω̂̇ (3,), rad/s², body
-        frame.
+        ``dt`` (s, in (0, 1]) is the time since the previous sample (over the first interval
+        after a reset the gyro runs linearly from the reset value and the model prediction
+        is held at its first value). Returns ω̂̇ (3,), rad/s², body frame.
         """
         g = _vec3('gyro', gyro)
         u = _vec3('moment', moment)
