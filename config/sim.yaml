@@ -29,10 +29,16 @@ firmware:
   augmentation_timeout_s: 0.1      # each augmentation source (ff, l1) drops to zero
   arm_command_timeout_s: 3600.0    # servos hold the last command (effectively no timeout)
   level_descent_rate_m_s: 0.3      # while levelled: slow descent (thrust ~ hover)
-  # Onboard attitude estimate: Mahony complementary filter on gyro + accelerometer
-  # (the Crazyflie's sensfusion6 defaults: Kp 0.4, Ki 0.001).
-  mahony_kp_1_s: 0.4
-  mahony_ki_1_s2: 0.001
+  # Onboard attitude estimate: Mahony complementary filter on gyro + accelerometer (the
+  # Crazyflie's sensfusion6 defaults are Kp 0.4, Ki 0.001). With Vicon attitude aiding on,
+  # the accelerometer term is off: at Kp 0.4 against the aiding gain 10 it still biased a 5 deg
+  # hover tilt by 0.2 deg (the thrust-direction problem below).
+  mahony_kp_1_s: 0.0
+  mahony_ki_1_s2: 0.0
+  # Vicon attitude aiding of that filter, 1/s (0 = accelerometer only, as the thesis flew):
+  # the accelerometer of a multirotor sees the thrust direction, not gravity, so alone it
+  # believes a tilted, accelerating vehicle level (see sim/onboard.py).
+  mocap_attitude_gain_1_s: 10.0
   # Onboard position/velocity: per-axis constant-velocity Kalman filter driven by the
   # accelerometer (rotated to world) and corrected by the received mocap positions.
   kalman_accel_noise_m_s2: 2.0
@@ -41,9 +47,10 @@ firmware:
 imu:
   rate_hz: 1000.0
   gyro_noise_density_rad_s_sqrt_hz: 1.0e-4   # BMI088 class: 0.014 deg/s/sqrt(Hz)
-  gyro_bias_rad_s: [0.002, -0.001, 0.0015]
+  # Biases: residuals after the firmware's start-up calibration (see sim/onboard.py).
+  gyro_bias_rad_s: [2.0e-4, -1.0e-4, 1.5e-4]
   accel_noise_density_m_s2_sqrt_hz: 1.6e-3   # 160 ug/sqrt(Hz)
-  accel_bias_m_s2: [0.02, -0.015, 0.03]
+  accel_bias_m_s2: [0.005, -0.004, 0.02]
 
 mocap:
   rate_hz: 240.0                   # [thesis] Vicon T40 at 240 Hz

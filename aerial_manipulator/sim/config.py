@@ -55,6 +55,7 @@ class Firmware:
     level_descent_rate_m_s: float = _c(nonneg=True, hi=2.0)
     mahony_kp_1_s: float = _c(nonneg=True)
     mahony_ki_1_s2: float = _c(nonneg=True)
+    mocap_attitude_gain_1_s: float = _c(nonneg=True, hi=240.0)
     kalman_accel_noise_m_s2: float = _c(positive=True)
     kalman_position_noise_m: float = _c(positive=True)
 

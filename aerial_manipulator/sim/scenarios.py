@@ -1,0 +1,207 @@
+"""Headless scenarios of the thesis' chapter 5, their trajectories and the metrics table.
+
+A :class:`Scenario` says what flies (controller, augmentation, payloads), what the arm does
+(:func:`swing_profile` etc.) and for how long; :func:`run_scenario` flies it in the
+:class:`~aerial_manipulator.sim.simulator.Simulator` with the
+:class:`~aerial_manipulator.sim.graph.InProcessGraph` and records a :class:`Trajectory` at
+100 Hz. :func:`metrics` and :func:`markdown_table` make the table ``reproduce`` writes (and the
+ROS main job can reuse on its own recordings: it needs only the arrays named in
+:class:`Trajectory`).
+
+Conventions: errors are ground truth minus reference; pitch in degrees in the table
+(θ > 0 nose down); position error is the Euclidean distance to the position setpoint, m;
+"peak torque" is the largest |commanded pitch moment| (baseline + augmentation), N·m.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from aerial_manipulator.model.rotation import quat_to_euler_zyx
+from aerial_manipulator.sim.graph import InProcessGraph
+from aerial_manipulator.sim.simulator import Simulator
+
+ArmProfile = Callable[[float], tuple[float, float]]
+
+
+def smooth_move(t: float, t0: float, duration: float, start: float, end: float) -> float:
+    """Cosine blend from ``start`` to ``end`` (rad) over [t0, t0 + duration] s."""
+    if t <= t0:
+        return start
+    if t >= t0 + duration:
+        return end
+    return start + (end - start) * 0.5 * (1.0 - math.cos(math.pi * (t - t0) / duration))
+
+
+def waypoint_profile(start: float, moves: tuple[tuple[float, float, float], ...]) -> ArmProfile:
+    """Both links from ``start`` (rad, body-relative) through ``moves`` of (t0 s, target rad,
+    duration s), each a cosine blend (see :func:`smooth_move`)."""
+    def profile(t: float) -> tuple[float, float]:
+        a = start
+        for t0, target, duration in moves:
+            a = smooth_move(t, t0, duration, a, target)
+        return a, a
+    return profile
+
+
+def swing_profile(t_swing: float, *, duration: float = 1.0, settle_s: float = 2.0,
+                  start: float = -math.pi / 2, end: float = math.pi / 2) -> ArmProfile:
+    """The 5.1.2 manoeuvre: from hanging (0) the links reach ``start`` slowly (over
+    ``settle_s`` s, ending ``settle_s`` s before the swing, so every controller starts the
+    swing settled), then swing both from ``start`` to ``end`` in ``duration`` s at
+    ``t_swing``. Default fully forward (−π/2, reaching horizontally) to fully backward."""
+    t_reach = max(0.0, t_swing - 2.0 * settle_s)
+    return waypoint_profile(0.0, ((t_reach, start, settle_s), (t_swing, end, duration)))
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One headless run. Angles rad, masses kg, times s; ``hold`` is the position setpoint (m).
+
+    ``setpoint='attitude'`` holds a zero attitude reference with altitude hold at ``hold[2]``
+    (the thesis' simulations, 5.1); ``'position'`` holds ``hold`` (its flight tests, 5.2).
+    ``payload_kg`` is physical, added at ``payload_time_s``; ``modelled_payload_kg`` is what
+    the feedforward (and geometric mass) believe.
+    """
+
+    name: str
+    duration_s: float
+    arm: ArmProfile
+    controller: str = 'pi'
+    feedforward: str = 'off'
+    l1: bool = False
+    setpoint: str = 'attitude'
+    hold: tuple = (0.0, 0.0, 1.0)
+    payload_kg: float = 0.0
+    payload_time_s: float = 0.0
+    modelled_payload_kg: float = 0.0
+    tap: str = 'vehicle'
+    metric_window_s: tuple = (0.0, math.inf)
+    sim_overrides: dict = field(default_factory=dict)
+    seed: int = 0
+
+
+@dataclass
+class Trajectory:
+    """Samples at 100 Hz: t (s), position/position_ref (m, world), rpy/rpy_ref (rad, truth and
+    onboard reference), arm_command/arm_angles (rad, body-relative), u_ff, u_l1 and
+    pitch_moment (N·m), thrust (N). Arrays, one row per sample."""
+
+    name: str
+    t: np.ndarray
+    position: np.ndarray
+    position_ref: np.ndarray
+    rpy: np.ndarray
+    rpy_ref: np.ndarray
+    arm_command: np.ndarray
+    arm_angles: np.ndarray
+    u_ff: np.ndarray
+    u_l1: np.ndarray
+    pitch_moment: np.ndarray
+    thrust: np.ndarray
+    window: tuple = (0.0, math.inf)
+
+
+def _configs(vcfg, scfg, sc: Scenario):
+    from aerial_manipulator.sim.config import sim_config_from_mapping
+    from aerial_manipulator.vehicle_config import _merge
+    v = dataclasses.replace(vcfg, manipulator=dataclasses.replace(
+        vcfg.manipulator, modelled_payload_kg=sc.modelled_payload_kg))
+    over = _merge(_merge({}, {'firmware': {'controller': sc.controller}}), sc.sim_overrides)
+    s = sim_config_from_mapping(_merge(_as_mapping(scfg), over))
+    return v, s
+
+
+def _as_mapping(cfg) -> dict:
+    d = dataclasses.asdict(cfg)
+    d.pop('source', None)
+    return d
+
+
+def _send_setpoint(sim, sc: Scenario, t: float) -> None:
+    if sc.setpoint == 'position':
+        sim.set_position_setpoint(sc.hold, 0.0, t)
+    else:
+        sim.set_attitude_setpoint((0.0, 0.0, 0.0), sc.hold[2], t)
+
+
+def run_scenario(vcfg, scfg, sc: Scenario) -> Trajectory:
+    """Fly ``sc`` from a hover at ``sc.hold`` and return its :class:`Trajectory`."""
+    v, s = _configs(vcfg, scfg, sc)
+    sim = Simulator(v, s, seed=sc.seed)
+    arm0 = sc.arm(0.0)
+    sim.reset(airborne=True, position=sc.hold, arm_angles=arm0)
+    graph = InProcessGraph(v, feedforward=sc.feedforward, l1=sc.l1, tap=sc.tap)
+    graph.reset(arm0)
+    rows = []
+    steps = round(sc.duration_s / sim.dt)
+    payload_on = sc.payload_kg <= 0.0
+    sub = 2
+    for k in range(0, steps, sub):
+        t = sim.time_s
+        if not payload_on and t >= sc.payload_time_s - 1e-9:
+            sim.set_payload(sc.payload_kg)
+            payload_on = True
+        cmd = sc.arm(t)
+        if k % 10 == 0:
+            sim.set_arm_command(cmd, t)
+            _send_setpoint(sim, sc, t)
+            rows.append(_row(sim, sc, cmd, graph))
+        out = sim.step(sub)
+        graph.process(sim, out, cmd)
+    return _trajectory(sc, rows)
+
+
+def _row(sim, sc: Scenario, cmd, graph) -> list:
+    g = sim.ground_truth()
+    fw = sim.firmware
+    rpy = quat_to_euler_zyx(g.quaternion)
+    ref = fw.attitude_ref
+    return [g.stamp, *g.position, *sc.hold, *rpy, *ref, *cmd, *g.arm_angles, graph.u_ff,
+            graph.u_l1[1], fw.moment[1], fw.thrust_n]
+
+
+def _trajectory(sc: Scenario, rows) -> Trajectory:
+    a = np.array(rows, dtype=float)
+    return Trajectory(sc.name, a[:, 0], a[:, 1:4], a[:, 4:7], a[:, 7:10], a[:, 10:13],
+                      a[:, 13:15], a[:, 15:17], a[:, 17], a[:, 18], a[:, 19], a[:, 20],
+                      sc.metric_window_s)
+
+
+def metrics(traj: Trajectory, window: tuple | None = None) -> dict:
+    """Peak and RMS pitch error (deg), peak and RMS position error (m), peak |pitch moment|
+    (N·m) and the final-second mean |pitch error| (deg, "steady") inside ``window`` (s)."""
+    lo, hi = traj.window if window is None else window
+    m = (traj.t >= lo) & (traj.t <= hi)
+    e_th = np.degrees(traj.rpy[m, 1] - traj.rpy_ref[m, 1])
+    e_p = np.linalg.norm(traj.position[m] - traj.position_ref[m], axis=1)
+    t = traj.t[m]
+    tail = t >= t[-1] - 1.0
+    return {
+        'peak_pitch_error_deg': float(np.max(np.abs(e_th))),
+        'rms_pitch_error_deg': float(np.sqrt(np.mean(e_th ** 2))),
+        'steady_pitch_error_deg': float(abs(np.mean(e_th[tail]))),
+        'peak_position_error_m': float(np.max(e_p)),
+        'rms_position_error_m': float(np.sqrt(np.mean(e_p ** 2))),
+        'peak_torque_nm': float(np.max(np.abs(traj.pitch_moment[m]))),
+    }
+
+
+_COLUMNS = (('peak_pitch_error_deg', 'peak pitch err (deg)', '{:.3f}'),
+            ('rms_pitch_error_deg', 'RMS pitch err (deg)', '{:.3f}'),
+            ('peak_position_error_m', 'peak pos err (m)', '{:.4f}'),
+            ('rms_position_error_m', 'RMS pos err (m)', '{:.4f}'),
+            ('peak_torque_nm', 'peak torque (N·m)', '{:.4f}'))
+
+
+def markdown_table(rows: list[tuple[str, dict]]) -> str:
+    """A Markdown table of (scenario name, :func:`metrics` dict) rows."""
+    head = '| scenario | ' + ' | '.join(c[1] for c in _COLUMNS) + ' |'
+    sep = '|---|' + '---:|' * len(_COLUMNS)
+    body = ['| ' + name + ' | ' + ' | '.join(fmt.format(m[k]) for k, _, fmt in _COLUMNS) + ' |'
+            for name, m in rows]
+    return '\n'.join([head, sep, *body]) + '\n'
