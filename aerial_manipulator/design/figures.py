@@ -41,14 +41,14 @@ def _frame(ax, airframe_half_span_m: float) -> None:
 
 def plot_workspace(ws: Workspace, path, *, airframe_half_span_m: float = 0.0) -> Path:
     """The outline with the thesis' limit sweeps it was built from."""
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, ax = plt.subplots(figsize=(7.0, 4.2))
+    _outline(ax, ws, color='0.8', lw=5.0, zorder=1)
     for name, curve in ws.limit_sweeps_xz_m.items():
-        ax.plot(curve[:, 0] * _CM, curve[:, 1] * _CM, '--', lw=0.8, label=name)
-    _outline(ax, ws, color='k', lw=1.6)
+        ax.plot(curve[:, 0] * _CM, curve[:, 1] * _CM, '-', lw=1.0, label=name, zorder=2)
     _frame(ax, airframe_half_span_m)
     ax.set_title(f'Arm workspace: area {ws.area_m2 * 1e4:.0f} cm², reach '
                  f'{ws.reach_m[0] * _CM:.1f}–{ws.reach_m[1] * _CM:.1f} cm from A', fontsize=10)
-    ax.legend(fontsize=6, loc='upper center', ncol=2, framealpha=0.9)
+    ax.legend(fontsize=7, loc='upper left', bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0)
     return _save(fig, path)
 
 
@@ -86,6 +86,6 @@ def plot_payload_map(pmap: PayloadMap, path, *, airframe_half_span_m: float = 0.
 def _save(fig, path) -> Path:
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p, dpi=100)
+    fig.savefig(p, dpi=100, bbox_inches='tight')
     plt.close(fig)
     return p

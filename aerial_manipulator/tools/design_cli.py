@@ -44,7 +44,7 @@ def run_workspace(cfg, out: Path) -> list[str]:
             f'{xz[:, 1].max() * 100:.1f} cm',
             f'- outline: {len(ws.loops_xz_m)} loop(s), {sum(map(len, ws.loops_xz_m))} vertices, '
             f'chords within {ws.max_chord_error_m * 1e6:.0f} µm of the limit sweeps',
-            f'- figure: {png}', '']
+            f'- figure: {_shown(png)}', '']
 
 
 def run_payload_map(cfg, out: Path, *, grid_step_m: float) -> tuple[list[str], float]:
@@ -62,7 +62,7 @@ def run_payload_map(cfg, out: Path, *, grid_step_m: float) -> tuple[list[str], f
              f'z {s["max_at_z_m"] * 100:.1f} cm']
     for name, (kg, binding) in headline_payloads(model, JointLimits.from_config(cfg)).items():
         lines.append(f'- {name}: {kg * 1e3:.1f} g ({binding} binds)')
-    lines += [f'- grid {grid_step_m * 1e3:.1f} mm; figure: {png}', '']
+    lines += [f'- grid {grid_step_m * 1e3:.1f} mm; figure: {_shown(png)}', '']
     return lines, s['min_payload_kg']
 
 
@@ -71,7 +71,15 @@ def run_budget(cfg, out: Path, *, payload_kg: float) -> list[str]:
     text = budget_markdown(compute_budget(cfg, payload_kg=payload_kg))
     path = out / 'budget.md'
     path.write_text('# Thrust and flight-time budget\n\n' + text)
-    return ['## Budget', '', text, f'- table: {path}', '']
+    return ['## Budget', '', text, f'- table: {_shown(path)}', '']
+
+
+def _shown(path: Path) -> str:
+    """``path`` relative to the working directory when inside it (no machine paths in docs)."""
+    try:
+        return str(path.resolve().relative_to(Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -97,7 +105,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = load_vehicle_config(args.config)
         args.out.mkdir(parents=True, exist_ok=True)
-        lines = [f'# Design summary: {cfg.source}', '']
+        lines = [f'# Design summary: {_shown(Path(cfg.source))}', '',
+                 f'`design {" ".join(argv if argv is not None else sys.argv[1:])}`', '']
         if args.command in ('workspace', 'all'):
             lines += run_workspace(cfg, args.out)
         anywhere = None
