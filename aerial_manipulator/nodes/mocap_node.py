@@ -7,9 +7,11 @@ normalised Vicon quaternion), twist in ``base_link`` (linear velocity rotated in
 angular velocity is not estimated here: zero with variance 1e6, as REP-105 consumers expect
 for an unknown field). Covariances (6×6, x y z rot-x rot-y rot-z) come from the filter.
 
-During a dropout (no pose for ``stale_after_s``) a node-clock timer at ``stale_rate_hz``
-publishes the held pose stamped with the timer's time and the covariance grown to it, so
-consumers see the stream go stale instead of silently stopping; ``/diagnostics`` warns.
+During a dropout (no pose for ``stale_after_s`` of node-clock time since the last one
+arrived) a node-clock timer at ``stale_rate_hz`` publishes the held pose with the covariance
+grown to the time elapsed, stamped last pose stamp + elapsed time (so the stamps stay in the
+source's clock domain and increasing), so consumers see the stream go stale instead of
+silently stopping; ``/diagnostics`` warns.
 """
 from __future__ import annotations
 
@@ -78,6 +80,7 @@ class MocapNode(GraphNode):
         self.pub = self.create_publisher(Odometry, 'odom', SENSOR_QOS)
         self.subscribe(PoseStamped, 'mocap/pose', self.on_pose, nominal_rate_hz=NOMINAL_RATE_HZ,
                        stale_after_s=self.params.stale_after_s)
+        self._arrival: tuple[int, int] | None = None    # (stamp, node-clock arrival), ns
         self._stale_timer = self.create_timer(1.0 / self.params.stale_rate_hz, self.on_stale_tick)
 
     def on_params_changed(self, new: MocapNodeParams) -> None:
@@ -92,17 +95,20 @@ class MocapNode(GraphNode):
         if isinstance(est, MocapRejection):
             raise convert.RejectedMessage(est.reason, est.detail)
         self.diag.warning = ''
+        self._arrival = (pose.stamp_ns, self.now_ns())
         self.publish(pose.stamp_ns, est)
 
     def on_stale_tick(self) -> None:
-        now = self.now_ns()
-        est = self.filter.predict(now * 1e-9) if self.filter.initialised else None
+        if self._arrival is None:
+            return
+        stamp = self._arrival[0] + max(0, self.now_ns() - self._arrival[1])
+        est = self.filter.predict(stamp * 1e-9)
         if est is None or not est.stale:
             return
         self.diag.warning = f'mocap stale for {est.age_s:.2f} s'
         self.diag.event('stale_odom')
         self.warn(f'mocap/pose: no pose for {est.age_s:.2f} s, publishing held pose')
-        self.publish(now, est)
+        self.publish(stamp, est)
 
     def publish(self, stamp_ns: int, est) -> None:
         R = quat_to_matrix(est.quaternion)

@@ -1,0 +1,215 @@
+"""Each node alone, in-process on a private context, driven sample by sample."""
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg
+from geometry_msgs.msg import AccelStamped, PoseStamped, Vector3Stamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import Imu, JointState
+
+from aerial_manipulator.control.feedforward import TorqueFeedforward
+from aerial_manipulator.control.l1 import L1Augmentation
+from aerial_manipulator.control.l1_design import closed_loop_matrices
+from aerial_manipulator.control.pi_baseline import PIGains
+from aerial_manipulator.estimation.angular_acceleration import AngularAccelerationFilter
+from aerial_manipulator.model.manipulator import ArmModel, ArmParams
+from aerial_manipulator.model.rotation import euler_zyx_to_quat
+from aerial_manipulator.nodes import convert as cv
+from aerial_manipulator.nodes.accel_estimator_node import AccelEstimatorNode
+from aerial_manipulator.nodes.common import SENSOR_QOS
+from aerial_manipulator.nodes.feedforward_node import FeedforwardNode
+from aerial_manipulator.nodes.l1_node import L1Node
+from aerial_manipulator.nodes.mocap_node import MocapNode
+from aerial_manipulator.vehicle_config import load_vehicle_config
+from nodes_harness import Harness
+
+T0 = 1_000_000_000       # first stamp, ns (stamps must be > 0)
+DT = 2_000_000           # 500 Hz
+FAST = {'diagnostics_period_s': 0.1}
+
+
+def imu(stamp, roll=0.0, pitch=0.0, gyro=(0.0, 0.0, 0.0)):
+    return cv.imu_msg(stamp, euler_zyx_to_quat(roll, pitch, 0.0), gyro, (0.0, 0.0, 9.81))
+
+
+def arm_cmd(stamp, a, b):
+    return cv.joint_state_msg(stamp, (a, b))
+
+
+@pytest.fixture
+def cfg():
+    return load_vehicle_config()
+
+
+def test_feedforward_held_arm_equals_gravity_moment(ros_context, cfg):
+    """Arm held reaching forward (α_b = β_b = −1.5 rad) at θ = 0.1 rad: u_ff = −τ_m, the
+    arm's gravity moment about A (> 0 for an arm reaching forward), within 1e-9 N·m; no
+    accel estimator present → θ̈ = 0 fallback, counted."""
+    h = Harness(ros_context, FeedforwardNode, {**FAST, 'mode': 'full'},
+                listen=[(WrenchStamped, 'control/feedforward'), (JointState, 'arm/joint_states')])
+    try:
+        h.publisher(JointState, 'arm/command')
+        h.publisher(Imu, 'imu', qos=SENSOR_QOS)
+        h.connect(['arm/command', 'imu'], ['control/feedforward'])
+        h.step([('arm/command', arm_cmd(T0, -1.5, -1.5))], None)
+        theta = 0.1
+        for k in range(50):
+            out = h.step([('imu', imu(T0 + k * DT, pitch=theta))], 'control/feedforward')
+        arm = ArmModel(ArmParams.from_config(cfg), 0.0)
+        tau_m = arm.reaction_torque(-1.5 + theta, -1.5 + theta, 0, 0, 0, 0)
+        assert tau_m > 0.0
+        assert out.wrench.torque.y == pytest.approx(-tau_m, abs=1e-9)
+        assert cv.stamp_to_ns(out.header.stamp) == T0 + 49 * DT
+        js = h.out['arm/joint_states'][-1]
+        assert list(js.position) == pytest.approx([-1.5, -1.5], abs=1e-9)
+        t1, t2 = arm.joint_torques(-1.5 + theta, -1.5 + theta, 0, 0, 0, 0)
+        assert list(js.effort) == pytest.approx([t1, t2], abs=1e-9)
+        d = h.diagnostics()
+        assert int(d['event.accel_fallback']) == 50
+    finally:
+        h.close()
+
+
+def test_feedforward_moving_arm_equals_core_with_accel(ros_context, cfg):
+    """A swinging command and a pitch-acceleration stream matched by stamp: the node's u_ff
+    equals TorqueFeedforward run on the same samples (servo stepped by the stamps' dt)."""
+    h = Harness(ros_context, FeedforwardNode, {**FAST, 'mode': 'full', 'payload_mass': 0.025},
+                listen=[(WrenchStamped, 'control/feedforward')])
+    core = TorqueFeedforward(cfg, mode='full', payload_kg=0.025)
+    try:
+        h.publisher(JointState, 'arm/command')
+        h.publisher(Imu, 'imu', qos=SENSOR_QOS)
+        h.publisher(AccelStamped, 'angular_acceleration', qos=SENSOR_QOS)
+        h.connect(['arm/command', 'imu', 'angular_acceleration'], ['control/feedforward'])
+        got, want = [], []
+        for k in range(120):
+            t = T0 + k * DT
+            cmd = (-1.0, 0.5) if k >= 20 else (0.0, 0.0)
+            h.step([('arm/command', arm_cmd(t, *cmd))], None)
+            th, q, qd = 0.05 * math.sin(k / 20), 0.3 * math.cos(k / 20), 2.0 * math.sin(k / 7)
+            out = h.step([('imu', imu(t, pitch=th, gyro=(0.0, q, 0.0))),
+                          ('angular_acceleration', cv.angular_accel_msg(t, (0.0, qd, 0.0)))],
+                         'control/feedforward')
+            if k == 0:
+                core.reset(cmd)
+            want.append(core.update(cmd, th, q, qd, 1e-3 if k == 0 else DT * 1e-9).torque_nm)
+            got.append(out.wrench.torque.y)
+        assert np.abs(np.array(want)).max() > 0.02      # the swing makes a real torque
+        np.testing.assert_allclose(got, want, atol=1e-6)
+        assert 'event.accel_fallback' not in h.diagnostics()
+    finally:
+        h.close()
+
+
+def test_mocap_node_velocity_of_constant_velocity_track(ros_context):
+    """Yawed 90°, moving +x in world at 0.5 m/s: odom twist (base_link) ≈ (0, −0.5, 0)."""
+    h = Harness(ros_context, MocapNode, FAST, listen=[(Odometry, 'odom')])
+    rng = np.random.default_rng(3)
+    q = euler_zyx_to_quat(0.0, 0.0, math.pi / 2)
+    try:
+        h.publisher(PoseStamped, 'mocap/pose', qos=SENSOR_QOS)
+        h.connect(['mocap/pose'], ['odom'])
+        dt = 1e9 / 240
+        for k in range(480):
+            p = np.array([0.5 * k / 240, 0.0, 1.0]) + rng.normal(0, 5e-4, 3)
+            out = h.step([('mocap/pose', cv.pose_msg(T0 + int(k * dt), p, q))], 'odom')
+        v = np.mean([[m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.linear.z]
+                     for m in h.out['odom'][-120:]], axis=0)
+        assert v == pytest.approx([0.0, -0.5, 0.0], abs=0.03)
+        assert out.header.frame_id == 'world' and out.child_frame_id == 'base_link'
+        assert 0.0 < out.twist.covariance[0] < 0.01
+        assert out.pose.pose.position.x == pytest.approx(0.5 * 479 / 240, abs=3e-3)
+    finally:
+        h.close()
+
+
+def test_l1_node_sigma_hat_of_constant_disturbance(ros_context, cfg):
+    """Pitch loop of the linear model ẋ = A_m x + B_m (u_a + σ), σ = 0.01 N·m, exact ZOH at
+    2 ms, closed through the node: σ̂₁ → σ within 5 % and u_a → −σ after 1 s, and every
+    output equals L1Augmentation run on the same states. (The piecewise-constant law's fixed
+    point is [B_m B_um]⁻¹ e^{A_m T_s} B_m σ: σ̂₁ = 0.96 σ here, not exactly σ.)"""
+    gains = PIGains.from_config(cfg)
+    a_m, b_r, b_m = closed_loop_matrices(cfg.quadrotor.inertia_kg_m2.yy, **gains.axis(1))
+    a_m, b_m = np.asarray(a_m, float), np.asarray(b_m, float).reshape(4)
+    dt, sigma = 0.002, 0.01
+    ad = scipy.linalg.expm(a_m * dt)
+    bd = np.linalg.solve(a_m, (ad - np.eye(4))) @ b_m
+    h = Harness(ros_context, L1Node, FAST, listen=[(WrenchStamped, 'control/l1'),
+                                                   (WrenchStamped, 'l1/disturbance')])
+    topics = ['control/attitude_reference', 'control/rate_integral', 'control/attitude_integral']
+    try:
+        h.publisher(Imu, 'imu', qos=SENSOR_QOS)
+        for t in topics:
+            h.publisher(Vector3Stamped, t)
+        h.connect(['imu', *topics], ['control/l1'])
+        core = L1Augmentation.from_config(cfg)
+        x, u_a, core_u = np.zeros(4), 0.0, []
+        for k in range(500):
+            t = T0 + k * DT
+            sends = [(topic, cv.vector3_msg(t, (0.0, val, 0.0)))
+                     for topic, val in zip(topics, (0.0, x[2], x[3]))]
+            sends.append(('imu', imu(t, pitch=x[0], gyro=(0.0, x[1], 0.0))))
+            out = h.step(sends, 'control/l1')
+            u_a = out.wrench.torque.y
+            states = np.zeros((3, 4))
+            states[1] = x
+            core_u.append(core.update(states, np.zeros(3), dt)[1] - u_a)
+            x = ad @ x + bd * (u_a + sigma)
+        sig = h.out['l1/disturbance'][-1].wrench.torque.y
+        assert sig == pytest.approx(sigma, rel=0.05)
+        assert sig == pytest.approx(core.disturbance_torque_nm[1], abs=1e-12)
+        assert u_a == pytest.approx(-sigma, rel=0.05)
+        assert np.abs(core_u).max() < 1e-12
+    finally:
+        h.close()
+
+
+def test_l1_node_without_integrators_publishes_zero_and_says_so(ros_context):
+    h = Harness(ros_context, L1Node, {**FAST, 'match_timeout_s': 0.0},
+                listen=[(WrenchStamped, 'control/l1')])
+    try:
+        h.publisher(Imu, 'imu', qos=SENSOR_QOS)
+        h.connect(['imu'], ['control/l1'])
+        for k in range(5):
+            out = h.step([('imu', imu(T0 + k * DT, pitch=0.2))], 'control/l1')
+            assert out.wrench.torque.y == 0.0
+        d = h.diagnostics()
+        assert 'geometric baseline' in d['__message__'] and d['value.mode'] == 'zero'
+    finally:
+        h.close()
+
+
+def test_accel_estimator_equals_core_filter(ros_context, cfg):
+    """Per imu sample t the node uses control/moment − control/feedforward stamped at the
+    previous sample; its output equals AngularAccelerationFilter fed the same."""
+    h = Harness(ros_context, AccelEstimatorNode, FAST,
+                listen=[(AccelStamped, 'angular_acceleration')])
+    core = AngularAccelerationFilter.from_config(cfg)
+    try:
+        h.publisher(Imu, 'imu', qos=SENSOR_QOS)
+        h.publisher(WrenchStamped, 'control/moment')
+        h.publisher(WrenchStamped, 'control/feedforward')
+        h.connect(['imu', 'control/moment', 'control/feedforward'], ['angular_acceleration'])
+        got, want, total = [], [], None
+        for k in range(150):
+            t = T0 + k * DT
+            gyro = (0.1 * math.sin(k / 9), 0.5 * math.sin(k / 11), 0.05)
+            out = h.step([('imu', imu(t, gyro=gyro))], 'angular_acceleration')
+            got.append([out.accel.angular.x, out.accel.angular.y, out.accel.angular.z])
+            if k == 0:
+                core.reset(gyro)
+                want.append([0.0, 0.0, 0.0])
+            else:
+                want.append(core.update(gyro, total, DT * 1e-9).tolist())
+            m = np.array([0.001, 0.02 * math.cos(k / 5), -0.002])
+            ff = np.array([0.0, 0.01 * math.sin(k / 13), 0.0])
+            h.step([('control/moment', cv.wrench_msg(t, (0, 0, 3.0), m)),
+                    ('control/feedforward', cv.wrench_msg(t, (0, 0, 0), ff))], None)
+            total = m - ff
+        assert np.abs(np.array(want)[:, 1]).max() > 1.0
+        np.testing.assert_allclose(got, want, atol=1e-9)
+        assert cv.stamp_to_ns(out.header.stamp) == T0 + 149 * DT
+        assert 'event.timeout.control/moment' not in h.diagnostics()
+    finally:
+        h.close()
