@@ -137,13 +137,22 @@ class VirtualCrazyflie:
             else:
                 target = self._backend.time_s() + self._lockstep_s
             try:
-                self._backend.advance(target)
-                if self._on_advance is not None:
-                    self._on_advance(self._backend.time_s())
-                self._send_due_logs()
+                self._advance_to(target)
             except Exception:                       # keep answering; a backend bug is logged
                 _log.exception('vehicle backend failed')
             self._receive(self._wait_s())
+
+    def _advance_to(self, target: float) -> None:
+        """Step the vehicle to ``target`` stopping at every log-block due time on the way, so
+        a vehicle that fell behind the wall clock still samples each block on its period."""
+        while True:
+            due = self._services.log.next_due_s()
+            self._backend.advance(target if due is None else min(target, due))
+            if self._on_advance is not None:
+                self._on_advance(self._backend.time_s())
+            self._send_due_logs()
+            if due is None or due > target or self._services.log.next_due_s() == due:
+                return                              # done, or the vehicle could not get there
 
     def _wait_s(self) -> float:
         """Wall time until the next log packet is due (bounded to keep stepping)."""
