@@ -1,4 +1,4 @@
-"""Thrust-to-weight, hover throttle and flight time (thesis 4.1) against closed forms and the thesis."""
+"""Thrust-to-weight, hover throttle, flight time (thesis 4.1): closed forms and the thesis."""
 import math
 
 import pytest
@@ -40,7 +40,8 @@ def test_hover_throttle(budget):
     q = CFG.quadrotor
     for c in budget.cases:
         assert c.hover_thrust_fraction == pytest.approx(1.0 / c.thrust_to_weight, rel=1e-12)
-        assert c.hover_speed_fraction == pytest.approx(math.sqrt(c.hover_thrust_fraction), rel=1e-12)
+        speed = math.sqrt(c.hover_thrust_fraction)
+        assert c.hover_speed_fraction == pytest.approx(speed, rel=1e-12)
         # four rotors at the hover speed carry the weight
         thrust = 4 * q.thrust_coefficient_n_per_rad2_s2 * c.hover_rotor_speed_rad_s ** 2
         assert thrust == pytest.approx(c.mass_kg * G, rel=1e-12)

@@ -1,4 +1,4 @@
-"""Payload map (thesis fig. 4.4): each limit against its closed form, at hang-down and full reach."""
+"""Payload map (thesis fig. 4.4): each limit against its closed form, hang-down and full reach."""
 import math
 
 import numpy as np
@@ -34,7 +34,8 @@ def _full_reach_closed_form(cfg):
     """Arm straight out horizontally: moment limit (linear regime of A) and both servo limits."""
     q, m, s = cfg.quadrotor, cfg.manipulator, cfg.servo
     la, lb = m.link1.length_m, m.link2.length_m
-    arm_moment = m.link1.mass_kg * m.link1.com_distance_m + m.link2.mass_kg * (la + m.link2.com_distance_m)
+    arm_moment = (m.link1.mass_kg * m.link1.com_distance_m
+                  + m.link2.mass_kg * (la + m.link2.com_distance_m))
     c = q.arm_length_m / math.sqrt(2.0)           # A(T) = (L/√2) T while T ≤ 2 f_max
     moment = (c * _empty_mass(cfg) - arm_moment) / (la + lb - c)
     assert (_empty_mass(cfg) + moment) * G <= 2 * q.max_rotor_thrust_n   # in that regime

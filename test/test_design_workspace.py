@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from aerial_manipulator.design.workspace import (
-    JointLimits, compute_workspace, feasible_mask, forward_kinematics, inverse_kinematics,
-    workspace_from_config)
+    JointLimits, compute_workspace, feasible_mask, forward_kinematics, grid_check,
+    inverse_kinematics, workspace_from_config)
 from aerial_manipulator.errors import InputError
 from aerial_manipulator.model.manipulator import ArmModel, ArmParams
 from aerial_manipulator.vehicle_config import load_vehicle_config
@@ -42,6 +42,9 @@ def test_every_reachable_grid_point_inside_outline(limits):
     assert ws.max_chord_error_m < 2e-5
     inside = ws.contains(x, z, tol_m=ws.max_chord_error_m)
     assert inside.all(), f'{(~inside).sum()} reachable points outside the outline'
+    checked, outside, worst = grid_check(ws, ARM, limits)      # the library's own check
+    assert checked == len(x) and worst <= ws.max_chord_error_m
+    assert outside < 0.01 * checked
 
 
 @pytest.mark.parametrize('limits', LIMITS)
@@ -76,7 +79,8 @@ def test_config_outline_shape():
     """The config's build: reach from the fully folded radius to l_a + l_b; the notches."""
     ws = workspace_from_config(CFG)
     la, lb = ARM.link1_length_m, ARM.link2_length_m
-    r_fold = math.sqrt(la ** 2 + lb ** 2 + 2 * la * lb * math.cos(CFG.manipulator.relative_limit_rad))
+    rel = CFG.manipulator.relative_limit_rad
+    r_fold = math.sqrt(la ** 2 + lb ** 2 + 2 * la * lb * math.cos(rel))
     assert ws.reach_m == pytest.approx((r_fold, la + lb), rel=1e-12)
     radii = np.hypot(*ws.outline_xz_m.T)
     assert radii.min() == pytest.approx(r_fold, rel=1e-9)

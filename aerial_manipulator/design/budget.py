@@ -179,12 +179,14 @@ def budget_markdown(budget: VehicleBudget) -> str:
         f'Thesis 4.1.4: ~{THESIS_FLIGHT_TIME_S / 60:.0f} min at a steady hover — here '
         f'{alone.flight_time_s / 60:.1f} min without the arm '
         f'({alone.flight_time_s / THESIS_FLIGHT_TIME_S - 1:+.0%}), '
-        f'{arm.flight_time_s / 60:.1f} min with it ({arm.flight_time_s / THESIS_FLIGHT_TIME_S - 1:+.0%}).',
+        f'{arm.flight_time_s / 60:.1f} min with it '
+        f'({arm.flight_time_s / THESIS_FLIGHT_TIME_S - 1:+.0%}).',
         f'Power model: momentum theory, 5-inch discs (A = {p.disc_area_m2 * 1e4:.1f} cm²), '
         f'rho {p.air_density_kg_m3} kg/m³, FM {p.figure_of_merit}, motor {p.motor_efficiency}, '
         f'ESC {p.esc_efficiency} (overall {p.efficiency:.3f}), avionics {p.avionics_power_w} W. '
         'Flight time scales with the overall efficiency: FM 0.4–0.6 alone spans '
-        f'{_time_at(budget, arm, 0.4) / 60:.1f}–{_time_at(budget, arm, 0.6) / 60:.1f} min with the arm.',
+        f'{_time_at(budget, arm, 0.4) / 60:.1f}–{_time_at(budget, arm, 0.6) / 60:.1f} min '
+        'with the arm.',
         f'Full thrust would draw ~{budget.full_thrust_current_a:.0f} A by the same model, against '
         f'{budget.battery_max_current_a:.0f} A continuous for the 40 C pack: full throttle is for '
         'bursts only, as the thesis says of 3S on these motors.',

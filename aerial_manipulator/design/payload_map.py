@@ -36,8 +36,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from aerial_manipulator.checks import positive_scalar
-from aerial_manipulator.design.workspace import Workspace, compute_workspace, feasible_mask
-from aerial_manipulator.design.workspace import JointLimits
+from aerial_manipulator.design.workspace import (
+    JointLimits, Workspace, compute_workspace, feasible_mask)
 from aerial_manipulator.model.manipulator import GRAVITY_M_S2, ArmParams
 from aerial_manipulator.model.mixing import Mixer
 
@@ -46,7 +46,7 @@ LIMIT_NAMES = ('thrust', 'pitch moment', 'servo 1', 'servo 2')
 _BIG_MOMENT_NM = 1.0e3
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PayloadModel:
     """What the payload limits need from the build. Masses kg, lengths m, torques N·m, N."""
 
@@ -105,14 +105,17 @@ def authority_table(mixer: Mixer, t_lo: float, t_hi: float, *, sign: float,
     chord misses holds a kink: it is placed at the intersection of the two one-sided lines
     (slopes from steps of 1e-7 of the cell) and checked again.
     """
-    f = lambda t: pitch_authority_nm(mixer, t, sign=sign)   # noqa: E731
+    def f(t: float) -> float:
+        return pitch_authority_nm(mixer, t, sign=sign)
+
     cells = list(zip(np.linspace(t_lo, t_hi, n)[:-1], np.linspace(t_lo, t_hi, n)[1:]))
     points = {t_lo: f(t_lo), t_hi: f(t_hi)}
     for _ in range(40):
         bad = []
         for a, b in cells:
-            points.setdefault(a, f(a))
-            points.setdefault(b, f(b))
+            for t in (a, b):
+                if t not in points:
+                    points[t] = f(t)
             mid = 0.5 * (a + b)
             if abs(f(mid) - 0.5 * (points[a] + points[b])) > 1e-12 * (1.0 + abs(points[a])):
                 bad.append((a, b))
@@ -139,7 +142,7 @@ def _split_at_kink(f, a: float, b: float, points: dict) -> list[tuple[float, flo
 # --------------------------------------------------------------------------- the limits
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PayloadLimits:
     """Largest tip payload, kg, per constraint (arrays shaped like α); −inf = violated unloaded."""
 
@@ -224,7 +227,7 @@ def _moment_limit(model: PayloadModel, a, b, m_hi) -> np.ndarray:
 # --------------------------------------------------------------------------- the map
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PayloadMap:
     """Payload limit over a grid of tip positions (body x–z plane, m from A).
 
@@ -268,8 +271,11 @@ def compute_payload_map(cfg, *, grid_step_m: float = 0.002,
     alpha, beta, ok = feasible_mask(model.arm, limits, xx, zz)
     lim = payload_limits(model, np.where(ok, alpha, 0.0), np.where(ok, beta, 0.0))
     pay = np.where(ok, lim.payload_kg, -np.inf)
-    best = np.argmax(pay, axis=0)                    # better elbow branch per point
-    pick = lambda arr: np.take_along_axis(arr, best[None], axis=0)[0]   # noqa: E731
+    best = np.argmax(pay, axis=0)[None]              # better elbow branch per point
+
+    def pick(arr: np.ndarray) -> np.ndarray:
+        return np.take_along_axis(arr, best, axis=0)[0]
+
     reachable = ok.any(axis=0)
     stacked = np.stack([pick(s) for s in lim.stacked])
     return PayloadMap(x, z, np.where(reachable, pick(pay), np.nan),

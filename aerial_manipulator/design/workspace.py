@@ -86,7 +86,7 @@ class JointLimits:
         return np.maximum(a0, b0 - d), np.minimum(a1, b1 - d)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Workspace:
     """The reachable tip positions in the body x–z plane, from A (m), as closed polygons.
 
@@ -183,6 +183,21 @@ def feasible_mask(params: ArmParams, limits: JointLimits, x, z, *, tol_rad: floa
     alpha, beta = inverse_kinematics(params, x, z)
     ok = limits.contains(alpha, beta, tol_rad=tol_rad) & np.isfinite(alpha)
     return alpha, beta, ok
+
+
+def grid_check(ws: Workspace, params: ArmParams, limits: JointLimits, *,
+               n: int = 301) -> tuple[int, int, float]:
+    """Check the outline against an n×n grid of (α, β) inside the limits.
+
+    Returns (configurations checked, how many tips fall outside the polygons, the largest
+    distance of those outside, m) — the outside ones should be within ``max_chord_error_m``.
+    """
+    a, b = np.meshgrid(np.linspace(*limits.joint1_rad, n), np.linspace(*limits.joint2_rad, n))
+    ok = limits.contains(a, b)
+    x, z = forward_kinematics(params, a[ok], b[ok])
+    outside = ~ws.contains(x, z)
+    worst = float(ws.distance_to_boundary(x[outside], z[outside]).max()) if outside.any() else 0.0
+    return int(ok.sum()), int(outside.sum()), worst
 
 
 def workspace_from_config(cfg, *, max_step_rad: float = math.radians(0.5)) -> Workspace:

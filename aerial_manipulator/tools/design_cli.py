@@ -1,4 +1,4 @@
-"""``design``: workspace, payload map and thrust/flight-time budget of a vehicle build (thesis ch. 4).
+"""``design``: workspace, payload map, thrust and flight-time budget of a build (thesis ch. 4).
 
     design workspace   [--config PATH] [--out DIR]
     design payload-map [--config PATH] [--out DIR] [--grid-mm MM]
@@ -19,7 +19,8 @@ from pathlib import Path
 from aerial_manipulator.design.budget import budget_markdown, compute_budget
 from aerial_manipulator.design.payload_map import (
     PayloadModel, compute_payload_map, headline_payloads)
-from aerial_manipulator.design.workspace import JointLimits, workspace_from_config
+from aerial_manipulator.design.workspace import JointLimits, grid_check, workspace_from_config
+from aerial_manipulator.model.manipulator import ArmParams
 from aerial_manipulator.errors import AerialManipulatorError
 from aerial_manipulator.vehicle_config import load_vehicle_config
 
@@ -35,6 +36,8 @@ def run_workspace(cfg, out: Path) -> list[str]:
     """Workspace outline figure; returns the summary lines."""
     from aerial_manipulator.design.figures import plot_workspace
     ws = workspace_from_config(cfg)
+    checked, outside, worst = grid_check(ws, ArmParams.from_config(cfg),
+                                         JointLimits.from_config(cfg))
     png = plot_workspace(ws, out / 'workspace.png', airframe_half_span_m=_half_span(cfg))
     xz = ws.outline_xz_m
     return ['## Workspace', '',
@@ -44,6 +47,8 @@ def run_workspace(cfg, out: Path) -> list[str]:
             f'{xz[:, 1].max() * 100:.1f} cm',
             f'- outline: {len(ws.loops_xz_m)} loop(s), {sum(map(len, ws.loops_xz_m))} vertices, '
             f'chords within {ws.max_chord_error_m * 1e6:.0f} µm of the limit sweeps',
+            f'- dense-grid check: {outside} of {checked} joint-limited configurations put the tip '
+            f'outside the outline (by at most {worst * 1e6:.1f} µm, on its curved edges)',
             f'- figure: {_shown(png)}', '']
 
 
