@@ -166,6 +166,7 @@ NodeFactory = Callable[..., Node]
 
 
 def _refuse(prog: str, why: str) -> int:
+    why = why.removeprefix(f'{prog}: ')
     print(f'{prog}: refused to start: {why}', file=sys.stderr, flush=True)
     return EXIT_REFUSED
 
