@@ -47,7 +47,8 @@ class Telemetry(NamedTuple):
 
     stamp s; attitude (roll, pitch, yaw) rad and quaternion (x, y, z, w) — the onboard
     estimate; gyro rad/s and accel m/s², body frame (bias-affected, as measured);
-    attitude_ref rad; moment (3,) N·m body frame, augmentation included; augmentation (3,) N·m;
+    attitude_ref rad; moment (3,) N·m body frame, augmentation included; augmentation (3,) N·m
+    (the sum in force) and feedforward (3,) N·m (its ``'ff'`` part);
     thrust_n N; rate_integral x_I1 (rad) and attitude_integral x_I2 (rad·s) per axis;
     position m and velocity m/s, world, onboard estimate; state (one of :data:`STATES`).
     """
@@ -60,6 +61,7 @@ class Telemetry(NamedTuple):
     attitude_ref: tuple
     moment: tuple
     augmentation: tuple
+    feedforward: tuple
     thrust_n: float
     rate_integral: tuple
     attitude_integral: tuple
@@ -108,6 +110,7 @@ class Firmware:
         self.attitude_ref = (0.0, 0.0, 0.0)
         self.moment = (0.0, 0.0, 0.0)
         self.augmentation = (0.0, 0.0, 0.0)
+        self.feedforward = (0.0, 0.0, 0.0)
         self.thrust_n = 0.0
         self.u_sq = [0.0, 0.0, 0.0, 0.0]
 
@@ -189,6 +192,7 @@ class Firmware:
         if not self.motors_on():
             self._reset_controllers()
             self.moment, self.thrust_n = (0.0, 0.0, 0.0), 0.0
+            self.augmentation = self.feedforward = (0.0, 0.0, 0.0)
             self.u_sq = [0.0, 0.0, 0.0, 0.0]
             return self.u_sq
         att = self.mahony.euler()
@@ -218,9 +222,12 @@ class Firmware:
     def _augmentation(self, time_s: float) -> tuple:
         tx = ty = tz = 0.0
         limit = self.fw.augmentation_timeout_s
-        for torque, t in self._aug.values():
+        self.feedforward = (0.0, 0.0, 0.0)
+        for source, (torque, t) in self._aug.items():
             if time_s - t <= limit:
                 tx, ty, tz = tx + torque[0], ty + torque[1], tz + torque[2]
+                if source == 'ff':
+                    self.feedforward = torque
         return tx, ty, tz
 
     def _cascade(self, att) -> tuple:
@@ -262,7 +269,7 @@ class Firmware:
         """The current log sample."""
         return Telemetry(time_s, self.mahony.euler(), self.mahony.quaternion, tuple(self.gyro),
                          tuple(self.accel), tuple(self.attitude_ref), tuple(self.moment),
-                         tuple(self.augmentation), self.thrust_n,
+                         tuple(self.augmentation), tuple(self.feedforward), self.thrust_n,
                          tuple(self.pi.rate_integral.tolist()),
                          tuple(self.pi.attitude_integral.tolist()),
                          tuple(self.kalman.p), tuple(self.kalman.v), self.state)

@@ -5,8 +5,9 @@ The same classes as the nodes — :class:`~aerial_manipulator.control.feedforwar
 :class:`~aerial_manipulator.control.l1.L1Augmentation` — wired as in docs/architecture.md:
 
 * the angular-acceleration filter runs on every IMU sample (1 kHz); its model input is the
-  firmware's commanded moment minus the feedforward (``control/moment`` − ``control/feedforward``,
-  what ``accel_estimator_node`` subscribes to). The feedforward is subtracted because it only
+  firmware's commanded moment minus the feedforward it applied (``control/moment`` −
+  ``control/feedforward``, what ``accel_estimator_node`` subscribes to). Subtracting the
+  feedforward *as applied* matters: one sent 4 ms earlier differs enough to re-open the loop. The feedforward is subtracted because it only
   cancels the arm's reaction: the net torque on the airframe is the rest. Feeding the full
   moment closes an algebraic loop ff → θ̈̂ → ff whose gain is the arm's inertia about A over
   J_0 (≈ 1.7 here), which diverges;
@@ -67,8 +68,8 @@ class InProcessGraph:
         """Consume one :meth:`Simulator.step` output; push augmentation when a tick is due."""
         if self.tap == 'vehicle':
             fw = sim.firmware
-            m = fw.moment
-            net = (m[0], m[1] - self.u_ff, m[2])
+            m, f = fw.moment, fw.feedforward
+            net = (m[0] - f[0], m[1] - f[1], m[2] - f[2])
             for s in out.imu:
                 self._accel_step(s.stamp, s.gyro, net)
             t = sim.time_s
@@ -79,8 +80,8 @@ class InProcessGraph:
                 self._tick(sim, tel, arm_command, dt, t)
         else:
             for tel in out.logs:
-                m = tel.moment
-                self._accel_step(tel.stamp, tel.gyro, (m[0], m[1] - self.u_ff, m[2]))
+                m, f = tel.moment, tel.feedforward
+                self._accel_step(tel.stamp, tel.gyro, (m[0] - f[0], m[1] - f[1], m[2] - f[2]))
                 dt = self.period_s if self._last_t is None else tel.stamp - self._last_t
                 self._last_t = tel.stamp
                 if dt > 0.0:
