@@ -17,12 +17,14 @@ Each topic is offered with the QoS derived from the bag's ``offered_qos_profiles
 """
 from __future__ import annotations
 
+import itertools
 import os
 import threading
 import time
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
@@ -32,6 +34,8 @@ from aerial_manipulator.bag.qos import playback_qos
 from aerial_manipulator.bag.reader import open_bag
 from aerial_manipulator.bag.record import message_class
 
+#: At the end, wait at most this long for reliable subscribers to acknowledge, s.
+ACK_TIMEOUT_S = 2.0
 #: Default /clock rate, Hz (``ros2 bag play --clock`` uses 40 Hz too).
 CLOCK_HZ = 40.0
 #: /clock QoS: reliable, so both best-effort (rclpy's TimeSource) and reliable readers match.
@@ -117,7 +121,14 @@ class Player:
             self._play_once(stop)
             if not self.options.loop:
                 break
+        self._wait_acked()
         return dict(self.counts)
+
+    def _wait_acked(self) -> None:
+        """Let reliable readers acknowledge the last samples before the publishers go away."""
+        for pub in self._publishers.values():
+            if pub.qos_profile.reliability == ReliabilityPolicy.RELIABLE:
+                pub.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT_S))
 
     def _messages(self) -> Iterator[tuple[str, int, bytes]]:
         start = self.start_ns + int(round(self.options.start_offset_s * 1e9))
@@ -129,9 +140,13 @@ class Player:
     def _play_once(self, stop: threading.Event) -> None:
         rate = self.options.rate
         t0 = self.start_ns + int(round(self.options.start_offset_s * 1e9))
+        messages = self._messages()
+        first = next(messages, None)   # open the bag and read its first chunk before w0
+        if first is None:
+            return
         w0 = time.monotonic()
         clock = _ClockTicker(self._clock, self.options.clock_hz, t0, w0, rate)
-        for topic, t_ns, data in self._messages():
+        for topic, t_ns, data in itertools.chain([first], messages):
             due = w0 + (t_ns - t0) * 1e-9 / rate
             clock.until(due, stop)
             if not _sleep_until(due, stop):

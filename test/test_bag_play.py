@@ -1,0 +1,239 @@
+"""bag_play of a bag written by rosbags alone: every message, in order, with the recorded timing.
+
+Timing is measured on the receive side from the middleware's reception timestamps, as the
+deviation of each inter-message interval from the recorded one (recorded spacing >= 5 ms);
+the assertions are on the median and the 99th percentile, never on wall-clock totals.
+"""
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosbags.rosbag2 import StoragePlugin, Writer
+
+from aerial_manipulator.bag.storage import typestore
+from bag_support import Child
+from conftest import child_env, executable
+from geometry_msgs.msg import Vector3Stamped
+from std_msgs.msg import Int64
+
+T0_NS = 1_000 * 10**9          # bag time starts at 1000 s: far from wall-clock time
+N = 200
+
+
+def _schedule(seed: int = 3) -> list[tuple[str, int, int]]:
+    """(topic, t_ns, index): spacing 5..15 ms, topics interleaved irregularly."""
+    rng = np.random.default_rng(seed)
+    t = T0_NS + np.cumsum(rng.integers(5_000_000, 15_000_000, N))
+    topics = np.where(rng.random(N) < 0.6, '/p/a', '/p/b')
+    return [(str(tp), int(tk), i) for i, (tp, tk) in enumerate(zip(topics, t))]
+
+
+@pytest.fixture
+def rosbags_bag(tmp_path):
+    """A bag written by rosbags' own Writer (mcap, no QoS stored), not by bag_record."""
+    store = typestore()
+    Int, Vec = store.types['std_msgs/msg/Int64'], store.types['geometry_msgs/msg/Vector3Stamped']
+    Header, Time = store.types['std_msgs/msg/Header'], store.types['builtin_interfaces/msg/Time']
+    Vector3 = store.types['geometry_msgs/msg/Vector3']
+    path = tmp_path / 'rb'
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        ca = w.add_connection('/p/a', 'std_msgs/msg/Int64', typestore=store)
+        cb = w.add_connection('/p/b', 'geometry_msgs/msg/Vector3Stamped', typestore=store)
+        for topic, t_ns, i in _schedule():
+            if topic == '/p/a':
+                w.write(ca, t_ns, store.serialize_cdr(Int(data=i), Int.__msgtype__))
+            else:
+                msg = Vec(header=Header(stamp=Time(sec=t_ns // 10**9, nanosec=t_ns % 10**9),
+                                        frame_id='base_link'),
+                          vector=Vector3(x=float(i), y=-1.0, z=0.5))
+                w.write(cb, t_ns, store.serialize_cdr(msg, Vec.__msgtype__))
+    return path
+
+
+class Receiver:
+    """Subscribes to /p/a and /p/b; logs per message (topic, index, reception ns, node clock
+    ns, callback wall-clock ns)."""
+
+    def __init__(self, context, *, sim_time: bool = False) -> None:
+        overrides = [Parameter('use_sim_time', value=True)] if sim_time else []
+        self.node = Node('bag_play_rx', context=context, parameter_overrides=overrides)
+        self.got: list[tuple[str, int, int, int]] = []
+        self.node.create_subscription(Int64, '/p/a', self._cb('/p/a', lambda m: m.data), 100)
+        self.node.create_subscription(Vector3Stamped, '/p/b',
+                                      self._cb('/p/b', lambda m: int(m.vector.x)), 100)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _cb(self, topic, index):
+        clock = self.node.get_clock()
+
+        def callback(msg, info):
+            self.got.append((topic, index(msg), info['received_timestamp'],
+                             clock.now().nanoseconds, time.time_ns()))
+        return callback
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            self.executor.spin_once(timeout_sec=0.02)
+
+    def close(self) -> None:
+        time.sleep(0.2)
+        self._stop.set()
+        self._thread.join()
+        self.node.destroy_node()
+
+
+def _play(bag, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([executable('bag_play'), str(bag), '--wait-for-subscribers', '15',
+                           '--delay', '0.3', *args], env=child_env(), capture_output=True,
+                          text=True, timeout=60)
+
+
+#: The machine's own timing baseline: a plain Python process sleeping until the same absolute
+#: deadlines as the player (no ROS), printing its wake-up times. This VM stalls a sleeping
+#: (even SCHED_FIFO) process by up to ~100 ms a few times a second under load, which no player
+#: can hide. A message wakes two processes (the player, then the receiver's middleware
+#: thread), each exposed to those stalls, so the player is held to 1 ms beyond twice the
+#: baseline's 99th percentile, measured in the same run.
+SLEEPER = """
+import sys, time
+ts = [int(x) for x in sys.argv[1:]]
+w0 = time.monotonic() + 0.3
+woke = []
+for t in ts:
+    rem = w0 + (t - ts[0]) * 1e-9 - time.monotonic()
+    if rem > 0:
+        time.sleep(rem)
+    woke.append(time.monotonic_ns())
+print(' '.join(map(str, woke)))
+"""
+
+
+def _baseline(rate: float) -> subprocess.Popen:
+    times = [str(T0_NS + int((t - T0_NS) / rate)) for _, t, _ in _schedule()]
+    return subprocess.Popen([sys.executable, '-c', SLEEPER, *times], stdout=subprocess.PIPE,
+                            text=True)
+
+
+def _baseline_deviation_ms(proc: subprocess.Popen, rate: float) -> np.ndarray:
+    woke = np.array(proc.communicate(timeout=60)[0].split(), dtype=float)
+    bag = np.array([t for _, t, _ in _schedule()], dtype=float)
+    return np.abs(np.diff(woke) - np.diff(bag) / rate) * 1e-6
+
+
+def _timing_fault(dev: np.ndarray, base: np.ndarray) -> str | None:
+    """None if the median is within 0.5 ms and the 99th percentile within 1 ms beyond twice
+    the machine's own; else what was wrong."""
+    allowed = 1.0 + 2.0 * np.percentile(base, 99)
+    if np.median(dev) < 0.5 and np.percentile(dev, 99) < allowed:
+        return None
+    return (f'median {np.median(dev):.3f} ms, p99 {np.percentile(dev, 99):.3f} ms '
+            f'(allowed {allowed:.3f}); worst {np.sort(dev)[-4:].round(2).tolist()}')
+
+
+def _timed_play(context, bag, rate: float, *args: str, sim_time: bool = False):
+    """Play ``bag`` at ``rate`` into a Receiver, a baseline sleeper running alongside.
+
+    A VM stall can hit a single pass, so a pass with a timing fault is played again, up to
+    three passes; completeness and order are asserted on every pass. Returns the received
+    log (in reception order) and bag_play's result of the last pass.
+    """
+    faults = []
+    for _ in range(3):
+        rx = Receiver(context, sim_time=sim_time)
+        try:
+            base = _baseline(rate)
+            res = _play(bag, '-r', f'{rate:g}', *args)
+        finally:
+            rx.close()
+        assert res.returncode == 0, res.stderr
+        got = sorted(rx.got, key=lambda g: g[2])
+        assert [(g[0], g[1]) for g in got] == [(tp, i) for tp, _, i in _schedule()]
+        fault = _timing_fault(_interval_deviation_ms(got, rate),
+                              _baseline_deviation_ms(base, rate))
+        if fault is None:
+            return got, res
+        faults.append(fault)
+    raise AssertionError('timing off in every pass: ' + '; '.join(faults))
+
+
+def _interval_deviation_ms(got, rate: float) -> np.ndarray:
+    sched = {i: t for _, t, i in _schedule()}
+    idx = [g[1] for g in got]
+    rx = np.array([g[2] for g in got], dtype=float)
+    bag = np.array([sched[i] for i in idx], dtype=float)
+    return np.abs(np.diff(rx) - np.diff(bag) / rate) * 1e-6
+
+
+def test_play_delivers_every_message_in_order_with_recorded_timing(ros_context, rosbags_bag):
+    _, res = _timed_play(ros_context, rosbags_bag, 1.0)
+    assert f'bag_play: published {N} messages from {rosbags_bag}' in res.stdout
+
+
+def test_sim_time_node_follows_clock_at_rate_two(ros_context, rosbags_bag):
+    got, _ = _timed_play(ros_context, rosbags_bag, 2.0, '--clock', '200', sim_time=True)
+    sched = {i: t for _, t, i in _schedule()}
+    # The node's clock is bag time: in the callback of message k it reads the bag time of the
+    # playback position, t_k + (callback time - reception time) x rate, less at most one /clock
+    # period of bag time (5 ms x 2). Executor and VM stalls add a few ms either way; a clock
+    # at the wrong rate or origin would be off by up to seconds.
+    lag_ms = np.array([(sched[g[1]] + (g[4] - g[2]) * 2.0 - g[3]) * 1e-6 for g in got])
+    assert -2.0 < np.median(lag_ms) < 10.0 + 2.0, np.median(lag_ms)
+    assert np.percentile(np.abs(lag_ms), 90) < 20.0, np.sort(lag_ms)
+    assert got[-1][3] * 1e-9 == pytest.approx(sched[got[-1][1]] * 1e-9, abs=0.05)
+
+
+def test_topic_filter_start_offset_and_loop(ros_context, rosbags_bag):
+    sched = _schedule()
+    offset_s = 0.5
+    start_ns = sched[0][1] + int(offset_s * 1e9)
+    expected = [i for tp, t, i in sched if tp == '/p/b' and t >= start_ns]
+    rx = Receiver(ros_context)
+    player = Child('bag_play', str(rosbags_bag), '-r', '5', '-l', '--topics', '/p/b',
+                   '--start-offset', str(offset_s), '--wait-for-subscribers', '15')
+    try:
+        deadline = time.monotonic() + 30
+        while len(rx.got) < 2 * len(expected) + 3 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        rc, err = player.stop(signal.SIGINT)
+    finally:
+        player.kill()
+        rx.close()
+    assert rc == 0, err
+    indices = [g[1] for g in sorted(rx.got, key=lambda g: g[2])]
+    assert {g[0] for g in rx.got} == {'/p/b'}
+    assert indices[:2 * len(expected)] == expected + expected
+
+
+@pytest.mark.parametrize('damage', ['truncated', 'corrupt', 'no_metadata'])
+def test_damaged_bag_fails_with_one_clear_line(rosbags_bag, damage):
+    mcap = rosbags_bag / 'rb.mcap'
+    data = mcap.read_bytes()
+    if damage == 'truncated':
+        mcap.write_bytes(data[: len(data) // 2])
+    elif damage == 'corrupt':
+        rng = np.random.default_rng(0)
+        mid = bytearray(data)
+        mid[200:-200] = rng.integers(0, 256, len(data) - 400, dtype=np.uint8).tobytes()
+        mcap.write_bytes(bytes(mid))
+    else:
+        (rosbags_bag / 'metadata.yaml').unlink()
+    res = subprocess.run([executable('bag_play'), str(rosbags_bag)], env=child_env(),
+                         capture_output=True, text=True, timeout=30)
+    assert res.returncode == 1
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert lines[0].startswith(f"bag_play: error: cannot open bag '{rosbags_bag}'")
+    assert 'Traceback' not in res.stderr and res.stdout == ''
