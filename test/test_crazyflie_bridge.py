@@ -1,0 +1,198 @@
+"""bridge_node (cflib) ↔ the virtual Crazyflie: topics, flight, link loss, stale torque.
+
+The bridge always runs as its own process (its console script, as ``ros2 run`` would start
+it); the virtual Crazyflie runs either as a process too or in-process so the test can pause
+its link and look at the simulated vehicle. Every ROS participant is on the test's domain.
+"""
+from __future__ import annotations
+
+import socket
+import time
+
+import numpy as np
+import pytest
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import BatteryState, Imu
+from std_srvs.srv import SetBool
+
+from aerial_manipulator.crazyflie import appchannel_packet as ap
+from aerial_manipulator.crazyflie.bridge_logic import AugmentationMixer, SetpointGuard
+from aerial_manipulator.nodes import convert
+from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS
+from aerial_manipulator.nodes.mocap_node import MocapNode
+from aerial_manipulator.nodes.virtual_crazyflie_node import VirtualCrazyflieNode
+from aerial_manipulator.tools.procs import ProcessGroup, wait_until
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+class Probe:
+    """A listening/publishing node on its own executor (plus optional in-process nodes)."""
+
+    def __init__(self, ctx, nodes=(), namespace: str = '') -> None:
+        self.node = rclpy.create_node('probe', context=ctx, namespace=namespace)
+        self.ex = SingleThreadedExecutor(context=ctx)
+        self.nodes = [self.node, *nodes]
+        for n in self.nodes:
+            self.ex.add_node(n)
+        self.got: dict[str, list] = {}
+
+    def listen(self, msg_type, topic: str, qos=SENSOR_QOS) -> None:
+        self.got[topic] = []
+        self.node.create_subscription(msg_type, topic, self.got[topic].append, qos)
+
+    def spin(self, dt: float) -> None:
+        self.ex.spin_once(timeout_sec=dt)
+
+    def spin_for(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.spin(0.01)
+
+    def diagnostics(self, name: str) -> dict[str, str]:
+        for msg in reversed(self.got.get('/diagnostics', [])):
+            for st in msg.status:
+                if st.name.endswith(name):
+                    return {kv.key: kv.value for kv in st.values} | {'_message': st.message}
+        return {}
+
+    def close(self) -> None:
+        for n in reversed(self.nodes):
+            n.destroy_node()
+
+
+def test_mixer_drops_a_stale_torque_and_the_guard_a_lost_pose_feed():
+    mixer = AugmentationMixer(torque_timeout_s=0.1)
+    mixer.set_torque('feedforward', 1.0, (0.0, 0.02, 0.0))
+    mixer.set_torque('l1', 1.05, (0.0, -0.005, 0.001))
+    np.testing.assert_allclose(mixer.command(1.09).torque_nm, (0.0, 0.015, 0.001))
+    np.testing.assert_allclose(mixer.command(1.12).torque_nm, (0.0, -0.005, 0.001))  # ff stale
+    cmd = mixer.command(1.2)
+    assert cmd.torque_nm == (0.0, 0.0, 0.0) and cmd.torque_valid and not cmd.servos_valid
+    assert mixer.stale_drops == 2 and cmd.seq == 3
+    guard = SetpointGuard(odom_timeout_s=0.3)
+    guard.odom(0.0)
+    guard.set_target((0.0, 0.0, 0.5), 0.0)
+    assert guard.due(0.2) == ((0.0, 0.0, 0.5, 0.0), False)
+    assert guard.due(0.31) == (None, True)                  # feed lost: target dropped
+    guard.odom(0.4)
+    assert guard.due(0.5) == (None, False)                  # ... until a new cmd/pose
+
+
+def test_vehicle_topics_appear_and_carry_data(ros_context, tmp_path):
+    port, ns = _free_udp_port(), '/cf1'
+    probe = Probe(ros_context, namespace=ns)
+    for msg_type, topic in ((Imu, 'imu'), (WrenchStamped, 'control/moment'),
+                            (PoseStamped, 'mocap/pose')):
+        probe.listen(msg_type, topic)
+    for topic in ('control/attitude_reference', 'control/rate_integral',
+                  'control/attitude_integral'):
+        probe.listen(Vector3Stamped, topic, COMMAND_QOS)
+    probe.listen(BatteryState, 'battery', COMMAND_QOS)
+    probe.listen(DiagnosticArray, '/diagnostics', COMMAND_QOS)
+    with ProcessGroup(tmp_path / 'logs') as group:
+        group.start('virtual_crazyflie', namespace=ns, params={'port': port})
+        group.start('bridge_node', namespace=ns, params={
+            'uri': f'udp://127.0.0.1:{port}', 'toc_cache_dir': str(tmp_path / 'toc')})
+        try:
+            wait_until(lambda: all(len(v) >= 3 for v in probe.got.values()), spin=probe.spin,
+                       timeout_s=30.0, what='every vehicle topic', group=group)
+            wait_until(lambda: probe.diagnostics('bridge_node').get('value.link.state')
+                       == 'connected', spin=probe.spin, timeout_s=5.0, what='diagnostics')
+            services = dict(probe.node.get_service_names_and_types())
+            assert services.get(f'{ns}/arm') == ['std_srvs/srv/SetBool']
+            assert services.get(f'{ns}/emergency_stop') == ['std_srvs/srv/Trigger']
+        finally:
+            probe.close()
+    imu = probe.got['imu'][-1]
+    # landed and level: specific force ≈ +g along body z, attitude ≈ identity
+    assert imu.linear_acceleration.z == pytest.approx(9.81, abs=0.3)
+    assert imu.orientation.w == pytest.approx(1.0, abs=1e-3)
+    assert imu.header.frame_id == 'base_link'
+    assert probe.got['battery'][-1].voltage == pytest.approx(11.1, abs=1e-3)
+    assert probe.got['control/moment'][-1].wrench.force.z == 0.0        # disarmed: no thrust
+    assert probe.got['mocap/pose'][-1].pose.position.z == pytest.approx(0.05, abs=0.01)
+
+
+@pytest.fixture
+def flight(ros_context, tmp_path):
+    """In-process virtual Crazyflie + mocap_node, the bridge as a process, vehicle flying."""
+    vcf = VirtualCrazyflieNode(context=ros_context, parameter_overrides=[
+        Parameter('port', value=0)])
+    probe = Probe(ros_context, nodes=[vcf, MocapNode(context=ros_context)])
+    probe.listen(Imu, 'imu')
+    probe.listen(DiagnosticArray, '/diagnostics', COMMAND_QOS)
+    with ProcessGroup(tmp_path / 'logs') as group:
+        group.start('bridge_node', params={
+            'uri': vcf.vcf.uri, 'toc_cache_dir': str(tmp_path / 'toc'),
+            'torque_timeout_s': 0.3})
+        arm = probe.node.create_client(SetBool, 'arm')
+        wait_until(lambda: arm.service_is_ready(), spin=probe.spin, timeout_s=30.0,
+                   what='the arm service', group=group)
+        future = arm.call_async(SetBool.Request(data=True))
+        wait_until(future.done, spin=probe.spin, timeout_s=5.0, what='arming')
+        assert future.result().success
+        cmd = probe.node.create_publisher(PoseStamped, 'cmd/pose', COMMAND_QOS)
+        truth = vcf.backend.sim.ground_truth
+        wait_until(lambda: cmd.get_subscription_count() > 0, spin=probe.spin, timeout_s=10.0,
+                   what='the bridge subscribing cmd/pose')
+        cmd.publish(convert.pose_msg(vcf.now_ns(), (0.0, 0.0, 0.5), (0.0, 0.0, 0.0, 1.0)))
+        wait_until(lambda: truth().position[2] > 0.4, spin=probe.spin, timeout_s=15.0,
+                   what='take-off to 0.5 m', group=group)
+        try:
+            yield probe, vcf, group
+        finally:
+            probe.close()
+
+
+def test_link_pause_mid_flight_reconnects_and_resumes(flight):
+    probe, vcf, group = flight
+    n_before = len(probe.got['imu'])
+    vcf.vcf.pause(1.0)
+    probe.spin_for(0.3)
+    during = len(probe.got['imu'])
+    wait_until(lambda: int(probe.diagnostics('bridge_node').get('value.link.connects', 0)) >= 2,
+               spin=probe.spin, timeout_s=10.0, what='the bridge reconnecting', group=group)
+    n_back = len(probe.got['imu'])
+    probe.spin_for(1.5)
+    diag = probe.diagnostics('bridge_node')
+    assert int(diag['value.link.losses']) == 1 and int(diag['event.link_lost']) == 1
+    assert during - n_before < 40                    # the stream stopped during the pause
+    assert len(probe.got['imu']) - n_back > 100      # ... and resumed at ~100 Hz after it
+    fw = vcf.backend.sim.firmware
+    assert fw.state == 'flying'                       # setpoints resumed after the reconnect
+    assert vcf.backend.sim.ground_truth().position[2] > 0.3
+
+
+def test_a_stale_torque_command_goes_to_zero_within_its_timeout(flight):
+    probe, vcf, _ = flight
+    backend, seen = vcf.backend, []
+    forward = backend.app_packet
+
+    def record(data: bytes):
+        seen.append((backend.time_s(), ap.decode_command(data).torque_nm[1]))
+        return forward(data)
+
+    backend.app_packet = record                       # look at what reaches the vehicle app
+    pub = probe.node.create_publisher(WrenchStamped, 'control/feedforward', COMMAND_QOS)
+    wait_until(lambda: pub.get_subscription_count() > 0, spin=probe.spin, timeout_s=5.0,
+               what='the bridge subscribing control/feedforward')
+    probe.spin_for(0.2)
+    pub.publish(convert.wrench_msg(vcf.now_ns(), (0.0, 0.0, 0.0), (0.0, 0.01, 0.0)))
+    probe.spin_for(1.0)
+    backend.app_packet = forward
+    on = [t for t, tau in seen if tau != 0.0]
+    assert on, 'the torque never reached the vehicle'
+    assert all(tau == pytest.approx(0.01, rel=1e-3) for t, tau in seen if tau != 0.0)
+    held_s = on[-1] - on[0]                           # held by the heartbeat, then dropped
+    assert 0.2 <= held_s <= 0.3 + 0.1
+    after = [tau for t, tau in seen if t > on[-1]]
+    assert len(after) > 10 and not any(after)        # zero from then on, still sent
