@@ -137,5 +137,9 @@ l1:
   axes: [pitch]
   adaptation_period_s: 0.002       # T_s, the 500 Hz loop
   filter_bandwidth_rad_s: 30.0     # omega of C(s) = (omega / (s + omega))^n
-  filter_order: 3                  # n, relative degree of C(s); C*H1^-1*H2 needs n >= 2
-  sigma_limit_nm: 0.2              # clamp on each sigma_hat component (N·m-equivalent)
+  # n, relative degree of C(s); strictly proper C*H1^-1*H2 needs n >= 2 (control.l1_design).
+  # omega 30 rad/s: ~4x the attitude loop, yet omega*tau_motor = 0.75 < 1 for the 25 ms lag.
+  filter_order: 3
+  # Clamp on sigma_hat_1 (N·m, ~4x a 25 g payload at full reach); each sigma_hat_2 entry is
+  # clamped at sigma_limit / (J0 * omega) (control.l1 module doc).
+  sigma_limit_nm: 0.2

@@ -36,7 +36,7 @@ is there to absorb.
 
 The integrator zeros of H_1, and how C H_1⁻¹ H_2 is kept stable
 ---------------------------------------------------------------
-Eliminating the integrators, θ/u = H_1(s) = s² / (J_0 Δ(s)) with Δ = det(sI − A_m) / 1: the two
+Eliminating the integrators, θ/u = H_1(s) = s² / (J_0 Δ(s)) with Δ(s) = det(sI − A_m): the two
 baseline integrators put **a double zero at s = 0** in H_1 (a constant torque cannot move θ at
 DC: the integrators take it up). H_1 is then not minimum-phase in the strict sense, and the
 thesis' H_1⁻¹H_2 = J_0 N_2(s)/s² has a double pole at the origin, so C·H_1⁻¹H_2 would be
@@ -64,6 +64,12 @@ from aerial_manipulator.errors import StartupError
 
 #: Output θ of the axis model: C_m = [1, 0, 0, 0].
 C_M = np.array([[1.0, 0.0, 0.0, 0.0]])
+
+#: Default ω_z as a fraction of the slowest |Re λ(A_m)|. On the pitch tune (λ_min = 1.24
+#: rad/s) 1/4 halves the peak θ error from a constant θ̇- or x_I1-channel disturbance, at the
+#: price of a slower tail (its integrated error grows ~13 %); ω_z = λ_min gives only ~15 %
+#: peak reduction. The test prints the factors.
+INTEGRATOR_ZERO_FRACTION = 0.25
 
 
 def closed_loop_matrices(j0: float, k_p1: float, k_i1: float, k_p2: float, k_i2: float,
@@ -236,9 +242,8 @@ def design_l1_axis(a_m, b_r, b_m, *, sample_period_s: float, filter_bandwidth_ra
     c_m : array_like, optional
         1×4 output matrix, default θ.
     integrator_zero_rad_s : float, optional
-        ω_z replacing H₁'s zeros at s = 0 in its inverse (module doc); default the magnitude
-        of A_m's slowest eigenvalue, so the compensation is exact over the reference model's
-        whole band.
+        ω_z replacing H₁'s zeros at s = 0 in its inverse (module doc); default
+        ``INTEGRATOR_ZERO_FRACTION`` × the magnitude of A_m's slowest eigenvalue.
 
     Raises
     ------
@@ -260,8 +265,8 @@ def design_l1_axis(a_m, b_r, b_m, *, sample_period_s: float, filter_bandwidth_ra
     if np.any(others.real >= 0.0):
         raise StartupError('H1 = C_m (sI - A_m)^-1 B_m is not minimum-phase: zeros '
                            f'{np.array2string(zeros, precision=3)} (one with Re >= 0 off s = 0)')
-    w_z = (float(np.min(np.abs(np.linalg.eigvals(a_m).real))) if integrator_zero_rad_s is None
-           else float(integrator_zero_rad_s))
+    w_z = (INTEGRATOR_ZERO_FRACTION * float(np.min(np.abs(np.linalg.eigvals(a_m).real)))
+           if integrator_zero_rad_s is None else float(integrator_zero_rad_s))
     if not (math.isfinite(w_z) and w_z > 0.0):
         raise StartupError(f'integrator_zero_rad_s must be > 0, got {w_z!r}')
     n1_mp = n1[0] * np.real(np.poly(np.concatenate([others, np.full(k, -w_z)])))

@@ -1,0 +1,315 @@
+"""L1 adaptive augmentation of the PI baseline (thesis 3.4), per attitude axis, and a payload
+mass estimate from its σ̂ (beyond the thesis).
+
+Per configured axis (``l1.axes``; pitch in the thesis) with x = [θ, q, x_I1, x_I2]
+(rad, rad/s, rad, rad·s), r = θ_c (rad), the design (:mod:`.l1_design`: A_m, B_r, B_m, B_um,
+filters, start-up checks) runs, every sample i at t_i with Δ = t_i − t_{i−1}:
+
+1. **Predictor** (eq. 3.5), integrated exactly over Δ with its inputs held:
+   x̂_i = e^{A_m Δ} x̂_{i−1} + ∫₀^Δ e^{A_m τ}dτ [B_r r + B_m(u_a + σ̂₁) + B_um σ̂₂]_{i−1}.
+   Its u_a is the one this object returned at i−1 (the applied augmentation). x̂_0 = x_0.
+2. **Adaptation** (eq. 3.6), piecewise constant:
+   σ̂_i = −[B_m B_um]⁻¹ Φ(Δ)⁻¹ e^{A_m Δ} x̃_i, x̃ = x̂ − x, Φ(T) = A_m⁻¹(e^{A_m T} − I)
+   (the thesis labels this Φ⁻¹), precomputed at T_s (and cached for other Δ). σ̂ assigns
+   the whole prediction error to one step's disturbance, so x̃ would vanish at the next sample.
+   **Bound**: σ̂₁ is clamped to ±``l1.sigma_limit_nm`` (N·m); each σ̂₂ component (units of the
+   state derivative along the orthonormal B_um: rad/s or rad) to ±sigma_limit/(J_0 ω), the
+   rate change the matched limit can make within the filter's time constant.
+   *Bias*: for a constant matched torque d, x̃ settles at −Φ(T_s)B_m d and σ̂ at
+   [B_m B_um]⁻¹ e^{A_m T_s} B_m d, so σ̂₁ → e^{A_m T_s}₍₂,₂₎ d ≈ (1 − k_P1 T_s/J_0) d (4 % low
+   at 500 Hz, the rest sits in σ̂₂) — the law cancels the error *propagated* over the next
+   step. Undoing the propagation, σ̂_c = [B_m B_um]⁻¹ e^{−A_m Δ}[B_m B_um] σ̂
+   (= −[B_m B_um]⁻¹Φ(Δ)⁻¹x̃), gives exactly d. **Deviation**: by default the control law is
+   driven by σ̂_c (``bias_free_control=True``); fed with σ̂ as the thesis prints, u_a settles
+   ~5 % short of −d at 500 Hz (~20 % at 100 Hz) and the baseline's integrators must carry the
+   rest — the test shows both. The predictor always uses σ̂ (eq. 3.5/3.6 unchanged).
+   ``disturbance_nm`` (for ``l1/disturbance`` and the payload estimate) is σ̂_c's first entry.
+3. **Control law** (eq. 3.7 with C(s) = (ω/(s+ω))ⁿ): u_a = −C(s)σ̂₁ − C(s)H₁⁻¹(s)H₂(s)σ̂₂,
+   with σ̂ replaced by its bias-free σ̂_c by default (step 2, *bias*); both filters strictly
+   proper, stepped as the exact ZOH discretisation of their minimal realisations, so u_a at
+   t_i depends on σ̂ up to i−1 (the sampled continuous law).
+   **Matched-only** mode drops the second term (σ̂₂ still enters the predictor, so that σ̂₁
+   is not polluted by unmatched prediction error).
+
+The output is a body moment (u_φ, u_θ, u_ψ), N·m, zero on axes not configured, to be added to
+the baseline moment before mixing. Cross-coupling (I_xz, gyroscopic terms) is not in the
+per-axis model: it is part of what σ̂ absorbs.
+"""
+from __future__ import annotations
+
+from collections import deque
+from typing import NamedTuple
+
+import numpy as np
+
+from aerial_manipulator.checks import finite_array, finite_scalar, positive_scalar
+from aerial_manipulator.control.l1_design import (C_M, L1Design, closed_loop_matrices,
+                                                  design_l1_axis, zoh_matrices)
+from aerial_manipulator.control.pi_baseline import AXES, PIGains
+from aerial_manipulator.errors import InputError
+from aerial_manipulator.model.manipulator import ArmModel, ArmParams
+
+__all__ = ['C_M', 'L1Axis', 'L1Augmentation', 'L1Design', 'PayloadEstimate', 'PayloadEstimator',
+           'SigmaHat', 'closed_loop_matrices', 'design_l1_axis']
+
+_CACHE_MAX = 32
+
+
+class SigmaHat(NamedTuple):
+    """σ̂ of one axis: matched σ̂₁ (N·m), unmatched σ̂₂ (3,) in B_um coordinates, and
+    ``disturbance_nm``, the constant matched torque that σ̂ implies (module doc, *bias*)."""
+
+    matched_nm: float
+    unmatched: np.ndarray
+    disturbance_nm: float
+
+
+class _Discrete(NamedTuple):
+    a: np.ndarray           # e^{A_m Δ}
+    b: np.ndarray           # ∫ e^{A_m τ} dτ [B_r B_m B_um]
+    gain: np.ndarray        # −[B_m B_um]⁻¹ Φ(Δ)⁻¹ e^{A_m Δ}
+    unbias: np.ndarray      # [B_m B_um]⁻¹ e^{−A_m Δ} [B_m B_um]
+    fm_a: np.ndarray
+    fm_b: np.ndarray
+    fu_a: np.ndarray
+    fu_b: np.ndarray
+
+
+class L1Axis:
+    """The L1 augmentation of one axis: predictor, adaptation, filter (module doc, steps 1–3)."""
+
+    def __init__(self, design: L1Design, *, sigma_limit_nm: float, j0: float,
+                 matched_only: bool = False, bias_free_control: bool = True) -> None:
+        self.design = design
+        self.matched_only = bool(matched_only)
+        self.bias_free_control = bool(bias_free_control)
+        self.sigma_limit = np.empty(4)
+        self.sigma_limit[0] = positive_scalar('sigma_limit_nm', sigma_limit_nm)
+        self.sigma_limit[1:] = sigma_limit_nm / (positive_scalar('j0', j0)
+                                                 * design.filter_bandwidth_rad_s)
+        self._fm_c = design.matched_filter.c[0]
+        self._fu_c = design.unmatched_filter.c[0]
+        self._cache: dict[int, _Discrete] = {}
+        self._last = self._discrete(design.t_s)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the predictor, σ̂ and the filter states; the next update restarts at x̂ = x."""
+        self.x_hat = np.zeros(4)
+        self.sigma = np.zeros(4)
+        self._s_ctl = np.zeros(4)
+        self.u_a = 0.0
+        self._r = 0.0
+        self._z_m = np.zeros(self.design.matched_filter.a.shape[0])
+        self._z_u = np.zeros(self.design.unmatched_filter.a.shape[0])
+        self._started = False
+
+    def _discrete(self, dt: float) -> _Discrete:
+        key = int(round(dt * 1e7))
+        d = self._cache.get(key)
+        if d is None:
+            if len(self._cache) >= _CACHE_MAX:
+                self._cache.clear()
+            g = self.design
+            a, b = zoh_matrices(g.a_m, g.predictor_input, dt)
+            fm = g.matched_filter.zoh(dt)
+            fu = g.unmatched_filter.zoh(dt)
+            b_all = np.hstack([g.b_m, g.b_um])
+            unbias = np.linalg.solve(b_all, np.linalg.solve(a, b_all))
+            d = _Discrete(a, b, g.adaptation_gain if key == int(round(g.t_s * 1e7))
+                          else g.adaptation_gain_for(dt), unbias, fm.a, fm.b[:, 0], fu.a, fu.b)
+            self._cache[key] = d
+        return d
+
+    def step(self, x: np.ndarray, r: float, dt: float) -> float:
+        """Advance over ``dt`` s to the measured state ``x`` (4,); return u_a, N·m."""
+        d = self._discrete(dt)
+        self._last = d
+        if not self._started:
+            self.x_hat = x.copy()
+            self._started = True
+        else:
+            s = self.sigma
+            v = np.array([self._r, self.u_a + s[0], s[1], s[2], s[3]])
+            self.x_hat = d.a @ self.x_hat + d.b @ v
+            c = self._s_ctl
+            self._z_m = d.fm_a @ self._z_m + d.fm_b * c[0]
+            self._z_u = d.fu_a @ self._z_u + d.fu_b @ c[1:]
+        self.sigma = np.clip(d.gain @ (self.x_hat - x), -self.sigma_limit, self.sigma_limit)
+        self._s_ctl = d.unbias @ self.sigma if self.bias_free_control else self.sigma
+        u = -float(self._fm_c @ self._z_m)
+        if not self.matched_only:
+            u -= float(self._fu_c @ self._z_u)
+        self.u_a = u
+        self._r = r
+        return u
+
+    @property
+    def disturbance_nm(self) -> float:
+        """Matched torque (N·m) of a constant disturbance consistent with σ̂: first component
+        of [B_m B_um]⁻¹ e^{−A_m Δ} [B_m B_um] σ̂ (module doc, *bias*)."""
+        return float(self._last.unbias[0] @ self.sigma)
+
+
+class L1Augmentation:
+    """L1 augmentation on the configured axes (roll, pitch, yaw), thesis 3.4.
+
+    Parameters
+    ----------
+    axes : dict
+        Axis name ('roll' | 'pitch' | 'yaw') → :class:`L1Axis`.
+    """
+
+    def __init__(self, axes: dict[str, L1Axis]) -> None:
+        for name in axes:
+            if name not in AXES:
+                raise InputError(f'axis must be one of {AXES}, got {name!r}')
+        self.axes = dict(axes)
+
+    @classmethod
+    def from_config(cls, cfg, *, matched_only: bool = False, bias_free_control: bool = True,
+                    integrator_zero_rad_s: float | None = None) -> 'L1Augmentation':
+        """Design every axis of ``cfg.l1.axes`` from ``cfg.baseline_pi`` and the airframe
+        inertia (J_0 = I_xx, I_yy, I_zz); raises StartupError with the reason if one fails."""
+        gains = PIGains.from_config(cfg)
+        inertia = cfg.quadrotor.inertia_kg_m2
+        j = {'roll': inertia.xx, 'pitch': inertia.yy, 'yaw': inertia.zz}
+        l1 = cfg.l1
+        out = {}
+        for name in l1.axes:
+            a_m, b_r, b_m = closed_loop_matrices(j[name], **gains.axis(AXES.index(name)))
+            design = design_l1_axis(a_m, b_r, b_m, sample_period_s=l1.adaptation_period_s,
+                                    filter_bandwidth_rad_s=l1.filter_bandwidth_rad_s,
+                                    filter_order=l1.filter_order,
+                                    integrator_zero_rad_s=integrator_zero_rad_s)
+            out[name] = L1Axis(design, sigma_limit_nm=l1.sigma_limit_nm, j0=j[name],
+                               matched_only=matched_only, bias_free_control=bias_free_control)
+        return cls(out)
+
+    def reset(self) -> None:
+        """Reset every axis (predictor restarts at the next measured state)."""
+        for ax in self.axes.values():
+            ax.reset()
+
+    def update(self, states, references, dt: float) -> np.ndarray:
+        """One step on every configured axis.
+
+        Parameters
+        ----------
+        states : dict or (3, 4) array_like
+            Axis name → x = [angle (rad), body rate (rad/s), x_I1 (rad), x_I2 (rad·s)], or an
+            array whose rows are roll, pitch, yaw (rows of unconfigured axes are ignored).
+        references : dict or (3,) array_like
+            Axis name → commanded angle (rad), or (φ_c, θ_c, ψ_c).
+        dt : float
+            Time since the previous update, s (0 < dt ≤ 1).
+
+        Returns
+        -------
+        numpy.ndarray
+            u_a = (u_φ, u_θ, u_ψ), N·m, body frame; 0 on unconfigured axes.
+        """
+        dt = positive_scalar('dt', dt)
+        if dt > 1.0:
+            raise InputError(f'dt must be <= 1 s, got {dt!r}')
+        if not isinstance(states, dict):
+            arr = finite_array('states', states, (3, 4))
+            states = {n: arr[i] for i, n in enumerate(AXES)}
+        if not isinstance(references, dict):
+            ref = finite_array('references', references, (3,))
+            references = {n: ref[i] for i, n in enumerate(AXES)}
+        u = np.zeros(3)
+        for name, ax in self.axes.items():
+            if name not in states or name not in references:
+                raise InputError(f'states and references need axis {name!r}')
+            x = finite_array(f'states[{name!r}]', states[name], (4,))
+            r = finite_scalar(f'references[{name!r}]', references[name])
+            u[AXES.index(name)] = ax.step(x, r, dt)
+        return u
+
+    @property
+    def sigma_hat(self) -> dict[str, SigmaHat]:
+        """Axis → :class:`SigmaHat` (σ̂₁ N·m, σ̂₂ (3,)) of the last update."""
+        return {n: SigmaHat(float(a.sigma[0]), a.sigma[1:].copy(), a.disturbance_nm)
+                for n, a in self.axes.items()}
+
+    @property
+    def disturbance_torque_nm(self) -> np.ndarray:
+        """The bias-free matched disturbance per axis (``SigmaHat.disturbance_nm``) as a body
+        torque (roll, pitch, yaw), N·m; 0 on unconfigured axes."""
+        out = np.zeros(3)
+        for n, a in self.axes.items():
+            out[AXES.index(n)] = a.disturbance_nm
+        return out
+
+
+class PayloadEstimate(NamedTuple):
+    """Payload mass (kg) and its 1-σ (kg), or None for both with ``reason`` saying why."""
+
+    mass_kg: float | None
+    sigma_kg: float | None
+    reason: str
+
+
+class PayloadEstimator:
+    """Payload mass from the pitch σ̂₁ and the arm pose (beyond the thesis).
+
+    A tip mass m_p adds m_p l_a g sin α and m_p l_b g sin β to G (eq. 2.1, lumping of 2.2.2),
+    so with the arm held still the airframe gets τ_p = −m_p g (l_a sin α + l_b sin β)
+    = m_p g x_tip about +y_B (conventions of :mod:`aerial_manipulator.model.manipulator`:
+    inertial angles, x_tip > 0 forward, a forward payload pitches the nose down, τ_p > 0).
+    With the known arm compensated (feedforward), σ̂₁ ≈ τ_p, and over a window of N samples
+    the least-squares fit σ̂₁ − τ_known = m_p g x_tip gives
+
+    .. math:: \\hat m_p = \\frac{\\sum σ_i x_i}{g \\sum x_i^2}, \\qquad
+              s_m = \\frac{\\mathrm{std}(σ_i - g \\hat m_p x_i)}{g\\,\\mathrm{rms}(x_i)}
+
+    s_m is the 1-σ of a single sample's estimate (σ̂ samples are strongly correlated, so the
+    standard error of the mean would be optimistic). Undefined (None) while the window is not
+    full or the lever arm rms(x_tip) is below ``min_lever_arm_m`` (arm near vertical).
+    """
+
+    def __init__(self, params: ArmParams, *, window_samples: int = 250,
+                 min_lever_arm_m: float = 0.03) -> None:
+        if int(window_samples) < 2:
+            raise InputError(f'window_samples must be >= 2, got {window_samples!r}')
+        self._arm = ArmModel(params, 0.0)
+        self.min_lever_arm_m = positive_scalar('min_lever_arm_m', min_lever_arm_m)
+        self._buf: deque[tuple[float, float]] = deque(maxlen=int(window_samples))
+        self.gravity = params.gravity_m_s2
+
+    @classmethod
+    def from_config(cls, cfg, **kwargs) -> 'PayloadEstimator':
+        """From a :class:`~aerial_manipulator.vehicle_config.VehicleConfig`."""
+        return cls(ArmParams.from_config(cfg), **kwargs)
+
+    def reset(self) -> None:
+        """Empty the window."""
+        self._buf.clear()
+
+    def update(self, sigma1_nm: float, alpha_rad: float, beta_rad: float, *,
+               known_torque_nm: float = 0.0) -> PayloadEstimate:
+        """Add one sample: pitch σ̂₁ (N·m), inertial link angles α, β (rad), and any torque of
+        the known arm that is *not* compensated (N·m about +y_B; 0 with full feedforward)."""
+        s = finite_scalar('sigma1_nm', sigma1_nm) - finite_scalar('known_torque_nm',
+                                                                   known_torque_nm)
+        x_tip, _ = self._arm.tip_position(finite_scalar('alpha_rad', alpha_rad),
+                                          finite_scalar('beta_rad', beta_rad))
+        self._buf.append((s, x_tip))
+        return self.estimate()
+
+    def estimate(self) -> PayloadEstimate:
+        """The estimate over the current window (see the class doc)."""
+        n = len(self._buf)
+        if n < self._buf.maxlen:
+            return PayloadEstimate(None, None, f'window not full ({n}/{self._buf.maxlen})')
+        data = np.array(self._buf)
+        sig, x = data[:, 0], data[:, 1]
+        rms_x = float(np.sqrt(np.mean(x * x)))
+        if rms_x < self.min_lever_arm_m:
+            return PayloadEstimate(None, None, f'lever arm {rms_x:.3f} m below '
+                                   f'{self.min_lever_arm_m:.3f} m (arm near vertical)')
+        g = self.gravity
+        m = float(np.dot(sig, x) / (g * np.dot(x, x)))
+        spread = float(np.std(sig - g * m * x, ddof=1))
+        return PayloadEstimate(m, spread / (g * rms_x), 'ok')
