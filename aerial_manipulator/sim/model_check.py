@@ -86,3 +86,74 @@ def check_fixed_airframe(vcfg, scfg, *, samples: int = 200, seed: int = 0) -> Fi
         err = np.linalg.norm(np.array([q1, q2]) - model_q) / np.linalg.norm(model_q)
         worst = max(worst, float(err))
     return FixedCheck(worst, samples)
+
+
+@dataclass(frozen=True)
+class CouplingReport:
+    """Peaks over a flown 1 s full swing (airframe free, PI baseline + full feedforward).
+
+    All N·m or N, body frame, about/at the airframe's centre of mass:
+    ``pitch_moment_peak`` — the arm's true pitch moment on the airframe;
+    ``pitch_model_error_peak`` — true minus the thesis' τ_m on the links' actual motion;
+    ``roll_moment_peak``, ``yaw_moment_peak`` — moments the planar model has none of;
+    ``force_x_peak``, ``force_z_dynamic_peak`` — reaction force at A (the z part minus the
+    arm's static weight): the translation coupling; ``servo_tracking_error_peak`` — rad,
+    physical joint minus the servo law's trajectory.
+    """
+
+    pitch_moment_peak: float
+    pitch_model_error_peak: float
+    roll_moment_peak: float
+    yaw_moment_peak: float
+    force_x_peak: float
+    force_z_dynamic_peak: float
+    servo_tracking_error_peak: float
+
+
+def _arm_wrench_on_airframe(model, data, link1: int, airframe: int):
+    """(moment, force), body frame, that the arm (link 1's subtree) exerts on the airframe."""
+    mujoco.mj_rnePostConstraint(model, data)
+    f = data.cfrc_int[link1]
+    r = data.xipos[airframe] - data.subtree_com[model.body_rootid[link1]]
+    moment = f[:3] - np.cross(r, f[3:])
+    R = data.xmat[airframe].reshape(3, 3)
+    return R.T @ (-moment), R.T @ (-f[3:])
+
+
+def coupling_report(vcfg, scfg, *, seed: int = 0) -> CouplingReport:
+    """Fly the 1 s swing of fig. 5.2 and measure what the planar model leaves out."""
+    from aerial_manipulator.sim.graph import InProcessGraph
+    from aerial_manipulator.sim.scenarios import swing_profile
+    from aerial_manipulator.sim.simulator import Simulator
+    sim = Simulator(vcfg, scfg, seed=seed)
+    profile = swing_profile(3.0, settle_s=1.0)
+    sim.reset(airborne=True, arm_angles=profile(0.0))
+    graph = InProcessGraph(vcfg, feedforward='full')
+    graph.reset(profile(0.0))
+    m, d = sim.plant.model, sim.plant.data
+    link1 = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, 'link1')
+    frame = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, 'airframe')
+    arm = ArmModel(ArmParams.from_config(vcfg), sim.plant.payload_kg)
+    weight = (vcfg.manipulator.link1.mass_kg + vcfg.manipulator.link2.mass_kg) * \
+        scfg.physics.gravity_m_s2
+    peaks = np.zeros(7)
+    while sim.time_s < 4.5:
+        t = sim.time_s
+        sim.set_arm_command(profile(t), t)
+        sim.set_attitude_setpoint((0.0, 0.0, 0.0), 1.0, t)
+        out = sim.step(2)
+        graph.process(sim, out, profile(t))
+        if sim.time_s < 2.9:
+            continue
+        moment, force = _arm_wrench_on_airframe(m, d, link1, frame)
+        g = sim.ground_truth()
+        acc = d.qacc
+        th_dd = acc[4]
+        model_tau = arm.reaction_torque(*g.arm_angles_inertial, *g.arm_rates_inertial,
+                                        acc[6] + th_dd, acc[6] + acc[7] + th_dd)
+        servo = sim.plant.servo_state.angle
+        track = max(abs(servo[0] - g.arm_angles[0]), abs(servo[1] - g.arm_angles[1]))
+        row = (moment[1], moment[1] - model_tau, moment[0], moment[2], force[0],
+               force[2] + weight, track)
+        peaks = np.maximum(peaks, np.abs(row))
+    return CouplingReport(*(float(x) for x in peaks))
