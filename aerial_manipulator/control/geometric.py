@@ -75,23 +75,53 @@ class GeometricGains:
     k_omega: np.ndarray
 
 
+_FIELDS = (('setpoint.position', 'position', (3,)), ('setpoint.velocity', 'velocity', (3,)),
+           ('setpoint.acceleration', 'acceleration', (3,)), ('setpoint.omega_d', 'omega_d', (3,)),
+           ('setpoint.omega_dot_d', 'omega_dot_d', (3,)))
+_STATE_FIELDS = (('state.position', 'position', (3,)), ('state.velocity', 'velocity', (3,)),
+                 ('state.R', 'R', (3, 3)), ('state.omega', 'omega', (3,)))
+
+
+def _checked(setpoint: GeometricSetpoint, state: VehicleState) -> list[np.ndarray]:
+    """The nine arrays of a setpoint and a state as floats, shape- and finiteness-checked
+    (one isfinite over all of them; the slow, named check only to report a failure)."""
+    named = [(key, getattr(setpoint, attr), shape) for key, attr, shape in _FIELDS]
+    named += [(key, getattr(state, attr), shape) for key, attr, shape in _STATE_FIELDS]
+    try:
+        arrays = [np.asarray(v, dtype=float) for _, v, _ in named]
+        ok = all(a.shape == s for a, (_, _, s) in zip(arrays, named))
+        ok = ok and bool(np.isfinite(np.concatenate([a.ravel() for a in arrays])).all())
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        arrays = [finite_array(key, v, shape) for key, v, shape in named]
+    return arrays
+
+
 def desired_rotation(force_w: np.ndarray, yaw: float) -> np.ndarray:
     """R_d = [x_Bd y_Bd z_Bd] with z_Bd along ``force_w`` and x_Bd in the plane of yaw ψ_d."""
-    norm = float(np.linalg.norm(force_w))
+    norm = math.sqrt(float(force_w @ force_w))
     if norm < 1e-9:
         raise InputError('the desired force F_d is zero: no thrust direction defined')
     z_b = force_w / norm
     x_c = np.array([math.cos(yaw), math.sin(yaw), 0.0])
-    y_b = np.cross(z_b, x_c)
-    n_y = float(np.linalg.norm(y_b))
+    y_b = _cross(z_b, x_c)
+    n_y = math.sqrt(float(y_b @ y_b))
     if n_y < 1e-9:
         raise InputError('F_d is horizontal along the yaw direction: heading undefined')
     y_b /= n_y
-    return np.column_stack([np.cross(y_b, z_b), y_b, z_b])
+    return np.array([_cross(y_b, z_b), y_b, z_b]).T
 
 
 def _vee(S: np.ndarray) -> np.ndarray:
     return np.array([S[2, 1], S[0, 2], S[1, 0]])
+
+
+def _cross(a, b) -> np.ndarray:
+    """a × b of two 3-vectors (np.cross costs ~10 µs a call at this size)."""
+    a0, a1, a2 = a
+    b0, b1, b2 = b
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 class GeometricController:
@@ -142,20 +172,12 @@ class GeometricController:
 
         Afterwards ``e_r``, ``e_omega`` (rad, rad/s) and ``R_d`` hold this step's errors.
         """
-        x_d = finite_array('setpoint.position', setpoint.position, (3,))
-        v_d = finite_array('setpoint.velocity', setpoint.velocity, (3,))
-        a_d = finite_array('setpoint.acceleration', setpoint.acceleration, (3,))
+        x_d, v_d, a_d, w_d, wdot_d, x, v, R, w = _checked(setpoint, state)
         yaw = finite_scalar('setpoint.yaw', setpoint.yaw)
-        w_d = finite_array('setpoint.omega_d', setpoint.omega_d, (3,))
-        wdot_d = finite_array('setpoint.omega_dot_d', setpoint.omega_dot_d, (3,))
-        R = finite_array('state.R', state.R, (3, 3))
-        w = finite_array('state.omega', state.omega, (3,))
         g = self.gains
-        force = (g.k_x * (x_d - finite_array('state.position', state.position, (3,)))
-                 + g.k_v * (v_d - finite_array('state.velocity', state.velocity, (3,)))
-                 + self.mass_kg * a_d)
+        force = g.k_x * (x_d - x) + g.k_v * (v_d - v) + self.mass_kg * a_d
         force[2] += self.mass_kg * self.gravity
-        thrust = float(np.clip(force @ R[:, 2], 0.0, self.max_thrust_n))
+        thrust = min(max(float(force @ R[:, 2]), 0.0), self.max_thrust_n)
         R_d = desired_rotation(force, yaw)
         rt_rd = R.T @ R_d
         self.e_r = 0.5 * _vee(rt_rd.T - rt_rd)          # ½ (R_dᵀR − RᵀR_d)^∨
@@ -163,6 +185,6 @@ class GeometricController:
         self.e_omega = w - w_d_body
         self.R_d = R_d
         I = self.inertia
-        moment = (-g.k_r * self.e_r - g.k_omega * self.e_omega + np.cross(w, I @ w)
-                  - I @ (np.cross(w, w_d_body) - rt_rd @ wdot_d))
+        moment = (-g.k_r * self.e_r - g.k_omega * self.e_omega + _cross(w, I @ w)
+                  - I @ (_cross(w, w_d_body) - rt_rd @ wdot_d))
         return thrust, moment

@@ -212,20 +212,24 @@ class L1Augmentation:
         dt = positive_scalar('dt', dt)
         if dt > 1.0:
             raise InputError(f'dt must be <= 1 s, got {dt!r}')
-        if not isinstance(states, dict):
-            arr = finite_array('states', states, (3, 4))
-            states = {n: arr[i] for i, n in enumerate(AXES)}
-        if not isinstance(references, dict):
-            ref = finite_array('references', references, (3,))
-            references = {n: ref[i] for i, n in enumerate(AXES)}
+        arr = None if isinstance(states, dict) else finite_array('states', states, (3, 4))
+        ref = None if isinstance(references, dict) else finite_array('references', references,
+                                                                     (3,))
         u = np.zeros(3)
         for name, ax in self.axes.items():
-            if name not in states or name not in references:
-                raise InputError(f'states and references need axis {name!r}')
-            x = finite_array(f'states[{name!r}]', states[name], (4,))
-            r = finite_scalar(f'references[{name!r}]', references[name])
-            u[AXES.index(name)] = ax.step(x, r, dt)
+            i = AXES.index(name)
+            x = arr[i] if arr is not None else self._pick(states, name, 'states', (4,))
+            r = float(ref[i]) if ref is not None else finite_scalar(
+                f'references[{name!r}]', self._pick(references, name, 'references', None))
+            u[i] = ax.step(x, r, dt)
         return u
+
+    @staticmethod
+    def _pick(mapping: dict, name: str, what: str, shape):
+        if name not in mapping:
+            raise InputError(f'{what} needs axis {name!r} (configured: l1.axes)')
+        return mapping[name] if shape is None else finite_array(f'{what}[{name!r}]',
+                                                                mapping[name], shape)
 
     @property
     def sigma_hat(self) -> dict[str, SigmaHat]:
