@@ -122,19 +122,26 @@ def to_array(samples: Sequence[tuple[int, object]], *paths: str) -> tuple[np.nda
     return (t, *arrays)
 
 
-def _stamp_s(msg: object, t_ns: int) -> float:
+def stamps_ns(samples: Sequence[tuple[int, object]]) -> np.ndarray:
+    """Header stamps (bag time where a message has no stamp) as int64 ns, exact."""
+    return np.array([_stamp_ns(msg, t_ns) for t_ns, msg in samples], dtype=np.int64)
+
+
+def _stamp_ns(msg: object, t_ns: int) -> int:
     header = getattr(msg, 'header', None)
     if header is not None and (header.stamp.sec or header.stamp.nanosec):
-        return header.stamp.sec + 1e-9 * header.stamp.nanosec
-    return 1e-9 * t_ns
+        return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+    return t_ns
+
+
+def _stamp_s(msg: object, t_ns: int) -> float:
+    return 1e-9 * _stamp_ns(msg, t_ns)
 
 
 def _numeric(value: object):
     """Vector3 / Point → (x, y, z); Quaternion → (x, y, z, w); other values unchanged."""
-    names = getattr(value, '__dataclass_fields__', None)
-    if names is not None:
-        if set(names) == {'x', 'y', 'z', 'w'}:
+    if all(hasattr(value, c) for c in 'xyz'):
+        if hasattr(value, 'w'):
             return [value.x, value.y, value.z, value.w]
-        if set(names) == {'x', 'y', 'z'}:
-            return [value.x, value.y, value.z]
+        return [value.x, value.y, value.z]
     return value
