@@ -66,6 +66,11 @@ class LockstepGate:
             return
         self._arrived[topic][stamp_ns] += 1
 
+    def arrived(self, topic: str, stamp_ns: int) -> int:
+        """How many answers stamped ``stamp_ns`` arrived on ``topic`` (kept for the open tick
+        and later ones)."""
+        return self._arrived[topic].get(int(stamp_ns), 0)
+
     def missing(self) -> dict[str, int]:
         """Answers still due for the open tick, per topic (empty when complete)."""
         if self._stamp_ns is None:

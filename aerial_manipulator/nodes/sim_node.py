@@ -29,7 +29,7 @@ time; augmentation is used as it arrives. ``real_time_factor`` 0: lockstep
 its executor — until every matched publisher of ``control/feedforward`` and ``control/l1``
 has answered with stamp t_k (``lockstep_timeout_s`` of wall time at most), then steps on.
 Nothing in the simulation depends on the wall clock (it only paces and measures latency),
-so lockstep runs are deterministic across processes. Tick 0 is held, its samples republished
+so lockstep runs are deterministic across processes. The first tick (t_1) is held, its samples republished
 every ``lockstep_timeout_s``, until each topic in ``lockstep_expect`` has answered it, so a
 graph started alongside the simulator sees the run from its first sample.
 
@@ -87,8 +87,8 @@ class SimNodeParams(NodeParams):
                                  read_only=True)
     lockstep_timeout_s: float = param(1.0, 'Longest wall-clock wait for the answers to one '
                                       'tick, s.', lo=1e-3, hi=60.0)
-    lockstep_expect: str = param('', 'Comma-separated answer topics that must answer tick 0 '
-                                 'before the run starts (lockstep only).', read_only=True)
+    lockstep_expect: str = param('', 'Comma-separated answer topics that must answer the '
+                                 'first tick before the run goes on (lockstep only).', read_only=True)
     start_airborne: bool = param(False, 'Start hovering at the mission\'s hold point (else '
                                  'landed, disarmed).', read_only=True)
     mission: str = param('none', 'Scripted ground-station mission flown tick-exact.',
@@ -139,7 +139,7 @@ class SimNode(GraphNode):
             self.steady_timer(min(p.lockstep_timeout_s, 0.2), self._watchdog)
         else:
             self.steady_timer(self.period_ns * 1e-9 / p.real_time_factor, self._paced)
-        self._publish_tick()
+        self._step_and_publish()   # the first published tick is t_1 (a zero stamp is invalid)
 
     # ------------------------------------------------------------------ set-up
     @staticmethod
@@ -230,8 +230,10 @@ class SimNode(GraphNode):
     # ------------------------------------------------------------------ ticking
     def _advance(self) -> None:
         """Close the open tick: mission commands at t_k, physics to t_{k+1}, publish it."""
-        if not self._started:
-            return
+        if self._started:
+            self._step_and_publish()
+
+    def _step_and_publish(self) -> None:
         self._mission_commands()
         self._pending_mocap = self.sim.step(self._steps).mocap
         self.tick += 1
@@ -247,14 +249,15 @@ class SimNode(GraphNode):
                 self._advance_gc.trigger()
 
     def _watchdog(self) -> None:
-        """Lockstep: start once tick 0 is answered; give up on a tick after the timeout."""
+        """Lockstep: start once the first tick is answered; give up on a tick after the timeout."""
         if not self._started:
-            if all(self.gate._arrived[t].get(0, 0) > 0 for t in self._expect):
+            first = self.period_ns
+            if all(self.gate.arrived(t, first) > 0 for t in self._expect):
                 self._started = True
                 if self.gate.complete():
                     self._advance_gc.trigger()
             else:
-                self._publish_samples(0)   # late subscribers get tick 0 again
+                self._publish_samples(first)   # late subscribers get the first tick again
             return
         sent = self._sent_at.get(self.tick * self.period_ns)
         if sent is not None and time.perf_counter() - sent > self.params.lockstep_timeout_s:
@@ -281,8 +284,10 @@ class SimNode(GraphNode):
         if self.tick % round(0.01 * 1e9 / self.period_ns) == 0:   # 100 Hz to the vehicle
             self.sim.set_arm_command(cmd, t)
             self.sim.set_position_setpoint(sc.hold, 0.0, t)
-            self.pub_cmd_pose.publish(cv.pose_msg(stamp_ns, sc.hold, (0.0, 0.0, 0.0, 1.0)))
-        self.pub_arm_cmd.publish(cv.joint_state_msg(stamp_ns, cmd))
+            if stamp_ns > 0:
+                self.pub_cmd_pose.publish(cv.pose_msg(stamp_ns, sc.hold, (0.0, 0.0, 0.0, 1.0)))
+        if stamp_ns > 0:   # a zero stamp is "unstamped" to the graph
+            self.pub_arm_cmd.publish(cv.joint_state_msg(stamp_ns, cmd))
         if sc.payload_kg > 0.0 and abs(t - sc.payload_time_s) < 0.5 * self.period_ns * 1e-9:
             self.sim.set_payload(sc.payload_kg)
 
@@ -333,6 +338,9 @@ class SimNode(GraphNode):
         s = self.gate.stats
         v['lockstep.ticks'], v['lockstep.timeouts'] = str(s.ticks), str(s.timeouts)
         v['lockstep.late_answers'] = str(s.late)
+        v['ticks_published'] = str(self.tick + 1)
+        for topic, n in s.answers.items():
+            v[f'answers.{topic}'] = str(n)
         for topic, lat in self.latency_s.items():
             if lat:
                 a = np.fromiter(lat, float)

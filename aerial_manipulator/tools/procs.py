@@ -12,6 +12,7 @@ Children inherit this process' environment, so ``ROS_DOMAIN_ID`` and
 """
 from __future__ import annotations
 
+import ctypes
 import os
 import shutil
 import signal
@@ -39,6 +40,15 @@ def find_executable(name: str) -> str:
     if found is None:
         raise ProcessError(f'executable {name!r} not found in {EXE_DIR} or on PATH')
     return found
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM it when the parent dies (Linux PR_SET_PDEATHSIG), so a
+    killed test or main job leaves no node running on the domain."""
+    try:
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)
+    except OSError:
+        pass
 
 
 def _param_text(value) -> str:
@@ -129,7 +139,8 @@ class ProcessGroup:
         log = open(log_path, 'wb')  # noqa: SIM115 - owned by the child for its lifetime
         try:
             popen = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=self.env,
-                                     stdin=subprocess.DEVNULL, start_new_session=True)
+                                     stdin=subprocess.DEVNULL, start_new_session=True,
+                                     preexec_fn=_die_with_parent)
         finally:
             log.close()
         proc = NodeProcess(name, argv, log_path, popen)

@@ -1,0 +1,198 @@
+"""Benchmarks of the ROS graph: 500 Hz IMU through it, its latency, and lockstep speed.
+
+Measured in one run, on this machine, and printed (nothing asserted):
+
+1. **Ping-pong baseline** — raw rclpy round trip between two processes
+   (:mod:`aerial_manipulator.tools.bench_pingpong`), the floor any graph latency sits on.
+2. **Graph at 500 Hz, wall clock** (``real_time_factor`` 1, flight-test mission) for
+   ``--seconds``: ``sim_node`` and the ground nodes as separate processes, then all in one
+   ``composed`` process. ``sim_node`` times, on its own steady clock, the span from publishing
+   ``imu`` of tick k to each answer stamped t_k arriving back (``control/feedforward`` via
+   ``accel_estimator_node`` → ``feedforward_node``: three hops; ``control/l1``: two), and counts
+   ticks published and answers received — a missing answer is a dropped message somewhere on
+   its path. Figures are read from its ``/diagnostics``. Reported: median, p99, and the median
+   as a ratio to the ping-pong round trip's median.
+3. **Lockstep speed** — the flight-test mission with feedforward + L1 at
+   ``real_time_factor`` 0, across processes and composed: sim time / wall time.
+4. ``--profile``: the composed lockstep loop in this process under cProfile (top functions).
+
+Targets (issue 5): zero drops; latency median ≤ 1 ms and p99 ≤ 3 ms across processes,
+median ≤ 0.5 ms composed; lockstep real-time factor ≥ 2 across processes, ≥ 5 composed.
+"""
+from __future__ import annotations
+
+import argparse
+import cProfile
+import os
+import pstats
+import tempfile
+import time
+from pathlib import Path
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.context import Context
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+from aerial_manipulator.tools import bench_pingpong
+from aerial_manipulator.tools.graph_run import CONFIGURATIONS, fly, node_params
+from aerial_manipulator.tools.procs import ProcessGroup, graph_ready, wait_until
+
+NS = '/cf1'
+ANSWERS = (f'{NS}/control/feedforward', f'{NS}/control/l1')
+
+
+def _sim_diag(ctx, group: ProcessGroup, *, seconds: float) -> dict[str, str]:
+    """Spin a listener on /diagnostics until sim_node reports ``seconds`` of sim time."""
+    node = Node('bench_diag', context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    latest: dict[str, str] = {}
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            if st.name.endswith('/sim_node'):
+                latest.clear()
+                latest.update({kv.key: kv.value for kv in st.values})
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag,
+                             QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+    try:
+        wait_until(lambda: float(latest.get('value.sim_time_s', 0.0)) >= seconds,
+                   spin=lambda dt: ex.spin_once(timeout_sec=dt), timeout_s=3 * seconds + 60,
+                   what='sim_node diagnostics', group=group)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+    return latest
+
+
+def graph_at_rate(ctx, *, composed: bool, seconds: float, log_dir: Path) -> dict:
+    """500 Hz through the graph at real time (see module doc); figures from sim_node."""
+    cfg = CONFIGURATIONS[2]
+    params = node_params(cfg, lockstep_timeout_s=1.0)
+    sim = {'real_time_factor': 1.0, 'mission': 'flight_test', 'start_airborne': True,
+           'mission_duration_s': max(4.0, seconds), 'payload_mass': 0.025}
+    probe = Node('bench_probe', namespace=NS, context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(probe)
+    group = ProcessGroup(log_dir)
+    try:
+        if composed:
+            merged = {k: v for p in params.values() for k, v in p.items()} | sim
+            group.start('composed', args=['--nodes', ','.join([*params, 'sim_node'])],
+                        namespace=NS, params=merged)
+        else:
+            for exe, p in params.items():
+                group.start(exe, namespace=NS, params=p)
+            wait_until(lambda: graph_ready(probe, subscribers={'imu': 3}),
+                       spin=lambda dt: ex.spin_once(timeout_sec=dt), timeout_s=60,
+                       what='ground nodes', group=group)
+            group.start('sim_node', namespace=NS, params=sim)
+        ex.shutdown()
+        probe.destroy_node()
+        d = _sim_diag(ctx, group, seconds=seconds)
+    finally:
+        group.stop()
+    ticks = int(d.get('value.ticks_published', 0))
+    out = {'ticks': ticks}
+    for t in ANSWERS:
+        out[t] = {'median_ms': float(d.get(f'value.latency_ms.{t}.median', 'nan')),
+                  'p99_ms': float(d.get(f'value.latency_ms.{t}.p99', 'nan')),
+                  'answers': int(d.get(f'value.answers.{t}', 0))}
+    return out
+
+
+def lockstep_rtf(ctx, *, composed: bool, seconds: float, out_dir: Path) -> float:
+    r = fly(CONFIGURATIONS[2], context=ctx, out_dir=out_dir, duration_s=seconds,
+            composed=composed)
+    return r.real_time_factor
+
+
+def profile_composed(*, seconds: float, top: int = 14) -> None:
+    """The composed lockstep loop in this process under cProfile; prints the top functions."""
+    from aerial_manipulator.nodes import registry
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '0')))
+    cfg = CONFIGURATIONS[2]
+    params = node_params(cfg, lockstep_timeout_s=1.0)
+    params['sim_node'] = {'real_time_factor': 0.0, 'mission': 'flight_test',
+                          'start_airborne': True, 'payload_mass': 0.025,
+                          'mission_duration_s': max(4.0, seconds)}
+    ex = SingleThreadedExecutor(context=ctx)
+    nodes = []
+    for name, p in params.items():
+        over = [Parameter(k, value=v) for k, v in p.items()]
+        n = registry.load(name)(context=ctx, check_unknown=True, parameter_overrides=over)
+        nodes.append(n)
+        ex.add_node(n)
+    sim = nodes[-1]
+    prof = cProfile.Profile()
+    t0 = time.perf_counter()
+    prof.enable()
+    while sim.tick * sim.period_ns * 1e-9 < seconds:
+        ex.spin_once(timeout_sec=0.1)
+    prof.disable()
+    wall = time.perf_counter() - t0
+    print(f'\nprofile: composed lockstep in one process, {seconds:.1f} s sim in {wall:.2f} s '
+          f'wall (real-time factor {seconds / wall:.2f} under the profiler)')
+    pstats.Stats(prof).sort_stats('tottime').print_stats(top)
+    ex.shutdown()
+    for n in nodes:
+        n.destroy_node()
+    rclpy.shutdown(context=ctx)
+
+
+def _print_rate(label: str, r: dict, rtt_ms: float) -> None:
+    print(f'  {label}: {r["ticks"]} ticks published')
+    for t in ANSWERS:
+        a = r[t]
+        drops = max(0, r['ticks'] - a['answers'] - 2)   # up to 2 answers still in flight
+        print(f'    {t:<24} median {a["median_ms"]:.3f} ms  p99 {a["p99_ms"]:.3f} ms  '
+              f'ratio to ping-pong {a["median_ms"] / rtt_ms:.2f}  answers {a["answers"]}  '
+              f'dropped {drops}')
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--seconds', type=float, default=10.0,
+                    help='wall-clock seconds of 500 Hz traffic per mode (issue: 60)')
+    ap.add_argument('--lockstep-seconds', type=float, default=4.0,
+                    help='sim seconds of each lockstep run')
+    ap.add_argument('--profile', action='store_true', help='profile the composed lockstep loop')
+    ap.add_argument('--out', default=None, help='log directory (default: a temporary one)')
+    args = ap.parse_args(argv)
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    out = Path(args.out or tempfile.mkdtemp(prefix='bench_graph_'))
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '0')))
+    try:
+        pp = bench_pingpong.measure(seconds=min(args.seconds, 10.0), context=ctx)
+        rtt = pp['median_s'] * 1e3
+        print(f'ping-pong (2 processes, 500 Hz): round trip median {rtt:.3f} ms, '
+              f'p99 {pp["p99_s"] * 1e3:.3f} ms, lost {pp["lost"]} of {pp["n"]}')
+        print(f'graph at 500 Hz, real time, {args.seconds:.0f} s each:')
+        for composed in (False, True):
+            label = 'composed (1 process)' if composed else 'separate processes'
+            r = graph_at_rate(ctx, composed=composed, seconds=args.seconds,
+                              log_dir=out / f'rate_{int(composed)}')
+            _print_rate(label, r, rtt)
+        print(f'lockstep, feedforward + L1, {args.lockstep_seconds:.0f} s of sim time:')
+        for composed in (False, True):
+            rtf = lockstep_rtf(ctx, composed=composed, seconds=args.lockstep_seconds,
+                               out_dir=out / f'lockstep_{int(composed)}')
+            target = 5.0 if composed else 2.0
+            print(f'  {"composed" if composed else "separate processes"}: real-time factor '
+                  f'{rtf:.2f} (target >= {target:.0f})')
+    finally:
+        rclpy.shutdown(context=ctx)
+    if args.profile:
+        profile_composed(seconds=args.lockstep_seconds)
+    print(f'logs: {out}')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

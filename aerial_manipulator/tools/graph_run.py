@@ -1,0 +1,261 @@
+"""Fly one configuration of the ROS graph in lockstep and record what the metrics need.
+
+Used by the main job (``flight``), the graph tests and the benchmarks. One run:
+
+1. starts the ground-side nodes — ``mocap_node``, ``accel_estimator_node``,
+   ``feedforward_node`` (``mode`` of the configuration) and, for L1 configurations,
+   ``l1_node`` — as separate processes from their console scripts (or all of them plus
+   ``sim_node`` in one ``composed`` process), every one with ``use_sim_time`` and
+   ``--ros-args -r __ns:=<namespace>``;
+2. waits until their publishers and subscriptions are on the graph;
+3. starts ``sim_node`` (``real_time_factor`` 0, the ``flight_test`` mission from a hover) with
+   ``lockstep_expect`` naming the answer topics, so its first tick is held until the graph answers it;
+4. records, from its own node, the topics a :class:`~aerial_manipulator.sim.scenarios.Trajectory`
+   is made of, joined by stamp at the ground truth's 100 Hz — and, when asked, every topic of
+   the namespace into a rosbag2 bag with :class:`aerial_manipulator.bag.record.Recorder`;
+5. stops when the mission's sim time is over and shuts the processes down (SIGINT first).
+
+The node parameters that make a lockstep run deterministic are set here: the stamp matchers'
+wall-clock timeouts are raised to ``lockstep_timeout_s``, so a busy machine slows the run
+instead of changing its inputs.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from aerial_manipulator.model.rotation import quat_to_euler_zyx
+from aerial_manipulator.nodes.convert import stamp_to_ns
+from aerial_manipulator.nodes.mission import FLIGHT_TEST_PAYLOAD_KG, flight_test_scenario
+from aerial_manipulator.sim.scenarios import Trajectory
+from aerial_manipulator.tools.procs import ProcessGroup, graph_ready, wait_until
+
+RECORD_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
+                        reliability=ReliabilityPolicy.RELIABLE)
+
+
+@dataclass(frozen=True)
+class Configuration:
+    """Which ground-side algorithms run: feedforward mode and whether L1 runs."""
+
+    name: str
+    feedforward: str
+    l1: bool
+
+
+CONFIGURATIONS = (Configuration('baseline', 'off', False),
+                  Configuration('feedforward', 'full', False),
+                  Configuration('feedforward + L1', 'full', True))
+
+
+@dataclass
+class RunResult:
+    """One run: its trajectory (100 Hz), wall time s, sim time s, lockstep figures, logs."""
+
+    config: Configuration
+    trajectory: Trajectory
+    wall_s: float
+    sim_s: float
+    log_dir: Path
+    bag_dir: Path | None = None
+    topic_counts: dict = field(default_factory=dict)
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.sim_s / self.wall_s
+
+
+def node_params(cfg: Configuration, *, lockstep_timeout_s: float) -> dict[str, dict]:
+    """Per-executable parameters of a lockstep run of ``cfg``."""
+    t = min(lockstep_timeout_s, 1.0)
+    common = {'use_sim_time': True}
+    out = {'mocap_node': dict(common),
+           'accel_estimator_node': {**common, 'match_timeout_s': t},
+           'feedforward_node': {**common, 'mode': cfg.feedforward, 'accel_timeout_s': t}}
+    if cfg.l1:
+        out['l1_node'] = {**common, 'match_timeout_s': t}
+    return out
+
+
+def sim_params(*, duration_s: float, seed: int, payload_kg: float, expect: list[str],
+               lockstep_timeout_s: float) -> dict:
+    return {'real_time_factor': 0.0, 'mission': 'flight_test', 'start_airborne': True,
+            'mission_duration_s': float(duration_s), 'seed': int(seed),
+            'payload_mass': float(payload_kg), 'lockstep_expect': ','.join(expect),
+            'lockstep_timeout_s': float(lockstep_timeout_s)}
+
+
+class TrajectoryTap:
+    """Subscribes the topics of a :class:`Trajectory` on ``node`` and joins them by stamp."""
+
+    TOPICS = {  # topic: (type module, type name)
+        'sim/ground_truth': ('nav_msgs.msg', 'Odometry'),
+        'control/attitude_reference': ('geometry_msgs.msg', 'Vector3Stamped'),
+        'control/moment': ('geometry_msgs.msg', 'WrenchStamped'),
+        'control/feedforward': ('geometry_msgs.msg', 'WrenchStamped'),
+        'control/l1': ('geometry_msgs.msg', 'WrenchStamped'),
+        'arm/command': ('sensor_msgs.msg', 'JointState'),
+        'sim/arm_joint_states': ('sensor_msgs.msg', 'JointState'),
+    }
+
+    def __init__(self, node: Node) -> None:
+        import importlib
+        self.data: dict[str, dict[int, tuple]] = {t: {} for t in self.TOPICS}
+        for topic, (mod, name) in self.TOPICS.items():
+            cls = getattr(importlib.import_module(mod), name)
+            node.create_subscription(cls, topic, self._callback(topic), RECORD_QOS)
+
+    def _callback(self, topic: str) -> Callable:
+        store = self.data[topic]
+        extract = _EXTRACT[topic]
+
+        def cb(msg) -> None:
+            store[stamp_to_ns(msg.header.stamp)] = extract(msg)
+        return cb
+
+    @property
+    def last_truth_s(self) -> float:
+        truth = self.data['sim/ground_truth']
+        return max(truth) * 1e-9 if truth else 0.0
+
+    def trajectory(self, name: str, hold) -> Trajectory:
+        """The joined samples at the ground truth's stamps (absent answers count as 0)."""
+        d = self.data
+        stamps = sorted(d['sim/ground_truth'])
+        rows = []
+        for s in stamps:
+            pos, rpy = d['sim/ground_truth'][s]
+            ref = d['control/attitude_reference'].get(s, (math.nan,) * 3)
+            thrust, moment = d['control/moment'].get(s, (math.nan, math.nan))
+            rows.append([s * 1e-9, *pos, *hold, *rpy, *ref,
+                         *d['arm/command'].get(s, (math.nan, math.nan)),
+                         *d['sim/arm_joint_states'].get(s, (math.nan, math.nan)),
+                         d['control/feedforward'].get(s, 0.0), d['control/l1'].get(s, 0.0),
+                         moment, thrust])
+        a = np.array(rows, dtype=float).reshape(-1, 21)
+        return Trajectory(name, a[:, 0], a[:, 1:4], a[:, 4:7], a[:, 7:10], a[:, 10:13],
+                          a[:, 13:15], a[:, 15:17], a[:, 17], a[:, 18], a[:, 19], a[:, 20])
+
+
+def _truth(msg):
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    return (p.x, p.y, p.z), quat_to_euler_zyx((q.x, q.y, q.z, q.w))
+
+
+_EXTRACT = {
+    'sim/ground_truth': _truth,
+    'control/attitude_reference': lambda m: (m.vector.x, m.vector.y, m.vector.z),
+    'control/moment': lambda m: (m.wrench.force.z, m.wrench.torque.y),
+    'control/feedforward': lambda m: m.wrench.torque.y,
+    'control/l1': lambda m: m.wrench.torque.y,
+    'arm/command': lambda m: tuple(m.position[:2]),
+    'sim/arm_joint_states': lambda m: tuple(m.position[:2]),
+}
+
+
+def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
+        seed: int = 0, payload_kg: float = FLIGHT_TEST_PAYLOAD_KG, namespace: str = '/cf1',
+        composed: bool = False, bag: bool = False, lockstep_timeout_s: float = 5.0,
+        progress: Callable[[str], None] | None = None, start_timeout_s: float = 60.0
+        ) -> RunResult:
+    """Fly the flight-test mission with ``cfg`` (see the module doc); return its result.
+
+    ``context`` is an initialised rclpy Context on the domain the children inherit (from
+    ``ROS_DOMAIN_ID`` in the environment). Logs go to ``out_dir/logs``, the bag (``bag``) to
+    ``out_dir/bag``.
+    """
+    out_dir = Path(out_dir)
+    node = Node('flight_recorder', namespace=namespace, context=context,
+                parameter_overrides=[Parameter('use_sim_time', value=True)])
+    ex = SingleThreadedExecutor(context=context)
+    ex.add_node(node)
+    tap = TrajectoryTap(node)
+    recorder = _start_recorder(node, out_dir / 'bag') if bag else None
+    spin = lambda dt: ex.spin_once(timeout_sec=dt)  # noqa: E731
+    group = ProcessGroup(out_dir / 'logs')
+    try:
+        params = node_params(cfg, lockstep_timeout_s=lockstep_timeout_s)
+        expect = ['control/feedforward'] + (['control/l1'] if cfg.l1 else [])
+        sp = sim_params(duration_s=duration_s, seed=seed, payload_kg=payload_kg,
+                        expect=expect, lockstep_timeout_s=lockstep_timeout_s)
+        _start_graph(group, params, sp, namespace=namespace, composed=composed, node=node,
+                     spin=spin, timeout_s=start_timeout_s)
+        t0 = time.perf_counter()
+        shown = 0.0
+        while tap.last_truth_s < duration_s - 1e-6:
+            group.check_alive()
+            spin(0.05)
+            if progress and time.perf_counter() - t0 - shown >= 1.0:
+                shown = time.perf_counter() - t0
+                progress(f'{cfg.name}: sim {tap.last_truth_s:5.2f} / {duration_s:.2f} s')
+            if time.perf_counter() - t0 > 30.0 * duration_s + 60.0:
+                raise RuntimeError(f'{cfg.name}: run did not finish; logs in {group.log_dir}')
+        wall = time.perf_counter() - t0
+        end = time.perf_counter() + 0.3
+        while time.perf_counter() < end:
+            spin(0.02)
+    finally:
+        group.stop()
+        counts = _stop_recorder(recorder, ex)
+        ex.shutdown()
+        node.destroy_node()
+    traj = tap.trajectory(cfg.name, flight_test_scenario().hold)
+    return RunResult(cfg, traj, wall, tap.last_truth_s, group.log_dir,
+                     out_dir / 'bag' if bag else None, counts)
+
+
+def _start_graph(group: ProcessGroup, params: dict, sp: dict, *, namespace: str,
+                 composed: bool, node: Node, spin, timeout_s: float) -> None:
+    pubs = {'angular_acceleration': 1, 'control/feedforward': 1, 'odom': 1}
+    if 'l1_node' in params:
+        pubs['control/l1'] = 1
+    if composed:
+        merged = {k: v for p in params.values() for k, v in p.items()} | sp
+        names = ','.join([*params, 'sim_node'])
+        group.start('composed', name='composed', args=['--nodes', names],
+                    namespace=namespace, params=merged)
+        pubs['imu'] = 1
+    else:
+        for exe, p in params.items():
+            group.start(exe, namespace=namespace, params=p)
+    subs = {'imu': 2 + ('l1_node' in params)}
+    wait_until(lambda: graph_ready(node, publishers=pubs, subscribers=subs), spin=spin,
+               timeout_s=timeout_s, what=f'the graph ({sorted(pubs)})', group=group)
+    if not composed:
+        group.start('sim_node', namespace=namespace, params=sp)
+
+
+def _start_recorder(node: Node, bag_dir: Path):
+    try:
+        from aerial_manipulator.bag.record import Recorder
+        from aerial_manipulator.bag.storage import BagWriter
+    except ImportError:
+        return None
+    writer = BagWriter(bag_dir)
+    writer.open()
+    ns = node.get_namespace().rstrip('/')
+    topics = [f'{ns}/{t}' for t in ('imu', 'mocap/pose', 'odom', 'control/moment',
+                                    'control/feedforward', 'control/l1',
+                                    'control/attitude_reference', 'control/rate_integral',
+                                    'control/attitude_integral', 'angular_acceleration',
+                                    'arm/command', 'arm/joint_states', 'sim/ground_truth',
+                                    'sim/arm_joint_states', 'l1/disturbance', 'cmd/pose')]
+    return Recorder(node, writer, topics=topics + ['/clock'])
+
+
+def _stop_recorder(recorder, ex) -> dict:
+    if recorder is None:
+        return {}
+    recorder.drain(ex)
+    counts = dict(recorder.counts)
+    recorder.close()
+    return counts
