@@ -25,7 +25,8 @@ so jittered and missing frames are handled exactly, and the covariance it report
 principled one: it grows as :math:`q Δt^3/3` in position and :math:`q Δt` in velocity while
 no pose arrives. Its velocity bandwidth is :math:`(q/σ_p^2)^{1/4}` rad/s: 25 rad/s with the
 defaults (σ_p = 0.5 mm, q = 0.1 m²/s³), ten times the 100 Hz position loop's, for a
-steady-state σ_v of 3.5 cm/s (the discrete Riccati solution; a finite difference: 17 cm/s). The three axes share one 2×2 covariance (same noise, same update times).
+steady-state σ_v of 3.5 cm/s (the discrete Riccati solution; a finite difference: 17 cm/s).
+The three axes share one 2×2 covariance (same noise, same update times).
 
 Dropouts: with no pose for ``stale_after_s`` the estimate is flagged stale and
 :meth:`MocapFilter.predict` reports the held pose with the covariance propagated to the

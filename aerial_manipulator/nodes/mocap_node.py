@@ -62,7 +62,8 @@ class MocapNodeParams(NodeParams):
 
     def filter_params(self) -> MocapFilterParams:
         return MocapFilterParams(
-            position_noise_m=self.position_noise_m, orientation_noise_rad=self.orientation_noise_rad,
+            position_noise_m=self.position_noise_m,
+            orientation_noise_rad=self.orientation_noise_rad,
             accel_noise_density_m2_s3=self.accel_noise_density,
             quaternion_tolerance=self.quaternion_tolerance, max_speed_m_s=self.max_speed_m_s,
             max_rate_rad_s=self.max_rate_rad_s, stale_after_s=self.stale_after_s,
