@@ -18,9 +18,9 @@ arm's reaction is ``−u_ff`` and
 on pitch. Adding the feedforward (instead of subtracting it) would count it twice; feeding
 ``control/moment`` alone closes the loop u_ff → θ̈̂ → u_ff with the gain
 (arm inertia about A) / I_yy ≈ 1.7 here, which diverges (found by the in-process graph,
-``sim/graph.py``, which uses the same rule). With ``moment_includes_augmentation: false`` (a vehicle reporting only its
-baseline moment), u_m = control/moment + u_ff and the two feedforward terms cancel:
-û_c = control/moment. Without any ``control/moment`` the prediction uses zero moment (the
+``sim/graph.py``, which uses the same rule). With ``moment_includes_augmentation: false``
+(a vehicle reporting only its baseline moment), u_m = control/moment + u_ff and the two
+feedforward terms cancel: û_c = control/moment. Without any ``control/moment`` the prediction uses zero moment (the
 gyro-coupling terms only) and the PI on the gyro does the rest; this is counted.
 
 Timing: the moment that acted over the interval ending at imu sample t is the latest one
