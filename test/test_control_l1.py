@@ -242,6 +242,19 @@ def test_start_up_refusals(cfg, pitch_design):
         design_l1_axis(d.a_m, d.b_r, d.b_m, c_m=[1.0, -0.5, 0.0, 0.0], **common)
     with pytest.raises(StartupError, match=r'C\(s\) H1\^-1\(s\) H2\(s\) is not strictly proper'):
         L1Augmentation.from_config(load_vehicle_config(overrides={'l1': {'filter_order': 1}}))
+    with pytest.raises(StartupError, match='B_m is zero'):
+        design_l1_axis(d.a_m, d.b_r, np.zeros(4), **common)
+    with pytest.raises(StartupError, match='integrator_zero_rad_s must be > 0'):
+        design_l1_axis(d.a_m, d.b_r, d.b_m, integrator_zero_rad_s=0.0, **common)
+
+
+def test_filter_realisations_are_minimal(pitch_design):
+    for f in (pitch_design.matched_filter, pitch_design.unmatched_filter):
+        n = f.a.shape[0]
+        ctrb = np.hstack([np.linalg.matrix_power(f.a, k) @ f.b for k in range(n)])
+        obsv = np.vstack([f.c @ np.linalg.matrix_power(f.a, k) for k in range(n)])
+        assert np.linalg.matrix_rank(ctrb) == n and np.linalg.matrix_rank(obsv) == n
+        assert np.all(np.linalg.eigvals(f.a).real < 0)
 
 
 def test_sigma_is_clamped_and_reset_restarts(cfg, pitch_design):
