@@ -174,7 +174,9 @@ def _trajectory(sc: Scenario, rows) -> Trajectory:
 
 def metrics(traj: Trajectory, window: tuple | None = None) -> dict:
     """Peak and RMS pitch error (deg), peak and RMS position error (m), peak |pitch moment|
-    (N·m) and the final-second mean |pitch error| (deg, "steady") inside ``window`` (s)."""
+    (N·m) and the final-second mean |pitch error| (deg, "steady") inside ``window`` (s);
+    ``lost`` is True when control was lost anywhere in the run (|roll| or |pitch| > 60°, or
+    the airframe below 0.2 m): the errors then describe a crash, not tracking."""
     lo, hi = traj.window if window is None else window
     m = (traj.t >= lo) & (traj.t <= hi)
     e_th = np.degrees(traj.rpy[m, 1] - traj.rpy_ref[m, 1])
@@ -188,6 +190,8 @@ def metrics(traj: Trajectory, window: tuple | None = None) -> dict:
         'peak_position_error_m': float(np.max(e_p)),
         'rms_position_error_m': float(np.sqrt(np.mean(e_p ** 2))),
         'peak_torque_nm': float(np.max(np.abs(traj.pitch_moment[m]))),
+        'lost': bool(np.any(np.abs(traj.rpy[:, :2]) > math.radians(60.0))
+                     or np.any(traj.position[:, 2] < 0.2)),
     }
 
 
@@ -202,6 +206,53 @@ def markdown_table(rows: list[tuple[str, dict]]) -> str:
     """A Markdown table of (scenario name, :func:`metrics` dict) rows."""
     head = '| scenario | ' + ' | '.join(c[1] for c in _COLUMNS) + ' |'
     sep = '|---|' + '---:|' * len(_COLUMNS)
-    body = ['| ' + name + ' | ' + ' | '.join(fmt.format(m[k]) for k, _, fmt in _COLUMNS) + ' |'
-            for name, m in rows]
+    body = ['| ' + name + (' (lost control)' if m.get('lost') else '') + ' | '
+            + ' | '.join(fmt.format(m[k]) for k, _, fmt in _COLUMNS) + ' |' for name, m in rows]
     return '\n'.join([head, sep, *body]) + '\n'
+
+
+# ------------------------------------------------------------------ chapter 5 scenario sets
+_THESIS_SIM = {'radio': {'latency_s': 0.0}}   # 5.1 ran in Simulink: no radio in the loop
+PAYLOAD_KG = 0.025                            # [thesis] 25 g at the end effector
+
+
+def fig52_scenarios() -> list[Scenario]:
+    """5.1.2: zero pitch reference, 1 s swing fully forward → fully backward, no payload."""
+    return [Scenario(f'5.2 swing, {label}', 8.0, swing_profile(5.0), feedforward=ff,
+                     metric_window_s=(5.0, 8.0), sim_overrides=_THESIS_SIM)
+            for label, ff in (('baseline', 'off'), ('+ feedforward', 'full'))]
+
+
+def fig53_scenarios() -> list[Scenario]:
+    """5.1.3: 25 g unmodelled payload; (a) picked up at 4 s with the links held at −45°,
+    (b) carried through the 1 s swing; baseline / + feedforward / + feedforward + L1."""
+    pick = waypoint_profile(0.0, ((0.5, -math.pi / 4, 1.5),))
+    runs = []
+    for label, ff, l1 in (('baseline', 'off', False), ('+ ff', 'full', False),
+                          ('+ ff + L1', 'full', True)):
+        runs.append(Scenario(f'5.3a pick-up, {label}', 9.0, pick, feedforward=ff, l1=l1,
+                             payload_kg=PAYLOAD_KG, payload_time_s=4.0,
+                             metric_window_s=(4.0, 9.0), sim_overrides=_THESIS_SIM))
+        runs.append(Scenario(f'5.3b swing + payload, {label}', 8.0, swing_profile(5.0),
+                             feedforward=ff, l1=l1, payload_kg=PAYLOAD_KG,
+                             metric_window_s=(5.0, 8.0), sim_overrides=_THESIS_SIM))
+    return runs
+
+
+FLIGHT_TEST_PROFILE = ((2.0, -math.pi / 2, 1.0), (6.0, math.pi / 2, 1.0), (10.0, 0.0, 1.0))
+
+
+def flight_test_scenarios() -> list[Scenario]:
+    """5.2 (figs 5.4–5.21) in simulation: geometric baseline holding 1 m above the origin,
+    both links on the same command (hang → forward → backward → hang, 1 s moves), fed by
+    the radio-side graph (100 Hz logs, link latency); baseline / static / full compensation,
+    without and with a 25 g *modelled* payload."""
+    prof = waypoint_profile(0.0, FLIGHT_TEST_PROFILE)
+    runs = []
+    for payload in (0.0, PAYLOAD_KG):
+        for label, ff in (('baseline', 'off'), ('static', 'static'), ('full', 'full')):
+            tag = 'payload' if payload else 'no payload'
+            runs.append(Scenario(f'5.2 flight, {label}, {tag}', 12.0, prof,
+                                 controller='geometric', setpoint='position', feedforward=ff,
+                                 payload_kg=payload, modelled_payload_kg=payload, tap='logs'))
+    return runs
