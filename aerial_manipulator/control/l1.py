@@ -11,7 +11,8 @@ filters, start-up checks) runs, every sample i at t_i with Δ = t_i − t_{i−1
 2. **Adaptation** (eq. 3.6), piecewise constant:
    σ̂_i = −[B_m B_um]⁻¹ Φ(Δ)⁻¹ e^{A_m Δ} x̃_i, x̃ = x̂ − x, Φ(T) = A_m⁻¹(e^{A_m T} − I)
    (the thesis labels this Φ⁻¹), precomputed at T_s (and cached for other Δ). σ̂ assigns
-   the whole prediction error to one step's disturbance, so x̃ would vanish at the next sample.
+   the whole prediction error to one step's disturbance (with no new disturbance x̃ would
+   vanish at the next sample).
    **Bound**: σ̂₁ is clamped to ±``l1.sigma_limit_nm`` (N·m); each σ̂₂ component (units of the
    state derivative along the orthonormal B_um: rad/s or rad) to ±sigma_limit/(J_0 ω), the
    rate change the matched limit can make within the filter's time constant.
@@ -122,7 +123,8 @@ class L1Axis:
         return d
 
     def step(self, x: np.ndarray, r: float, dt: float) -> float:
-        """Advance over ``dt`` s to the measured state ``x`` (4,); return u_a, N·m."""
+        """Advance over ``dt`` s to the measured state ``x`` (4,) for reference ``r`` (rad);
+        return u_a, N·m. Inputs unchecked: :meth:`L1Augmentation.update` checks them."""
         d = self._discrete(dt)
         self._last = d
         if not self._started:
