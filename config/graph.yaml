@@ -26,6 +26,7 @@
     max_future_stamp_s: 0.5
     log_throttle_s: 2.0
     moment_includes_augmentation: true
+    moment_match: same                # control/moment stamped like the imu sample
     match_timeout_s: 0.02
     max_gap_s: 0.5
 

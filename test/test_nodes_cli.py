@@ -157,3 +157,33 @@ def test_bad_runtime_set_parameters_refused_and_nothing_changes(ros_context):
         probe.destroy_node()
         codes = _stop([proc])
     assert codes == [0]
+
+
+def test_composed_runs_chosen_nodes_on_one_executor(ros_context):
+    """composed --nodes a,b: both nodes come up in one process under the namespace; a -p key
+    only one of them declares is accepted; a key none declares, or an unknown node, refuses."""
+    proc = _start_composed('mocap_node,feedforward_node', '-r', '__ns:=/cf1', '--params-file',
+                           GRAPH_YAML, '-p', 'stale_after_s:=0.2')
+    bad_key = _start_composed('mocap_node,l1_node', '-p', 'bogus_key:=1.0')
+    bad_node = _start_composed('mocap_node,no_such_node')
+    probe = rclpy.create_node('probe', context=ros_context)
+    try:
+        want = {'/cf1/mocap_node', '/cf1/feedforward_node'}
+        assert _spin_until(probe, lambda: want <= set(probe.get_fully_qualified_node_names()))
+        assert _get_params(probe, '/cf1/mocap_node', ['stale_after_s']) == [0.2]
+        assert _get_params(probe, '/cf1/feedforward_node', ['accel_timeout_s']) == [0.02]
+        for p, words in ((bad_key, ('bogus_key', 'unknown key')),
+                         (bad_node, ('no_such_node', 'unknown node'))):
+            _, err = p.communicate(timeout=30)
+            last = err.strip().splitlines()[-1]
+            assert p.returncode == EXIT_REFUSED and all(w in last for w in words), last
+    finally:
+        probe.destroy_node()
+        codes = _stop([proc])
+    assert codes == [0]
+
+
+def _start_composed(nodes, *args):
+    return subprocess.Popen([executable('composed'), '--nodes', nodes, '--ros-args', *args],
+                            env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)

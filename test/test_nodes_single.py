@@ -180,10 +180,12 @@ def test_l1_node_without_integrators_publishes_zero_and_says_so(ros_context):
         h.close()
 
 
-def test_accel_estimator_equals_core_filter(ros_context, cfg):
-    """Per imu sample t the node uses control/moment − control/feedforward stamped at the
-    previous sample; its output equals AngularAccelerationFilter fed the same."""
-    h = Harness(ros_context, AccelEstimatorNode, FAST,
+@pytest.mark.parametrize('match', ['same', 'before'])
+def test_accel_estimator_equals_core_filter(ros_context, cfg, match):
+    """Per imu sample t the node uses control/moment stamped t (``same``) or before t
+    (``before``) minus the feedforward stamped before that moment; its output equals
+    AngularAccelerationFilter fed the same."""
+    h = Harness(ros_context, AccelEstimatorNode, {**FAST, 'moment_match': match},
                 listen=[(AccelStamped, 'angular_acceleration')])
     core = AngularAccelerationFilter.from_config(cfg)
     try:
@@ -191,22 +193,25 @@ def test_accel_estimator_equals_core_filter(ros_context, cfg):
         h.publisher(WrenchStamped, 'control/moment')
         h.publisher(WrenchStamped, 'control/feedforward')
         h.connect(['imu', 'control/moment', 'control/feedforward'], ['angular_acceleration'])
-        got, want, total = [], [], None
+        got, want, m_prev, ff, ff_prev = [], [], None, np.zeros(3), np.zeros(3)
         for k in range(150):
             t = T0 + k * DT
             gyro = (0.1 * math.sin(k / 9), 0.5 * math.sin(k / 11), 0.05)
-            out = h.step([('imu', imu(t, gyro=gyro))], 'angular_acceleration')
+            m = np.array([0.001, 0.02 * math.cos(k / 5), -0.002])
+            # the vehicle publishes imu(t) and moment(t) together (moment(t) containing the
+            # feedforward answered to t − 1); the graph's feedforward(t) comes after
+            out = h.step([('control/moment', cv.wrench_msg(t, (0, 0, 3.0), m)),
+                          ('imu', imu(t, gyro=gyro))], 'angular_acceleration')
             got.append([out.accel.angular.x, out.accel.angular.y, out.accel.angular.z])
+            total = m - ff if match == 'same' or k == 0 else m_prev - ff_prev
             if k == 0:
                 core.reset(gyro)
                 want.append([0.0, 0.0, 0.0])
             else:
                 want.append(core.update(gyro, total, DT * 1e-9).tolist())
-            m = np.array([0.001, 0.02 * math.cos(k / 5), -0.002])
-            ff = np.array([0.0, 0.01 * math.sin(k / 13), 0.0])
-            h.step([('control/moment', cv.wrench_msg(t, (0, 0, 3.0), m)),
-                    ('control/feedforward', cv.wrench_msg(t, (0, 0, 0), ff))], None)
-            total = m - ff
+            ff_prev, ff = ff, np.array([0.0, 0.01 * math.sin(k / 13), 0.0])
+            h.step([('control/feedforward', cv.wrench_msg(t, (0, 0, 0), ff))], None)
+            m_prev = m
         assert np.abs(np.array(want)[:, 1]).max() > 1.0
         np.testing.assert_allclose(got, want, atol=1e-9)
         assert cv.stamp_to_ns(out.header.stamp) == T0 + 149 * DT

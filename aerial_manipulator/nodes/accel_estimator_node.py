@@ -23,9 +23,13 @@ on pitch. Adding the feedforward (instead of subtracting it) would count it twic
 feedforward terms cancel: û_c = control/moment. Without any ``control/moment`` the prediction uses zero moment (the
 gyro-coupling terms only) and the PI on the gyro does the rest; this is counted.
 
-Timing: the moment that acted over the interval ending at imu sample t is the latest one
-stamped before t (``Need.BEFORE``, :mod:`.matching`), paired with the latest feedforward
-stamped at or before it (the one that was inside it).
+Timing (``moment_match``): ``same`` (default) uses the ``control/moment`` stamped like the imu
+sample — the firmware's moment of that tick, as the in-process graph (``sim/graph.py``) and
+the Crazyflie's log blocks pair them; ``before`` uses the latest one stamped before it, the
+moment that was held over the interval ending at t. With the filter's triangle hold the
+first leads by half a sample and the second lags by half a sample. Either way it is paired
+with the latest ``control/feedforward`` stamped before that moment — the answer to an
+earlier tick, the one the firmware had added into it; both are waited for (:mod:`.matching`) so lockstep runs stay deterministic.
 """
 from __future__ import annotations
 
@@ -48,6 +52,9 @@ MOMENT, FEEDFORWARD = 'control/moment', 'control/feedforward'
 class AccelEstimatorParams(NodeParams):
     moment_includes_augmentation: bool = param(
         True, 'control/moment already contains feedforward + L1 (DESIGN.md: true).')
+    moment_match: str = param('same', 'Which control/moment goes with imu sample t: the one '
+                              'stamped t (same) or the latest before t (before).',
+                              choices=('same', 'before'), read_only=True)
     match_timeout_s: float = param(
         0.02, 'Longest wall-clock wait for control/moment and control/feedforward, s.',
         lo=0.0, hi=1.0)
@@ -65,7 +72,8 @@ class AccelEstimatorNode(GraphNode):
         self.filter = AngularAccelerationFilter.from_config(self.vehicle)
         self._last_stamp: int | None = None
         self.pub = self.create_publisher(AccelStamped, 'angular_acceleration', SENSOR_QOS)
-        self.matcher = StampMatcher(self, {MOMENT: Need.BEFORE, FEEDFORWARD: Need.BEFORE},
+        need = Need.SAME if self.params.moment_match == 'same' else Need.BEFORE
+        self.matcher = StampMatcher(self, {MOMENT: need, FEEDFORWARD: Need.BEFORE},
                                     self.on_matched, timeout_s=self.params.match_timeout_s)
         self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1)
         self.subscribe(WrenchStamped, MOMENT, self.on_aux(MOMENT))
@@ -94,7 +102,7 @@ class AccelEstimatorNode(GraphNode):
             return np.zeros(3)
         if not self.params.moment_includes_augmentation:
             return m[1]
-        ff = self.matcher.buffers[FEEDFORWARD].last_before(m[0], inclusive=True)
+        ff = self.matcher.buffers[FEEDFORWARD].last_before(m[0])
         return m[1] if ff is None else m[1] - ff[1]
 
     def on_matched(self, stamp_ns: int, gyro: np.ndarray, matched: dict, missing) -> None:
