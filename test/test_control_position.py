@@ -23,7 +23,8 @@ def cfg():
 
 
 def fly(cfg, start, target, t_end, yaw_ref=0.0):
-    """Cascade on the rigid body from rest at ``start``, heading ``yaw_ref``; returns (t, positions, max tilt)."""
+    """Cascade on the rigid body from rest at ``start``, heading ``yaw_ref``; returns
+    (t, positions, max tilt)."""
     body = RigidBody.from_config(cfg)
     pos_loop = PositionPI.from_config(cfg, body.mass_kg)
     att_loop = PIBaseline.from_config(cfg)

@@ -73,7 +73,8 @@ class PIGains:
 
     @classmethod
     def from_config(cls, cfg) -> 'PIGains':
-        """From the ``baseline_pi`` section of a :class:`~aerial_manipulator.vehicle_config.VehicleConfig`."""
+        """From ``cfg.baseline_pi`` (a
+        :class:`~aerial_manipulator.vehicle_config.VehicleConfig`)."""
         b = cfg.baseline_pi
         names = ('k_p1', 'k_i1', 'k_p2', 'k_i2', 'k_d', 'rate_integral_limit',
                  'attitude_integral_limit')
