@@ -10,8 +10,9 @@ default), so a large step does not wind the integral up while the vehicle travel
 integral itself is clamped to ±``position_pi.integral_limit_m_s`` (backward Euler like the
 attitude loops). Its authority k_I·limit is what holds an unknown payload's weight in z.
 
-The thrust must point along a_d, tilted at most ``tilt_limit_rad`` from the vertical: the horizontal part of a_d is scaled down if needed, and
-a_d,z is kept ≥ g/10 so the vehicle never commands itself upside down.
+The thrust must point along a_d, tilted at most ``tilt_limit_rad`` from the vertical: the
+horizontal part of a_d is scaled down if needed, and a_d,z is kept ≥ g/10 so the vehicle never
+commands itself upside down.
 
 Attitude references: with R = Rz(ψ) Ry(θ) Rx(φ) the thrust axis is
 z_B = Rz(ψ) (cos φ sin θ, −sin φ, cos φ cos θ)ᵀ. Rotating a_d into the heading frame,
