@@ -134,6 +134,8 @@ class Player:
         start = self.start_ns + int(round(self.options.start_offset_s * 1e9))
         with open_bag(self.path) as reader:
             conns = [c for c in reader.connections if c.topic in self._publishers]
+            if not conns:   # rosbags reads every connection when given none
+                return
             for conn, t_ns, data in reader.messages(connections=conns, start=start):
                 yield conn.topic, t_ns, data if isinstance(data, bytes) else bytes(data)
 

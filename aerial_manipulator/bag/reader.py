@@ -55,6 +55,28 @@ def open_bag(path: str | os.PathLike) -> Iterator[Reader]:
             pass
 
 
+def deserialize(data: bytes | memoryview, msgtype: str) -> tuple[object, int]:
+    """CDR bytes → (rosbags message, used length in bytes), ignoring trailing bytes.
+
+    rosbags' ``deserialize_cdr`` refuses more than 3 bytes after the message, but rclpy's
+    ``serialize_message`` (rmw_fastrtps) returns buffers with up to 8 bytes of slack beyond
+    the message, and ROS' own deserialisers ignore them, so a bag holding such data is
+    valid; this reads it the way ROS does.
+    """
+    store = typestore()
+    if len(data) < 4 or bytes(data[:2]) not in {b'\x00\x00', b'\x00\x01'}:
+        raise BagError(f'{msgtype}: invalid or unsupported CDR encapsulation')
+    msgdef = store.get_msgdef(msgtype)
+    func = msgdef.deserialize_cdr_le if data[1] else msgdef.deserialize_cdr_be
+    message, pos = func(memoryview(data)[4:], 0, msgdef.cls, store)
+    return message, 4 + pos
+
+
+def cdr_trim(data: bytes, msgtype: str) -> bytes:
+    """``data`` without the slack after the message (deterministic bytes for a bag)."""
+    return bytes(data[:deserialize(data, msgtype)[1]])
+
+
 def full_name(topic: str, namespace: str = '') -> str:
     """``topic`` as the bag holds it: a relative name goes under ``namespace`` (``/cf1/imu``)."""
     if topic.startswith('/'):
@@ -81,7 +103,6 @@ def read_topics(path: str | os.PathLike, topics: Sequence[str] | None = None, *,
         ``{name as requested: [(t_ns, message), ...]}`` in bag-time order; ``t_ns`` is the
         bag's (receive) timestamp in ns, ``message`` a rosbags message object.
     """
-    store = typestore()
     out: dict[str, list[tuple[int, object]]] = {}
     with open_bag(path) as reader:
         if topics is None:
@@ -90,8 +111,10 @@ def read_topics(path: str | os.PathLike, topics: Sequence[str] | None = None, *,
             key = {full_name(t, namespace): t for t in topics}
             out = {t: [] for t in topics}
         conns = [c for c in reader.connections if c.topic in key]
+        if not conns:   # rosbags reads every connection when given none
+            return out
         for conn, t_ns, data in reader.messages(connections=conns):
-            msg = store.deserialize_cdr(data, conn.msgtype)
+            msg = deserialize(data, conn.msgtype)[0]
             out.setdefault(key[conn.topic], []).append((t_ns, msg))
     return out
 

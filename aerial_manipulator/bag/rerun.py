@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from rclpy.serialization import deserialize_message, serialize_message
 
-from aerial_manipulator.bag.reader import full_name, open_bag
+from aerial_manipulator.bag.reader import cdr_trim, full_name, open_bag
 from aerial_manipulator.bag.record import message_class
 from aerial_manipulator.bag.storage import BagWriter
 from aerial_manipulator.control.feedforward import TorqueFeedforward
@@ -102,6 +102,8 @@ def load_inputs(path: str | os.PathLike, *, namespace: str = '') -> Inputs:
     with open_bag(path) as reader:
         conns = [c for c in reader.connections if c.topic in names]
         classes = {c.topic: message_class(c.msgtype) for c in conns}
+        if not conns:   # rosbags reads every connection when given none
+            return out
         for conn, bag_ns, data in reader.messages(connections=conns):
             topic = names[conn.topic]
             try:
@@ -234,7 +236,9 @@ def write_bag(outputs: dict, path: str | os.PathLike, *, namespace: str = '',
     conns = {topic: writer.add_topic(full_name(topic, namespace), types[OUTPUTS[topic]])
              for topic in outputs}
     for t, topic, v in rows:
-        writer.write(conns[topic], t, serialize_message(_message(OUTPUTS[topic], t, v)))
+        kind = OUTPUTS[topic]
+        data = cdr_trim(serialize_message(_message(kind, t, v)), types[kind])
+        writer.write(conns[topic], t, data)
     return writer.close()
 
 
