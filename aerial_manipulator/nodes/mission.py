@@ -19,7 +19,7 @@ import math
 from aerial_manipulator.sim.scenarios import Scenario, waypoint_profile
 
 #: Names accepted by sim_node's ``mission`` parameter.
-MISSIONS = ('none', 'flight_test')
+MISSIONS = ('none', 'hover', 'flight_test')
 #: The flight test's hover point, m (world): 1 m above the origin (thesis 5.2).
 FLIGHT_TEST_HOLD_M = (0.0, 0.0, 1.0)
 #: Its unmodelled payload at the end effector, kg (thesis 5.1.3 / 5.2: 25 g).
@@ -52,9 +52,13 @@ def flight_test_scenario(*, duration_s: float = 6.0, feedforward: str = 'off',
 
 
 def mission_scenario(name: str, *, duration_s: float, payload_kg: float) -> Scenario | None:
-    """The scenario for sim_node's ``mission`` parameter (None for ``'none'``)."""
+    """The scenario for sim_node's ``mission`` parameter (None for ``'none'``); ``'hover'``
+    holds the flight test's point with the arm hanging."""
     if name == 'none':
         return None
+    if name == 'hover':
+        return Scenario(name='hover', duration_s=duration_s, arm=waypoint_profile(0.0, ()),
+                        setpoint='position', hold=FLIGHT_TEST_HOLD_M, payload_kg=payload_kg)
     if name == 'flight_test':
         return flight_test_scenario(duration_s=duration_s, payload_kg=payload_kg)
     raise ValueError(f'mission must be one of {list(MISSIONS)}, got {name!r}')

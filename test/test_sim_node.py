@@ -1,0 +1,166 @@
+"""sim_node on a private context: landed start, arming, take-off, services, payload, clocks.
+
+Each test runs sim_node in this process on its own domain (``ros_context``) with a probe node
+on the same executor, and asserts on what comes out of the topics and services.
+"""
+from __future__ import annotations
+
+import time
+
+import pytest
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu
+from std_msgs.msg import Float64
+from std_srvs.srv import SetBool, Trigger
+
+from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS
+from aerial_manipulator.nodes.sim_node import SimNode
+
+G = 9.80665
+
+
+def _sim(ctx, **params) -> SimNode:
+    return SimNode(context=ctx, parameter_overrides=[Parameter(k, value=v)
+                                                     for k, v in params.items()])
+
+
+def _spin_until(ex, pred, timeout_s=30.0):
+    end = time.monotonic() + timeout_s
+    while not pred():
+        assert time.monotonic() < end, 'condition not reached'
+        ex.spin_once(timeout_sec=0.01)
+
+
+def _call(ex, client, req):
+    assert client.wait_for_service(timeout_sec=10.0)
+    fut = client.call_async(req)
+    _spin_until(ex, fut.done)
+    return fut.result()
+
+
+@pytest.fixture
+def rig(ros_context):
+    ex = SingleThreadedExecutor(context=ros_context)
+    made = []
+
+    def build(**params):
+        sim = _sim(ros_context, **params)
+        probe = Node('probe', context=ros_context)
+        ex.add_node(sim)
+        ex.add_node(probe)
+        made.extend([sim, probe])
+        return sim, probe
+    yield ex, build
+    ex.shutdown()
+    for n in made:
+        n.destroy_node()
+
+
+def test_landed_disarmed_then_arm_and_setpoint_take_it_up(rig):
+    ex, build = rig
+    sim, probe = build(real_time_factor=0.0)
+    truth, clock = [], []
+    probe.create_subscription(Odometry, 'sim/ground_truth', truth.append, COMMAND_QOS)
+    probe.create_subscription(Clock, '/clock', clock.append, COMMAND_QOS)
+    pose_pub = probe.create_publisher(PoseStamped, 'cmd/pose', COMMAND_QOS)
+    _spin_until(ex, lambda: len(truth) >= 20)
+    assert sim.sim.firmware.state == 'disarmed'
+    z0 = truth[-1].pose.pose.position.z
+    assert z0 == pytest.approx(sim.sim.scfg.physics.landing_gear_height_m, abs=0.01)
+    res = _call(ex, probe.create_client(SetBool, 'arm'), SetBool.Request(data=True))
+    assert res.success and 'idle' in res.message
+    t_clock = [c.clock.sec + c.clock.nanosec * 1e-9 for c in clock]
+    assert t_clock == sorted(t_clock) and t_clock[-1] > t_clock[0]       # /clock advances
+    msg = PoseStamped()
+    msg.header.frame_id = 'world'
+    msg.pose.position.z = 1.0
+    msg.pose.orientation.w = 1.0
+    for _ in range(300):                                               # 2 s of setpoints
+        msg.header.stamp = clock[-1].clock
+        pose_pub.publish(msg)
+        n = sim.tick
+        _spin_until(ex, lambda: sim.tick >= n + 5)
+    assert sim.sim.firmware.state == 'flying'
+    assert truth[-1].pose.pose.position.z > 0.5
+
+
+def test_emergency_stop_latches_motors_off(rig):
+    ex, build = rig
+    sim, probe = build(real_time_factor=0.0, mission='hover', start_airborne=True)
+    _spin_until(ex, lambda: sim.tick >= 50)
+    assert sim.sim.firmware.state == 'flying'
+    res = _call(ex, probe.create_client(Trigger, 'emergency_stop'), Trigger.Request())
+    assert res.success and sim.sim.firmware.state == 'stopped'
+    z = sim.sim.ground_truth().position[2]
+    _spin_until(ex, lambda: sim.tick >= 250)
+    assert sim.sim.ground_truth().position[2] < z - 0.1                 # falls
+
+
+def test_payload_topic_changes_hover_thrust_by_its_weight(rig):
+    ex, build = rig
+    sim, probe = build(real_time_factor=0.0, mission='hover', start_airborne=True,
+                       mission_duration_s=3600.0)
+    pub = probe.create_publisher(Float64, 'sim/payload', COMMAND_QOS)
+    thrust = []
+    probe.create_subscription(WrenchStamped, 'control/moment',
+                              lambda m: thrust.append(m.wrench.force.z), COMMAND_QOS)
+    _spin_until(ex, lambda: pub.get_subscription_count() >= 1 and sim.tick >= 400)
+    before = sum(thrust[-100:]) / 100
+    pub.publish(Float64(data=0.05))
+    _spin_until(ex, lambda: sim.sim.plant.payload_kg > 0.0)
+    n = sim.tick
+    _spin_until(ex, lambda: sim.tick >= n + 1500)                      # 3 s to settle
+    after = sum(thrust[-100:]) / 100
+    assert sim.sim.plant.payload_kg == pytest.approx(0.05)
+    assert after - before == pytest.approx(0.05 * G, rel=0.3)
+
+
+def test_real_time_factor_one_follows_the_wall_clock(rig):
+    ex, build = rig
+    sim, _ = build(real_time_factor=1.0)
+    t0 = time.perf_counter()
+    end = t0 + 1.0
+    while time.perf_counter() < end:
+        ex.spin_once(timeout_sec=0.01)
+    sim_s = sim.tick * sim.period_ns * 1e-9
+    wall = time.perf_counter() - sim._wall0        # since the node started its clock
+    # Paced by the wall clock: never ahead of it (one tick of slack), and it did advance.
+    assert 0.0 < sim_s <= wall + 2 * sim.period_ns * 1e-9
+
+
+def test_lockstep_waits_for_a_present_publisher_until_timeout(rig):
+    ex, build = rig
+    sim, probe = build(real_time_factor=0.0, lockstep_timeout_s=0.2)
+    silent = probe.create_publisher(WrenchStamped, 'control/l1', COMMAND_QOS)  # never answers
+    sub = sim.answer_subs[sim.resolve_topic_name('control/l1')]
+    _spin_until(ex, lambda: sub.get_publisher_count() >= 1)
+    tick0, timeouts0 = sim.tick, sim.gate.stats.timeouts
+    _spin_until(ex, lambda: sim.gate.stats.timeouts >= timeouts0 + 3)
+    # While a silent publisher is matched, the sim steps only when a wait times out.
+    assert sim.tick - tick0 <= sim.gate.stats.timeouts - timeouts0 + 1
+    silent.destroy()
+
+
+def test_lockstep_steps_on_each_answer(rig):
+    ex, build = rig
+    sim, probe = build(real_time_factor=0.0, lockstep_timeout_s=5.0)
+    pub = probe.create_publisher(WrenchStamped, 'control/l1', COMMAND_QOS)
+    answered = []
+
+    def answer(msg: Imu) -> None:
+        out = WrenchStamped()
+        out.header.stamp = msg.header.stamp
+        out.header.frame_id = 'base_link'
+        pub.publish(out)
+        answered.append(msg.header.stamp.nanosec)
+    probe.create_subscription(Imu, 'imu', answer, SENSOR_QOS)
+    _spin_until(ex, lambda: pub.get_subscription_count() >= 1)
+    n0 = sim.tick
+    _spin_until(ex, lambda: sim.tick >= n0 + 100)
+    assert sim.gate.stats.timeouts == 0
+    assert len(answered) >= 99      # every tick but the first (published before matching)
