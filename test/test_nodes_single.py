@@ -6,6 +6,7 @@ import pytest
 import scipy.linalg
 from geometry_msgs.msg import AccelStamped, PoseStamped, Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 
 from aerial_manipulator.control.feedforward import TorqueFeedforward
@@ -17,7 +18,7 @@ from aerial_manipulator.model.manipulator import ArmModel, ArmParams
 from aerial_manipulator.model.rotation import euler_zyx_to_quat
 from aerial_manipulator.nodes import convert as cv
 from aerial_manipulator.nodes.accel_estimator_node import AccelEstimatorNode
-from aerial_manipulator.nodes.common import SENSOR_QOS
+from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS
 from aerial_manipulator.nodes.feedforward_node import FeedforwardNode
 from aerial_manipulator.nodes.l1_node import L1Node
 from aerial_manipulator.nodes.mocap_node import MocapNode
@@ -216,5 +217,49 @@ def test_accel_estimator_equals_core_filter(ros_context, cfg, match):
         np.testing.assert_allclose(got, want, atol=1e-9)
         assert cv.stamp_to_ns(out.header.stamp) == T0 + 149 * DT
         assert 'event.timeout.control/moment' not in h.diagnostics()
+    finally:
+        h.close()
+
+
+def test_feedforward_times_out_on_a_missing_accel_sample(ros_context):
+    """An accel estimator is present but its sample for t never comes: after accel_timeout_s
+    (steady time) the node answers t with θ̈ = 0, counting the timeout and the fallback; the
+    next sample, whose accel does come, is matched again."""
+    h = Harness(ros_context, FeedforwardNode, {**FAST, 'accel_timeout_s': 0.05},
+                listen=[(WrenchStamped, 'control/feedforward')])
+    try:
+        h.publisher(Imu, 'imu', qos=SENSOR_QOS)
+        h.publisher(AccelStamped, 'angular_acceleration', qos=SENSOR_QOS)
+        h.connect(['imu', 'angular_acceleration'], ['control/feedforward'])
+        h.step([('imu', imu(T0)), ('angular_acceleration', cv.angular_accel_msg(T0, (0, 0, 0)))],
+               'control/feedforward')
+        h.step([('imu', imu(T0 + DT))], None)
+        assert len(h.out['control/feedforward']) == 1          # held, waiting for accel(t)
+        out = h.step([], 'control/feedforward', timeout_s=2.0)
+        assert cv.stamp_to_ns(out.header.stamp) == T0 + DT
+        h.step([('imu', imu(T0 + 2 * DT)),
+                ('angular_acceleration', cv.angular_accel_msg(T0 + 2 * DT, (0, 5.0, 0)))],
+               'control/feedforward')
+        d = h.diagnostics()
+        assert d['event.timeout.angular_acceleration'] == '1'
+        assert d['event.accel_fallback'] == '1'
+    finally:
+        h.close()
+
+
+def test_use_sim_time_is_honoured(ros_context):
+    """With use_sim_time the node's clock (diagnostics stamps and period, the stamp checks)
+    follows /clock."""
+    h = Harness(ros_context, L1Node, {**FAST, 'use_sim_time': True})
+    try:
+        h.publisher(Clock, '/clock', qos=COMMAND_QOS)
+        h.connect(['/clock'], [])
+        sim_ns = 7 * 10**9 + 123
+        for k in range(40):          # 0.4 s of sim time: the 0.1 s diagnostics timer fires
+            h.step([('/clock', Clock(clock=cv.ns_to_stamp(sim_ns + k * 10**7)))], None)
+        assert h.spin_until(lambda: len(h.out['/diagnostics']) > 0)
+        stamp = cv.stamp_to_ns(h.out['/diagnostics'][-1].header.stamp)
+        assert sim_ns <= stamp <= sim_ns + 40 * 10**7
+        assert h.node.now_ns() == sim_ns + 39 * 10**7
     finally:
         h.close()
