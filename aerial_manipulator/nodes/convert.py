@@ -219,6 +219,19 @@ class Joints(NamedTuple):
     effort: np.ndarray | None
 
 
+class OdomSample(NamedTuple):
+    """Stamp (ns); position (3,) m and attitude (4,) (x, y, z, w) in the parent frame; linear
+    (3,) m/s and angular (3,) rad/s velocity in the child (body) frame; 6×6 covariances."""
+
+    stamp_ns: int
+    position: np.ndarray
+    quaternion: np.ndarray
+    velocity: np.ndarray
+    rate: np.ndarray
+    pose_covariance: np.ndarray
+    twist_covariance: np.ndarray
+
+
 class Battery(NamedTuple):
     """Stamp (ns), voltage V, current A (NaN when unmeasured), percentage 0–1 (NaN unknown)."""
 
@@ -236,6 +249,22 @@ def pose_from_msg(msg: PoseStamped, *, frame: str = FRAME_WORLD,
     q = unit_quaternion(_quat(msg.pose.orientation), tolerance=quat_tolerance,
                         name='pose.orientation')
     return Pose(stamp_to_ns(msg.header.stamp), p, q)
+
+
+def odometry_from_msg(msg: Odometry, *, frame: str = FRAME_WORLD, child_frame: str = FRAME_BODY,
+                      quat_tolerance: float = 0.05, limits: Limits = LIMITS) -> OdomSample:
+    """``nav_msgs/Odometry`` → :class:`OdomSample` (pose in ``frame``, twist in
+    ``child_frame``; covariances must be finite)."""
+    check_frame(msg.header.frame_id, frame)
+    check_frame(msg.child_frame_id, child_frame, field='child_frame_id')
+    p = bounded('odom.position', _xyz(msg.pose.pose.position), limits.position_m)
+    q = unit_quaternion(_quat(msg.pose.pose.orientation), tolerance=quat_tolerance,
+                        name='odom.orientation')
+    v = bounded('odom.twist.linear', _xyz(msg.twist.twist.linear), limits.velocity_m_s)
+    w = bounded('odom.twist.angular', _xyz(msg.twist.twist.angular), limits.rate_rad_s)
+    pc = bounded('odom.pose.covariance', msg.pose.covariance, math.inf).reshape(6, 6)
+    tc = bounded('odom.twist.covariance', msg.twist.covariance, math.inf).reshape(6, 6)
+    return OdomSample(stamp_to_ns(msg.header.stamp), p, q, v, w, pc, tc)
 
 
 def imu_from_msg(msg: Imu, *, frame: str = FRAME_BODY, quat_tolerance: float = 0.05,

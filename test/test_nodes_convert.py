@@ -1,0 +1,95 @@
+"""Message ↔ array conversion: round trips, and one RejectedMessage per kind of bad input."""
+import math
+
+import numpy as np
+import pytest
+from sensor_msgs.msg import Imu
+
+from aerial_manipulator.nodes import convert as cv
+from aerial_manipulator.nodes.convert import RejectedMessage, StampGuard
+
+Q = np.array([0.1, -0.2, 0.3, 0.9]) / np.linalg.norm([0.1, -0.2, 0.3, 0.9])
+
+
+def test_round_trips():
+    p = cv.pose_from_msg(cv.pose_msg(1_500_000_001, (1.0, 2.0, 3.0), Q))
+    assert p.stamp_ns == 1_500_000_001 and p.position.tolist() == [1.0, 2.0, 3.0]
+    np.testing.assert_allclose(p.quaternion, Q, atol=1e-15)
+    s = cv.imu_from_msg(cv.imu_msg(7, Q, (0.1, 0.2, 0.3), (0.0, 0.0, 9.8)))
+    assert s.gyro.tolist() == [0.1, 0.2, 0.3] and s.accel[2] == 9.8
+    w = cv.wrench_from_msg(cv.wrench_msg(8, (0, 0, 3.0), (0.01, -0.02, 0.0)))
+    assert w.force[2] == 3.0 and w.torque[1] == -0.02
+    a = cv.angular_accel_from_msg(cv.angular_accel_msg(9, (1.0, -2.0, 3.0)))
+    assert a.vector.tolist() == [1.0, -2.0, 3.0]
+    v = cv.vector3_from_msg(cv.vector3_msg(10, (0.1, 0.2, 0.3)), limit=1.0)
+    assert v.stamp_ns == 10 and v.vector.tolist() == [0.1, 0.2, 0.3]
+    cov = np.diag(np.arange(1.0, 7.0))
+    o = cv.odometry_from_msg(cv.odometry_msg(11, (1, 2, 3), Q, (0.5, 0, 0), (0, 0, 0.1),
+                                             pose_covariance=cov, twist_covariance=2 * cov))
+    assert o.velocity[0] == 0.5 and o.rate[2] == 0.1
+    np.testing.assert_array_equal(o.pose_covariance, cov)
+    b = cv.battery_from_msg(cv.battery_msg(12, 11.4, cells=3))
+    assert b.voltage_v == pytest.approx(11.4) and math.isnan(b.current_a)
+    assert cv.stamp_to_s(cv.ns_to_stamp(3 * 10**9 + 5)) == pytest.approx(3.000000005)
+
+
+def test_joint_state_any_order_and_optional_fields():
+    msg = cv.joint_state_msg(5, (0.2, -0.4), names=('joint2', 'joint1'))
+    j = cv.joint_state_from_msg(msg)
+    assert j.position.tolist() == [-0.4, 0.2] and j.velocity is None and j.effort is None
+    msg = cv.joint_state_msg(5, (0.1, 0.2), (1.0, 2.0), (0.01, 0.02))
+    j = cv.joint_state_from_msg(msg)
+    assert j.velocity.tolist() == [1.0, 2.0] and j.effort.tolist() == [0.01, 0.02]
+
+
+def test_small_quaternion_error_normalised():
+    p = cv.pose_from_msg(cv.pose_msg(1, (0, 0, 0), (0.0, 0.0, 0.0, 1.03)))
+    assert np.linalg.norm(p.quaternion) == pytest.approx(1.0)
+
+
+def test_tf_prefixed_frame_accepted():
+    cv.pose_from_msg(cv.pose_msg(1, (0, 0, 0), Q, frame='cf1/world'))
+    with pytest.raises(RejectedMessage, match="frame_id: header.frame_id is 'worldx'"):
+        cv.pose_from_msg(cv.pose_msg(1, (0, 0, 0), Q, frame='worldx'))
+
+
+@pytest.mark.parametrize('make, reason', [
+    (lambda: cv.pose_from_msg(cv.pose_msg(1, (math.nan, 0, 0), Q)), 'non_finite'),
+    (lambda: cv.pose_from_msg(cv.pose_msg(1, (1e3, 0, 0), Q)), 'out_of_range'),
+    (lambda: cv.pose_from_msg(cv.pose_msg(1, (0, 0, 0), (0, 0, 0, 0))), 'quat_zero'),
+    (lambda: cv.pose_from_msg(cv.pose_msg(1, (0, 0, 0), (0, 0, 0, 1.5))), 'quat_not_unit'),
+    (lambda: cv.pose_from_msg(cv.pose_msg(1, (0, 0, 0), Q, frame='map')), 'frame_id'),
+    (lambda: cv.imu_from_msg(cv.imu_msg(1, Q, (0, 50.0, 0), (0, 0, 9.8))), 'out_of_range'),
+    (lambda: cv.odometry_from_msg(cv.odometry_msg(1, (0, 0, 0), Q, (0, 0, 0), (0, 0, 0),
+                                                  child_frame='odom')), 'child_frame_id'),
+    (lambda: cv.wrench_from_msg(cv.wrench_msg(1, (0, 0, 0), (0, math.inf, 0))), 'non_finite'),
+    (lambda: cv.joint_state_from_msg(cv.joint_state_msg(1, (0, 0), names=('j1', 'j2'))),
+     'joint_names'),
+    (lambda: cv.joint_state_from_msg(cv.joint_state_msg(1, (0, 0), (1.0,))), 'joint_lengths'),
+    (lambda: cv.battery_from_msg(cv.battery_msg(1, -3.0)), 'out_of_range'),
+])
+def test_each_bad_input_has_its_reason(make, reason):
+    with pytest.raises(RejectedMessage, match=f'^{reason}: ') as exc:
+        make()
+    assert exc.value.reason == reason
+
+
+def test_imu_without_orientation_rejected():
+    msg = cv.imu_msg(1, Q, (0, 0, 0), (0, 0, 9.8))
+    msg.orientation_covariance[0] = -1.0
+    with pytest.raises(RejectedMessage, match='^no_orientation'):
+        cv.imu_from_msg(msg)
+    assert isinstance(msg, Imu)
+
+
+def test_stamp_guard():
+    g = StampGuard(max_future_s=0.5)
+    now = 100 * 10**9
+    assert g.check(now - 10, now) == now - 10
+    for stamp, reason in ((0, 'stamp_zero'), (now - 10, 'stamp_duplicate'),
+                          (now - 20, 'stamp_backwards'), (now + 10**9, 'stamp_future')):
+        with pytest.raises(RejectedMessage, match=f'^{reason}'):
+            g.check(stamp, now)
+    assert g.check(now + 4 * 10**8, now) == now + 4 * 10**8   # within the 0.5 s allowance
+    g2 = StampGuard()
+    assert g2.check(10**18, 0) == 10**18      # clock not running yet (sim time): no future check
