@@ -116,13 +116,20 @@ def test_bad_params_file_refuses_to_start(ros_domain, tmp_path, case):
         assert last.startswith(f'{n}: refused to start:') and key in last and reason in last
 
 
-def test_bad_yaml_and_bad_cross_check_refuse(ros_domain, tmp_path):
+def test_bad_yaml_cross_check_and_vehicle_config_refuse(ros_domain, tmp_path):
     f = tmp_path / 'broken.yaml'
     f.write_text('/**/mocap_node:\n  ros__parameters:\n    [stale_after_s: 0.2\n')
     p1 = _start('mocap_node', '--params-file', str(f))
     p2 = _start('mocap_node', '-p', 'stale_after_s:=2.0', '-p', 'reset_after_s:=1.0')
+    bad_vehicle = tmp_path / 'vehicle.yaml'
+    bad_vehicle.write_text((REPO / 'config' / 'vehicle.yaml').read_text()
+                           .replace('mass_kg: 0.220', 'mass_kg: -0.220'))
+    p3 = _start('l1_node', '-p', f'vehicle_config:={bad_vehicle}')
     _, err1 = p1.communicate(timeout=30)
     _, err2 = p2.communicate(timeout=30)
+    _, err3 = p3.communicate(timeout=30)
+    assert p3.returncode == EXIT_REFUSED
+    assert 'vehicle_config' in err3 and 'quadrotor.mass_kg: must be > 0' in err3
     assert p1.returncode == EXIT_REFUSED and 'params file' in err1.splitlines()[-1]
     assert p2.returncode == EXIT_REFUSED
     assert 'reset_after_s (1.0) must be >= stale_after_s (2.0)' in err2.splitlines()[-1]

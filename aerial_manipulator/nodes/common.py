@@ -64,7 +64,10 @@ class GraphNode(Node):
                  parameter_overrides=None) -> None:
         super().__init__(name, context=context, parameter_overrides=parameter_overrides)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
-        self.vehicle = load_vehicle_config(self._vehicle_config_override())
+        try:
+            self.vehicle = load_vehicle_config(self._vehicle_config_override())
+        except ConfigError as exc:
+            raise ConfigError(f'{self.get_name()}: parameter vehicle_config: {exc}') from None
         defaults = {'vehicle_config': self.vehicle.source, **self.vehicle_defaults(self.vehicle)}
         try:
             self.params_set = ParameterSet(self, self.PARAMS, defaults=defaults,
