@@ -125,19 +125,25 @@ class CVKalman:
         self.p = list(map(float, position))
         self.v = list(map(float, velocity))
         self.P = [[1e-4, 0.0, 1e-4] for _ in range(3)]   # per axis [Ppp, Ppv, Pvv]
+        self._dt = None
 
     def predict(self, accel_world, dt: float) -> None:
         """Propagate by ``dt`` s with world acceleration (m/s², gravity removed)."""
-        q = self.qa
+        if dt != self._dt:
+            q = self.qa
+            self._dt = dt
+            self._c = (0.5 * dt * dt, 0.25 * q * dt ** 4, 0.5 * q * dt ** 3, q * dt * dt)
+        h2, q4, q3, q2 = self._c
+        p, v, P = self.p, self.v, self.P
         for i in range(3):
             a = accel_world[i]
-            self.p[i] += self.v[i] * dt + 0.5 * a * dt * dt
-            self.v[i] += a * dt
-            pp, pv, vv = self.P[i]
-            pp += dt * (2.0 * pv + dt * vv) + 0.25 * q * dt ** 4
-            pv += dt * vv + 0.5 * q * dt ** 3
-            vv += q * dt * dt
-            self.P[i] = [pp, pv, vv]
+            p[i] += v[i] * dt + h2 * a
+            v[i] += a * dt
+            Pi = P[i]
+            pp, pv, vv = Pi
+            Pi[0] = pp + dt * (2.0 * pv + dt * vv) + q4
+            Pi[1] = pv + dt * vv + q3
+            Pi[2] = vv + q2
 
     def correct(self, position) -> None:
         """Fuse one measured position (m, world)."""

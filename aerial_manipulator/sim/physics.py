@@ -12,8 +12,10 @@ motors off. Thrust ``k_F ω²`` and drag torque ``k_Q ω²`` act at the four rot
 Servos
 ------
 Each servo's *internal* trajectory (angle, rate) integrates the servo law of thesis 2.2.1
-(:class:`aerial_manipulator.model.servo.ServoEstimator`, one RK4 step per physics step) from
-its body-relative command. The physical joint follows that trajectory through a stiff,
+(:func:`aerial_manipulator.model.servo.servo_acceleration`) from its body-relative command,
+semi-implicit Euler at the physics step (rate first, then angle; at 1 kHz against the law's
+omega_n = 20 rad/s the difference to the feedforward's RK4 estimate is ~1e-4 rad over a swing),
+with the joint limits as the servo's stops (angle clamped, rate into the stop removed). The physical joint follows that trajectory through a stiff,
 torque-limited PD (``servo.stiffness_nm_per_rad`` k_s, ``servo.damping_nm_s_per_rad`` d_s,
 limit ``servo.torque_limit_nm``), realised as MuJoCo actuators, so the links' reaction on the
 airframe comes out of the multibody physics, not out of the controllers' model. With
@@ -31,7 +33,7 @@ import math
 import mujoco
 
 from aerial_manipulator.checks import finite_array
-from aerial_manipulator.model.servo import ServoEstimator
+from aerial_manipulator.model.servo import ServoParams, ServoState, servo_acceleration
 from aerial_manipulator.sim.mjcf import build_model, set_payload_mass
 
 
@@ -58,7 +60,9 @@ class Plant:
         self._k_q = q.torque_coefficient_nm_per_rad2_s2
         self._w_min, self._w_max = q.rotor_speed_min_rad_s, q.rotor_speed_max_rad_s
         self._lag = 1.0 - math.exp(-self.dt / q.motor_time_constant_s)
-        self._servo = ServoEstimator.from_config(vcfg, max_substep_s=self.dt)
+        self._servo_params = ServoParams.from_config(vcfg.servo)
+        m = vcfg.manipulator
+        self._servo_limits = (m.joint1_limits_rad, m.joint2_limits_rad)
         self._servo_lead = scfg.servo.damping_nm_s_per_rad / scfg.servo.stiffness_nm_per_rad
         self.payload_kg = float(payload_kg)
         self.reset()
@@ -75,8 +79,8 @@ class Plant:
         d.qpos[3:7] = (math.cos(0.5 * yaw_rad), 0.0, 0.0, math.sin(0.5 * yaw_rad))
         a, b = finite_array('arm_angles', arm_angles, (2,))
         d.qpos[7], d.qpos[8] = a, b - a
-        self._servo.reset((a, b))
-        self._servo_cmd = [a, b]
+        self._servo_angle, self._servo_rate = [float(a), float(b)], [0.0, 0.0]
+        self._servo_cmd = [float(a), float(b)]
         self.rotor_speed = [0.0, 0.0, 0.0, 0.0]
         self._rotor_cmd = [0.0, 0.0, 0.0, 0.0]
         self.motors_on = False
@@ -111,16 +115,30 @@ class Plant:
         for i in range(4):
             w[i] += k * (c[i] - w[i])
             ctrl[i] = kf * w[i] * w[i]
-        self._servo.update(self._servo_cmd, self.dt)
+        self._servo_step()
         self._apply_servo_ctrl()
         mujoco.mj_step(self.model, self.data)
 
+    def _servo_step(self) -> None:
+        # one semi-implicit Euler step of both servos' own trajectories, with their stops
+        h, p = self.dt, self._servo_params
+        ang, rate, cmd = self._servo_angle, self._servo_rate, self._servo_cmd
+        for i in range(2):
+            lo, hi = self._servo_limits[i]
+            c = lo if cmd[i] < lo else (hi if cmd[i] > hi else cmd[i])
+            v = rate[i] + h * servo_acceleration(ang[i], rate[i], c, p)
+            a = ang[i] + h * v
+            if a < lo:
+                a, v = lo, max(v, 0.0)
+            elif a > hi:
+                a, v = hi, min(v, 0.0)
+            ang[i], rate[i] = a, v
+
     def _apply_servo_ctrl(self) -> None:
-        s = self._servo.state
-        lead = self._servo_lead
+        ang, rate, lead = self._servo_angle, self._servo_rate, self._servo_lead
         ctrl = self.data.ctrl
-        ctrl[4] = s.angle[0] + lead * s.rate[0]
-        ctrl[5] = s.angle[1] + lead * s.rate[1]
+        ctrl[4] = ang[0] + lead * rate[0]
+        ctrl[5] = ang[1] + lead * rate[1]
 
     # --------------------------------------------------------------- readouts
     @property
@@ -129,9 +147,13 @@ class Plant:
         return self.data.time
 
     @property
-    def servo_state(self):
-        """The servos' internal (commanded) trajectory, body-relative (ServoState)."""
-        return self._servo.state
+    def servo_state(self) -> ServoState:
+        """The servos' internal trajectory, body-relative: rad, rad/s, rad/s^2."""
+        p, lim = self._servo_params, self._servo_limits
+        acc = tuple(servo_acceleration(self._servo_angle[i], self._servo_rate[i],
+                                       min(max(self._servo_cmd[i], lim[i][0]), lim[i][1]), p)
+                    for i in range(2))
+        return ServoState(tuple(self._servo_angle), tuple(self._servo_rate), acc)
 
     def thrust_n(self) -> float:
         """Total rotor thrust, N (body +z)."""
