@@ -28,6 +28,8 @@ from nodes_harness import Harness
 T0 = 1_000_000_000       # first stamp, ns (stamps must be > 0)
 DT = 2_000_000           # 500 Hz
 FAST = {'diagnostics_period_s': 0.1}
+# Matching timeouts long enough that a loaded machine delays a sample instead of changing it
+LOCKSTEP = {**FAST, 'match_timeout_s': 1.0}
 
 
 def imu(stamp, roll=0.0, pitch=0.0, gyro=(0.0, 0.0, 0.0)):
@@ -75,7 +77,8 @@ def test_feedforward_held_arm_equals_gravity_moment(ros_context, cfg):
 def test_feedforward_moving_arm_equals_core_with_accel(ros_context, cfg):
     """A swinging command and a pitch-acceleration stream matched by stamp: the node's u_ff
     equals TorqueFeedforward run on the same samples (servo stepped by the stamps' dt)."""
-    h = Harness(ros_context, FeedforwardNode, {**FAST, 'mode': 'full', 'payload_mass': 0.025},
+    h = Harness(ros_context, FeedforwardNode, {**FAST, 'mode': 'full', 'payload_mass': 0.025,
+                                               'accel_timeout_s': 1.0},
                 listen=[(WrenchStamped, 'control/feedforward')])
     core = TorqueFeedforward(cfg, mode='full', payload_kg=0.025)
     try:
@@ -136,7 +139,7 @@ def test_l1_node_sigma_hat_of_constant_disturbance(ros_context, cfg):
     dt, sigma = 0.002, 0.01
     ad = scipy.linalg.expm(a_m * dt)
     bd = np.linalg.solve(a_m, (ad - np.eye(4))) @ b_m
-    h = Harness(ros_context, L1Node, FAST, listen=[(WrenchStamped, 'control/l1'),
+    h = Harness(ros_context, L1Node, LOCKSTEP, listen=[(WrenchStamped, 'control/l1'),
                                                    (WrenchStamped, 'l1/disturbance')])
     topics = ['control/attitude_reference', 'control/rate_integral', 'control/attitude_integral']
     try:
@@ -159,9 +162,10 @@ def test_l1_node_sigma_hat_of_constant_disturbance(ros_context, cfg):
             x = ad @ x + bd * (u_a + sigma)
         sig = h.out['l1/disturbance'][-1].wrench.torque.y
         assert sig == pytest.approx(sigma, rel=0.05)
-        assert sig == pytest.approx(core.disturbance_torque_nm[1], abs=1e-6)
+        assert sig == pytest.approx(core.disturbance_torque_nm[1], abs=1e-12)
         assert u_a == pytest.approx(-sigma, rel=0.05)
-        assert np.abs(core_u).max() < 1e-6
+        assert np.abs(core_u).max() < 1e-12
+        assert not [k for k in h.diagnostics() if k.startswith('event.')]
     finally:
         h.close()
 
@@ -186,7 +190,7 @@ def test_accel_estimator_equals_core_filter(ros_context, cfg, match):
     """Per imu sample t the node uses control/moment stamped t (``same``) or before t
     (``before``) minus the feedforward stamped before that moment; its output equals
     AngularAccelerationFilter fed the same."""
-    h = Harness(ros_context, AccelEstimatorNode, {**FAST, 'moment_match': match},
+    h = Harness(ros_context, AccelEstimatorNode, {**LOCKSTEP, 'moment_match': match},
                 listen=[(AccelStamped, 'angular_acceleration')])
     core = AngularAccelerationFilter.from_config(cfg)
     try:
