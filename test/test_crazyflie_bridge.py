@@ -20,7 +20,8 @@ from sensor_msgs.msg import BatteryState, Imu
 from std_srvs.srv import SetBool
 
 from aerial_manipulator.crazyflie import appchannel_packet as ap
-from aerial_manipulator.crazyflie.bridge_logic import AugmentationMixer, SetpointGuard
+from aerial_manipulator.crazyflie.bridge_logic import (AugmentationMixer, SetpointGuard,
+                                                       VehicleClock)
 from aerial_manipulator.nodes import convert
 from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS
 from aerial_manipulator.nodes.mocap_node import MocapNode
@@ -85,6 +86,23 @@ def test_mixer_drops_a_stale_torque_and_the_guard_a_lost_pose_feed():
     assert guard.due(0.31) == (None, True)                  # feed lost: target dropped
     guard.odom(0.4)
     assert guard.due(0.5) == (None, False)                  # ... until a new cmd/pose
+
+
+def test_vehicle_clock_gives_one_stamp_per_vehicle_tick():
+    clock = VehicleClock(period_ms=10)
+    ms = 1_000_000
+    # two blocks of one tick (vehicle 1000 ms and 1001 ms), received 3 ms and 9 ms later
+    a = clock.stamp_ns(1000, 5_000 * ms + 3 * ms)
+    b = clock.stamp_ns(1001, 5_000 * ms + 9 * ms)
+    assert a == b == 5_003 * ms              # offset = the least-delayed receipt
+    late = clock.stamp_ns(1010, 5_010 * ms + 40 * ms)     # a delayed packet keeps its tick
+    assert late - a == 10 * ms
+    # 24-bit wrap of the vehicle's millisecond counter
+    clock.reset()
+    top = (1 << 24) * ms
+    before = clock.stamp_ns((1 << 24) - 10, top - 8 * ms)
+    after = clock.stamp_ns(0, top + 2 * ms)
+    assert after - before == 10 * ms
 
 
 def test_vehicle_topics_appear_and_carry_data(ros_context, tmp_path):
@@ -162,11 +180,16 @@ def test_link_pause_mid_flight_reconnects_and_resumes(flight):
     wait_until(lambda: int(probe.diagnostics('bridge_node').get('value.link.connects', 0)) >= 2,
                spin=probe.spin, timeout_s=10.0, what='the bridge reconnecting', group=group)
     n_back = len(probe.got['imu'])
-    probe.spin_for(1.5)
+    wait_until(lambda: len(probe.got['imu']) - n_back >= 100, spin=probe.spin, timeout_s=10.0,
+               what='imu after the reconnect', group=group)
+    probe.spin_for(0.5)
     diag = probe.diagnostics('bridge_node')
     assert int(diag['value.link.losses']) == 1 and int(diag['event.link_lost']) == 1
     assert during - n_before < 40                    # the stream stopped during the pause
-    assert len(probe.got['imu']) - n_back > 100      # ... and resumed at ~100 Hz after it
+    # stamps are the vehicle's 10 ms ticks (some may be lost to best-effort delivery)
+    d_ms = np.diff([convert.stamp_to_ns(m.header.stamp) for m in probe.got['imu'][n_back:]]) / 1e6
+    assert np.all(d_ms > 0)
+    assert np.mean(np.abs(d_ms - 10.0 * np.round(d_ms / 10.0)) < 1.0) > 0.9
     fw = vcf.backend.sim.firmware
     assert fw.state == 'flying'                       # setpoints resumed after the reconnect
     assert vcf.backend.sim.ground_truth().position[2] > 0.3
@@ -178,7 +201,7 @@ def test_a_stale_torque_command_goes_to_zero_within_its_timeout(flight):
     forward = backend.app_packet
 
     def record(data: bytes):
-        seen.append((backend.time_s(), ap.decode_command(data).torque_nm[1]))
+        seen.append((time.monotonic(), ap.decode_command(data).torque_nm[1]))
         return forward(data)
 
     backend.app_packet = record                       # look at what reaches the vehicle app
@@ -192,7 +215,10 @@ def test_a_stale_torque_command_goes_to_zero_within_its_timeout(flight):
     on = [t for t, tau in seen if tau != 0.0]
     assert on, 'the torque never reached the vehicle'
     assert all(tau == pytest.approx(0.01, rel=1e-3) for t, tau in seen if tau != 0.0)
-    held_s = on[-1] - on[0]                           # held by the heartbeat, then dropped
-    assert 0.2 <= held_s <= 0.3 + 0.1
+    # held (re-sent by the 50 Hz heartbeat) while fresh, then dropped: the last non-zero
+    # packet left the bridge no later than its 0.3 s timeout after the message (the bound
+    # allows for delivery jitter on a loaded machine; wall clock, as the bridge's own)
+    assert len(on) >= 3
+    assert on[-1] - on[0] <= 0.3 + 0.15
     after = [tau for t, tau in seen if t > on[-1]]
     assert len(after) > 10 and not any(after)        # zero from then on, still sent

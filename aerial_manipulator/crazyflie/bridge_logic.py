@@ -7,6 +7,9 @@
 * :class:`SetpointGuard` — position setpoints flow only while the pose feed (``odom``) is
   fresh; a lost feed drops the target, so the vehicle's supervisor levels and lands, and
   only a new ``cmd/pose`` flies again.
+* :class:`VehicleClock` — the vehicle's log timestamps to node-clock stamps, so that every
+  topic sampled at one vehicle tick carries one stamp (the graph's stamp matchers pair
+  ``imu`` with the integrator topics by equal stamps).
 * :func:`vehicle_values` — log units (deg/s, g) to SI (rad/s, m/s²).
 
 Times are the node clock's, s.
@@ -107,6 +110,40 @@ class SetpointGuard:
             self.odom_losses += 1
             return None, True
         return self.target, False
+
+
+class VehicleClock:
+    """Node-clock stamps (ns) for vehicle log timestamps (ms, 24-bit, wrapping).
+
+    ``stamp = offset + round(t_vehicle / period) · period``: the vehicle time is unwrapped,
+    rounded to the log period (blocks sampled at one tick, whose timestamps differ by less
+    than half a period, get one stamp) and shifted by the smallest (receive time − vehicle
+    time) over the last ``window`` samples — the offset with the least link latency in it,
+    robust to delayed packets and slow enough to follow clock drift. :meth:`reset` on every
+    (re)connect (a rebooted vehicle restarts its clock).
+    """
+
+    WRAP_MS = 1 << 24
+
+    def __init__(self, *, period_ms: int, window: int = 256) -> None:
+        self.period_ms = int(period_ms)
+        self._window = int(window)
+        self.reset()
+
+    def reset(self) -> None:
+        self._offsets: list[int] = []
+        self._last_raw: int | None = None
+        self._wraps = 0
+
+    def stamp_ns(self, vehicle_ms: int, receive_ns: int) -> int:
+        raw = int(vehicle_ms) & (self.WRAP_MS - 1)
+        if self._last_raw is not None and raw < self._last_raw - self.WRAP_MS // 2:
+            self._wraps += 1
+        self._last_raw = raw
+        t_ms = raw + self._wraps * self.WRAP_MS
+        tick_ns = round(t_ms / self.period_ms) * self.period_ms * 1_000_000
+        self._offsets = (self._offsets + [int(receive_ns) - t_ms * 1_000_000])[-self._window:]
+        return min(self._offsets) + tick_ns
 
 
 def vehicle_values(group: str, values) -> np.ndarray:

@@ -5,7 +5,10 @@ cache in ``toc_cache_dir``, log blocks of :func:`aerial_manipulator.crazyflie.lo
 bridge_plan` (≤ 26 B, ≥ 10 ms each). cflib's callbacks only queue; a guard condition wakes
 this node's executor, which drains the queues on its own thread.
 
-Publishes from the logs (stamped with the node clock at receipt): ``imu`` (best-effort),
+Publishes from the logs, stamped with the vehicle's sample time mapped to the node clock
+(:class:`~aerial_manipulator.crazyflie.bridge_logic.VehicleClock`: one stamp for every
+topic of one vehicle tick, as the stamp matchers of the graph need): ``imu`` (best-effort;
+the gyro's block triggers it, with the latest attitude and accelerometer),
 ``control/moment`` (force.z thrust N, torque N·m, augmentation included),
 ``control/attitude_reference``, ``control/rate_integral`` (x_I1), ``control/attitude_integral``
 (x_I2), ``battery``; ``/diagnostics`` (link state, reconnects, log rates, app-channel RTT).
@@ -35,7 +38,8 @@ from std_srvs.srv import SetBool, Trigger
 
 from aerial_manipulator.crazyflie import appchannel_packet as ap
 from aerial_manipulator.crazyflie.bridge_logic import (AugmentationMixer, RateGate,
-                                                       SetpointGuard, vehicle_values)
+                                                       SetpointGuard, VehicleClock,
+                                                       vehicle_values)
 from aerial_manipulator.crazyflie.link import CrazyflieLink
 from aerial_manipulator.crazyflie.log_plan import bridge_plan
 from aerial_manipulator.errors import InputError
@@ -97,6 +101,8 @@ class BridgeNode(GraphNode):
         self._extpose_gate = RateGate(prm.extpose_rate_hz)
         self._app_gate = RateGate(prm.app_max_rate_hz)
         self._latest: dict[str, tuple] = {}
+        self._last_stamp: dict[str, int] = {}
+        self.clock = VehicleClock(period_ms=round(1000.0 / prm.log_rate_hz))
         self._sent_at: dict[int, float] = {}
         self._rtt_ms: list[float] = []
         self._services: list = []
@@ -188,11 +194,13 @@ class BridgeNode(GraphNode):
             self.on_app_packet(*self.link.app_packets.get_nowait())
         while not self.link.samples.empty():
             sample = self.link.samples.get_nowait()
+            stamp = self.clock.stamp_ns(sample.vehicle_ms, self.now_ns())
             for group, values in sample.values.items():
-                self.on_log_group(group, vehicle_values(group, values))
+                if stamp > self._last_stamp.get(group, -1):   # never backwards on a topic
+                    self._last_stamp[group] = stamp
+                    self.on_log_group(group, vehicle_values(group, values), stamp)
 
-    def on_log_group(self, group: str, v) -> None:
-        now = self.now_ns()
+    def on_log_group(self, group: str, v, now: int) -> None:
         self._latest[group] = v
         if group == 'gyro' and 'quat' in self._latest and 'acc' in self._latest:
             self.pub_imu.publish(convert.imu_msg(now, self._latest['quat'], v,
@@ -221,6 +229,7 @@ class BridgeNode(GraphNode):
     def on_link_event(self, event) -> None:
         self.diag.event(f'link_{event.kind}')
         if event.kind == 'connected':
+            self.clock.reset()
             self.diag.warning = ''
             self._advertise(True)
             self.get_logger().info(f'connected to {event.detail}')
