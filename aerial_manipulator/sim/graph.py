@@ -41,14 +41,21 @@ class InProcessGraph:
     tap : {'vehicle', 'logs'}, keyword-only
     rate_hz : float, keyword-only
         Feedforward / L1 rate with ``tap='vehicle'``.
+    inertial_gravity : bool, keyword-only
+        True (the thesis): the feedforward gets the estimated pitch, so its gravity term uses
+        inertial angles. False gives it θ = 0 (body-relative angles; rates and accelerations
+        unchanged) — the quasi-static moment of a *free-flying* vehicle, whose thrust passes
+        through the system's centre of mass; an experiment switch (see test_sim_targets).
     """
 
     def __init__(self, vcfg, *, feedforward: str = 'off', l1: bool = False,
-                 tap: str = 'vehicle', rate_hz: float = 500.0) -> None:
+                 tap: str = 'vehicle', rate_hz: float = 500.0,
+                 inertial_gravity: bool = True) -> None:
         self.ff = TorqueFeedforward(vcfg, mode=feedforward)
         self.accel = AngularAccelerationFilter.from_config(vcfg)
         self.l1 = L1Augmentation.from_config(vcfg) if l1 else None
         self.use_ff = feedforward != 'off'
+        self.inertial_gravity = inertial_gravity
         self.tap = tap
         self.period_s = 1.0 / rate_hz
         self.u_ff = 0.0
@@ -95,7 +102,7 @@ class InProcessGraph:
         self._imu_t = stamp
 
     def _tick(self, sim, tel, arm_command, dt, stamp) -> None:
-        pitch = tel.attitude[1]
+        pitch = tel.attitude[1] if self.inertial_gravity else 0.0
         rate = self.accel.rate_estimate
         acc = self.accel.estimate
         if self.use_ff:

@@ -80,6 +80,7 @@ class Scenario:
     payload_time_s: float = 0.0
     modelled_payload_kg: float = 0.0
     tap: str = 'vehicle'
+    inertial_gravity: bool = True
     metric_window_s: tuple = (0.0, math.inf)
     sim_overrides: dict = field(default_factory=dict)
     seed: int = 0
@@ -135,7 +136,8 @@ def run_scenario(vcfg, scfg, sc: Scenario) -> Trajectory:
     sim = Simulator(v, s, seed=sc.seed)
     arm0 = sc.arm(0.0)
     sim.reset(airborne=True, position=sc.hold, arm_angles=arm0)
-    graph = InProcessGraph(v, feedforward=sc.feedforward, l1=sc.l1, tap=sc.tap)
+    graph = InProcessGraph(v, feedforward=sc.feedforward, l1=sc.l1, tap=sc.tap,
+                           inertial_gravity=sc.inertial_gravity)
     graph.reset(arm0)
     rows = []
     steps = round(sc.duration_s / sim.dt)
