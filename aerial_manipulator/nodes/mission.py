@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import math
 
-from aerial_manipulator.sim.scenarios import Scenario, waypoint_profile
+from aerial_manipulator.sim.scenarios import Scenario, swing_profile, waypoint_profile
 
 #: Names accepted by sim_node's ``mission`` parameter.
-MISSIONS = ('none', 'hover', 'flight_test')
+MISSIONS = ('none', 'hover', 'flight_test', 'payload_swing')
 #: The flight test's hover point, m (world): 1 m above the origin (thesis 5.2).
 FLIGHT_TEST_HOLD_M = (0.0, 0.0, 1.0)
 #: Its unmodelled payload at the end effector, kg (thesis 5.1.3 / 5.2: 25 g).
@@ -51,6 +51,27 @@ def flight_test_scenario(*, duration_s: float = 6.0, feedforward: str = 'off',
                     seed=seed)
 
 
+def payload_swing_scenario(*, duration_s: float = 5.0, feedforward: str = 'off',
+                           l1: bool = False, payload_kg: float = FLIGHT_TEST_PAYLOAD_KG,
+                           seed: int = 0) -> Scenario:
+    """Fig. 5.3b shortened: zero pitch reference with altitude hold at 1 m, the unmodelled
+    payload (kg) from the start, the links reaching fully forward then swinging fully
+    backward in 1 s at ``duration − 3`` s; metrics over the last 3 s (swing and settling).
+    As :func:`aerial_manipulator.sim.scenarios.fig53_scenarios` but ``duration_s`` (≥ 4) long,
+    with the radio link in the loop (the ROS graph is on the ground side of it)."""
+    if not duration_s >= 4.0:
+        raise ValueError(f'duration_s must be >= 4 s, got {duration_s!r}')
+    t_swing = duration_s - 3.0
+    name = {('off', False): 'baseline', ('full', False): 'feedforward',
+            ('full', True): 'feedforward + L1'}.get((feedforward, l1),
+                                                    f'ff {feedforward}, L1 {l1}')
+    return Scenario(name=name, duration_s=duration_s,
+                    arm=swing_profile(t_swing, settle_s=min(2.0, 0.5 * t_swing)),
+                    feedforward=feedforward, l1=l1, setpoint='attitude',
+                    hold=FLIGHT_TEST_HOLD_M, payload_kg=payload_kg, payload_time_s=0.0,
+                    metric_window_s=(t_swing, duration_s), seed=seed)
+
+
 def mission_scenario(name: str, *, duration_s: float, payload_kg: float) -> Scenario | None:
     """The scenario for sim_node's ``mission`` parameter (None for ``'none'``); ``'hover'``
     holds the flight test's point with the arm hanging."""
@@ -61,4 +82,6 @@ def mission_scenario(name: str, *, duration_s: float, payload_kg: float) -> Scen
                         setpoint='position', hold=FLIGHT_TEST_HOLD_M, payload_kg=payload_kg)
     if name == 'flight_test':
         return flight_test_scenario(duration_s=duration_s, payload_kg=payload_kg)
+    if name == 'payload_swing':
+        return payload_swing_scenario(duration_s=duration_s, payload_kg=payload_kg)
     raise ValueError(f'mission must be one of {list(MISSIONS)}, got {name!r}')

@@ -62,6 +62,7 @@ from aerial_manipulator.nodes.mission import MISSIONS, mission_scenario
 from aerial_manipulator.nodes.params import NodeParams, param
 from aerial_manipulator.sim.config import default_sim_config_path, load_sim_config
 from aerial_manipulator.sim.simulator import Simulator
+from aerial_manipulator.vehicle_config import _merge
 
 ANSWERS = {'control/feedforward': 'ff', 'control/l1': 'l1'}
 LATENCY_KEEP = 200_000
@@ -113,13 +114,17 @@ class SimNode(GraphNode):
     def __init__(self, **kw) -> None:
         super().__init__('sim_node', **kw)
         p = self.params
-        scfg = load_sim_config(p.sim_config or default_sim_config_path())
+        self.scenario = mission_scenario(p.mission, duration_s=p.mission_duration_s,
+                                         payload_kg=p.payload_mass)
+        over = None
+        if self.scenario is not None:   # the mission's firmware controller and sim overrides
+            over = _merge({'firmware': {'controller': self.scenario.controller}},
+                          self.scenario.sim_overrides)
+        scfg = load_sim_config(p.sim_config or default_sim_config_path(), overrides=over)
         self.sim = Simulator(self.vehicle, scfg, seed=p.seed, payload_kg=p.payload_mass)
         self._steps = self._steps_per_tick(scfg, p.control_rate_hz)
         self.period_ns = int(round(1e9 / p.control_rate_hz))
         self._truth_every = int(round(p.control_rate_hz / p.truth_rate_hz))
-        self.scenario = mission_scenario(p.mission, duration_s=p.mission_duration_s,
-                                         payload_kg=p.payload_mass)
         if self.scenario is not None:
             self.sim.reset(airborne=p.start_airborne, position=self.scenario.hold,
                            arm_angles=self.scenario.arm(0.0))
@@ -283,9 +288,13 @@ class SimNode(GraphNode):
         cmd = sc.arm(t)
         if self.tick % round(0.01 * 1e9 / self.period_ns) == 0:   # 100 Hz to the vehicle
             self.sim.set_arm_command(cmd, t)
-            self.sim.set_position_setpoint(sc.hold, 0.0, t)
-            if stamp_ns > 0:
-                self.pub_cmd_pose.publish(cv.pose_msg(stamp_ns, sc.hold, (0.0, 0.0, 0.0, 1.0)))
+            if sc.setpoint == 'position':
+                self.sim.set_position_setpoint(sc.hold, 0.0, t)
+                if stamp_ns > 0:
+                    self.pub_cmd_pose.publish(cv.pose_msg(stamp_ns, sc.hold,
+                                                          (0.0, 0.0, 0.0, 1.0)))
+            else:   # zero attitude reference, altitude hold (the thesis' 5.1 simulations)
+                self.sim.set_attitude_setpoint((0.0, 0.0, 0.0), sc.hold[2], t)
         if stamp_ns > 0:   # a zero stamp is "unstamped" to the graph
             self.pub_arm_cmd.publish(cv.joint_state_msg(stamp_ns, cmd))
         if sc.payload_kg > 0.0 and abs(t - sc.payload_time_s) < 0.5 * self.period_ns * 1e-9:

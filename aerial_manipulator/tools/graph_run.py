@@ -8,7 +8,7 @@ Used by the main job (``flight``), the graph tests and the benchmarks. One run:
    ``sim_node`` in one ``composed`` process), every one with ``use_sim_time`` and
    ``--ros-args -r __ns:=<namespace>``;
 2. waits until their publishers and subscriptions are on the graph;
-3. starts ``sim_node`` (``real_time_factor`` 0, the ``flight_test`` mission from a hover) with
+3. starts ``sim_node`` (``real_time_factor`` 0, a mission flown from a hover) with
    ``lockstep_expect`` naming the answer topics, so its first tick is held until the graph answers it;
 4. records, from its own node, the topics a :class:`~aerial_manipulator.sim.scenarios.Trajectory`
    is made of, joined by stamp at the ground truth's 100 Hz — and, when asked, every topic of
@@ -35,10 +35,12 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.nodes.convert import stamp_to_ns
-from aerial_manipulator.nodes.mission import FLIGHT_TEST_PAYLOAD_KG, flight_test_scenario
+from aerial_manipulator.nodes.mission import FLIGHT_TEST_PAYLOAD_KG, mission_scenario
 from aerial_manipulator.sim.scenarios import Trajectory
 from aerial_manipulator.tools.procs import ProcessGroup, graph_ready, wait_until
 
+#: A run ends early when the airframe comes this close to the floor, m (it hovered at 1 m).
+CRASH_HEIGHT_M = 0.1
 RECORD_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                         reliability=ReliabilityPolicy.RELIABLE)
 
@@ -59,7 +61,8 @@ CONFIGURATIONS = (Configuration('baseline', 'off', False),
 
 @dataclass
 class RunResult:
-    """One run: its trajectory (100 Hz), wall time s, sim time s, lockstep figures, logs."""
+    """One run: its trajectory (100 Hz), wall time s, sim time flown s, log directory, bag,
+    messages recorded per topic, and whether it ended early in a crash."""
 
     config: Configuration
     trajectory: Trajectory
@@ -68,6 +71,7 @@ class RunResult:
     log_dir: Path
     bag_dir: Path | None = None
     topic_counts: dict = field(default_factory=dict)
+    crashed: bool = False
 
     @property
     def real_time_factor(self) -> float:
@@ -87,8 +91,8 @@ def node_params(cfg: Configuration, *, lockstep_timeout_s: float) -> dict[str, d
 
 
 def sim_params(*, duration_s: float, seed: int, payload_kg: float, expect: list[str],
-               lockstep_timeout_s: float) -> dict:
-    return {'real_time_factor': 0.0, 'mission': 'flight_test', 'start_airborne': True,
+               lockstep_timeout_s: float, mission: str = 'flight_test') -> dict:
+    return {'real_time_factor': 0.0, 'mission': mission, 'start_airborne': True,
             'mission_duration_s': float(duration_s), 'seed': int(seed),
             'payload_mass': float(payload_kg), 'lockstep_expect': ','.join(expect),
             'lockstep_timeout_s': float(lockstep_timeout_s)}
@@ -127,23 +131,36 @@ class TrajectoryTap:
         truth = self.data['sim/ground_truth']
         return max(truth) * 1e-9 if truth else 0.0
 
-    def trajectory(self, name: str, hold) -> Trajectory:
+    @property
+    def crashed(self) -> bool:
+        """The vehicle is down: its base within :data:`CRASH_HEIGHT_M` of the floor."""
+        truth = self.data['sim/ground_truth']
+        return bool(truth) and truth[max(truth)][0][2] < CRASH_HEIGHT_M
+
+    def trajectory(self, name: str, hold, window=(0.0, math.inf)) -> Trajectory:
         """The joined samples at the ground truth's stamps (absent answers count as 0)."""
         d = self.data
         stamps = sorted(d['sim/ground_truth'])
         rows = []
+        last = {'ref': (0.0, 0.0, 0.0), 'moment': (math.nan, math.nan),
+                'cmd': (0.0, 0.0), 'joints': (0.0, 0.0)}
+
+        def get(topic: str, key: str, s: int):
+            # A sample the tap missed (a reliable queue overflowed) holds the previous one.
+            last[key] = d[topic].get(s, last[key])
+            return last[key]
         for s in stamps:
             pos, rpy = d['sim/ground_truth'][s]
-            ref = d['control/attitude_reference'].get(s, (math.nan,) * 3)
-            thrust, moment = d['control/moment'].get(s, (math.nan, math.nan))
-            rows.append([s * 1e-9, *pos, *hold, *rpy, *ref,
-                         *d['arm/command'].get(s, (math.nan, math.nan)),
-                         *d['sim/arm_joint_states'].get(s, (math.nan, math.nan)),
+            thrust, moment = get('control/moment', 'moment', s)
+            rows.append([s * 1e-9, *pos, *hold, *rpy,
+                         *get('control/attitude_reference', 'ref', s),
+                         *get('arm/command', 'cmd', s), *get('sim/arm_joint_states', 'joints', s),
                          d['control/feedforward'].get(s, 0.0), d['control/l1'].get(s, 0.0),
                          moment, thrust])
         a = np.array(rows, dtype=float).reshape(-1, 21)
         return Trajectory(name, a[:, 0], a[:, 1:4], a[:, 4:7], a[:, 7:10], a[:, 10:13],
-                          a[:, 13:15], a[:, 15:17], a[:, 17], a[:, 18], a[:, 19], a[:, 20])
+                          a[:, 13:15], a[:, 15:17], a[:, 17], a[:, 18], a[:, 19], a[:, 20],
+                          tuple(window))
 
 
 def _truth(msg):
@@ -164,10 +181,10 @@ _EXTRACT = {
 
 def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         seed: int = 0, payload_kg: float = FLIGHT_TEST_PAYLOAD_KG, namespace: str = '/cf1',
-        composed: bool = False, bag: bool = False, lockstep_timeout_s: float = 5.0,
-        progress: Callable[[str], None] | None = None, start_timeout_s: float = 60.0
-        ) -> RunResult:
-    """Fly the flight-test mission with ``cfg`` (see the module doc); return its result.
+        composed: bool = False, bag: bool = False, lockstep_timeout_s: float = 1.0,
+        progress: Callable[[str], None] | None = None, start_timeout_s: float = 60.0,
+        mission: str = 'flight_test') -> RunResult:
+    """Fly ``mission`` (a sim_node mission) with ``cfg`` (see the module doc); return its result.
 
     ``context`` is an initialised rclpy Context on the domain the children inherit (from
     ``ROS_DOMAIN_ID`` in the environment). Logs go to ``out_dir/logs``, the bag (``bag``) to
@@ -186,12 +203,12 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         params = node_params(cfg, lockstep_timeout_s=lockstep_timeout_s)
         expect = ['control/feedforward'] + (['control/l1'] if cfg.l1 else [])
         sp = sim_params(duration_s=duration_s, seed=seed, payload_kg=payload_kg,
-                        expect=expect, lockstep_timeout_s=lockstep_timeout_s)
+                        expect=expect, lockstep_timeout_s=lockstep_timeout_s, mission=mission)
         _start_graph(group, params, sp, namespace=namespace, composed=composed, node=node,
                      spin=spin, timeout_s=start_timeout_s)
         t0 = time.perf_counter()
         shown = 0.0
-        while tap.last_truth_s < duration_s - 1e-6:
+        while tap.last_truth_s < duration_s - 1e-6 and not tap.crashed:
             group.check_alive()
             spin(0.05)
             if progress and time.perf_counter() - t0 - shown >= 1.0:
@@ -208,9 +225,53 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         counts = _stop_recorder(recorder, ex)
         ex.shutdown()
         node.destroy_node()
-    traj = tap.trajectory(cfg.name, flight_test_scenario().hold)
+    traj = _trajectory(tap, cfg, mission, duration_s, payload_kg)
     return RunResult(cfg, traj, wall, tap.last_truth_s, group.log_dir,
-                     out_dir / 'bag' if bag else None, counts)
+                     out_dir / 'bag' if bag else None, counts, crashed=tap.crashed)
+
+
+def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
+                   stop_s: float | None = None, seed: int = 0,
+                   payload_kg: float = FLIGHT_TEST_PAYLOAD_KG,
+                   lockstep_timeout_s: float = 1.0, mission: str = 'flight_test'
+                   ) -> RunResult:
+    """The same run with every node built in this process on one executor (``context``
+    private, e.g. a test's): what ``composed`` does, without a child process. Names are in
+    the context's namespace (``rclpy.init(args=[..., '-r', '__ns:=/cf1'])`` sets one);
+    ``stop_s`` ends the run early (sim s)."""
+    from aerial_manipulator.nodes import registry
+    stop_s = duration_s if stop_s is None else stop_s
+    params = node_params(cfg, lockstep_timeout_s=lockstep_timeout_s)
+    expect = ['control/feedforward'] + (['control/l1'] if cfg.l1 else [])
+    params['sim_node'] = sim_params(duration_s=duration_s, seed=seed, payload_kg=payload_kg,
+                                    expect=expect, lockstep_timeout_s=lockstep_timeout_s,
+                                    mission=mission)
+    ex = SingleThreadedExecutor(context=context)
+    tap_node = Node('flight_recorder', context=context)
+    tap = TrajectoryTap(tap_node)
+    nodes = [tap_node]
+    try:
+        for name, p in params.items():
+            over = [Parameter(k, value=v) for k, v in p.items()]
+            nodes.append(registry.load(name)(context=context, parameter_overrides=over))
+        for n in nodes:
+            ex.add_node(n)
+        t0 = time.perf_counter()
+        while tap.last_truth_s < stop_s - 1e-6 and not tap.crashed:
+            ex.spin_once(timeout_sec=0.1)
+        wall = time.perf_counter() - t0
+    finally:
+        ex.shutdown()
+        for n in nodes:
+            n.destroy_node()
+    traj = _trajectory(tap, cfg, mission, duration_s, payload_kg)
+    return RunResult(cfg, traj, wall, tap.last_truth_s, Path('.'), crashed=tap.crashed)
+
+
+def _trajectory(tap: TrajectoryTap, cfg: Configuration, mission: str, duration_s: float,
+                payload_kg: float) -> Trajectory:
+    sc = mission_scenario(mission, duration_s=duration_s, payload_kg=payload_kg)
+    return tap.trajectory(cfg.name, sc.hold, sc.metric_window_s)
 
 
 def _start_graph(group: ProcessGroup, params: dict, sp: dict, *, namespace: str,
