@@ -269,6 +269,27 @@ class TestHosts:
             raise NetnsError(f'no UDP echo from {self.b.address}: {res.stderr.strip()}')
         return float(res.stdout.strip())
 
+    def udp_burst(self, *, n: int, spacing_s: float = 0.001, port: int = 47998,
+                  timeout_s: float = 1.0) -> list[tuple[int, float]]:
+        """Send ``n`` numbered datagrams from ``a`` to ``b``; (seq, one-way delay s) received.
+
+        One-way delay from ``CLOCK_MONOTONIC``, which all namespaces share (one kernel).
+        """
+        recv = ('import socket,time;s=socket.socket(socket.AF_INET,socket.SOCK_DGRAM);'
+                f's.bind(("{self.b.address}",{port}));print("up",flush=True);'
+                f's.settimeout({timeout_s})\nwhile True:\n try: d=s.recv(64)\n'
+                ' except OSError: break\n q,t=d.split();'
+                'print(int(q),time.monotonic()-float(t),flush=True)')
+        server = self.popen('b', [sys.executable, '-c', recv], stdout=subprocess.PIPE, text=True)
+        server.stdout.readline()
+        send = ('import socket,time;s=socket.socket(socket.AF_INET,socket.SOCK_DGRAM);'
+                f's.bind(("{self.a.address}",0))\nfor i in range({int(n)}):\n'
+                f' s.sendto(f"{{i}} {{time.monotonic():.9f}}".encode(),("{self.b.address}",{port}))'
+                f';time.sleep({spacing_s})')
+        self.run('a', [sys.executable, '-c', send], timeout_s=n * spacing_s * 5 + 30)
+        out, _ = server.communicate(timeout=n * spacing_s * 5 + 30)
+        return [(int(q), float(d)) for q, d in (ln.split() for ln in out.splitlines())]
+
 
 def _sysctl(netns: str, key: str, value: str) -> None:
     subprocess.run(['ip', 'netns', 'exec', netns, 'sysctl', '-q', '-w', f'{key}={value}'],

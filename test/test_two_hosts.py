@@ -1,0 +1,100 @@
+"""Two test hosts in network namespaces: DDS across the veth, the relay, the split closed loop.
+
+Every test makes its own namespaces (:class:`aerial_manipulator.tools.netns.TestHosts`, names
+with this process' id), addresses only 10.231.N.1/.2 inside them, and deletes them afterwards.
+Skipped, with the reason, where the machine does not allow network namespaces.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from aerial_manipulator.tools import netns
+
+REASON = netns.unavailable_reason()
+pytestmark = pytest.mark.skipif(REASON is not None, reason=f'network namespaces: {REASON}')
+PY = sys.executable
+MSG_BYTES = 20   # the probe's payload ("<seq> <time>") is at least this long
+
+
+def _talk_listen(hosts, env_a, env_b, *, count: int, timeout_s: float) -> dict:
+    hosts.popen('a', [PY, '-m', 'aerial_manipulator.tools.netns', 'talk', 'chatter', '50'],
+                env=env_a, stderr=subprocess.DEVNULL)
+    res = hosts.run('b', [PY, '-m', 'aerial_manipulator.tools.netns', 'listen', 'chatter',
+                          str(count), str(timeout_s)], env=env_b, timeout_s=timeout_s + 30)
+    return json.loads(res.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize('discovery', netns.DISCOVERY)
+def test_dds_talks_across_the_veth(discovery, ros_domain):
+    """rclpy talker on host a, listener on host b: discovered and delivered over the veth."""
+    with netns.TestHosts() as h:
+        assert h.udp_round_trip_s() > 0.0
+        envs = [netns.dds_env(os.environ, discovery=discovery, peer=peer.address,
+                              server=h.a.address, domain_id=ros_domain)
+                for peer in (h.b, h.a)]
+        if discovery == 'discovery_server':
+            h.popen('a', [os.path.join(os.path.dirname(PY), 'fast-discovery-server'), '-i', '0',
+                          '-l', h.a.address, '-p', '11811'], stdout=subprocess.DEVNULL)
+        before = h.b.interface_counters()
+        got = _talk_listen(h, envs[0], envs[1], count=40, timeout_s=20.0)
+        after = h.b.interface_counters()
+    assert got['received'] == 40
+    # The data came over the link (not shared memory): b's interface took at least the payloads.
+    assert after['rx_bytes'] - before['rx_bytes'] > 40 * MSG_BYTES
+    assert after['rx_packets'] - before['rx_packets'] >= 40
+
+
+def test_static_peers_at_the_wrong_address_discover_nothing(ros_domain):
+    """The negative control: with multicast off, a peer list without the talker finds nobody."""
+    with netns.TestHosts() as h:
+        wrong = h.b.address.rsplit('.', 1)[0] + '.3'   # in the subnet, no host there
+        env_a = netns.dds_env(os.environ, discovery='static_peers', peer=wrong,
+                              domain_id=ros_domain)
+        env_b = netns.dds_env(os.environ, discovery='static_peers', peer=wrong,
+                              domain_id=ros_domain)
+        got = _talk_listen(h, env_a, env_b, count=1, timeout_s=4.0)
+    assert got['received'] == 0
+
+
+def test_relay_delays_in_order_and_drops_at_the_set_rate(tmp_path):
+    """UDP through the link relay: 8 ms ± 3 ms, 10 % loss — delay, order and loss as set."""
+    stats = tmp_path / 'relay.json'
+    n, loss = 600, 0.10
+    with netns.TestHosts(relayed=True) as h:
+        h.start_relay(delay_ms=8.0, jitter_ms=3.0, loss=loss, seed=3, stats_path=stats)
+        h.udp_round_trip_s(timeout_s=5.0)    # ARP resolved before the burst
+        got = h.udp_burst(n=n, spacing_s=0.002)
+        time.sleep(0.7)                       # one more stats write
+        relay = json.loads(stats.read_text())
+    seqs = [q for q, _ in got]
+    assert seqs == sorted(seqs)                       # in order
+    delays = np.array([d for _, d in got])
+    assert delays.min() >= 0.005                      # never earlier than delay − jitter
+    sigma = np.sqrt(n * loss * (1 - loss))
+    assert abs((n - len(got)) - n * loss) < 4 * sigma
+    ab = relay['la->lb']
+    assert ab['dropped'] >= n - len(got) - 2          # what b missed, the relay dropped
+    # Each frame waits delay + U(−3, 3) ms, or behind the one ahead: in [5, 11] ms, mean ≥ 8.
+    assert 7.5 <= ab['mean_added_delay_ms'] <= 11.0
+
+
+def test_dds_latency_through_the_relay_is_the_added_delay(tmp_path, ros_domain):
+    """DDS through the relay at 10 ms: every sample crossed it (latency ≥ the delay)."""
+    stats = tmp_path / 'relay.json'
+    with netns.TestHosts(relayed=True) as h:
+        h.start_relay(delay_ms=10.0, stats_path=stats)
+        env = netns.dds_env(os.environ, discovery='subnet', domain_id=ros_domain)
+        got = _talk_listen(h, env, env, count=40, timeout_s=20.0)
+        time.sleep(0.7)
+        relay = json.loads(stats.read_text())
+    assert got['received'] == 40
+    assert got['latency_median_s'] >= 0.010
+    assert relay['la->lb']['forwarded'] >= 40 and relay['la->lb']['dropped'] == 0
+    assert relay['la->lb']['mean_added_delay_ms'] == pytest.approx(10.0, abs=1e-6)
