@@ -66,3 +66,22 @@ def test_bad_commands_are_named():
         sim.set_augmentation((0.0, 0.0, 0.0), 0.0, source='pid')
     with pytest.raises(InputError, match='angles'):
         sim.set_arm_command((0.0,), 0.0)
+
+
+def test_mocap_latency_and_dropout_window():
+    """Poses arrive latency_s after capture; none are captured inside a dropout window."""
+    scfg = load_sim_config(overrides={'mocap': {'dropout_starts_s': [0.2],
+                                                'dropout_durations_s': [0.1],
+                                                'latency_s': 0.012}})
+    sim = Simulator(load_vehicle_config(), scfg, seed=0)
+    sim.reset(airborne=True)
+    arrivals = []
+    for _ in range(500):
+        out = sim.step()
+        arrivals += [(sim.time_s, p.stamp) for p in out.mocap]
+    stamps = np.array([s for _, s in arrivals])
+    delay = np.array([a - s for a, s in arrivals])
+    # delivered on the first physics step at or after capture + latency (the step ends there)
+    assert delay.min() >= 0.012 - 1e-9 and delay.max() <= 0.012 + 0.001 + 1e-9
+    assert not np.any((stamps >= 0.2) & (stamps < 0.3))
+    assert np.sum(stamps < 0.2) >= 47 and np.sum(stamps >= 0.3) >= 40

@@ -48,3 +48,34 @@ def test_sim_config_names_bad_keys():
         load_sim_config(overrides={'mocap': {'dropout_starts_s': [1.0]}})
     with pytest.raises(ConfigError, match='physics.ground_plane'):
         load_sim_config(overrides={'physics': {'ground_plane': 'yes'}})
+
+
+@pytest.mark.parametrize('axis', [0, 1, 2])
+def test_rotor_layout_matches_the_mixer(vcfg, axis):
+    """Rotor speeds from Mixer.inverse of hover thrust + a moment about one body axis give
+    MuJoCo exactly that thrust and an angular acceleration about that axis only, with its
+    sign; about pitch (the hinge axis, so the arm follows only through its servo PD and
+    adds nothing at the first instant) I_airframe·Ω̇ equals the moment exactly."""
+    import mujoco
+    import numpy as np
+
+    from aerial_manipulator.model.mixing import Mixer
+    from aerial_manipulator.sim.mjcf import _airframe_inertial
+    from aerial_manipulator.sim.physics import Plant
+    scfg = load_sim_config(overrides={'physics': {'ground_plane': False}})
+    plant = Plant(vcfg, scfg)
+    plant.reset(position=(0.0, 0.0, 1.0))
+    weight = 9.80665 * float(np.sum(plant.model.body_mass))
+    moment = np.zeros(3)
+    moment[axis] = 0.01
+    u = Mixer.from_config(vcfg).inverse(np.array([weight, *moment]))
+    d = plant.data
+    d.ctrl[0:4] = vcfg.quadrotor.thrust_coefficient_n_per_rad2_s2 * u
+    mujoco.mj_forward(plant.model, d)
+    assert float(np.sum(d.ctrl[0:4])) == pytest.approx(weight)
+    acc = d.qacc[3:6]
+    assert acc[axis] > 0.0
+    assert np.max(np.abs(np.delete(acc, axis))) < 0.01 * acc[axis]
+    if axis == 1:
+        inertia = _airframe_inertial(vcfg, scfg)[2]
+        assert (inertia @ acc)[1] == pytest.approx(0.01, rel=1e-9)
