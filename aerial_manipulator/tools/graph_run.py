@@ -183,7 +183,7 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         seed: int = 0, payload_kg: float = FLIGHT_TEST_PAYLOAD_KG, namespace: str = '/cf1',
         composed: bool = False, bag: bool = False, lockstep_timeout_s: float = 1.0,
         progress: Callable[[str], None] | None = None, start_timeout_s: float = 60.0,
-        mission: str = 'flight_test') -> RunResult:
+        mission: str = 'flight_test', stop_s: float | None = None) -> RunResult:
     """Fly ``mission`` (a sim_node mission) with ``cfg`` (see the module doc); return its result.
 
     ``context`` is an initialised rclpy Context on the domain the children inherit (from
@@ -191,6 +191,7 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
     ``out_dir/bag``.
     """
     out_dir = Path(out_dir)
+    stop_s = duration_s if stop_s is None else stop_s
     node = Node('flight_recorder', namespace=namespace, context=context,
                 parameter_overrides=[Parameter('use_sim_time', value=True)])
     ex = SingleThreadedExecutor(context=context)
@@ -208,13 +209,13 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
                      spin=spin, timeout_s=start_timeout_s)
         t0 = time.perf_counter()
         shown = 0.0
-        while tap.last_truth_s < duration_s - 1e-6 and not tap.crashed:
+        while tap.last_truth_s < stop_s - 1e-6 and not tap.crashed:
             group.check_alive()
             spin(0.05)
             if progress and time.perf_counter() - t0 - shown >= 1.0:
                 shown = time.perf_counter() - t0
-                progress(f'{cfg.name}: sim {tap.last_truth_s:5.2f} / {duration_s:.2f} s')
-            if time.perf_counter() - t0 > 30.0 * duration_s + 60.0:
+                progress(f'{cfg.name}: sim {tap.last_truth_s:5.2f} / {stop_s:.2f} s')
+            if time.perf_counter() - t0 > 60.0 * stop_s + 60.0:
                 raise RuntimeError(f'{cfg.name}: run did not finish; logs in {group.log_dir}')
         wall = time.perf_counter() - t0
         end = time.perf_counter() + 0.3

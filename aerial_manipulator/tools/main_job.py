@@ -1,70 +1,180 @@
-"""Main job (placeholder until the simulated flight lands): the arm's torque over a 1 s swing.
+"""Main job (``flight``, the README's first command): the simulated flight test over ROS 2.
 
-Swings both links together from fully forward to fully backward in 1 s (minimum-jerk
-profile, body level) and prints, every 0.1 s, the gravity-only ("static") and the full
-feedforward torque u_ff = −τ_m from the thesis' manipulator model, and writes a PNG.
+For each configuration — baseline, + feedforward, + feedforward + L1 — it starts the graph
+launch-free (:mod:`aerial_manipulator.tools.graph_run`): ``mocap_node``,
+``accel_estimator_node``, ``feedforward_node`` (``mode:=off`` for the baseline, ``full``
+otherwise) and, with L1, ``l1_node``, each its own process from its console script, then
+``sim_node`` in lockstep flying the thesis' flight test (hover 1 m above the origin, both links
+swinging on the same command, a 25 g payload the controllers do not know). Each run is
+recorded to a rosbag2 bag (mcap). Then it prints the comparison table (peak / RMS pitch and
+position error, peak torque — :func:`aerial_manipulator.sim.scenarios.markdown_table`),
+writes it to ``OUT/table.md`` beside the headless reference table of the same scenario,
+and draws the runs overlaid (``OUT/flight.png`` from the bags with
+:func:`aerial_manipulator.tools.bag_figures.plot_runs`).
+
+    flight [--duration S] [--out DIR] [--composed] [--no-bag] [--seed N]
+    flight --demo feedforward      # the arm's feedforward torque over a 1 s swing, no ROS
 """
 from __future__ import annotations
 
 import argparse
 import math
+import os
+import sys
+import time
 from pathlib import Path
 
-from aerial_manipulator.model.manipulator import ArmModel, ArmParams
-from aerial_manipulator.vehicle_config import load_vehicle_config
+from aerial_manipulator.nodes.mission import flight_test_scenario
+from aerial_manipulator.sim.scenarios import markdown_table, metrics, run_scenario
+
+MISSION = 'flight_test'
+
+
+def _print(text: str) -> None:
+    print(text, flush=True)
+
+
+def run_flights(args) -> list:
+    """Fly every configuration (processes or composed); return the RunResults."""
+    import rclpy
+    from rclpy.context import Context
+
+    from aerial_manipulator.tools.graph_run import CONFIGURATIONS, fly
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=args.domain_id)
+    results = []
+    try:
+        for i, cfg in enumerate(CONFIGURATIONS, 1):
+            _print(f'[{i}/{len(CONFIGURATIONS)}] {cfg.name}: starting the graph '
+                   f'({"one composed process" if args.composed else "separate processes"})')
+            r = fly(cfg, context=ctx, out_dir=args.out / _slug(cfg.name),
+                    duration_s=args.duration, seed=args.seed, composed=args.composed,
+                    bag=not args.no_bag, progress=lambda s: _print('    ' + s),
+                    mission=MISSION)
+            state = f'CRASHED at {r.sim_s:.2f} s' if r.crashed else 'done'
+            _print(f'    {state}: {r.sim_s:.2f} s of sim time in {r.wall_s:.1f} s '
+                   f'(real-time factor {r.real_time_factor:.2f}); logs {r.log_dir}')
+            results.append(r)
+    finally:
+        rclpy.shutdown(context=ctx)
+    return results
+
+
+def headless_rows(duration_s: float, seed: int) -> list:
+    """The same scenario flown headless with the in-process graph (the reference)."""
+    from aerial_manipulator.sim.config import load_sim_config
+    from aerial_manipulator.tools.graph_run import CONFIGURATIONS
+    from aerial_manipulator.vehicle_config import load_vehicle_config
+    v, s = load_vehicle_config(), load_sim_config()
+    rows = []
+    for cfg in CONFIGURATIONS:
+        sc = flight_test_scenario(duration_s=duration_s, feedforward=cfg.feedforward,
+                                  l1=cfg.l1, seed=seed)
+        rows.append((cfg.name, metrics(run_scenario(v, s, sc))))
+    return rows
+
+
+def _slug(name: str) -> str:
+    return name.replace(' + ', '_').replace(' ', '_')
+
+
+def write_figures(results, out: Path) -> Path | None:
+    """Runs overlaid from their bags (bag_figures), else from the recorded trajectories."""
+    bags = [r.bag_dir for r in results if r.bag_dir is not None]
+    png = out / 'flight.png'
+    if len(bags) == len(results):
+        from aerial_manipulator.tools.bag_figures import plot_runs
+        plot_runs(bags, [r.config.name for r in results], png, namespace='/cf1')
+        return png
+    import matplotlib
+    matplotlib.use('Agg')
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    for r in results:
+        tr = r.trajectory
+        axes[0].plot(tr.t, [math.degrees(a) for a in tr.arm_command[:, 0]], label=r.config.name)
+        axes[1].plot(tr.t, [math.degrees(a) for a in tr.rpy[:, 1]], label=r.config.name)
+        axes[2].plot(tr.t, tr.position[:, 2], label=r.config.name)
+    for ax, label in zip(axes, ('arm command (deg)', 'pitch θ (deg)', 'z (m)')):
+        ax.set_ylabel(label)
+        ax.grid(True)
+        ax.legend(fontsize=8)
+    axes[-1].set_xlabel('sim time (s)')
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return png
+
+
+def flight(args) -> int:
+    t0 = time.perf_counter()
+    args.out.mkdir(parents=True, exist_ok=True)
+    _print(f'flight test: hover 1 m above the origin, arm swing, 25 g unmodelled payload, '
+           f'{args.duration:.1f} s of sim time per configuration, lockstep over DDS')
+    results = run_flights(args)
+    rows = [(r.config.name + (' (crashed)' if r.crashed else ''), metrics(r.trajectory))
+            for r in results]
+    table = markdown_table(rows)
+    reference = markdown_table(headless_rows(args.duration, args.seed))
+    _print('\nROS 2 graph (separate processes' + (', composed' if args.composed else '')
+           + '):\n' + table)
+    _print('headless reference (same scenario, in-process graph):\n' + reference)
+    (args.out / 'table.md').write_text('## Flight test over ROS 2 (lockstep)\n\n' + table
+                                       + '\n## Headless reference\n\n' + reference)
+    png = write_figures(results, args.out)
+    _print(f'wrote {args.out / "table.md"} and {png}; bags under {args.out}/*/bag '
+           f'({time.perf_counter() - t0:.0f} s in all)')
+    return 0
 
 
 def _min_jerk(t: float, T: float, a0: float, a1: float) -> tuple[float, float, float]:
     s = min(max(t / T, 0.0), 1.0)
     d = a1 - a0
-    pos = a0 + d * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
-    vel = d * (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / T
-    acc = d * (60 * s - 180 * s ** 2 + 120 * s ** 3) / T ** 2
-    return pos, vel, acc
+    return (a0 + d * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5),
+            d * (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / T,
+            d * (60 * s - 180 * s ** 2 + 120 * s ** 3) / T ** 2)
 
 
-def swing_table(cfg, *, duration_s: float = 1.0, dt: float = 0.001):
-    """Rows (t, angle, u_ff static, u_ff full) over the swing; angles rad, torques N·m."""
+def demo_feedforward(args) -> int:
+    """The foundation's demo: both links from fully forward to fully backward in 1 s
+    (minimum jerk, body level); u_ff = −τ_m (N·m) from the arm model, static and full."""
+    from aerial_manipulator.model.manipulator import ArmModel, ArmParams
+    from aerial_manipulator.vehicle_config import load_vehicle_config
+    cfg = load_vehicle_config()
     arm = ArmModel(ArmParams.from_config(cfg), cfg.manipulator.modelled_payload_kg)
     lo, hi = cfg.manipulator.joint1_limits_rad
-    rows = []
-    n = int(round(duration_s / dt))
-    for i in range(n + 1):
-        t = i * dt
-        a, ad, add = _min_jerk(t, duration_s, lo, hi)
+    _print(f'{"t [s]":>6} {"angle [deg]":>12} {"u_ff static [N·m]":>18} {"u_ff full [N·m]":>16}')
+    for i in range(11):
+        t = 0.1 * i
+        a, ad, add = _min_jerk(t, 1.0, lo, hi)
         static = -arm.reaction_torque(a, a, ad, ad, add, add, gravity_only=True)
         full = -arm.reaction_torque(a, a, ad, ad, add, add)
-        rows.append((t, a, static, full))
-    return rows
-
-
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--config', default=None, help='vehicle YAML (default: the package one)')
-    ap.add_argument('--out', default='out/main_job', help='output directory for the PNG')
-    args = ap.parse_args(argv)
-    cfg = load_vehicle_config(args.config)
-    rows = swing_table(cfg)
-    print(f'{"t [s]":>6} {"angle [deg]":>12} {"u_ff static [N·m]":>18} {"u_ff full [N·m]":>16}')
-    for t, a, s, f in rows[::100]:
-        print(f'{t:6.2f} {math.degrees(a):12.1f} {s:18.5f} {f:16.5f}')
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    import matplotlib
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(7, 3.5))
-    ax.plot([r[0] for r in rows], [r[2] for r in rows], label='static (gravity only)')
-    ax.plot([r[0] for r in rows], [r[3] for r in rows], label='full (M q̈ + C q̇ + G)')
-    ax.set_xlabel('time [s]')
-    ax.set_ylabel('u_ff [N·m]')
-    ax.legend()
-    ax.grid(True)
-    fig.tight_layout()
-    fig.savefig(out / 'feedforward_swing.png', dpi=120)
-    print(f'wrote {out / "feedforward_swing.png"}')
+        _print(f'{t:6.2f} {math.degrees(a):12.1f} {static:18.5f} {full:16.5f}')
     return 0
 
 
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='flight', description=__doc__.splitlines()[0])
+    ap.add_argument('--duration', type=float, default=5.0,
+                    help='sim seconds per configuration (>= 4)')
+    ap.add_argument('--out', type=Path, default=Path('out/flight'))
+    ap.add_argument('--composed', action='store_true',
+                    help='run the whole graph in one process (the composed executable)')
+    ap.add_argument('--no-bag', action='store_true', help='do not record bags')
+    ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--domain-id', type=int,
+                    default=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
+    ap.add_argument('--demo', choices=('feedforward',), default=None,
+                    help='run a demo instead of the flight')
+    args = ap.parse_args(argv)
+    if args.duration < 4.0:
+        ap.error('--duration must be >= 4 s')
+    if args.demo == 'feedforward':
+        return demo_feedforward(args)
+    return flight(args)
+
+
 if __name__ == '__main__':
-    raise SystemExit(main())
+    sys.exit(main())

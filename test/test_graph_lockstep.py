@@ -1,0 +1,91 @@
+"""Closed loop over DDS with sim_node in lockstep, all nodes in this process (composed).
+
+The graph — sim_node, mocap_node, accel_estimator_node, feedforward_node, l1_node — runs on
+one executor on a private context and domain; the scenario is the payload swing (fig. 5.3b,
+shortened to 5 s), flown tick-exact by sim_node's mission. Compared against the headless
+reproduction of the same scenario (:func:`aerial_manipulator.sim.scenarios.run_scenario`).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from aerial_manipulator.nodes.lockstep import LockstepGate
+from aerial_manipulator.nodes.mission import payload_swing_scenario
+from aerial_manipulator.sim.config import load_sim_config
+from aerial_manipulator.sim.scenarios import metrics, run_scenario
+from aerial_manipulator.tools.graph_run import CONFIGURATIONS, fly_in_process
+from aerial_manipulator.vehicle_config import load_vehicle_config
+
+DURATION_S = 5.0
+BASELINE, FF_L1 = CONFIGURATIONS[0], CONFIGURATIONS[2]
+
+
+def _headless(cfg):
+    sc = payload_swing_scenario(duration_s=DURATION_S, feedforward=cfg.feedforward, l1=cfg.l1)
+    return run_scenario(load_vehicle_config(), load_sim_config(), sc)
+
+
+def _at(headless, t):
+    """Headless rows at the ROS trajectory's times (both at 100 Hz on the same grid)."""
+    idx = np.round(t / 0.01).astype(int)
+    assert np.allclose(headless.t[idx], t, atol=1e-9)
+    return idx
+
+
+def _fly(ctx, cfg, stop_s=None):
+    return fly_in_process(cfg, context=ctx, duration_s=DURATION_S, stop_s=stop_s,
+                          mission='payload_swing')
+
+
+# ------------------------------------------------------------------- the gate, ROS-free
+
+def test_gate_waits_for_every_present_publisher_and_ignores_absent_ones():
+    gate = LockstepGate(['/ff', '/l1'])
+    gate.open(2_000_000, {'/ff': 1, '/l1': 0})     # no L1 node: not waited for
+    assert gate.missing() == {'/ff': 1}
+    gate.note('/ff', 0)                             # an answer to an older tick
+    assert not gate.complete() and gate.stats.late == 1
+    gate.note('/ff', 2_000_000)
+    assert gate.complete()
+    gate.open(4_000_000, {'/ff': 2, '/l1': 1})     # two feedforward publishers
+    gate.note('/ff', 4_000_000)
+    gate.note('/l1', 4_000_000)
+    assert gate.missing() == {'/ff': 1}
+
+
+# ------------------------------------------------------------------- closed loop
+
+def test_baseline_over_dds_reproduces_the_headless_run(ros_context):
+    """With the augmentation nodes answering zero, the ROS run is the headless run."""
+    ros = _fly(ros_context, BASELINE, stop_s=1.0).trajectory
+    head = _headless(BASELINE)
+    idx = _at(head, ros.t)
+    assert len(ros.t) >= 99
+    np.testing.assert_allclose(ros.position, head.position[idx], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ros.rpy, head.rpy[idx], rtol=0, atol=1e-9)
+
+
+def test_same_run_twice_gives_the_same_ground_truth(ros_context):
+    a = _fly(ros_context, FF_L1, stop_s=1.0).trajectory
+    b = _fly(ros_context, FF_L1, stop_s=1.0).trajectory
+    assert len(a.t) >= 60 and np.array_equal(a.t, b.t)
+    assert np.array_equal(a.position, b.position)
+    assert np.array_equal(a.rpy, b.rpy)
+    assert np.array_equal(a.u_ff, b.u_ff) and np.array_equal(a.u_l1, b.u_l1)
+    assert np.any(a.u_ff != 0.0) and np.any(a.u_l1 != 0.0)   # the augmentation did act
+
+
+def test_feedforward_l1_beats_baseline_by_the_headless_ratio(ros_context):
+    """RMS pitch error over the swing, baseline / (feedforward + L1): ROS within 10 % of
+    headless, and above 1 (the augmentation helps)."""
+    ros = {c.name: _fly(ros_context, c) for c in (BASELINE, FF_L1)}
+    for r in ros.values():
+        assert not r.crashed, f'{r.config.name} crashed at {r.sim_s:.2f} s over DDS'
+    head = {c.name: metrics(_headless(c)) for c in (BASELINE, FF_L1)}
+    key = 'rms_pitch_error_deg'
+    ratio_ros = (metrics(ros[BASELINE.name].trajectory)[key]
+                 / metrics(ros[FF_L1.name].trajectory)[key])
+    ratio_head = head[BASELINE.name][key] / head[FF_L1.name][key]
+    assert ratio_ros > 1.0
+    assert ratio_ros == pytest.approx(ratio_head, rel=0.10)
