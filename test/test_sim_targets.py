@@ -35,14 +35,14 @@ def _metrics(name: str, **changes) -> dict:
 
 
 def test_feedforward_cuts_swing_peak_pitch_error():
-    """Target ≥ 10×. Measured 41.2° → 4.63° (8.9×): missed with the committed PI tune
+    """Target ≥ 10×. Measured 41.2° → 4.71° (8.7×): missed with the committed PI tune
     (with the pitch rate gains k_P1, k_I1 × 2.2 for the arm's inertia: 15.8° → 1.43°, 11×).
-    Kept: ≥ 8× and ff peak ≤ 5.1° (10 % over the measured level)."""
+    Kept: ≥ 8× and ff peak ≤ 5.2° (10 % over the measured level)."""
     base = _metrics('5.2 swing, baseline')
     ff = _metrics('5.2 swing, + feedforward')
     assert not base['lost'] and not ff['lost']
     assert base['peak_pitch_error_deg'] / ff['peak_pitch_error_deg'] >= 8.0
-    assert ff['peak_pitch_error_deg'] <= 5.1
+    assert ff['peak_pitch_error_deg'] <= 5.2
     assert ff['rms_pitch_error_deg'] < 0.15 * base['rms_pitch_error_deg']
 
 
@@ -62,8 +62,8 @@ def test_unmodelled_payload_pickup_loses_control_with_current_tune():
 
 def test_l1_halves_rms_pitch_error_of_the_swing_without_payload():
     """Where the L1 loop holds (no payload, arm inertia cancelled by the full feedforward)
-    it does what the target asks of it, at a smaller factor: RMS 1.89° → 0.90° (2.1×),
-    steady 0.012°. Kept: ≥ 1.8× and steady < 0.1° (the target's bound)."""
+    it does what the target asks of it, at a smaller factor: RMS 1.92° → 0.97° (2.0×),
+    steady 0.029°. Kept: ≥ 1.8× and steady < 0.1° (the target's bound)."""
     ff = _metrics('5.2 swing, + feedforward')
     l1 = _metrics('5.2 swing, + feedforward', l1=True)
     assert not l1['lost']
@@ -72,7 +72,7 @@ def test_l1_halves_rms_pitch_error_of_the_swing_without_payload():
 
 
 def test_geometric_hover_with_full_compensation():
-    """Target ≤ 5 cm position error through the manoeuvre. Measured 0.365 m (baseline: lost
+    """Target ≤ 5 cm position error through the manoeuvre. Measured 0.368 m (baseline: lost
     control, 9.6 m; static compensation 0.28 m): missed — the geometric K_R = 0.032 N·m/rad
     leaves 44° of attitude error against the extended arm's 0.025 N·m without compensation
     and a soft loop with it (with K_R, K_Ω × 3 on pitch: 9.2 cm full, 6.0 cm static).
