@@ -22,11 +22,16 @@ def test_processes_give_the_in_process_ground_truth(ros_context, tmp_path):
     inproc = fly_in_process(FF_L1, context=ros_context, duration_s=5.0, stop_s=STOP_S,
                             mission='payload_swing')
     a, b = procs.trajectory, inproc.trajectory
-    n = min(len(a.t), len(b.t))
-    assert n >= 60
-    assert np.array_equal(a.t[:n], b.t[:n])
-    assert np.array_equal(a.position[:n], b.position[:n])
-    assert np.array_equal(a.u_ff[:n], b.u_ff[:n]) and np.array_equal(a.u_l1[:n], b.u_l1[:n])
+    # The recorder of a fresh process graph may join a few samples late: compare the stamps
+    # both runs have (a run ends at its duration or when the vehicle comes down).
+    common, ia, ib = np.intersect1d(np.round(a.t * 100), np.round(b.t * 100),
+                                    return_indices=True)
+    assert len(common) >= 60
+    assert np.array_equal(a.position[ia], b.position[ib])
+    assert np.array_equal(a.rpy[ia], b.rpy[ib])
+    ia, ib = ia[:-1], ib[:-1]    # the last tick's answers may still be in flight at the stop
+    assert np.array_equal(a.u_ff[ia], b.u_ff[ib]) and np.array_equal(a.u_l1[ia], b.u_l1[ib])
+    assert np.any(a.u_l1[ia] != 0.0)
     # Every node's log exists and the bag holds the namespaced vehicle topics.
     logs = {p.stem for p in procs.log_dir.glob('*.log')}
     assert logs == {'sim_node', 'mocap_node', 'accel_estimator_node', 'feedforward_node',

@@ -90,6 +90,9 @@ class SimNodeParams(NodeParams):
                                       'tick, s.', lo=1e-3, hi=60.0)
     lockstep_expect: str = param('', 'Comma-separated answer topics that must answer the '
                                  'first tick before the run goes on (lockstep only).', read_only=True)
+    start_hold_s: float = param(0.0, 'Lockstep: hold the first tick at least this long (wall s) '
+                                'so late subscribers (recorders) join before the run.',
+                                lo=0.0, hi=60.0, read_only=True)
     start_airborne: bool = param(False, 'Start hovering at the mission\'s hold point (else '
                                  'landed, disarmed).', read_only=True)
     mission: str = param('none', 'Scripted ground-station mission flown tick-exact.',
@@ -137,7 +140,7 @@ class SimNode(GraphNode):
         self._make_io()
         self._expect = [self.resolve_topic_name(t.strip())
                         for t in p.lockstep_expect.split(',') if t.strip()]
-        self._started = not (self.lockstep and self._expect)
+        self._started = not (self.lockstep and (self._expect or p.start_hold_s > 0.0))
         self._wall0 = time.perf_counter()
         self._advance_gc = self.create_guard_condition(self._advance)
         if self.lockstep:
@@ -257,7 +260,8 @@ class SimNode(GraphNode):
         """Lockstep: start once the first tick is answered; give up on a tick after the timeout."""
         if not self._started:
             first = self.period_ns
-            if all(self.gate.arrived(t, first) > 0 for t in self._expect):
+            held = time.perf_counter() - self._wall0 >= self.params.start_hold_s
+            if held and all(self.gate.arrived(t, first) > 0 for t in self._expect):
                 self._started = True
                 if self.gate.complete():
                     self._advance_gc.trigger()

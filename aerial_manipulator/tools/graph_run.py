@@ -39,6 +39,8 @@ from aerial_manipulator.nodes.mission import FLIGHT_TEST_PAYLOAD_KG, mission_sce
 from aerial_manipulator.sim.scenarios import Trajectory
 from aerial_manipulator.tools.procs import ProcessGroup, graph_ready, wait_until
 
+#: Wall seconds sim_node holds its first tick, so this process' tap and recorder join first.
+START_HOLD_S = 1.5
 #: A run ends early when the airframe comes this close to the floor, m (it hovered at 1 m).
 CRASH_HEIGHT_M = 0.1
 RECORD_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
@@ -91,8 +93,10 @@ def node_params(cfg: Configuration, *, lockstep_timeout_s: float) -> dict[str, d
 
 
 def sim_params(*, duration_s: float, seed: int, payload_kg: float, expect: list[str],
-               lockstep_timeout_s: float, mission: str = 'flight_test') -> dict:
+               lockstep_timeout_s: float, mission: str = 'flight_test',
+               start_hold_s: float = 0.0) -> dict:
     return {'real_time_factor': 0.0, 'mission': mission, 'start_airborne': True,
+            'start_hold_s': float(start_hold_s),
             'mission_duration_s': float(duration_s), 'seed': int(seed),
             'payload_mass': float(payload_kg), 'lockstep_expect': ','.join(expect),
             'lockstep_timeout_s': float(lockstep_timeout_s)}
@@ -204,14 +208,19 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         params = node_params(cfg, lockstep_timeout_s=lockstep_timeout_s)
         expect = ['control/feedforward'] + (['control/l1'] if cfg.l1 else [])
         sp = sim_params(duration_s=duration_s, seed=seed, payload_kg=payload_kg,
-                        expect=expect, lockstep_timeout_s=lockstep_timeout_s, mission=mission)
+                        expect=expect, lockstep_timeout_s=lockstep_timeout_s, mission=mission,
+                        start_hold_s=START_HOLD_S)
         _start_graph(group, params, sp, namespace=namespace, composed=composed, node=node,
                      spin=spin, timeout_s=start_timeout_s)
         t0 = time.perf_counter()
         shown = 0.0
+        polled = 0.0
         while tap.last_truth_s < stop_s - 1e-6 and not tap.crashed:
             group.check_alive()
             spin(0.05)
+            if recorder is not None and time.perf_counter() - polled > 0.1:
+                recorder.poll()    # its own timer runs on sim time, frozen while held
+                polled = time.perf_counter()
             if progress and time.perf_counter() - t0 - shown >= 1.0:
                 shown = time.perf_counter() - t0
                 progress(f'{cfg.name}: sim {tap.last_truth_s:5.2f} / {stop_s:.2f} s')
