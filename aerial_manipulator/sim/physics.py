@@ -65,6 +65,7 @@ class Plant:
         self._servo_limits = (m.joint1_limits_rad, m.joint2_limits_rad)
         self._servo_lead = scfg.servo.damping_nm_s_per_rad / scfg.servo.stiffness_nm_per_rad
         self.payload_kg = float(payload_kg)
+        self._badqacc = int(mujoco.mjtWarning.mjWARN_BADQACC)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -84,6 +85,7 @@ class Plant:
         self.rotor_speed = [0.0, 0.0, 0.0, 0.0]
         self._rotor_cmd = [0.0, 0.0, 0.0, 0.0]
         self.motors_on = False
+        self._diverged, self.diverged_at_s = False, None
         self._apply_servo_ctrl()
         mujoco.mj_forward(m, d)
 
@@ -118,6 +120,18 @@ class Plant:
         self._servo_step()
         self._apply_servo_ctrl()
         mujoco.mj_step(self.model, self.data)
+        if self.data.warning[self._badqacc].number and not self.diverged:
+            self.diverged, self.diverged_at_s = True, self.data.time
+
+    @property
+    def diverged(self) -> bool:
+        """True once MuJoCo met a NaN/huge acceleration (it then resets the state itself:
+        everything after ``diverged_at_s`` is not physics). Cleared by :meth:`reset`."""
+        return self._diverged
+
+    @diverged.setter
+    def diverged(self, value: bool) -> None:
+        self._diverged = bool(value)
 
     def _servo_step(self) -> None:
         # one semi-implicit Euler step of both servos' own trajectories, with their stops

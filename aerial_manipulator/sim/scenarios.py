@@ -105,6 +105,7 @@ class Trajectory:
     pitch_moment: np.ndarray
     thrust: np.ndarray
     window: tuple = (0.0, math.inf)
+    diverged: bool = False
 
 
 def _configs(vcfg, scfg, sc: Scenario):
@@ -155,7 +156,9 @@ def run_scenario(vcfg, scfg, sc: Scenario) -> Trajectory:
             rows.append(_row(sim, sc, cmd, graph))
         out = sim.step(sub)
         graph.process(sim, out, cmd)
-    return _trajectory(sc, rows)
+    traj = _trajectory(sc, rows)
+    traj.diverged = sim.plant.diverged
+    return traj
 
 
 def _row(sim, sc: Scenario, cmd, graph) -> list:
@@ -178,7 +181,7 @@ def metrics(traj: Trajectory, window: tuple | None = None) -> dict:
     """Peak and RMS pitch error (deg), peak and RMS position error (m), peak |pitch moment|
     (N·m) and the final-second mean |pitch error| (deg, "steady") inside ``window`` (s);
     ``lost`` is True when control was lost anywhere in the run (|roll| or |pitch| > 60°, or
-    the airframe below 0.2 m): the errors then describe a crash, not tracking."""
+    the airframe below 0.2 m, or MuJoCo diverged): the errors then describe a crash."""
     lo, hi = traj.window if window is None else window
     m = (traj.t >= lo) & (traj.t <= hi)
     e_th = np.degrees(traj.rpy[m, 1] - traj.rpy_ref[m, 1])
@@ -192,7 +195,7 @@ def metrics(traj: Trajectory, window: tuple | None = None) -> dict:
         'peak_position_error_m': float(np.max(e_p)),
         'rms_position_error_m': float(np.sqrt(np.mean(e_p ** 2))),
         'peak_torque_nm': float(np.max(np.abs(traj.pitch_moment[m]))),
-        'lost': bool(np.any(np.abs(traj.rpy[:, :2]) > math.radians(60.0))
+        'lost': bool(traj.diverged or np.any(np.abs(traj.rpy[:, :2]) > math.radians(60.0))
                      or np.any(traj.position[:, 2] < 0.2)),
     }
 

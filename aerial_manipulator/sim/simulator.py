@@ -26,7 +26,8 @@ stamp, source='ff'|'l1')``
     in-process graph's input), ``mocap`` (Vicon poses after their latency), ``logs``
     (:class:`~.firmware.Telemetry` at ``radio.log_rate_hz``, after the radio latency).
 ``sim.time_s``, ``sim.ground_truth()`` (:class:`GroundTruth`), ``sim.firmware``
-    (``.telemetry(t)``, ``.state``), ``sim.plant`` (MuJoCo ``model``/``data``).
+    (``.telemetry(t)``, ``.state``), ``sim.plant`` (MuJoCo ``model``/``data``;
+    ``.diverged`` turns True if MuJoCo ever met a NaN/huge acceleration, e.g. in a crash).
 
 Determinism: all noise comes from ``numpy.random.default_rng(seed)`` (split into independent
 streams per sensor), so the same seed and commands give the identical trajectory.
