@@ -122,7 +122,7 @@ class Firmware:
         self._pos_out = (0.0, (0.0, 0.0, 0.0))
 
     def arm(self, on: bool) -> None:
-        """Arm (→ ``idle``, or ``flying`` while a fresh setpoint exists) or disarm."""
+        """Arm (→ ``idle``; the next setpoint → ``flying``) or disarm (→ ``disarmed``)."""
         self.state = 'idle' if on else 'disarmed'
 
     def emergency_stop(self) -> None:

@@ -133,7 +133,8 @@ class Simulator:
     def set_attitude_setpoint(self, attitude_rad, z_m: float, stamp: float) -> None:
         """Absolute (roll, pitch, yaw) rad with altitude hold at ``z_m`` m, over the radio."""
         a = tuple(finite_array('attitude_rad', attitude_rad, (3,)).tolist())
-        self._uplink.put(self.time_s, ('attitude', a, finite_scalar('z_m', z_m), stamp))
+        self._uplink.put(self.time_s, ('attitude', a, finite_scalar('z_m', z_m),
+                                       finite_scalar('stamp', stamp)))
 
     def set_arm_command(self, angles, stamp: float) -> None:
         """Servo commands (2,), rad, body-relative, over the radio (app channel)."""
