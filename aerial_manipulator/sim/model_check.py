@@ -18,6 +18,7 @@
 from __future__ import annotations
 
 import math
+import dataclasses
 from dataclasses import dataclass
 
 import mujoco
@@ -157,3 +158,22 @@ def coupling_report(vcfg, scfg, *, seed: int = 0) -> CouplingReport:
                force[2] + weight, track)
         peaks = np.maximum(peaks, np.abs(row))
     return CouplingReport(*(float(x) for x in peaks))
+
+
+def main() -> int:
+    """``python -m aerial_manipulator.sim.model_check``: print both checks."""
+    from aerial_manipulator.sim.config import load_sim_config
+    from aerial_manipulator.vehicle_config import load_vehicle_config
+    vcfg, scfg = load_vehicle_config(), load_sim_config()
+    fixed = check_fixed_airframe(vcfg, scfg)
+    print(f'airframe fixed: max relative error mj_inverse vs ArmModel = '
+          f'{fixed.max_relative_error:.2e} over {fixed.samples} random states')
+    rep = coupling_report(vcfg, scfg)
+    print('airframe free, flown 1 s swing (peaks):')
+    for name, value in dataclasses.asdict(rep).items():
+        print(f'  {name:28s} {value:.3e}')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())
