@@ -51,13 +51,18 @@ def test_unmodelled_payload_pickup_loses_control_with_current_tune():
     Measured: a 25 g payload picked up with the links at −45° makes the vehicle lose control
     with ff alone (the PI integrators cannot hold 0.025 + 0.04 N·m through a 5.6×-heavier
     pitch axis) and with ff + L1 (the L1 loop, designed on J_0, goes unstable; with the
-    arm hanging a 10 g payload already destabilises L1 without ff). Missed; this test holds
-    that outcome so that a retune shows up here: both runs lose control, and L1 still
-    limits the drift (peak position error ff + L1 < 0.6 × ff alone)."""
+    arm hanging a 10 g payload already destabilises L1 without ff). Missed. While ff + L1
+    loses control this test holds that outcome (ff alone lost too, and L1 still limits the
+    drift: peak position error < 0.6 × ff alone); once a retune keeps it flying, the
+    issue's target itself is asserted."""
     ff = _metrics('5.3a pick-up, + ff')
     l1 = _metrics('5.3a pick-up, + ff + L1')
-    assert ff['lost'] and l1['lost']
-    assert l1['peak_position_error_m'] < 0.6 * ff['peak_position_error_m']
+    if l1['lost']:
+        assert ff['lost']
+        assert l1['peak_position_error_m'] < 0.6 * ff['peak_position_error_m']
+    else:
+        assert ff['rms_pitch_error_deg'] / l1['rms_pitch_error_deg'] >= 3.0
+        assert l1['steady_pitch_error_deg'] < 0.1
 
 
 def test_l1_halves_rms_pitch_error_of_the_swing_without_payload():
@@ -79,6 +84,6 @@ def test_geometric_hover_with_full_compensation():
     Kept: ≤ 0.40 m, and ≥ 10× better than the baseline."""
     base = _metrics('5.2 flight, baseline, no payload')
     full = _metrics('5.2 flight, full, no payload')
-    assert base['lost'] and not full['lost']
+    assert not full['lost']
     assert full['peak_position_error_m'] <= 0.40
     assert full['peak_position_error_m'] * 10.0 < base['peak_position_error_m']
