@@ -26,9 +26,11 @@ Limits: q1 ∈ joint1_limits, tendon (body-relative β) ∈ joint2_limits, and q
   torque-limited at ``servo.torque_limit_nm``; setting ctrl = q_ref + (d_s/k_s) q̇_ref gives
   k_s (q_ref − q) + d_s (q̇_ref − q̇) (see :mod:`aerial_manipulator.sim.physics`).
 
-The payload mass changes at run time: write ``model.body_mass[payload]`` and call
-:func:`set_payload_mass`, which also recomputes the model's derived constants
-(``mj_setConst`` on a scratch ``MjData``) and re-runs ``mj_forward`` on the live data.
+The payload mass changes at run time with :func:`set_payload_mass`: it writes
+``model.body_mass[payload]``, recomputes the model's derived constants (``mj_setConst`` on a
+scratch ``MjData``, since it overwrites the state of the data it is given) and re-runs
+``mj_forward`` on the live data. Contacts: only the four feet (landing gear) against the
+ground plane, for the landed, disarmed start; links and payload do not collide.
 Integrator ``implicitfast`` (the stiff servo PD and joint damping are implicit), 1 kHz.
 """
 from __future__ import annotations
@@ -100,25 +102,50 @@ def _feet_xml(h: float) -> str:
     return '\n'.join(feet)
 
 
+_NOCONTACT = 'contype="0" conaffinity="0"'
+
+
+def _arm_xml(vcfg, scfg, payload_kg: float) -> str:
+    """link1 (hinge q1 at A) ⊃ link2 (hinge q2 at B) ⊃ payload (tip point mass)."""
+    m = vcfg.manipulator
+    ax, az = arm_base(vcfg, scfg)
+    l1, l2 = m.link1, m.link2
+    j1lo, j1hi = m.joint1_limits_rad
+    rel = m.relative_limit_rad
+    jd = scfg.servo.joint_damping_nm_s_per_rad
+    tiny = _POINT_INERTIA
+    return f"""<body name="link1" pos="{_fmt(ax, 0.0, az)}">
+        <joint name="q1" type="hinge" axis="0 1 0" range="{_fmt(j1lo, j1hi)}" damping="{jd!r}"/>
+        <inertial pos="{_fmt(0, 0, -l1.com_distance_m)}" mass="{l1.mass_kg!r}"
+                  diaginertia="{_fmt(l1.inertia_com_kg_m2, l1.inertia_com_kg_m2, tiny)}"/>
+        <geom type="capsule" fromto="{_fmt(0, 0, 0, 0, 0, -l1.length_m)}" size="0.006" {_NOCONTACT}/>
+        <body name="link2" pos="{_fmt(0, 0, -l1.length_m)}">
+          <joint name="q2" type="hinge" axis="0 1 0" range="{_fmt(-rel, rel)}"/>
+          <inertial pos="{_fmt(0, 0, -l2.com_distance_m)}" mass="{l2.mass_kg!r}"
+                    diaginertia="{_fmt(l2.inertia_com_kg_m2, l2.inertia_com_kg_m2, tiny)}"/>
+          <geom type="capsule" fromto="{_fmt(0, 0, 0, 0, 0, -l2.length_m)}" size="0.005" {_NOCONTACT}/>
+          <body name="payload" pos="{_fmt(0, 0, -l2.length_m)}">
+            <inertial pos="0 0 0" mass="{payload_kg!r}" diaginertia="{_fmt(tiny, tiny, tiny)}"/>
+            <site name="end_effector" size="0.008"/>
+          </body>
+        </body>
+      </body>"""
+
+
 def build_mjcf(vcfg, scfg, *, payload_kg: float = 0.0) -> str:
     """The MJCF text of the vehicle (see the module docstring for bodies, frames and signs)."""
     payload_kg = finite_scalar('payload_kg', payload_kg)
     if payload_kg < 0.0:
         raise InputError(f'payload_kg must be >= 0, got {payload_kg!r}')
-    m, ph = vcfg.manipulator, scfg.physics
+    ph = scfg.physics
     mass, com, inertia = _airframe_inertial(vcfg, scfg)
     full = _fmt(inertia[0, 0], inertia[1, 1], inertia[2, 2], inertia[0, 1], inertia[0, 2],
                 inertia[1, 2])
-    ax, az = arm_base(vcfg, scfg)
-    l1, l2 = m.link1, m.link2
-    j1lo, j1hi = m.joint1_limits_rad
-    j2lo, j2hi = m.joint2_limits_rad
-    rel = m.relative_limit_rad
+    j2lo, j2hi = vcfg.manipulator.joint2_limits_rad
     jd = scfg.servo.joint_damping_nm_s_per_rad
     sites, rotor_acts = _rotor_xml(vcfg)
     ground = ('<geom name="ground" type="plane" size="5 5 0.1" rgba=".8 .8 .8 1"/>'
               if ph.ground_plane else '')
-    nocontact = 'contype="0" conaffinity="0"'
     return f"""<mujoco model="aerial_manipulator">
   <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
   <option timestep="{ph.timestep_s!r}" gravity="0 0 {-ph.gravity_m_s2!r}" integrator="implicitfast"/>
@@ -127,26 +154,11 @@ def build_mjcf(vcfg, scfg, *, payload_kg: float = 0.0) -> str:
     <body name="airframe" pos="0 0 {ph.landing_gear_height_m!r}">
       <freejoint name="root"/>
       <inertial pos="{_fmt(*com)}" mass="{mass!r}" fullinertia="{full}"/>
-      <geom name="frame" type="box" size="0.065 0.065 0.012" {nocontact} rgba=".3 .3 .8 1"/>
+      <geom name="frame" type="box" size="0.065 0.065 0.012" {_NOCONTACT} rgba=".3 .3 .8 1"/>
       {_feet_xml(ph.landing_gear_height_m)}
       <site name="imu" pos="0 0 0" size="0.005"/>
       {sites}
-      <body name="link1" pos="{_fmt(ax, 0.0, az)}">
-        <joint name="q1" type="hinge" axis="0 1 0" range="{_fmt(j1lo, j1hi)}" damping="{jd!r}"/>
-        <inertial pos="{_fmt(0, 0, -l1.com_distance_m)}" mass="{l1.mass_kg!r}"
-                  diaginertia="{_fmt(l1.inertia_com_kg_m2, l1.inertia_com_kg_m2, _POINT_INERTIA)}"/>
-        <geom type="capsule" fromto="{_fmt(0, 0, 0, 0, 0, -l1.length_m)}" size="0.006" {nocontact}/>
-        <body name="link2" pos="{_fmt(0, 0, -l1.length_m)}">
-          <joint name="q2" type="hinge" axis="0 1 0" range="{_fmt(-rel, rel)}"/>
-          <inertial pos="{_fmt(0, 0, -l2.com_distance_m)}" mass="{l2.mass_kg!r}"
-                    diaginertia="{_fmt(l2.inertia_com_kg_m2, l2.inertia_com_kg_m2, _POINT_INERTIA)}"/>
-          <geom type="capsule" fromto="{_fmt(0, 0, 0, 0, 0, -l2.length_m)}" size="0.005" {nocontact}/>
-          <body name="payload" pos="{_fmt(0, 0, -l2.length_m)}">
-            <inertial pos="0 0 0" mass="{payload_kg!r}" diaginertia="{_fmt(*[_POINT_INERTIA] * 3)}"/>
-            <site name="end_effector" size="0.008"/>
-          </body>
-        </body>
-      </body>
+      {_arm_xml(vcfg, scfg, payload_kg)}
     </body>
   </worldbody>
   <tendon>
