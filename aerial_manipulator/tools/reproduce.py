@@ -133,6 +133,21 @@ def _finish(fig, ax, path: Path) -> None:
     _save(fig, path)
 
 
+def _model_check_md(vcfg, scfg) -> str:
+    """The model check (sim/model_check.py) as a short Markdown section."""
+    from aerial_manipulator.sim.model_check import check_fixed_airframe, coupling_report
+    fixed = check_fixed_airframe(vcfg, scfg)
+    rep = dataclasses.asdict(coupling_report(vcfg, scfg))
+    lines = ['## Model check', '',
+             f'Airframe fixed: MuJoCo inverse dynamics vs the thesis arm model (eq. 2.1), '
+             f'max relative error {fixed.max_relative_error:.1e} over {fixed.samples} '
+             'random states.', '',
+             'Airframe free, flown 1 s swing — what the planar model leaves out (peaks, '
+             'N·m / N / rad):', '', '| term | peak |', '|---|---:|']
+    lines += [f'| {k} | {v:.2e} |' for k, v in rep.items()]
+    return '\n'.join(lines) + '\n'
+
+
 def main(argv: list[str] | None = None) -> int:
     """Console entry point (see the module docstring)."""
     p = argparse.ArgumentParser(prog='reproduce', description=__doc__.split('\n')[0])
@@ -152,7 +167,10 @@ def main(argv: list[str] | None = None) -> int:
     table = sc.markdown_table(rows)
     (out / 'table.md').write_text(
         '# Chapter 5 reproduced in simulation\n\nMetric windows: from the manoeuvre (or '
-        'pick-up) to the end of each run. Errors: truth − reference.\n\n' + table)
+        'pick-up) to the end of each run. Errors: truth − reference. The 5.2 and 5.3 runs '
+        '(the thesis\' simulations) hold attitude and altitude only, so their position error '
+        'is the horizontal drift.\n\n' + table
+        + '\n' + _model_check_md(vcfg, scfg))
     sys.stdout.write(table)
     sys.stdout.write(f'figures and table.md written to {out}/\n')
     return 0
