@@ -49,8 +49,9 @@ def test_feedforward_cuts_swing_peak_pitch_error():
 def test_unmodelled_payload_pickup_loses_control_with_current_tune():
     """Target: ff + L1 cuts the RMS pitch error ≥ 3× against ff alone, steady error < 0.1°.
     Measured: a 25 g payload picked up with the links at −45° makes the vehicle lose control
-    with ff alone (the PI integrators cannot hold 0.025 + 0.04 N·m through a 5.6×-heavier
-    pitch axis) and with ff + L1 (the L1 loop, designed on J_0, goes unstable; with the
+    with ff alone (arm 0.018 + payload 0.038 N·m exceed what the PI integrators can hold,
+    0.048 N·m, and the payload makes the pitch axis 2.7× heavier than with the arm alone)
+    and with ff + L1 (the L1 loop, designed on J_0, goes unstable; with the
     arm hanging a 10 g payload already destabilises L1 without ff). Missed. While ff + L1
     loses control this test holds that outcome (ff alone lost too, and L1 still limits the
     drift: peak position error < 0.6 × ff alone); once a retune keeps it flying, the
