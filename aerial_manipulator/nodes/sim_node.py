@@ -8,7 +8,10 @@ adaptation period the in-process graph of :mod:`aerial_manipulator.sim.graph` us
 with the tick's sim time t_k, it publishes ``/clock`` and the vehicle topics from the
 firmware's state at t_k: ``imu`` (onboard attitude estimate (x, y, z, w), gyro rad/s,
 specific force m/s², ``base_link``), ``control/moment`` (thrust N in force.z, commanded body
-moment N·m, augmentation included), ``control/attitude_reference`` (roll, pitch, yaw rad),
+moment N·m, augmentation included), ``control/feedforward_applied`` (torque N·m: the part of
+that moment which is feedforward — the one the firmware applied at t_k, received a radio
+latency earlier; what the moment minus the feedforward must subtract, see
+:mod:`aerial_manipulator.sim.graph`), ``control/attitude_reference`` (roll, pitch, yaw rad),
 ``control/rate_integral`` x_I1 and ``control/attitude_integral`` x_I2; ``mocap/pose`` as
 each Vicon pose comes out of its latency (stamped with its capture time, ``world``,
 best-effort, 240 Hz); ``sim/ground_truth`` (Odometry: pose in ``world``, twist in
@@ -170,6 +173,7 @@ class SimNode(GraphNode):
         self.pub_clock = pub(Clock, '/clock', COMMAND_QOS)
         self.pub_imu = pub(Imu, 'imu', SENSOR_QOS)
         self.pub_moment = pub(WrenchStamped, 'control/moment', COMMAND_QOS)
+        self.pub_ff_applied = pub(WrenchStamped, 'control/feedforward_applied', COMMAND_QOS)
         self.pub_ref = pub(Vector3Stamped, 'control/attitude_reference', COMMAND_QOS)
         self.pub_xi1 = pub(Vector3Stamped, 'control/rate_integral', COMMAND_QOS)
         self.pub_xi2 = pub(Vector3Stamped, 'control/attitude_integral', COMMAND_QOS)
@@ -316,6 +320,7 @@ class SimNode(GraphNode):
                                                pose.quaternion))
         self._pending_mocap = ()
         self.pub_moment.publish(cv.wrench_msg(stamp_ns, (0.0, 0.0, tel.thrust_n), tel.moment))
+        self.pub_ff_applied.publish(cv.wrench_msg(stamp_ns, (0.0, 0.0, 0.0), tel.feedforward))
         self.pub_ref.publish(cv.vector3_msg(stamp_ns, tel.attitude_ref))
         self.pub_xi1.publish(cv.vector3_msg(stamp_ns, tel.rate_integral))
         self.pub_xi2.publish(cv.vector3_msg(stamp_ns, tel.attitude_integral))

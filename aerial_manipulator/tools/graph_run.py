@@ -22,6 +22,7 @@ instead of changing its inputs.
 from __future__ import annotations
 
 import math
+import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +30,7 @@ from typing import Callable
 
 import numpy as np
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -162,6 +164,10 @@ class TrajectoryTap:
                          d['control/feedforward'].get(s, 0.0), d['control/l1'].get(s, 0.0),
                          moment, thrust])
         a = np.array(rows, dtype=float).reshape(-1, 21)
+        for col in a.T:              # samples before a topic's first message: its first value
+            ok = np.flatnonzero(np.isfinite(col))
+            if ok.size:
+                col[:ok[0]] = col[ok[0]]
         return Trajectory(name, a[:, 0], a[:, 1:4], a[:, 4:7], a[:, 7:10], a[:, 10:13],
                           a[:, 13:15], a[:, 15:17], a[:, 17], a[:, 18], a[:, 19], a[:, 20],
                           tuple(window))
@@ -195,11 +201,15 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
     ``out_dir/bag``.
     """
     out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    if bag and (out_dir / 'bag').exists():
+        shutil.rmtree(out_dir / 'bag')     # this run's own output from an earlier run
     stop_s = duration_s if stop_s is None else stop_s
     node = Node('flight_recorder', namespace=namespace, context=context,
                 parameter_overrides=[Parameter('use_sim_time', value=True)])
     ex = SingleThreadedExecutor(context=context)
     ex.add_node(node)
+    node.get_logger().set_level(LoggingSeverity.WARN)    # the recorder's per-topic INFO lines
     tap = TrajectoryTap(node)
     recorder = _start_recorder(node, out_dir / 'bag') if bag else None
     spin = lambda dt: ex.spin_once(timeout_sec=dt)  # noqa: E731

@@ -114,8 +114,7 @@ def flight(args) -> int:
     _print(f'flight test: hover 1 m above the origin, arm swing, 25 g unmodelled payload, '
            f'{args.duration:.1f} s of sim time per configuration, lockstep over DDS')
     results = run_flights(args)
-    rows = [(r.config.name + (' (crashed)' if r.crashed else ''), metrics(r.trajectory))
-            for r in results]
+    rows = [(r.config.name, metrics(r.trajectory)) for r in results]
     table = markdown_table(rows)
     reference = markdown_table(headless_rows(args.duration, args.seed))
     _print('\nROS 2 graph (separate processes' + (', composed' if args.composed else '')

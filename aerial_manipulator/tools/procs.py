@@ -59,6 +59,8 @@ def _param_text(value) -> str:
         return repr(value)
     if isinstance(value, (list, tuple)):
         return '[' + ', '.join(_param_text(v) for v in value) + ']'
+    if isinstance(value, str):   # quoted: YAML would read off / on / yes as booleans
+        return "'" + value.replace("'", "''") + "'"
     return str(value)
 
 
