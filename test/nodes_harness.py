@@ -72,6 +72,22 @@ class Harness:
             f'no answer on {wait_topic}'
         return self.out[wait_topic][-1]
 
+    def step_for_stamp(self, sends, wait_topic: str, stamp_ns: int, timeout_s: float = 5.0):
+        """Publish ``sends``, then spin until ``wait_topic`` carries the output stamped
+        ``stamp_ns`` (earlier outputs still in flight, e.g. after a burst, are skipped)."""
+        for topic, msg in sends:
+            self.send(topic, msg)
+
+        def stamped():
+            for m in reversed(self.out[wait_topic]):
+                st = m.header.stamp
+                if st.sec * 1_000_000_000 + st.nanosec == stamp_ns:
+                    return m
+            return None
+        assert self.spin_until(lambda: stamped() is not None, timeout_s), \
+            f'no answer on {wait_topic} stamped {stamp_ns}'
+        return stamped()
+
     def diagnostics(self, timeout_s: float = 5.0) -> dict[str, str]:
         """Key/values of the node's next /diagnostics status."""
         n = len(self.out['/diagnostics'])

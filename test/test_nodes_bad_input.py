@@ -164,7 +164,8 @@ class Rig:
         return sends
 
     def answer(self):
-        return self.h.step(self.tick(), self.output)
+        sends = self.tick()
+        return self.h.step_for_stamp(sends, self.output, self.t)
 
     def outputs_ok(self):
         for m in self.h.out[self.output]:
