@@ -1,0 +1,111 @@
+"""Ground-station policy for a lost mocap feed: hold briefly, then land under control.
+
+ROS-free, called once per setpoint period with what the ground station knows: when the last
+Vicon pose arrived, the operator's target, and the vehicle's own position/velocity estimate
+from its logs (m, m/s, world). :class:`MocapFailsafe` is the policy the fault cases
+(:mod:`aerial_manipulator.sim.faults`) show to be safe; :class:`StopSetpoints` is the
+bridge's current one (``bridge_node`` ``odom_timeout_s``), kept for comparison.
+
+Why (measured in :mod:`aerial_manipulator.sim.faults`): with Vicon gone the firmware
+dead-reckons on the accelerometer, whose bias b integrates to ½·b·t² of position error —
+0.5 m of altitude after 7 s with b_z = 0.02 m/s², so holding a long dropout is unsafe; and
+stopping the setpoints makes the supervisor cut the motors 2 s later, in mid-air. So, as
+PX4's position-loss failsafe: hold the target ``hold_s`` (≤ ½·b·hold² of drift: 1 cm at 1 s),
+then descend from the vehicle's estimate at ``land_rate_m_s`` (the firmware flies it on its
+dead-reckoned estimate, whose velocity error grows only as b·t), latched (a returning feed
+does not resume the mission: the operator re-arms), detect touchdown, disarm.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from aerial_manipulator.checks import positive_scalar
+
+
+@dataclass(frozen=True)
+class FailsafeParams:
+    """Ground-station mocap-loss policy: hold s; landing descent m/s; touchdown = the
+    estimated descent stalled (v_z above −½ the landing rate, after it was below) for
+    ``touchdown_confirm_s`` s; the landing target's floor, m (z, world), after which it
+    disarms ``touchdown_confirm_s`` s later whatever the estimate says."""
+
+    hold_s: float = 1.0
+    land_rate_m_s: float = 0.3
+    touchdown_confirm_s: float = 0.5
+    floor_m: float = -0.5
+
+    def __post_init__(self) -> None:
+        for name in ('hold_s', 'land_rate_m_s', 'touchdown_confirm_s'):
+            positive_scalar(name, getattr(self, name))
+
+
+class MocapFailsafe:
+    """What the ground station sends while the Vicon feed is lost (see the module doc).
+
+    States: ``'nominal'`` (the operator's target), ``'holding'`` (feed lost less than
+    ``hold_s``: target kept, the vehicle dead-reckons), ``'landing'`` (latched: target
+    descending from the vehicle's estimate), ``'landed'`` (disarm). Times s, positions m world.
+    """
+
+    def __init__(self, params: FailsafeParams = FailsafeParams()) -> None:
+        self.p = params
+        self.state = 'nominal'
+        self._last_pose = -math.inf
+        self._land_from = None
+        self._still_since = None
+        self._descended = False
+        self.landing_started_s = None
+        self.landed_s = None
+
+    def on_pose(self, t_s: float) -> None:
+        """A Vicon pose reached the ground station at ``t_s``."""
+        self._last_pose = t_s
+
+    def target(self, t_s: float, operator_target, est_position, est_velocity):
+        """(x, y, z) to send now, or None to send nothing and disarm (landed)."""
+        lost = t_s - self._last_pose
+        if self.state in ('nominal', 'holding'):
+            if lost <= self.p.hold_s:
+                self.state = 'nominal' if lost <= 0.05 else 'holding'
+                return tuple(operator_target)
+            self.state, self.landing_started_s = 'landing', t_s
+            self._land_from = (t_s, tuple(est_position))
+        if self.state == 'landing':
+            return self._landing_target(t_s, est_velocity)
+        return None
+
+    def _landing_target(self, t_s: float, est_velocity):
+        t0, (x, y, z) = self._land_from
+        stalled = est_velocity[2] > -0.5 * self.p.land_rate_m_s
+        self._descended |= not stalled
+        still = self._descended and stalled
+        self._still_since = (self._still_since or t_s) if still else None
+        z_sp = max(z - self.p.land_rate_m_s * (t_s - t0), self.p.floor_m)
+        floor_held = z_sp <= self.p.floor_m and t_s - t0 > (z - self.p.floor_m) / \
+            self.p.land_rate_m_s + self.p.touchdown_confirm_s
+        if floor_held or (still and t_s - self._still_since >= self.p.touchdown_confirm_s):
+            self.state, self.landed_s = 'landed', t_s
+            return None
+        return (x, y, z_sp)
+
+
+class StopSetpoints:
+    """The bridge's current policy (``bridge_node`` ``odom_timeout_s``): setpoints stop once
+    the pose feed is older than ``timeout_s``; the vehicle's supervisor does the rest."""
+
+    def __init__(self, timeout_s: float = 0.3) -> None:
+        self.timeout_s = positive_scalar('timeout_s', timeout_s)
+        self.state = 'nominal'
+        self._last_pose = -math.inf
+
+    def on_pose(self, t_s: float) -> None:
+        self._last_pose = t_s
+
+    def target(self, t_s: float, operator_target, est_position, est_velocity):
+        """The operator's target while the feed is fresh, else None (latched)."""
+        if self.state == 'nominal' and t_s - self._last_pose > self.timeout_s:
+            self.state = 'stopped'
+        return tuple(operator_target) if self.state == 'nominal' else None
+
+
