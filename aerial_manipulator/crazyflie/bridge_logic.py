@@ -115,12 +115,14 @@ class SetpointGuard:
 class VehicleClock:
     """Node-clock stamps (ns) for vehicle log timestamps (ms, 24-bit, wrapping).
 
-    ``stamp = offset + round(t_vehicle / period) · period``: the vehicle time is unwrapped,
-    rounded to the log period (blocks sampled at one tick, whose timestamps differ by less
-    than half a period, get one stamp) and shifted by the smallest (receive time − vehicle
-    time) over the last ``window`` samples — the offset with the least link latency in it,
-    robust to delayed packets and slow enough to follow clock drift. :meth:`reset` on every
-    (re)connect (a rebooted vehicle restarts its clock).
+    ``stamp = offset + φ + round((t_vehicle − φ) / period) · period``: the vehicle time is
+    unwrapped and rounded to the log period on a grid whose phase φ is that of the first
+    sample after :meth:`reset` (blocks sampled at one tick, whose timestamps differ by less
+    than half a period, get one stamp: the offset is fixed by a tick's first sample), then
+    shifted by the smallest (receive time − vehicle time) over the last ``window`` samples —
+    the offset with the least link latency in it, robust to delayed packets and slow enough
+    to follow clock drift. :meth:`reset` on every
+    (re)connect (a rebooted vehicle restarts its clock; the blocks are re-phased).
     """
 
     WRAP_MS = 1 << 24
@@ -134,6 +136,8 @@ class VehicleClock:
         self._offsets: list[int] = []
         self._last_raw: int | None = None
         self._wraps = 0
+        self._phase_ms: int | None = None
+        self._tick_stamps: dict[int, int] = {}
 
     def stamp_ns(self, vehicle_ms: int, receive_ns: int) -> int:
         raw = int(vehicle_ms) & (self.WRAP_MS - 1)
@@ -141,9 +145,18 @@ class VehicleClock:
             self._wraps += 1
         self._last_raw = raw
         t_ms = raw + self._wraps * self.WRAP_MS
-        tick_ns = round(t_ms / self.period_ms) * self.period_ms * 1_000_000
+        if self._phase_ms is None:
+            self._phase_ms = t_ms % self.period_ms
+        phase = self._phase_ms
+        tick_ns = (phase + round((t_ms - phase) / self.period_ms) * self.period_ms) * 1_000_000
         self._offsets = (self._offsets + [int(receive_ns) - t_ms * 1_000_000])[-self._window:]
-        return min(self._offsets) + tick_ns
+        stamp = self._tick_stamps.get(tick_ns)
+        if stamp is None:                           # the offset is fixed once per tick
+            stamp = min(self._offsets) + tick_ns
+            self._tick_stamps = {t: v for t, v in self._tick_stamps.items()
+                                 if t > tick_ns - 8 * self.period_ms * 1_000_000}
+            self._tick_stamps[tick_ns] = stamp
+        return stamp
 
 
 def vehicle_values(group: str, values) -> np.ndarray:

@@ -208,7 +208,15 @@ class CrazyflieLink:
         return failure[0] if failure else ''
 
     def _start_logging(self, cf) -> None:
+        """Create and start the plan's blocks, then restart them in one burst.
+
+        The firmware starts a block's timer when its START arrives; cflib sends each START
+        after that block's create answer, so the blocks' phases would spread over several
+        round trips. Restarting all of them back-to-back aligns them (within the burst's
+        duration), so samples of one tick carry (nearly) one vehicle timestamp.
+        """
         from cflib.crazyflie.log import LogConfig
+        confs = []
         for block in self._plan:
             conf = LogConfig(block.name, block.period_ms)
             for name, fetch in block.variables:
@@ -216,6 +224,12 @@ class CrazyflieLink:
             conf.data_received_cb.add_callback(self._make_log_cb(block))
             cf.log.add_config(conf)
             conf.start()
+            confs.append(conf)
+        deadline = time.monotonic() + 2.0
+        while not all(c.started for c in confs) and time.monotonic() < deadline:
+            time.sleep(0.005)
+        for conf in confs:
+            conf.start()                            # already added: a bare START (re-phase)
 
     def _teardown(self, *, clean: bool) -> None:
         self._connected.clear()

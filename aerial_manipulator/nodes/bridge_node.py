@@ -149,8 +149,10 @@ class BridgeNode(GraphNode):
 
     def on_cmd_pose(self, msg: PoseStamped) -> None:
         pose = convert.pose_from_msg(msg)
+        previous = self.guard.target
         self.guard.set_target(pose.position, quat_to_euler_zyx(pose.quaternion)[2])
-        self.send_setpoint()
+        if self.guard.target != previous:           # a new target goes out at once
+            self.send_setpoint()
 
     def on_arm_command(self, msg: JointState) -> None:
         self.mixer.set_servos(convert.joint_state_from_msg(msg).position)
@@ -194,7 +196,11 @@ class BridgeNode(GraphNode):
             self.on_app_packet(*self.link.app_packets.get_nowait())
         while not self.link.samples.empty():
             sample = self.link.samples.get_nowait()
-            stamp = self.clock.stamp_ns(sample.vehicle_ms, self.now_ns())
+            now = self.now_ns()
+            if now == 0:                            # use_sim_time before the first /clock
+                self.diag.event('samples_before_clock')
+                continue
+            stamp = self.clock.stamp_ns(sample.vehicle_ms, now)
             for group, values in sample.values.items():
                 if stamp > self._last_stamp.get(group, -1):   # never backwards on a topic
                     self._last_stamp[group] = stamp

@@ -1,0 +1,151 @@
+"""The flight-test mission flown through cflib: ground graph + bridge_node + virtual Crazyflie.
+
+The counterpart of :func:`aerial_manipulator.tools.graph_run.fly` (which flies the same
+mission through ``sim_node`` in lockstep) for the hardware path: the simulator sits behind a
+virtual Crazyflie (in this process, real time), and the ground side — ``mocap_node``,
+``accel_estimator_node``, ``feedforward_node``, optionally ``l1_node``, and ``bridge_node`` —
+runs as separate processes on sim time (``/clock`` from the virtual Crazyflie). A mission
+driver here does what a ground-station script would: arm, take off to the hold point, then
+publish the arm command profile of :func:`~aerial_manipulator.nodes.mission.
+flight_test_scenario` and add the payload. The trajectory is sampled from the simulator
+(truth and the onboard attitude reference) at 100 Hz of sim time, so the metrics are
+:func:`aerial_manipulator.sim.scenarios.metrics` on the same definitions as the sim_node run.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+from geometry_msgs.msg import PoseStamped
+from diagnostic_msgs.msg import DiagnosticArray
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool
+
+from aerial_manipulator.model.rotation import quat_to_euler_zyx
+from aerial_manipulator.nodes import convert
+from aerial_manipulator.nodes.common import COMMAND_QOS
+from aerial_manipulator.nodes.mission import FLIGHT_TEST_PAYLOAD_KG, flight_test_scenario
+from aerial_manipulator.nodes.virtual_crazyflie_node import VirtualCrazyflieNode
+from aerial_manipulator.sim.scenarios import Trajectory
+from aerial_manipulator.tools.procs import ProcessError, ProcessGroup, graph_ready, wait_until
+
+
+class _Recorder:
+    """Truth and firmware state at every ground-truth sample (sim thread → list)."""
+
+    def __init__(self, backend) -> None:
+        self.rows: list[list[float]] = []
+        self._backend = backend
+        self.command = (0.0, 0.0)
+        self.active = False
+        previous = backend._on_truth
+
+        def on_truth(truth) -> None:
+            if previous is not None:
+                previous(truth)
+            if self.active:
+                fw = backend.sim.firmware
+                self.rows.append([truth.stamp, *truth.position,
+                                  *quat_to_euler_zyx(truth.quaternion), *fw.attitude_ref,
+                                  *self.command, *truth.arm_angles, fw.augmentation[1],
+                                  fw.moment[1], fw.thrust_n])
+        backend._on_truth = on_truth
+
+    def trajectory(self, name: str, hold, t0: float) -> Trajectory:
+        a = np.array(self.rows, dtype=float).reshape(-1, 17)
+        n = len(a)
+        return Trajectory(name, a[:, 0] - t0, a[:, 1:4], np.tile(hold, (n, 1)), a[:, 4:7],
+                          a[:, 7:10], a[:, 10:12], a[:, 12:14], a[:, 14], np.zeros(n),
+                          a[:, 15], a[:, 16])
+
+
+def _ground_params(feedforward: str, l1: bool) -> dict[str, dict]:
+    common = {'use_sim_time': True}
+    out = {'mocap_node': dict(common), 'accel_estimator_node': dict(common),
+           'feedforward_node': {**common, 'mode': feedforward}}
+    if l1:
+        out['l1_node'] = dict(common)
+    return out
+
+
+def fly_bridge(*, context, out_dir: Path, feedforward: str, l1: bool, duration_s: float = 6.0,
+               payload_kg: float = FLIGHT_TEST_PAYLOAD_KG, seed: int = 0,
+               settle_s: float = 2.0) -> Trajectory:
+    """Fly the flight-test mission through the bridge; the trajectory of the mission window."""
+    scenario = flight_test_scenario(duration_s=duration_s, feedforward=feedforward, l1=l1,
+                                    payload_kg=payload_kg, seed=seed)
+    vcf = VirtualCrazyflieNode(context=context, parameter_overrides=[
+        Parameter('port', value=0), Parameter('seed', value=seed)])
+    rec = _Recorder(vcf.backend)
+    probe = Node('mission', context=context,
+                 parameter_overrides=[Parameter('use_sim_time', value=True)])
+    ex = SingleThreadedExecutor(context=context)
+    for n in (vcf, probe):
+        ex.add_node(n)
+    spin = lambda dt: ex.spin_once(timeout_sec=dt)  # noqa: E731
+    sim_t = vcf.backend.time_s
+    diags: dict[str, str] = {}
+    probe.create_subscription(DiagnosticArray, '/diagnostics', lambda m: diags.update(
+        {st.name: st.message + ' ' + str({kv.key: kv.value for kv in st.values})
+         for st in m.status}), COMMAND_QOS)
+    group = ProcessGroup(Path(out_dir) / 'logs')
+    try:
+        for exe, params in _ground_params(feedforward, l1).items():
+            group.start(exe, params=params)
+        group.start('bridge_node', params={'uri': vcf.vcf.uri, 'use_sim_time': True,
+                                           'toc_cache_dir': str(Path(out_dir) / 'toc')})
+        wait_until(lambda: graph_ready(probe, publishers={'odom': 1, 'control/feedforward': 1},
+                                       subscribers={'odom': 1, 'imu': 2 + l1}),
+                   spin=spin, timeout_s=60.0, what='the ground graph', group=group)
+        arm = probe.create_client(SetBool, 'arm')
+        wait_until(arm.service_is_ready, spin=spin, timeout_s=30.0, what='arm', group=group)
+        done = arm.call_async(SetBool.Request(data=True))
+        wait_until(done.done, spin=spin, timeout_s=5.0, what='arming', group=group)
+        cmd = probe.create_publisher(PoseStamped, 'cmd/pose', COMMAND_QOS)
+        joints = probe.create_publisher(JointState, 'arm/command', COMMAND_QOS)
+        hold = scenario.hold
+
+        last = [-1]
+
+        def command(t_mission: float) -> None:
+            stamp = convert.s_to_ns(sim_t())
+            if stamp <= last[0]:                    # sim time has not moved: nothing new
+                return
+            last[0] = stamp
+            rec.command = scenario.arm(max(t_mission, 0.0))
+            joints.publish(convert.joint_state_msg(stamp, rec.command))
+            cmd.publish(convert.pose_msg(stamp, hold, (0.0, 0.0, 0.0, 1.0)))
+
+        truth = vcf.backend.sim.ground_truth
+        try:
+            wait_until(lambda: (command(0.0), sim_t() > 1.0 and
+                                truth().position[2] > hold[2] - 0.1)[1],
+                       spin=spin, timeout_s=30.0, what='take-off', group=group)
+        except ProcessError as exc:
+            raise ProcessError(f'{exc}: z {truth().position[2]:.2f} m, firmware '
+                               f'{vcf.backend.sim.firmware.state}, vehicle counts '
+                               f'{vcf.vcf.services.counts}, diagnostics {diags}') from None
+        t_settled = sim_t() + settle_s
+        wait_until(lambda: (command(0.0), sim_t() > t_settled)[1], spin=spin, timeout_s=30.0,
+                   what='settling', group=group)
+        vcf.backend.request_payload(payload_kg)
+        t0 = sim_t()
+        rec.active = True
+        end = time.monotonic() + 30.0 * duration_s
+        while sim_t() < t0 + duration_s:
+            group.check_alive()
+            command(sim_t() - t0)
+            spin(0.01)
+            if time.monotonic() > end:
+                raise RuntimeError(f'mission did not finish; logs in {group.log_dir}')
+        rec.active = False
+    finally:
+        group.stop()
+        ex.shutdown()
+        probe.destroy_node()
+        vcf.destroy_node()
+    return rec.trajectory(scenario.name, hold, t0)
