@@ -15,7 +15,8 @@ from geometry_msgs.msg import WrenchStamped
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
+                       qos_profile_sensor_data)
 from rclpy.serialization import deserialize_message
 from rosbags.rosbag2 import Reader
 from sensor_msgs.msg import Imu, JointState
@@ -136,7 +137,8 @@ def test_subscription_qos_matches_every_publisher():
     assert subscription_qos([rel, rel]).reliability == ReliabilityPolicy.RELIABLE
     assert subscription_qos([tl]).durability == DurabilityPolicy.TRANSIENT_LOCAL
     assert subscription_qos([tl, rel]).durability == DurabilityPolicy.VOLATILE
-    assert mixed.depth == RECORD_DEPTH
+    assert mixed.depth == RECORD_DEPTH and mixed.history == HistoryPolicy.KEEP_LAST
+    assert subscription_qos([rel]).history == HistoryPolicy.KEEP_ALL
     with pytest.raises(ValueError, match='at least one'):
         subscription_qos([])
 

@@ -3,7 +3,7 @@
 A flight's inputs (imu, control/moment, control/feedforward under /cf1) are published to the
 live ``accel_estimator_node`` while ``bag_record`` records inputs and output; ``bag_rerun``
 on that bag must give the node's ``angular_acceleration`` to numerical precision, and
-changed estimator gains (``--set``) must change it.
+changed estimator gains must change it.
 """
 from __future__ import annotations
 
@@ -12,16 +12,20 @@ import subprocess
 import time
 
 import numpy as np
-from geometry_msgs.msg import WrenchStamped
+import rclpy
+from geometry_msgs.msg import AccelStamped, WrenchStamped
+from rclpy.context import Context
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 
 from aerial_manipulator.bag.reader import read_topics, stamps_ns, to_array
 from aerial_manipulator.bag.rerun import Rerun, load_inputs
+from aerial_manipulator.bag.rerun_cli import overrides_from_sets
 from aerial_manipulator.nodes import convert
+from aerial_manipulator.nodes.accel_estimator_node import FEEDFORWARD, MOMENT, AccelEstimatorNode
 from aerial_manipulator.vehicle_config import load_vehicle_config
-from bag_support import Child, make_executor, spin_until, wait_acked
+from bag_support import Child, make_executor, wait_acked
 from conftest import child_env, executable
 
 NS = '/cf1'
@@ -43,45 +47,84 @@ def _flight_tick(k: int, stamp_ns: int):
     return imu, moment, ff
 
 
-def _fly(ctx, tmp_path) -> None:
-    """Run accel_estimator_node and bag_record under /cf1 while the flight is published."""
+def _spin_until(ex, condition, what: str, timeout_s: float = 10.0) -> None:
+    end = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < end, f'timed out waiting for {what}'
+        ex.spin_once(timeout_sec=0.005)
+
+
+def _fly(domain: int, tmp_path) -> dict[int, np.ndarray]:
+    """The live accel_estimator_node under /cf1 fed the flight, bag_record recording.
+
+    The node runs in this process on a private context (namespace /cf1) and is stepped in
+    lockstep: each tick's moment and feedforward are in its buffers before the imu sample is
+    published, and the next tick waits for its output, so no best-effort sample is lost and
+    no match times out however loaded the machine is. Returns its outputs by stamp.
+    """
+    ctx = Context()
+    rclpy.init(context=ctx, domain_id=domain, args=['--ros-args', '-r', f'__ns:={NS}'])
+    est = AccelEstimatorNode(context=ctx)
     node = Node('bag_rerun_flight', context=ctx)
-    ex = make_executor(ctx, node)
+    live: dict[int, np.ndarray] = {}
+    node.create_subscription(
+        AccelStamped, f'{NS}/angular_acceleration',
+        lambda m: live.__setitem__(convert.stamp_to_ns(m.header.stamp),
+                                   np.array([m.accel.angular.x, m.accel.angular.y,
+                                             m.accel.angular.z])),
+        QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT))
+    ex = make_executor(ctx, est, node)
     topics = [f'{NS}/imu', f'{NS}/control/moment', f'{NS}/control/feedforward',
               f'{NS}/angular_acceleration']
     rec = Child('bag_record', '-o', 'flight', *topics, cwd=tmp_path)
-    est = Child('accel_estimator_node', '--ros-args', '-r', f'__ns:={NS}')
     try:
-        pubs = [node.create_publisher(Imu, topics[0], QOS),
-                node.create_publisher(WrenchStamped, topics[1], QOS),
-                node.create_publisher(WrenchStamped, topics[2], QOS)]
-        ready = spin_until(ex, lambda: all(p.get_subscription_count() >= 2 for p in pubs) and
-                           node.count_subscribers(topics[3]) >= 1, 30.0)
-        assert ready, (est.lines, rec.lines)
-        time.sleep(0.6)   # past the estimator's 0.2 s publisher-count cache
+        imu, moment, ff = (node.create_publisher(Imu, topics[0], QOS),
+                           node.create_publisher(WrenchStamped, topics[1], QOS),
+                           node.create_publisher(WrenchStamped, topics[2], QOS))
+        _spin_until(ex, lambda: all(p.get_subscription_count() >= 2 for p in (imu, moment, ff))
+                    and node.count_subscribers(topics[3]) >= 2, 'the recorder', 30.0)
+        end = time.monotonic() + 0.6   # past the estimator's 0.2 s publisher-count cache
+        _spin_until(ex, lambda: time.monotonic() > end, 'settling')
+        buffers = est.matcher.buffers
         t0 = time.time_ns()
         for k in range(TICKS):
-            for pub, msg in zip(pubs, _flight_tick(k, t0 + int(k * PERIOD_S * 1e9))):
-                pub.publish(msg)
-            time.sleep(PERIOD_S)
-        wait_acked(pubs)
-        time.sleep(0.5)
+            stamp = t0 + int(k * PERIOD_S * 1e9)
+            m_imu, m_moment, m_ff = _flight_tick(k, stamp)
+            moment.publish(m_moment)
+            ff.publish(m_ff)
+            _spin_until(ex, lambda: buffers[MOMENT].latest_stamp == stamp
+                        and buffers[FEEDFORWARD].latest_stamp == stamp, f'inputs {k}')
+            imu.publish(m_imu)
+            _spin_until(ex, lambda: stamp in live, f'output {k}')
+        wait_acked([imu, moment, ff])
+        end = time.monotonic() + 0.5
+        _spin_until(ex, lambda: time.monotonic() > end, 'the recorder')
         rc_rec, err_rec = rec.stop()
-        est.stop()
     finally:
         rec.kill()
-        est.kill()
+        ex.shutdown()
+        est.destroy_node()
         node.destroy_node()
+        rclpy.shutdown(context=ctx)
     assert rc_rec == 0, err_rec
+    return live
 
 
-def test_offline_rerun_reproduces_the_live_estimator(ros_context, tmp_path):
-    _fly(ros_context, tmp_path)
+def test_offline_rerun_reproduces_the_live_estimator(ros_domain, tmp_path):
+    live_by_stamp = _fly(ros_domain, tmp_path)
     bag = tmp_path / 'flight'
-    live = read_topics(bag, ['angular_acceleration'], namespace=NS)['angular_acceleration']
-    t_live, (_, a_live) = stamps_ns(live), to_array(live, 'accel.angular')
-    assert len(live) >= 0.8 * TICKS    # best-effort output: drops are allowed
+    recorded = read_topics(bag, None)
+    assert [len(recorded[f'{NS}/{t}']) for t in ('imu', 'control/moment',
+                                                 'control/feedforward')] == [TICKS] * 3
+    assert len(live_by_stamp) == TICKS
+    t_live = np.array(sorted(live_by_stamp), dtype=np.int64)
+    a_live = np.array([live_by_stamp[t] for t in t_live.tolist()])
     assert np.max(np.abs(a_live[:, 1])) > 1.0  # a real signal, not zeros
+    # What the recorder got of the node's best-effort output is the node's output too.
+    rec_out = recorded[f'{NS}/angular_acceleration']
+    assert len(rec_out) >= 0.8 * TICKS
+    np.testing.assert_array_equal(to_array(rec_out, 'accel.angular')[1],
+                                  [live_by_stamp[t] for t in stamps_ns(rec_out).tolist()])
 
     # The CLI, as a user runs it: bag in, bag out, same namespace.
     res = subprocess.run([executable('bag_rerun'), str(bag), '-o', str(tmp_path / 'rerun'),
@@ -96,7 +139,9 @@ def test_offline_rerun_reproduces_the_live_estimator(ros_context, tmp_path):
     np.testing.assert_allclose(offline, a_live, rtol=0.0, atol=1e-12)
 
     # Other gains, same flight: a different estimate (the estimator really ran offline).
-    cfg = load_vehicle_config(overrides={'estimator': {'k_p_1_s': 80.0}})
+    overrides = overrides_from_sets(['k_p_1_s=80'])
+    assert overrides == {'estimator': {'k_p_1_s': 80}}
+    cfg = load_vehicle_config(overrides=overrides)
     other = Rerun(cfg).run(load_inputs(bag, namespace=NS))['angular_acceleration']
     other = np.array([v for _, v in other])
     assert np.max(np.abs(other[50:, 1] - np.array(list(by_stamp.values()))[50:, 1])) > 0.05

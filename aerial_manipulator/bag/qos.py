@@ -9,6 +9,7 @@ profile derived from them, as ``ros2 bag`` does:
   reader gets nothing from a best-effort writer);
 - durability: transient-local only if every publisher is transient-local, else volatile (a
   transient-local reader is incompatible with a volatile writer);
+- history: KEEP_ALL when reliable (no reader-side drop), else KEEP_LAST :data:`RECORD_DEPTH`;
 - the player offers reliable unless every recorded publisher was best-effort, and
   transient-local only if every one was (a reliable, transient-local writer serves both kinds
   of reader; offering more than the original would change late-joiner behaviour).
@@ -35,9 +36,11 @@ from rosbags.interfaces import (
     QosTime,
 )
 
-#: Reader history depth of a recording subscription. Deep on purpose: the writer runs in a
-#: Python callback that can fall a few ms behind a 1 kHz stream; a shallow KEEP_LAST queue
-#: would drop samples that the DDS layer had already delivered.
+#: Reader history depth of a best-effort recording subscription. Deep on purpose: the writer
+#: runs in a Python callback that can fall some ms behind a 1 kHz stream (this VM stalls a
+#: process for up to ~100 ms); a shallow KEEP_LAST queue would drop samples the middleware
+#: had already delivered. Reliable topics are recorded KEEP_ALL instead: a full reader
+#: then holds back acknowledgements, so the writer resends rather than the reader dropping.
 RECORD_DEPTH = 1000
 #: Least history depth of a playback publisher (rmw reports 0 for remote endpoints, and a
 #: reliable writer with a short KEEP_LAST queue overwrites unacknowledged samples).
@@ -71,7 +74,7 @@ def subscription_qos(offered: Sequence[QoSProfile]) -> QoSProfile:
     reliable = all(p.reliability == ReliabilityPolicy.RELIABLE for p in offered)
     transient = all(p.durability == DurabilityPolicy.TRANSIENT_LOCAL for p in offered)
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST,
+        history=HistoryPolicy.KEEP_ALL if reliable else HistoryPolicy.KEEP_LAST,
         depth=RECORD_DEPTH,
         reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
         durability=(DurabilityPolicy.TRANSIENT_LOCAL if transient

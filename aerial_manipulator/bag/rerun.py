@@ -7,10 +7,11 @@ converted by the very functions the live nodes use (:mod:`aerial_manipulator.nod
 then run, faster than real time, through the ROS-free cores in the order and with the
 matching rules of ``accel_estimator_node``, ``feedforward_node`` and ``l1_node``:
 
-- angular acceleration, per imu sample t (stamp order): the latest ``control/moment`` stamped
-  before t, minus the latest ``control/feedforward`` stamped at or before that moment
-  (û_c = u_m − u_ff, see ``accel_estimator_node``); a gap > ``max_gap_s`` resets the filter
-  at the gyro and outputs zero. The backward difference of the gyro is computed alongside
+- angular acceleration, per imu sample t (stamp order): the ``control/moment`` stamped t
+  (``moment_match='same'``, the node's default; ``'before'``: the latest stamped before t),
+  minus the latest ``control/feedforward`` stamped before that moment (û_c = u_m − u_ff, see
+  ``accel_estimator_node``); a gap > ``max_gap_s`` resets the filter at the gyro and
+  outputs zero. The backward difference of the gyro is computed alongside
   (thesis figs. 3.3/3.4).
 - feedforward, per imu sample t: the latest ``arm/command`` received before the sample (bag
   time order), clipped to the joint limits; pitch from the imu attitude (ZYX), q from the
@@ -37,7 +38,7 @@ from aerial_manipulator.bag.record import message_class
 from aerial_manipulator.bag.storage import BagWriter
 from aerial_manipulator.control.feedforward import TorqueFeedforward
 from aerial_manipulator.control.l1 import L1Augmentation
-from aerial_manipulator.errors import AerialManipulatorError
+from aerial_manipulator.errors import AerialManipulatorError, ConfigError
 from aerial_manipulator.estimation.angular_acceleration import (
     AngularAccelerationFilter, BackwardDifference)
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
@@ -60,6 +61,7 @@ class RerunOptions:
     """The live nodes' own parameters (their defaults; DESIGN.md: augmentation included)."""
 
     moment_includes_augmentation: bool = True
+    moment_match: str = 'same'               # 'same' stamp as the imu sample, or 'before'
     feedforward_mode: str | None = None      # None: the vehicle config's feedforward.mode
     payload_kg: float | None = None          # None: manipulator.modelled_payload_kg
     max_gap_s: float = 0.5
@@ -125,6 +127,9 @@ class Rerun:
     """The three live pipelines over one recorded flight (see the module docstring)."""
 
     def __init__(self, cfg, options: RerunOptions = RerunOptions()) -> None:
+        if options.moment_match not in ('same', 'before'):
+            raise ConfigError(f"moment_match must be 'same' or 'before', "
+                              f'got {options.moment_match!r}')
         self.cfg, self.options = cfg, options
         self.filter = AngularAccelerationFilter.from_config(cfg)
         self.backward = BackwardDifference()
@@ -148,13 +153,17 @@ class Rerun:
 
     def _total_moment(self, inputs: Inputs, t: int) -> np.ndarray:
         ms, fs = inputs.stamps(MOMENT), inputs.stamps(FEEDFORWARD)
-        i = _last_before(ms, t)
+        if self.options.moment_match == 'same':
+            i = _last_before(ms, t, inclusive=True)
+            i = i if i is not None and ms[i] == t else None
+        else:
+            i = _last_before(ms, t)
         if i is None:
             return np.zeros(3)
         m_stamp, _, m = inputs.samples[MOMENT][i]
         if not self.options.moment_includes_augmentation:
             return m.torque
-        j = _last_before(fs, m_stamp, inclusive=True)
+        j = _last_before(fs, m_stamp)
         return m.torque if j is None else m.torque - inputs.samples[FEEDFORWARD][j][2].torque
 
     def _accel(self, inputs: Inputs):
