@@ -5,7 +5,8 @@ mission through ``sim_node`` in lockstep) for the hardware path: the simulator s
 virtual Crazyflie (in this process, real time), and the ground side — ``mocap_node``,
 ``accel_estimator_node``, ``feedforward_node``, optionally ``l1_node``, and ``bridge_node`` —
 runs as separate processes on sim time (``/clock`` from the virtual Crazyflie). A mission
-driver here does what a ground-station script would: arm, take off to the hold point, then
+driver here does what a ground-station script would, on a vehicle that starts hovering at
+the hold point (as sim_node's mission does; held until the graph is up): hold it, then
 publish the arm command profile of :func:`~aerial_manipulator.nodes.mission.
 flight_test_scenario` and add the payload. The trajectory is sampled from the simulator
 (truth and the onboard attitude reference) at 100 Hz of sim time, so the metrics are
@@ -23,7 +24,6 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_srvs.srv import SetBool
 
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.nodes import convert
@@ -79,7 +79,10 @@ def fly_bridge(*, context, out_dir: Path, feedforward: str, l1: bool, duration_s
     scenario = flight_test_scenario(duration_s=duration_s, feedforward=feedforward, l1=l1,
                                     payload_kg=payload_kg, seed=seed)
     vcf = VirtualCrazyflieNode(context=context, parameter_overrides=[
-        Parameter('port', value=0), Parameter('seed', value=seed)])
+        Parameter('port', value=0), Parameter('seed', value=seed),
+        Parameter('start_airborne', value=True),
+        Parameter('start_height_m', value=float(scenario.hold[2]))])
+    vcf.vcf.freeze(True)            # hovering, held, until the graph is up around it
     rec = _Recorder(vcf.backend)
     probe = Node('mission', context=context,
                  parameter_overrides=[Parameter('use_sim_time', value=True)])
@@ -101,14 +104,14 @@ def fly_bridge(*, context, out_dir: Path, feedforward: str, l1: bool, duration_s
         wait_until(lambda: graph_ready(probe, publishers={'odom': 1, 'control/feedforward': 1},
                                        subscribers={'odom': 1, 'imu': 2 + l1}),
                    spin=spin, timeout_s=60.0, what='the ground graph', group=group)
-        arm = probe.create_client(SetBool, 'arm')
-        wait_until(arm.service_is_ready, spin=spin, timeout_s=30.0, what='arm', group=group)
-        done = arm.call_async(SetBool.Request(data=True))
-        wait_until(done.done, spin=spin, timeout_s=5.0, what='arming', group=group)
+        wait_until(lambda: vcf.vcf.stats.received > 50, spin=spin, timeout_s=30.0,
+                   what='the bridge connected', group=group)
         cmd = probe.create_publisher(PoseStamped, 'cmd/pose', COMMAND_QOS)
         joints = probe.create_publisher(JointState, 'arm/command', COMMAND_QOS)
         hold = scenario.hold
-
+        wait_until(lambda: cmd.get_subscription_count() > 0 and
+                   joints.get_subscription_count() > 1, spin=spin, timeout_s=10.0,
+                   what='cmd/pose and arm/command subscribed', group=group)
         last = [-1]
 
         def command(t_mission: float) -> None:
@@ -120,15 +123,13 @@ def fly_bridge(*, context, out_dir: Path, feedforward: str, l1: bool, duration_s
             joints.publish(convert.joint_state_msg(stamp, rec.command))
             cmd.publish(convert.pose_msg(stamp, hold, (0.0, 0.0, 0.0, 1.0)))
 
+        vcf.vcf.freeze(False)
         truth = vcf.backend.sim.ground_truth
-        try:
-            wait_until(lambda: (command(0.0), sim_t() > 1.0 and
-                                truth().position[2] > hold[2] - 0.1)[1],
-                       spin=spin, timeout_s=30.0, what='take-off', group=group)
-        except ProcessError as exc:
-            raise ProcessError(f'{exc}: z {truth().position[2]:.2f} m, firmware '
-                               f'{vcf.backend.sim.firmware.state}, vehicle counts '
-                               f'{vcf.vcf.services.counts}, diagnostics {diags}') from None
+        wait_until(lambda: (command(0.0), sim_t() > 0.5)[1], spin=spin, timeout_s=30.0,
+                   what='the first half second', group=group)
+        if vcf.backend.sim.firmware.state != 'flying':
+            raise ProcessError(f'the vehicle is {vcf.backend.sim.firmware.state} at '
+                               f'{truth().position}; diagnostics {diags}')
         t_settled = sim_t() + settle_s
         wait_until(lambda: (command(0.0), sim_t() > t_settled)[1], spin=spin, timeout_s=30.0,
                    what='settling', group=group)

@@ -81,6 +81,7 @@ class VirtualCrazyflie:
         self._sock.setblocking(False)
         self._peer = None
         self._paused_until = 0.0
+        self._frozen = False
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.stats = LinkStats()
@@ -121,6 +122,11 @@ class VirtualCrazyflie:
     def __exit__(self, *exc) -> None:
         self.stop()
 
+    def freeze(self, frozen: bool) -> None:
+        """Hold the vehicle's time (still answering CRTP) or let it run again from where it
+        stopped: lets a test bring a whole graph up around a vehicle that starts airborne."""
+        self._frozen = bool(frozen)
+
     def pause(self, seconds: float) -> None:
         """Stop answering for ``seconds`` of wall time (a link loss); the vehicle runs on."""
         self._paused_until = time.monotonic() + finite_scalar('seconds', seconds)
@@ -132,7 +138,10 @@ class VirtualCrazyflie:
     def _run(self) -> None:
         t0_wall, t0_vehicle = time.monotonic(), self._backend.time_s()
         while not self._stop.is_set():
-            if self._rtf > 0.0:
+            if self._frozen:
+                t0_wall, t0_vehicle = time.monotonic(), self._backend.time_s()
+                target = t0_vehicle
+            elif self._rtf > 0.0:
                 target = t0_vehicle + (time.monotonic() - t0_wall) * self._rtf
             else:
                 target = self._backend.time_s() + self._lockstep_s

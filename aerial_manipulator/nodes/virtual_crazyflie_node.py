@@ -4,7 +4,8 @@ Runs :class:`~aerial_manipulator.crazyflie.virtual.VirtualCrazyflie` on ``host``
 (cflib ``udp://127.0.0.1:19850`` by default) over
 :class:`~aerial_manipulator.crazyflie.sim_backend.SimBackend`: the simulator steps on the
 virtual Crazyflie's thread at ``real_time_factor`` × wall clock. The vehicle starts landed
-and disarmed; a bridge arms it and flies it through cflib.
+and disarmed (or, ``start_airborne``, hovering and holding a setpoint it must get again
+within the supervisor's 0.5 s); a bridge arms it and flies it through cflib.
 
 Publishes what the room and the simulation would: ``mocap/pose`` (PoseStamped, ``world``,
 best-effort — the Vicon, which the bridge must turn into extpose through ``mocap_node`` and
@@ -50,6 +51,10 @@ class VirtualCrazyflieParams(NodeParams):
     truth_rate_hz: float = param(100.0, 'Rate of sim/ground_truth (sim time), Hz.',
                                  lo=1.0, hi=1000.0, read_only=True)
     battery_v: float = param(11.1, 'Pack voltage the vehicle reports, V.', lo=0.0, hi=60.0)
+    start_airborne: bool = param(False, 'Start hovering (armed, holding start_height_m above '
+                                 'the origin) instead of landed and disarmed.', read_only=True)
+    start_height_m: float = param(1.0, 'Hover height of start_airborne, m.', lo=0.1, hi=10.0,
+                                  read_only=True)
 
 
 class VirtualCrazyflieNode(GraphNode):
@@ -62,6 +67,8 @@ class VirtualCrazyflieNode(GraphNode):
         prm = self.params
         scfg = load_sim_config(prm.sim_config or None)
         sim = Simulator(self.vehicle, scfg, seed=prm.seed, payload_kg=prm.payload_mass)
+        if prm.start_airborne:
+            sim.reset(airborne=True, position=(0.0, 0.0, prm.start_height_m))
         self.pub_mocap = self.create_publisher(PoseStamped, 'mocap/pose', SENSOR_QOS)
         self.pub_truth = self.create_publisher(Odometry, 'sim/ground_truth', COMMAND_QOS)
         self.pub_clock = self.create_publisher(Clock, '/clock', COMMAND_QOS)
