@@ -300,3 +300,138 @@ def case_mocap_stop_setpoints(vcfg, scfg) -> FaultResult:
         'after odom_timeout_s 0.3 s', f'supervisor levels at 0.5 s, motors off at 2 s in '
         f'mid-air: falls, touchdown at {td_v:.1f} m/s — unsafe, use MocapFailsafe', checks,
         'test_faults_sim.py::test_stopping_setpoints_drops_the_vehicle')
+
+
+STEP_SLACK_NM = 1e-3   # baseline's own change over one tick, allowed on top of a removal
+OTHER_STEP_NM = 2e-3   # largest other tick-to-tick change of the pitch moment (nominal 0.4e-3)
+
+
+def case_servo_saturation(vcfg, scfg) -> FaultResult:
+    """Full-range steps commanded to ±3 rad (beyond the ±1.745 rad stops) vs to the stops."""
+    lim = vcfg.manipulator.joint1_limits_rad[1]
+
+    def steps(amp):
+        return lambda t: (0.0, 0.0) if t < 1.0 or t >= 5.0 else \
+            ((-amp, -amp) if t < 3.0 else (amp, amp))
+    over = fly(vcfg, scfg, duration_s=7.0, arm=steps(3.0))
+    at = fly(vcfg, scfg, duration_s=7.0, arm=steps(lim))
+    diff = float(max(np.max(np.abs(over.rpy - at.rpy)), np.max(np.abs(over.moment - at.moment))))
+    beyond = float(np.max(np.abs(over.arm_angles)) - lim)
+    tau = float(np.max(np.abs(over.servo_torque)))
+    peak = float(np.max(np.abs(over.moment[:, 1])))
+    checks = (Check('max |difference| to commands at the stops', diff, '<=', 1e-12),
+                Check('joint beyond its stop', beyond, '<=', 0.01, 'rad'),
+                Check('servo torque / limit', tau / vcfg.servo.torque_limit_nm, '<=', 1.0),
+                Check('peak pitch moment', peak, '<=', 0.1, 'N·m'),
+                Check('peak pitch', _deg(np.max(np.abs(over.rpy[:, 1]))), '<=', 30.0, 'deg'))
+    return FaultResult(
+        'Servo saturation', 'arm commands ±3 rad (stops ±1.745 rad), full-range steps',
+        f'clamped at the stops (run identical to commands at the stops, max diff {diff:.1e}); '
+        f'servo torque {tau:.3f} N·m, peak pitch moment {peak:.3f} N·m', checks,
+        'test_faults_sim.py::test_servo_commands_beyond_the_stops_are_clamped')
+
+
+def case_battery_sag(vcfg, scfg) -> FaultResult:
+    """Thrust limit −20 % (rotor speed limit × √0.8), unknown to the firmware."""
+    q = vcfg.quadrotor
+    sag = dataclasses.replace(vcfg, quadrotor=dataclasses.replace(
+        q, rotor_speed_max_rad_s=q.rotor_speed_max_rad_s * math.sqrt(0.8)))
+    nominal = fly(vcfg, scfg, duration_s=7.0)
+    sagged = fly(vcfg, scfg, duration_s=7.0, plant_vcfg=sag)
+    limit_n = 4.0 * q.thrust_coefficient_n_per_rad2_s2 * sag.quadrotor.rotor_speed_max_rad_s ** 2
+    use = float(np.max(sagged.thrust)) / limit_n
+    diff = float(np.max(np.abs(sagged.rpy - nominal.rpy)))
+    checks = (Check('peak thrust / sagged limit', use, '<=', 0.5),
+              Check('max |attitude difference| to nominal', diff, '<=', 1e-3, 'rad'))
+    return FaultResult(
+        'Battery sag', 'thrust limit −20 % (rotor speed limit × √0.8), firmware unaware',
+        f'manoeuvre uses {use:.0%} of the sagged limit ({limit_n:.1f} N): flown as nominal '
+        f'(attitude difference {diff:.1e} rad)', checks,
+        'test_faults_sim.py::test_battery_sag_keeps_thrust_margin')
+
+
+def case_payload(vcfg, scfg, *, kg: float = 0.010, angle_rad: float = 0.0) -> FaultResult:
+    """A payload picked up at 2 s and released at 5 s, ff + L1, links held at ``angle``."""
+    arm = waypoint_profile(0.0, ((0.2, angle_rad, 1.0),))
+    rec = fly(vcfg, scfg, duration_s=9.0, arm=arm, events=(
+        Event(2.0, 'pick up', set_payload(kg)), Event(5.0, 'release', set_payload(0.0))))
+    peak = _deg(np.max(np.abs(rec.rpy[rec.window(2.0), 1])))
+    tail = rec.window(8.0)
+    sigma = float(abs(np.mean(rec.sigma_pitch[tail])))
+    err = float(np.max(np.linalg.norm(rec.position - HOLD_M, axis=1)))
+    checks = (Check('peak pitch', peak, '<=', 15.0, 'deg'),
+              Check('|mean σ̂| over the last second', sigma, '<=', 5e-4, 'N·m'),
+              Check('final |pitch|', _deg(abs(rec.rpy[-1, 1])), '<=', 0.2, 'deg'),
+              Check('peak position error', err, '<=', 0.15, 'm'))
+    deg = math.degrees(angle_rad)
+    return FaultResult(
+        f'Payload {kg * 1e3:.0f} g picked up and released, links at {deg:.0f}°',
+        f'{kg * 1e3:.0f} g at the tip at 2 s, dropped at 5 s (unmodelled), ff + L1',
+        f'peak pitch {peak:.1f}°, L1 σ̂ back to {sigma * 1e3:.2f} mN·m, position error '
+        f'{err:.3f} m', checks, 'test_faults_sim.py::test_payload_pick_up_and_release'
+        if kg <= 0.010 else 'test_faults_sim.py::test_thesis_payload_pick_up (xfail)')
+
+
+def _source_loss(vcfg, scfg, source: str, t_kill: float) -> FaultResult:
+    rec = fly(vcfg, scfg, duration_s=8.0, events=(Event(t_kill, 'stop', stop_source(source)),))
+    ref = fly(vcfg, scfg, duration_s=8.0, l1=source != 'l1',
+              feedforward='off' if source == 'ff' else 'full')
+    part = rec.feedforward[:, 1] if source == 'ff' else \
+        rec.augmentation[:, 1] - rec.feedforward[:, 1]
+    after = np.nonzero(rec.window(t_kill) & (part == 0.0))[0]
+    i = int(after[0]) if len(after) else len(rec.t) - 1
+    step = float(abs(rec.moment[i, 1] - rec.moment[i - 1, 1]))
+    dm = np.abs(np.diff(rec.moment[:, 1]))
+    dm[i - 1] = 0.0
+    other = float(np.max(dm[rec.window(t_kill)[1:]]))
+    w = rec.window(t_kill)
+    peak, peak_ref = (_deg(np.max(np.abs(r.rpy[w, 1]))) for r in (rec, ref))
+    timeout = scfg.firmware.augmentation_timeout_s
+    checks = (Check('zero after loss', rec.t[i] - t_kill, '<=',
+                    timeout + scfg.radio.latency_s + 0.01, 's'),
+              Check('step at the timeout − |last value|', step - abs(part[i - 1]), '<=',
+                    STEP_SLACK_NM, 'N·m'),
+              Check('largest other step', other, '<=', OTHER_STEP_NM, 'N·m'),
+              Check('peak pitch − never-had-it run', peak - 1.1 * peak_ref, '<=', 0.5, 'deg'),
+              Check('final position error', float(np.linalg.norm(rec.position[-1] - HOLD_M)),
+                    '<=', 0.1, 'm'))
+    rest = 'baseline + L1' if source == 'ff' else 'baseline + feedforward'
+    node = 'feedforward_node' if source == 'ff' else 'l1_node'
+    return FaultResult(
+        f'{node} output stops mid-manoeuvre (headless)', f'{source} not sent after '
+        f'{t_kill:g} s', f'zero {rec.t[i] - t_kill:.3f} s later; one step of {step:.4f} N·m '
+        f'(= last value {abs(part[i - 1]):.4f}); continues on {rest}: peak pitch {peak:.1f}° '
+        f'(run without it: {peak_ref:.1f}°)', checks,
+        f'test_faults_sim.py::test_{source}_loss_times_out_to_baseline' if t_kill > 3.0
+        else 'test_faults_sim.py::test_ff_loss_with_arm_extended (xfail)')
+
+
+def case_l1_loss(vcfg, scfg) -> FaultResult:
+    """L1 stops mid-swing (3.5 s)."""
+    return _source_loss(vcfg, scfg, 'l1', 3.5)
+
+
+def case_ff_loss(vcfg, scfg) -> FaultResult:
+    """Feedforward stops mid-swing (3.5 s)."""
+    return _source_loss(vcfg, scfg, 'ff', 3.5)
+
+
+def case_ff_loss_arm_extended(vcfg, scfg) -> FaultResult:
+    """Feedforward stops with the arm held fully forward (2.0 s: its largest steady value,
+    the arm's gravity moment); expected to fail the envelope criterion today."""
+    return _source_loss(vcfg, scfg, 'ff', 2.0)
+
+
+def case_thesis_payload(vcfg, scfg) -> FaultResult:
+    """The thesis' 25 g picked up with the links at −45° (5.3a): expected to fail today."""
+    return case_payload(vcfg, scfg, kg=0.025, angle_rad=-math.pi / 4)
+
+
+CASES = (case_mocap_dropout_landing, case_mocap_short_dropout, case_mocap_dead_reckoning,
+         case_mocap_stop_setpoints, case_servo_saturation, case_battery_sag, case_payload,
+         case_thesis_payload, case_l1_loss, case_ff_loss, case_ff_loss_arm_extended)
+
+
+def run_cases(vcfg, scfg, cases=CASES) -> list[FaultResult]:
+    """Run ``cases`` (default all of :data:`CASES`) and return their results."""
+    return [case(vcfg, scfg) for case in cases]
