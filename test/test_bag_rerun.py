@@ -86,7 +86,9 @@ def _fly(domain: int, tmp_path) -> dict[int, np.ndarray]:
         end = time.monotonic() + 0.6   # past the estimator's 0.2 s publisher-count cache
         _spin_until(ex, lambda: time.monotonic() > end, 'settling')
         buffers = est.matcher.buffers
-        t0 = time.time_ns()
+        # Stamps in the past: lockstep runs faster than the flight's own clock, and the
+        # node refuses stamps more than 0.5 s ahead of its clock.
+        t0 = time.time_ns() - int(2 * TICKS * PERIOD_S * 1e9)
         for k in range(TICKS):
             stamp = t0 + int(k * PERIOD_S * 1e9)
             m_imu, m_moment, m_ff = _flight_tick(k, stamp)
