@@ -36,8 +36,10 @@ so lockstep runs are deterministic across processes. The first tick (t_1) is hel
 every ``lockstep_timeout_s``, until each topic in ``lockstep_expect`` has answered it, so a
 graph started alongside the simulator sees the run from its first sample.
 
-Missions (``mission``): :mod:`aerial_manipulator.nodes.mission`. While one runs it owns the
-commands: ``cmd/pose`` and ``arm/command`` from other publishers are ignored.
+Missions (``mission``): :mod:`aerial_manipulator.nodes.mission`. A mission owns the commands:
+sim_node then publishes ``cmd/pose`` / ``arm/command`` itself and does not subscribe to them.
+``/clock`` goes out at ``clock_rate_hz`` (100 Hz; the graph's nodes are driven by their inputs,
+not by timers, and each ``/clock`` costs every ``use_sim_time`` node a callback).
 
 Latency: the steady time from publishing ``imu`` of tick k to each answer stamped t_k
 arriving here is kept per answer topic (``latency_s``) and summarised on ``/diagnostics``.
@@ -57,6 +59,7 @@ from sensor_msgs.msg import BatteryState, Imu, JointState
 from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 
+from aerial_manipulator.errors import ConfigError
 from aerial_manipulator.model.rotation import quat_to_euler_zyx, quat_to_matrix
 from aerial_manipulator.nodes import convert as cv
 from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS, GraphNode, main_for
@@ -86,6 +89,9 @@ class SimNodeParams(NodeParams):
     control_rate_hz: float = param(500.0, 'Rate of the vehicle topics and of the lockstep '
                                    'ticks, Hz (must divide the physics rate).', lo=10.0,
                                    hi=1000.0, read_only=True)
+    clock_rate_hz: float = param(100.0, 'Rate of /clock, Hz (must divide control_rate_hz); every '
+                                 'use_sim_time node takes each one, so it costs in lockstep.',
+                                 lo=1.0, hi=1000.0, read_only=True)
     truth_rate_hz: float = param(100.0, 'Rate of sim/ground_truth and sim/arm_joint_states, '
                                  'Hz (must divide control_rate_hz).', lo=1.0, hi=1000.0,
                                  read_only=True)
@@ -104,9 +110,10 @@ class SimNodeParams(NodeParams):
                                       'keeps holding).', lo=4.0, hi=3600.0, read_only=True)
 
     def check(self) -> str | None:
-        ratio = self.control_rate_hz / self.truth_rate_hz
-        if abs(ratio - round(ratio)) > 1e-9:
-            return 'truth_rate_hz: must divide control_rate_hz'
+        for name in ('truth_rate_hz', 'clock_rate_hz'):
+            ratio = self.control_rate_hz / getattr(self, name)
+            if abs(ratio - round(ratio)) > 1e-9:
+                return f'{name}: must divide control_rate_hz'
         if self.start_airborne and self.mission == 'none':
             return 'start_airborne: needs a mission (it gives the hold point)'
         return None
@@ -120,20 +127,10 @@ class SimNode(GraphNode):
     def __init__(self, **kw) -> None:
         super().__init__('sim_node', **kw)
         p = self.params
-        self.scenario = mission_scenario(p.mission, duration_s=p.mission_duration_s,
-                                         payload_kg=p.payload_mass)
-        over = None
-        if self.scenario is not None:   # the mission's firmware controller and sim overrides
-            over = _merge({'firmware': {'controller': self.scenario.controller}},
-                          self.scenario.sim_overrides)
-        scfg = load_sim_config(p.sim_config or default_sim_config_path(), overrides=over)
-        self.sim = Simulator(self.vehicle, scfg, seed=p.seed, payload_kg=p.payload_mass)
-        self._steps = self._steps_per_tick(scfg, p.control_rate_hz)
+        self._build_simulator(p)
         self.period_ns = int(round(1e9 / p.control_rate_hz))
         self._truth_every = int(round(p.control_rate_hz / p.truth_rate_hz))
-        if self.scenario is not None:
-            self.sim.reset(airborne=p.start_airborne, position=self.scenario.hold,
-                           arm_angles=self.scenario.arm(0.0))
+        self._clock_every = int(round(p.control_rate_hz / p.clock_rate_hz))
         self.tick = 0
         self.gate = LockstepGate(self._answer_topics())
         self.latency_s = {t: deque(maxlen=LATENCY_KEEP) for t in self.gate.topics}
@@ -153,11 +150,25 @@ class SimNode(GraphNode):
         self._step_and_publish()   # the first published tick is t_1 (a zero stamp is invalid)
 
     # ------------------------------------------------------------------ set-up
+    def _build_simulator(self, p: SimNodeParams) -> None:
+        self.scenario = mission_scenario(p.mission, duration_s=p.mission_duration_s,
+                                         payload_kg=p.payload_mass)
+        over = None
+        if self.scenario is not None:   # the mission's firmware controller and sim overrides
+            over = _merge({'firmware': {'controller': self.scenario.controller}},
+                          self.scenario.sim_overrides)
+        scfg = load_sim_config(p.sim_config or default_sim_config_path(), overrides=over)
+        self._steps = self._steps_per_tick(scfg, p.control_rate_hz)
+        self.sim = Simulator(self.vehicle, scfg, seed=p.seed, payload_kg=p.payload_mass)
+        if self.scenario is not None:
+            self.sim.reset(airborne=p.start_airborne, position=self.scenario.hold,
+                           arm_angles=self.scenario.arm(0.0))
+
     @staticmethod
     def _steps_per_tick(scfg, rate_hz: float) -> int:
         steps = 1.0 / (rate_hz * scfg.physics.timestep_s)
         if abs(steps - round(steps)) > 1e-9 or round(steps) < 1:
-            raise ValueError(f'control_rate_hz {rate_hz} must divide the physics rate '
+            raise ConfigError(f'control_rate_hz: {rate_hz} must divide the physics rate '
                              f'{1.0 / scfg.physics.timestep_s:g} Hz')
         return int(round(steps))
 
@@ -188,8 +199,9 @@ class SimNode(GraphNode):
             topic = self.resolve_topic_name(rel)
             self.answer_subs[topic] = self.subscribe(
                 WrenchStamped, rel, self._answer_handler(topic, source), qos=COMMAND_QOS)
-        self.subscribe(PoseStamped, 'cmd/pose', self._on_cmd_pose, qos=COMMAND_QOS)
-        self.subscribe(JointState, 'arm/command', self._on_arm_command, qos=COMMAND_QOS)
+        if self.scenario is None:   # a mission owns (and publishes) the commands itself
+            self.subscribe(PoseStamped, 'cmd/pose', self._on_cmd_pose, qos=COMMAND_QOS)
+            self.subscribe(JointState, 'arm/command', self._on_arm_command, qos=COMMAND_QOS)
         self.subscribe(Float64, 'sim/payload', self._on_payload, qos=COMMAND_QOS)
         self.create_service(SetBool, 'arm', self._srv_arm)
         self.create_service(Trigger, 'emergency_stop', self._srv_estop)
@@ -210,16 +222,11 @@ class SimNode(GraphNode):
         return handler
 
     def _on_cmd_pose(self, msg: PoseStamped) -> None:
-        if self.scenario is not None:
-            self.diag.event('ignored_cmd_pose_during_mission')
-            return
         pose = cv.pose_from_msg(msg)
         yaw = quat_to_euler_zyx(pose.quaternion)[2]
         self.sim.set_position_setpoint(pose.position, yaw, pose.stamp_ns * 1e-9)
 
     def _on_arm_command(self, msg: JointState) -> None:
-        if self.scenario is not None:
-            return  # the mission publishes arm/command itself; its own echo lands here too
         joints = cv.joint_state_from_msg(msg)
         self.sim.set_arm_command(joints.position, self.tick * self.period_ns * 1e-9)
 
@@ -314,7 +321,8 @@ class SimNode(GraphNode):
         t = stamp_ns * 1e-9
         tel = sim.firmware.telemetry(t)
         stamp = cv.ns_to_stamp(stamp_ns)
-        self.pub_clock.publish(Clock(clock=stamp))
+        if self.tick % self._clock_every == 0 or self.tick == 1:
+            self.pub_clock.publish(Clock(clock=stamp))
         for pose in self._pending_mocap:
             self.pub_mocap.publish(cv.pose_msg(cv.s_to_ns(pose.stamp), pose.position,
                                                pose.quaternion))

@@ -4,7 +4,7 @@ Measured in one run, on this machine, and printed (nothing asserted):
 
 1. **Ping-pong baseline** — raw rclpy round trip between two processes
    (:mod:`aerial_manipulator.tools.bench_pingpong`), the floor any graph latency sits on.
-2. **Graph at 500 Hz, wall clock** (``real_time_factor`` 1, flight-test mission) for
+2. **Graph at 500 Hz, wall clock** (``real_time_factor`` 1, hover mission) for
    ``--seconds``: ``sim_node`` and the ground nodes as separate processes, then all in one
    ``composed`` process. ``sim_node`` times, on its own steady clock, the span from publishing
    ``imu`` of tick k to each answer stamped t_k arriving back (``control/feedforward`` via
@@ -12,7 +12,7 @@ Measured in one run, on this machine, and printed (nothing asserted):
    ticks published and answers received — a missing answer is a dropped message somewhere on
    its path. Figures are read from its ``/diagnostics``. Reported: median, p99, and the median
    as a ratio to the ping-pong round trip's median.
-3. **Lockstep speed** — the flight-test mission with feedforward + L1 at
+3. **Lockstep speed** — the same graph and hover at
    ``real_time_factor`` 0, across processes and composed: sim time / wall time.
 4. ``--profile``: the composed lockstep loop in this process under cProfile (top functions).
 
@@ -38,10 +38,14 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from aerial_manipulator.tools import bench_pingpong
-from aerial_manipulator.tools.graph_run import CONFIGURATIONS, fly, node_params
+from aerial_manipulator.tools.graph_run import Configuration, fly, node_params
 from aerial_manipulator.tools.procs import ProcessGroup, graph_ready, wait_until
 
 NS = '/cf1'
+#: Every node of the graph on its full message path (imu -> accel estimate -> feedforward,
+#: imu + integrators -> L1), in a hover: the benchmark measures the transport, not the
+#: control (static feedforward keeps the flight steady whatever the estimator does).
+BENCH_CONFIG = Configuration('static feedforward + L1', 'static', True)
 ANSWERS = (f'{NS}/control/feedforward', f'{NS}/control/l1')
 
 
@@ -71,10 +75,9 @@ def _sim_diag(ctx, group: ProcessGroup, *, seconds: float) -> dict[str, str]:
 
 def graph_at_rate(ctx, *, composed: bool, seconds: float, log_dir: Path) -> dict:
     """500 Hz through the graph at real time (see module doc); figures from sim_node."""
-    cfg = CONFIGURATIONS[2]
-    params = node_params(cfg, lockstep_timeout_s=1.0)
-    sim = {'real_time_factor': 1.0, 'mission': 'flight_test', 'start_airborne': True,
-           'mission_duration_s': max(4.0, seconds), 'payload_mass': 0.025}
+    params = node_params(BENCH_CONFIG, lockstep_timeout_s=None)   # the nodes' own timeouts
+    sim = {'real_time_factor': 1.0, 'mission': 'hover', 'start_airborne': True,
+           'mission_duration_s': max(4.0, seconds)}
     probe = Node('bench_probe', namespace=NS, context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(probe)
@@ -106,8 +109,8 @@ def graph_at_rate(ctx, *, composed: bool, seconds: float, log_dir: Path) -> dict
 
 
 def lockstep_rtf(ctx, *, composed: bool, seconds: float, out_dir: Path) -> float:
-    r = fly(CONFIGURATIONS[2], context=ctx, out_dir=out_dir, duration_s=seconds,
-            composed=composed)
+    r = fly(BENCH_CONFIG, context=ctx, out_dir=out_dir, duration_s=max(4.0, seconds),
+            stop_s=seconds, composed=composed, mission='hover', payload_kg=0.0)
     return r.real_time_factor
 
 
@@ -116,11 +119,9 @@ def profile_composed(*, seconds: float, top: int = 14) -> None:
     from aerial_manipulator.nodes import registry
     ctx = Context()
     rclpy.init(context=ctx, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '0')))
-    cfg = CONFIGURATIONS[2]
-    params = node_params(cfg, lockstep_timeout_s=1.0)
-    params['sim_node'] = {'real_time_factor': 0.0, 'mission': 'flight_test',
-                          'start_airborne': True, 'payload_mass': 0.025,
-                          'mission_duration_s': max(4.0, seconds)}
+    params = node_params(BENCH_CONFIG, lockstep_timeout_s=1.0)
+    params['sim_node'] = {'real_time_factor': 0.0, 'mission': 'hover',
+                          'start_airborne': True, 'mission_duration_s': max(4.0, seconds)}
     ex = SingleThreadedExecutor(context=ctx)
     nodes = []
     for name, p in params.items():
@@ -179,7 +180,7 @@ def main(argv=None) -> int:
             r = graph_at_rate(ctx, composed=composed, seconds=args.seconds,
                               log_dir=out / f'rate_{int(composed)}')
             _print_rate(label, r, rtt)
-        print(f'lockstep, feedforward + L1, {args.lockstep_seconds:.0f} s of sim time:')
+        print(f'lockstep, {BENCH_CONFIG.name}, {args.lockstep_seconds:.0f} s of sim time:')
         for composed in (False, True):
             rtf = lockstep_rtf(ctx, composed=composed, seconds=args.lockstep_seconds,
                                out_dir=out / f'lockstep_{int(composed)}')

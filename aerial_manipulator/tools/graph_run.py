@@ -82,15 +82,18 @@ class RunResult:
         return self.sim_s / self.wall_s
 
 
-def node_params(cfg: Configuration, *, lockstep_timeout_s: float) -> dict[str, dict]:
-    """Per-executable parameters of a lockstep run of ``cfg``."""
-    t = min(lockstep_timeout_s, 1.0)
+def node_params(cfg: Configuration, *, lockstep_timeout_s: float | None) -> dict[str, dict]:
+    """Per-executable parameters of a run of ``cfg``; with ``lockstep_timeout_s`` the stamp
+    matchers wait that long (≤ 1 s) for a tick's inputs (lockstep), else their defaults."""
     common = {'use_sim_time': True}
+    wait = {} if lockstep_timeout_s is None else {'match_timeout_s': min(lockstep_timeout_s,
+                                                                         1.0)}
+    ff_wait = {'accel_timeout_s': wait['match_timeout_s']} if wait else {}
     out = {'mocap_node': dict(common),
-           'accel_estimator_node': {**common, 'match_timeout_s': t},
-           'feedforward_node': {**common, 'mode': cfg.feedforward, 'accel_timeout_s': t}}
+           'accel_estimator_node': {**common, **wait},
+           'feedforward_node': {**common, 'mode': cfg.feedforward, **ff_wait}}
     if cfg.l1:
-        out['l1_node'] = {**common, 'match_timeout_s': t}
+        out['l1_node'] = {**common, **wait}
     return out
 
 
