@@ -5,6 +5,7 @@ the simulated state. Rates are measured on the vehicle's log timestamps, not the
 """
 from __future__ import annotations
 
+import errno
 import socket
 import struct
 import threading
@@ -86,6 +87,26 @@ def test_a_100_hz_log_block_delivers_gyro_data(vehicle, tmp_path):
         conf.start()
         assert _wait(lambda: len(samples) >= 120)
         conf.stop()
+        n_stopped = len(samples)
+        time.sleep(0.1)
+        assert len(samples) <= n_stopped + 1               # stopped (one may be in flight)
+        # a block too long for one create packet (13 values as FP16: create + append),
+        # then stop and delete: the vehicle's block table follows
+        wide, got = LogConfig('wide', 50), []
+        names = [f'{g}.{a}' for g in ('gyro', 'acc') for a in 'xyz'] + \
+            [f'stateEstimate.q{a}' for a in 'xyzw'] + ['amctl.mx', 'amctl.my', 'amctl.mz']
+        for name in names:
+            wide.add_variable(name, 'FP16')
+        wide.data_received_cb.add_callback(lambda ts, data, c: got.append(data))
+        scf.cf.log.add_config(wide)
+        wide.start()
+        assert _wait(lambda: len(got) >= 3)
+        assert set(got[-1]) == set(names) and got[-1]['stateEstimate.qw'] == pytest.approx(1.0)
+        assert backend.sim.firmware.state == 'disarmed'
+        assert len(vcf.services.log.block_ids) == 2
+        wide.delete()
+        conf.delete()
+        assert _wait(lambda: not vcf.services.log.block_ids)
     stamps_ms = np.array([ts for ts, _ in samples])
     rate_hz = (len(stamps_ms) - 1) / ((stamps_ms[-1] - stamps_ms[0]) * 1e-3)
     assert rate_hz == pytest.approx(100.0, rel=0.02)
@@ -156,6 +177,11 @@ def test_malformed_and_unknown_packets_are_counted_and_ignored(vehicle):
         assert _ask(sock, echo) == echo                  # still answering, in order
         assert vcf.stats.malformed == len(malformed)
         assert vcf.stats.unknown == len(unknown)
+        # a well-formed request the vehicle refuses gets the firmware's errno answer
+        bad_var = p.packet(p.Port.LOG, p.LogChannel.SETTINGS, bytes((6, 42, 0x77)) +
+                           struct.pack('<H', 999))
+        assert _ask(sock, bad_var) == p.packet(p.Port.LOG, p.LogChannel.SETTINGS,
+                                               bytes((6, 42, errno.ENOENT)))
         info = _ask(sock, p.packet(p.Port.PARAM, 0, bytes((p.TocCommand.GET_INFO_V2,))))
         count, crc = struct.unpack_from('<HI', info, 2)
         assert count == 4 and crc == p.toc_crc(p.Port.PARAM, vcf.services.param_toc)

@@ -64,10 +64,10 @@ class LogBlocks:
         block = self._blocks.get(ident)
         if block is None:
             return errno.ENOENT
-        if len(settings) % 3:
-            return errno.EINVAL
+        # A trailing partial triplet is ignored, as the firmware's integer division does
+        # (cflib leaves a lone type byte at the end of a full create packet).
         new_ops = []
-        for k in range(0, len(settings), 3):
+        for k in range(0, len(settings) - len(settings) % 3, 3):
             type_byte, var_id = struct.unpack_from('<BH', settings, k)
             fetch = type_byte & 0x0F
             if var_id >= self._n_variables:
