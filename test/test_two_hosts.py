@@ -98,3 +98,56 @@ def test_dds_latency_through_the_relay_is_the_added_delay(tmp_path, ros_domain):
     assert got['latency_median_s'] >= 0.010
     assert relay['la->lb']['forwarded'] >= 40 and relay['la->lb']['dropped'] == 0
     assert relay['la->lb']['mean_added_delay_ms'] == pytest.approx(10.0, abs=1e-6)
+
+
+# ---------------------------------------------------------------------- the split closed loop
+def _headless(feedforward: str):
+    from aerial_manipulator.nodes.mission import flight_test_scenario
+    from aerial_manipulator.sim.config import default_sim_config_path, load_sim_config
+    from aerial_manipulator.sim.scenarios import run_scenario
+    from aerial_manipulator.vehicle_config import load_vehicle_config
+    return run_scenario(load_vehicle_config(), load_sim_config(default_sim_config_path()),
+                        flight_test_scenario(duration_s=4.0, feedforward=feedforward,
+                                             payload_kg=0.0))
+
+
+@pytest.fixture(scope='module')
+def split_runs(tmp_path_factory):
+    """Baseline and static feedforward, sim_node on host a, the ground on host b (lockstep)."""
+    from domain_coordinator import domain_id
+
+    from aerial_manipulator.tools.split_flight import SplitFlight, fly_split
+    out = {}
+    with domain_id() as did, netns.TestHosts() as h:
+        env = netns.dds_env(os.environ, discovery='subnet', domain_id=did)
+        for ff in ('off', 'static'):
+            # a long lockstep wait: a loaded machine slows the run rather than changing it
+            f = SplitFlight(feedforward=ff, l1=False, mission='flight_test', payload_kg=0.0,
+                            stop_s=1.6, lockstep_timeout_s=10.0)
+            d = tmp_path_factory.mktemp(ff)
+            res = fly_split(h, f, env_a=env, env_b=env, out_dir=d)
+            out[ff] = dict(np.load(d / 'trajectory.npz'))
+            out[ff]['timeouts'] = int(res['sim_diagnostics'].get('value.lockstep.timeouts', -1))
+    return out
+
+
+@pytest.mark.parametrize('ff', ['off', 'static'])
+def test_split_loop_is_the_single_host_loop(split_runs, ff):
+    """Lockstep across the veth reproduces the headless run of the same mission."""
+    d, ref = split_runs[ff], _headless(ff)
+    assert d['timeouts'] == 0          # every tick waited for its answers
+    by_stamp = {int(round(t * 100)): i for i, t in enumerate(ref.t)}
+    rows = [(j, by_stamp[int(round(t * 100))]) for j, t in enumerate(d['t'])
+            if int(round(t * 100)) in by_stamp]
+    assert len(rows) >= 150
+    j, i = np.array(rows).T
+    np.testing.assert_allclose(d['rpy'][j], ref.rpy[i], atol=1e-9)
+    np.testing.assert_allclose(d['u_ff'][j], ref.u_ff[i], atol=1e-9)
+
+
+def test_split_loop_keeps_the_compensation_benefit(split_runs):
+    def rms_pitch_error(d):
+        e = d['rpy'][:, 1] - d['rpy_ref'][:, 1]
+        return float(np.sqrt(np.mean(e[d['t'] <= 1.6] ** 2)))
+    base, comp = rms_pitch_error(split_runs['off']), rms_pitch_error(split_runs['static'])
+    assert comp < 0.7 * base

@@ -48,6 +48,11 @@ class SplitFlight:
     latency_compensation_s: float = 0.0
     lockstep_timeout_s: float = 1.0
     namespace: str = '/cf1'
+    stop_s: float | None = None     # end the run at this sim time (default duration_s)
+
+    @property
+    def end_s(self) -> float:
+        return self.duration_s if self.stop_s is None else float(self.stop_s)
 
     @property
     def lockstep(self) -> bool:
@@ -128,7 +133,7 @@ def fly_split(hosts, f: SplitFlight, *, env_a: dict, env_b: dict, out_dir: Path,
         pf = params_file(out_dir / 'sim_node.yaml', sim_node_params(f))
         start_argv(group, 'sim_node', hosts.a.command(
             [find_executable('sim_node'), *ros_args(namespace=f.namespace, params_file=pf)]))
-        limit = 120.0 + f.duration_s * (60.0 if f.lockstep else 3.0 / f.real_time_factor)
+        limit = 120.0 + f.end_s * (60.0 if f.lockstep else 3.0 / f.real_time_factor)
         try:
             worker.wait(timeout=limit)
         except subprocess.TimeoutExpired:
@@ -152,14 +157,22 @@ def _read_line(proc: subprocess.Popen, timeout_s: float) -> str:
 
 # ---------------------------------------------------------------------- the ground worker
 def _start_ground(group: ProcessGroup, f: SplitFlight, out_dir: Path) -> None:
-    for name, p in ground_node_params(f).items():
+    """The ground nodes in one ``composed`` process (fewer processes on a small machine);
+    a compensated feedforward (not in the registry) as its own process beside it."""
+    params = ground_node_params(f)
+    separate = {}
+    if f.latency_compensation_s > 0.0:
+        separate['feedforward_node'] = params.pop('feedforward_node')
+    path = out_dir / 'ground.yaml'
+    path.write_text(yaml.safe_dump({f'/**/{k}': {'ros__parameters': p}
+                                    for k, p in params.items()}))
+    start_argv(group, 'ground_composed', [find_executable('composed'), '--nodes',
+                                          ','.join(params),
+                                          *ros_args(namespace=f.namespace, params_file=path)])
+    for name, p in separate.items():
         pf = params_file(out_dir / f'{name}.yaml', p)
-        tail = ros_args(namespace=f.namespace, params_file=pf)
-        if name == 'feedforward_node' and f.latency_compensation_s > 0.0:
-            argv = [sys.executable, '-m', 'aerial_manipulator.tools.link_feedforward', *tail]
-        else:
-            argv = [find_executable(name), *tail]
-        start_argv(group, name, argv)
+        start_argv(group, name, [sys.executable, '-m', 'aerial_manipulator.tools.link_feedforward',
+                                 *ros_args(namespace=f.namespace, params_file=pf)])
 
 
 def ground_worker(out_dir: Path) -> int:
@@ -204,7 +217,7 @@ def ground_worker(out_dir: Path) -> int:
                    spin=spin, timeout_s=60.0, what='the ground graph', group=group)
         print('ready', flush=True)
         t0 = time.perf_counter()
-        while tap.last_truth_s < f.duration_s - 1e-6 and not tap.crashed:
+        while tap.last_truth_s < f.end_s - 1e-6 and not tap.crashed:
             group.check_alive()
             spin(0.05)
         wall = time.perf_counter() - t0
