@@ -33,9 +33,9 @@ def _at(headless, t):
     return idx
 
 
-def _fly(ctx, cfg, stop_s=None):
+def _fly(ctx, cfg, stop_s=None, executor='events'):
     return fly_in_process(cfg, context=ctx, duration_s=DURATION_S, stop_s=stop_s,
-                          mission='payload_swing')
+                          mission='payload_swing', executor=executor)
 
 
 # ------------------------------------------------------------------- the gate, ROS-free
@@ -67,8 +67,9 @@ def test_baseline_over_dds_reproduces_the_headless_run(ros_context):
 
 
 def test_same_run_twice_gives_the_same_ground_truth(ros_context):
-    a = _fly(ros_context, FF_L1, stop_s=1.0).trajectory
-    b = _fly(ros_context, FF_L1, stop_s=1.0).trajectory
+    """Twice, and on two executors that order callbacks differently: one ground truth."""
+    a = _fly(ros_context, FF_L1, stop_s=1.0, executor='events').trajectory
+    b = _fly(ros_context, FF_L1, stop_s=1.0, executor='single').trajectory
     assert len(a.t) >= 60 and np.array_equal(a.t, b.t)
     assert np.array_equal(a.position, b.position)
     assert np.array_equal(a.rpy, b.rpy)

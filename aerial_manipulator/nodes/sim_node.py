@@ -142,7 +142,9 @@ class SimNode(GraphNode):
                         for t in p.lockstep_expect.split(',') if t.strip()]
         self._started = not (self.lockstep and (self._expect or p.start_hold_s > 0.0))
         self._wall0 = time.perf_counter()
-        self._advance_gc = self.create_guard_condition(self._advance)
+        # "Step again as soon as the executor is free": a steady timer armed per use (works
+        # with every executor; rclpy's EventsExecutor has no guard conditions).
+        self._kick = self.steady_timer(1e-6, self._kicked, autostart=False)
         if self.lockstep:
             self.steady_timer(min(p.lockstep_timeout_s, 0.2), self._watchdog)
         else:
@@ -252,6 +254,10 @@ class SimNode(GraphNode):
         if self._started:
             self._step_and_publish()
 
+    def _kicked(self) -> None:
+        self._kick.cancel()
+        self._advance()
+
     def _step_and_publish(self) -> None:
         self._mission_commands()
         self._pending_mocap = self.sim.step(self._steps).mocap
@@ -265,7 +271,7 @@ class SimNode(GraphNode):
             self.gate.open(stamp_ns, {t: s.get_publisher_count()
                                       for t, s in self.answer_subs.items()})
             if self._started and self.gate.complete():
-                self._advance_gc.trigger()
+                self._kick.reset()
 
     def _watchdog(self) -> None:
         """Lockstep: start once the first tick is answered; give up on a tick after the timeout."""
@@ -275,7 +281,7 @@ class SimNode(GraphNode):
             if held and all(self.gate.arrived(t, first) > 0 for t in self._expect):
                 self._started = True
                 if self.gate.complete():
-                    self._advance_gc.trigger()
+                    self._kick.reset()
             else:
                 self._publish_samples(first)   # late subscribers get the first tick again
             return

@@ -14,6 +14,8 @@ Measured in one run, on this machine, and printed (nothing asserted):
    as a ratio to the ping-pong round trip's median.
 3. **Lockstep speed** — the same graph and hover at
    ``real_time_factor`` 0, across processes and composed: sim time / wall time.
+   Also the same graph composed in this process on rclpy's SingleThreadedExecutor and on
+   its C++ EventsExecutor (all callbacks on one thread, so its known hang cannot occur).
 4. ``--profile``: the composed lockstep loop in this process under cProfile (top functions).
 
 Targets (issue 5): zero drops; latency median ≤ 1 ms and p99 ≤ 3 ms across processes,
@@ -38,7 +40,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from aerial_manipulator.tools import bench_pingpong
-from aerial_manipulator.tools.graph_run import Configuration, fly, node_params
+from aerial_manipulator.tools.graph_run import Configuration, fly, fly_in_process, node_params
 from aerial_manipulator.tools.procs import ProcessGroup, graph_ready, wait_until
 
 NS = '/cf1'
@@ -187,6 +189,13 @@ def main(argv=None) -> int:
             target = 5.0 if composed else 2.0
             print(f'  {"composed" if composed else "separate processes"}: real-time factor '
                   f'{rtf:.2f} (target >= {target:.0f})')
+        for kind in ('single', 'events'):
+            r = fly_in_process(BENCH_CONFIG, context=ctx,
+                               duration_s=max(4.0, args.lockstep_seconds),
+                               stop_s=args.lockstep_seconds, mission='hover', payload_kg=0.0,
+                               executor=kind)
+            print(f'  composed in this process, {kind} executor: real-time factor '
+                  f'{r.real_time_factor:.2f}')
     finally:
         rclpy.shutdown(context=ctx)
     if args.profile:

@@ -256,12 +256,14 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
 def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
                    stop_s: float | None = None, seed: int = 0,
                    payload_kg: float = FLIGHT_TEST_PAYLOAD_KG,
-                   lockstep_timeout_s: float = 1.0, mission: str = 'flight_test'
-                   ) -> RunResult:
+                   lockstep_timeout_s: float = 1.0, mission: str = 'flight_test',
+                   executor: str = 'events') -> RunResult:
     """The same run with every node built in this process on one executor (``context``
     private, e.g. a test's): what ``composed`` does, without a child process. Names are in
     the context's namespace (``rclpy.init(args=[..., '-r', '__ns:=/cf1'])`` sets one);
-    ``stop_s`` ends the run early (sim s)."""
+    ``stop_s`` ends the run early (sim s). ``executor``: ``'events'`` (rclpy's C++
+    EventsExecutor — safe here, every callback runs on this one thread; its known hang needs
+    another thread publishing — and ~2.5× faster) or ``'single'`` (SingleThreadedExecutor)."""
     from aerial_manipulator.nodes import registry
     stop_s = duration_s if stop_s is None else stop_s
     params = node_params(cfg, lockstep_timeout_s=lockstep_timeout_s)
@@ -269,7 +271,7 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
     params['sim_node'] = sim_params(duration_s=duration_s, seed=seed, payload_kg=payload_kg,
                                     expect=expect, lockstep_timeout_s=lockstep_timeout_s,
                                     mission=mission)
-    ex = SingleThreadedExecutor(context=context)
+    ex = _executor(executor, context)
     tap_node = Node('flight_recorder', context=context)
     tap = TrajectoryTap(tap_node)
     nodes = [tap_node]
@@ -289,6 +291,15 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
             n.destroy_node()
     traj = _trajectory(tap, cfg, mission, duration_s, payload_kg)
     return RunResult(cfg, traj, wall, tap.last_truth_s, Path('.'), crashed=tap.crashed)
+
+
+def _executor(kind: str, context):
+    if kind == 'single':
+        return SingleThreadedExecutor(context=context)
+    if kind == 'events':
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor(context=context)
+    raise ValueError(f"executor must be 'events' or 'single', got {kind!r}")
 
 
 def _trajectory(tap: TrajectoryTap, cfg: Configuration, mission: str, duration_s: float,
