@@ -43,9 +43,14 @@ class Child:
         return '' if self.proc.poll() is None else self.proc.stderr.read()
 
     def stop(self, sig: int = signal.SIGINT, timeout_s: float = 20.0) -> tuple[int, str]:
-        """Send ``sig``, wait; return (exit code, stderr)."""
+        """Send ``sig`` once, wait; return (exit code, stderr)."""
         if self.proc.poll() is None:
             self.proc.send_signal(sig)
+        return self.wait(timeout_s)
+
+    def wait(self, timeout_s: float = 20.0) -> tuple[int, str]:
+        """Wait for the exit (a second signal could land while the interpreter finalises,
+        when Python has restored the default action); return (exit code, stderr)."""
         rc = self.proc.wait(timeout=timeout_s)
         self._reader.join(timeout=5.0)
         return rc, self.proc.stderr.read()

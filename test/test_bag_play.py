@@ -17,8 +17,12 @@ import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from rosbags.interfaces import (Qos, QosDurability, QosHistory, QosLiveliness, QosReliability,
+                                QosTime)
 from rosbags.rosbag2 import StoragePlugin, Writer
 
+from aerial_manipulator.bag.qos import PLAY_DEPTH, playback_qos
 from aerial_manipulator.bag.storage import typestore
 from bag_support import Child
 from conftest import child_env, executable
@@ -215,6 +219,24 @@ def test_topic_filter_start_offset_and_loop(ros_context, rosbags_bag):
     indices = [g[1] for g in sorted(rx.got, key=lambda g: g[2])]
     assert {g[0] for g in rx.got} == {'/p/b'}
     assert indices[:2 * len(expected)] == expected + expected
+
+
+def test_playback_qos_follows_the_offered_profiles():
+    def offered(rel, dur, depth=7):
+        return Qos(QosHistory.KEEP_LAST, depth, rel, dur, QosTime(0, 0), QosTime(0, 0),
+                   QosLiveliness.AUTOMATIC, QosTime(0, 0), False)
+    be, rel = QosReliability.BEST_EFFORT, QosReliability.RELIABLE
+    vol, tl = QosDurability.VOLATILE, QosDurability.TRANSIENT_LOCAL
+    none = playback_qos([])
+    assert (none.reliability, none.durability, none.depth) == (
+        ReliabilityPolicy.RELIABLE, DurabilityPolicy.VOLATILE, PLAY_DEPTH)
+    assert playback_qos([offered(be, vol)]).reliability == ReliabilityPolicy.BEST_EFFORT
+    assert playback_qos([offered(be, vol), offered(rel, vol)]).reliability == (
+        ReliabilityPolicy.RELIABLE)
+    assert playback_qos([offered(rel, tl, 500)]).durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert playback_qos([offered(rel, tl, 500)]).depth == 500
+    assert playback_qos([offered(rel, tl), offered(rel, vol)]).durability == (
+        DurabilityPolicy.VOLATILE)
 
 
 @pytest.mark.parametrize('damage', ['truncated', 'corrupt', 'no_metadata'])

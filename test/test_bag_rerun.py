@@ -20,7 +20,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu
 
 from aerial_manipulator.bag.reader import read_topics, stamps_ns, to_array
-from aerial_manipulator.bag.rerun import Rerun, load_inputs
+from aerial_manipulator.bag.rerun import Rerun, load_inputs, write_csv
 from aerial_manipulator.bag.rerun_cli import overrides_from_sets
 from aerial_manipulator.nodes import convert
 from aerial_manipulator.nodes.accel_estimator_node import FEEDFORWARD, MOMENT, AccelEstimatorNode
@@ -139,6 +139,14 @@ def test_offline_rerun_reproduces_the_live_estimator(ros_domain, tmp_path):
     assert len(by_stamp) == TICKS
     offline = np.array([by_stamp[t] for t in t_live.tolist()])
     np.testing.assert_allclose(offline, a_live, rtol=0.0, atol=1e-12)
+
+    # The CSV form holds the same numbers, one row per output sample.
+    outputs = Rerun(load_vehicle_config()).run(load_inputs(bag, namespace=NS))
+    assert write_csv(outputs, tmp_path / 'rerun.csv') == 5 * TICKS
+    rows = (tmp_path / 'rerun.csv').read_text().splitlines()
+    assert rows[0] == 'stamp_ns,topic,x,y,z'
+    accel_rows = [r.split(',') for r in rows[1:] if r.split(',')[1] == 'angular_acceleration']
+    np.testing.assert_array_equal([[float(v) for v in r[2:]] for r in accel_rows], offline)
 
     # Other gains, same flight: a different estimate (the estimator really ran offline).
     overrides = overrides_from_sets(['k_p_1_s=80'])

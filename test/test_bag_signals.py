@@ -26,7 +26,9 @@ QOS = QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)
 def test_signal_leaves_a_readable_bag_with_every_message_received(ros_context, tmp_path, sig):
     node = Node('bag_signal_pub', context=ros_context)
     ex = make_executor(ros_context, node)
-    rec = Child('bag_record', '-o', 'bag', '/s/count', cwd=tmp_path)
+    # A relative topic under a namespace given the ROS way: --ros-args after our options.
+    rec = Child('bag_record', '-o', 'bag', 'count', '--ros-args', '-r', '__ns:=/s',
+                cwd=tmp_path)
     try:
         rec.wait_line('bag_record: recording to')
         pub = node.create_publisher(Int64, '/s/count', QOS)
@@ -39,7 +41,7 @@ def test_signal_leaves_a_readable_bag_with_every_message_received(ros_context, t
         for i in range(BEFORE, BEFORE + DURING):
             pub.publish(Int64(data=i))
             time.sleep(0.0005)
-        rc, err = rec.stop(sig)
+        rc, err = rec.wait()
     finally:
         rec.kill()
         node.destroy_node()

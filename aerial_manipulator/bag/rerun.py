@@ -257,5 +257,6 @@ def write_csv(outputs: dict, path: str | os.PathLike) -> int:
     with open(path, 'x', encoding='utf8') as fh:
         fh.write('stamp_ns,topic,x,y,z\n')
         for t, topic, v in rows:
-            fh.write(f'{t},{topic},{v[0]!r},{v[1]!r},{v[2]!r}\n')
+            x, y, z = (float(c) for c in v)
+            fh.write(f'{t},{topic},{x!r},{y!r},{z!r}\n')
     return len(rows)
