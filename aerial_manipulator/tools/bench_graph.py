@@ -41,7 +41,8 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from aerial_manipulator.tools import bench_pingpong
 from aerial_manipulator.tools.graph_run import Configuration, fly, fly_in_process, node_params
-from aerial_manipulator.tools.procs import ProcessGroup, graph_ready, wait_until
+from aerial_manipulator.tools.procs import (ProcessGroup, graph_ready, reserved_domain,
+                                            wait_until)
 
 NS = '/cf1'
 #: Every node of the graph on its full message path (imu -> accel estimate -> feedforward,
@@ -167,10 +168,19 @@ def main(argv=None) -> int:
     ap.add_argument('--profile', action='store_true', help='profile the composed lockstep loop')
     ap.add_argument('--out', default=None, help='log directory (default: a temporary one)')
     args = ap.parse_args(argv)
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     out = Path(args.out or tempfile.mkdtemp(prefix='bench_graph_'))
+    with reserved_domain() as did:
+        _run(args, out, did)
+    if args.profile:
+        with reserved_domain():
+            profile_composed(seconds=args.lockstep_seconds)
+    print(f'logs: {out}')
+    return 0
+
+
+def _run(args, out: Path, did: int) -> None:
     ctx = Context()
-    rclpy.init(context=ctx, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '0')))
+    rclpy.init(context=ctx, domain_id=did)
     try:
         pp = bench_pingpong.measure(seconds=min(args.seconds, 10.0), context=ctx)
         rtt = pp['median_s'] * 1e3
@@ -198,10 +208,6 @@ def main(argv=None) -> int:
                   f'{r.real_time_factor:.2f}')
     finally:
         rclpy.shutdown(context=ctx)
-    if args.profile:
-        profile_composed(seconds=args.lockstep_seconds)
-    print(f'logs: {out}')
-    return 0
 
 
 if __name__ == '__main__':

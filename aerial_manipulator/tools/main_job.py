@@ -40,25 +40,29 @@ def run_flights(args) -> list:
     from rclpy.context import Context
 
     from aerial_manipulator.tools.graph_run import CONFIGURATIONS, fly
-    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
-    os.environ['ROS_DOMAIN_ID'] = str(args.domain_id)
-    ctx = Context()
-    rclpy.init(context=ctx, domain_id=args.domain_id)
+    from aerial_manipulator.tools.procs import reserved_domain
+    with reserved_domain(args.domain_id) as did:
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=did)
+        _print(f'    (DDS domain {did}, discovery {os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]})')
+        try:
+            return _fly_all(args, ctx, CONFIGURATIONS, fly)
+        finally:
+            rclpy.shutdown(context=ctx)
+
+
+def _fly_all(args, ctx, configurations, fly) -> list:
     results = []
-    try:
-        for i, cfg in enumerate(CONFIGURATIONS, 1):
-            _print(f'[{i}/{len(CONFIGURATIONS)}] {cfg.name}: starting the graph '
-                   f'({"one composed process" if args.composed else "separate processes"})')
-            r = fly(cfg, context=ctx, out_dir=args.out / _slug(cfg.name),
-                    duration_s=args.duration, seed=args.seed, composed=args.composed,
-                    bag=not args.no_bag, progress=lambda s: _print('    ' + s),
-                    mission=MISSION)
-            state = f'CRASHED at {r.sim_s:.2f} s' if r.crashed else 'done'
-            _print(f'    {state}: {r.sim_s:.2f} s of sim time in {r.wall_s:.1f} s '
-                   f'(real-time factor {r.real_time_factor:.2f}); logs {r.log_dir}')
-            results.append(r)
-    finally:
-        rclpy.shutdown(context=ctx)
+    for i, cfg in enumerate(configurations, 1):
+        _print(f'[{i}/{len(configurations)}] {cfg.name}: starting the graph '
+               f'({"one composed process" if args.composed else "separate processes"})')
+        r = fly(cfg, context=ctx, out_dir=args.out / _slug(cfg.name),
+                duration_s=args.duration, seed=args.seed, composed=args.composed,
+                bag=not args.no_bag, progress=lambda s: _print('    ' + s), mission=MISSION)
+        state = f'CRASHED at {r.sim_s:.2f} s' if r.crashed else 'done'
+        _print(f'    {state}: {r.sim_s:.2f} s of sim time in {r.wall_s:.1f} s '
+               f'(real-time factor {r.real_time_factor:.2f}); logs {r.log_dir}')
+        results.append(r)
     return results
 
 
@@ -156,15 +160,15 @@ def demo_feedforward(args) -> int:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='flight', description=__doc__.splitlines()[0])
-    ap.add_argument('--duration', type=float, default=5.0,
+    ap.add_argument('--duration', type=float, default=4.0,
                     help='sim seconds per configuration (>= 4)')
     ap.add_argument('--out', type=Path, default=Path('out/flight'))
     ap.add_argument('--composed', action='store_true',
                     help='run the whole graph in one process (the composed executable)')
     ap.add_argument('--no-bag', action='store_true', help='do not record bags')
     ap.add_argument('--seed', type=int, default=0)
-    ap.add_argument('--domain-id', type=int,
-                    default=int(os.environ.get('ROS_DOMAIN_ID', '0') or 0))
+    ap.add_argument('--domain-id', type=int, default=None,
+                    help='DDS domain (default: ROS_DOMAIN_ID, else a free one)')
     ap.add_argument('--demo', choices=('feedforward',), default=None,
                     help='run a demo instead of the flight')
     args = ap.parse_args(argv)

@@ -12,6 +12,7 @@ Children inherit this process' environment, so ``ROS_DOMAIN_ID`` and
 """
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import os
 import shutil
@@ -40,6 +41,29 @@ def find_executable(name: str) -> str:
     if found is None:
         raise ProcessError(f'executable {name!r} not found in {EXE_DIR} or on PATH')
     return found
+
+
+@contextlib.contextmanager
+def reserved_domain(explicit: int | None = None):
+    """A DDS domain id for a run: ``explicit``, else ``ROS_DOMAIN_ID`` from the environment,
+    else one reserved with ros-jazzy-domain-coordinator (as the tests do, so a benchmark or
+    the main job does not talk into a running test), else 0. Sets ``ROS_DOMAIN_ID`` and
+    LOCALHOST discovery (unless chosen already) in ``os.environ`` for the children."""
+    os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    chosen = explicit if explicit is not None else os.environ.get('ROS_DOMAIN_ID') or None
+    if chosen is not None:
+        os.environ['ROS_DOMAIN_ID'] = str(int(chosen))
+        yield int(chosen)
+        return
+    try:
+        from domain_coordinator import domain_id
+    except ImportError:
+        os.environ['ROS_DOMAIN_ID'] = '0'
+        yield 0
+        return
+    with domain_id() as did:
+        os.environ['ROS_DOMAIN_ID'] = str(did)
+        yield did
 
 
 def _die_with_parent() -> None:
