@@ -82,24 +82,29 @@ feedforward:
 
 baseline_pi:
   # Thesis eq. 3.1 per axis [roll, pitch, yaw]; the Crazyflie's PID cascade, both at 500 Hz.
-  # ASSUMPTION, retuned for this airframe (thesis 4.1.5 says the CF tune was retuned):
-  # the 25 ms motor lag (quadrotor.motor_time_constant_s) caps the rate loop, so the rate P is
-  # k_p1 = I * 20 rad/s (crossover ~19 rad/s, ~38 deg phase margin with the lag and a 2 ms
-  # delay; roll/pitch I = 2.7e-4, yaw I = 5.2e-4 kg m^2). Attitude P/I then give a closed
-  # loop theta/theta_c of ~7.7 rad/s bandwidth on roll/pitch, ~4 rad/s on yaw; A_m's
-  # eigenvalues (control.l1.closed_loop_matrices) are -8.2+-5.9j, -2.3, -1.2 on roll/pitch.
+  # ASSUMPTION, retuned for this vehicle (thesis 4.1.5 says the CF tune was retuned). Design
+  # basis (computed from this file: python -m aerial_manipulator.control.sizing):
+  # * inertia: the servos hold the arm rigid, so the loops move the WHOLE vehicle about its
+  #   CoM (model.vehicle_inertia): 5.94e-4 kg m^2 on roll/pitch with the arm hanging
+  #   (2.2x the airframe's 2.7e-4); yaw 5.2e-4 (the hanging arm adds nothing about z).
+  # * rate P k_p1 = J * 20 rad/s and rate I k_i1 = k_p1 * 3.7 rad/s on that J; attitude P/I
+  #   unchanged (they are ratios), so A_m on J is the old one: -8.2+-5.9j, -2.3, -1.2.
+  # * margins, loop broken at the plant input with the 25 ms motor lag and 2 ms delay:
+  #   pitch crossover 18.8 rad/s, PM 38 deg, delay margin 35 ms; roll with the arm reaching
+  #   (J = 2.7e-4) 34 rad/s, 32 deg, 16 ms; pitch with an unmodelled 25 g payload
+  #   (1.6e-3) 8.6 rad/s, 24 deg, 50 ms (the old tune had 0 deg there: lost control).
   rate_hz: 500.0
-  k_p1: [0.0054, 0.0054, 0.0104]  # rate P, N·m/(rad/s)
-  k_i1: [0.02, 0.02, 0.03]        # rate I, N·m/rad
+  k_p1: [0.01188, 0.01188, 0.0104]  # rate P, N·m/(rad/s)
+  k_i1: [0.044, 0.044, 0.03]        # rate I, N·m/rad
   k_p2: [4.5, 4.5, 3.0]           # attitude P, 1/s
   k_i2: [4.0, 4.0, 1.0]           # attitude I, 1/s^2
   k_d: [0.0, 0.0, 0.0]            # q_c = ... + k_D q exactly as eq. 3.1 prints, dimensionless
   # Anti-windup: clamping of the integrator states x_I1 (rad) and x_I2 (rad·s). The steady
-  # moment the integrators can hold is k_i1*L1 + k_p1*k_i2*L2 = 0.040 + 0.0076 N·m on pitch:
-  # the extended empty arm (0.025 N·m) fits, the arm plus a 25 g payload at full reach
-  # (~0.079 N·m) does not, which is the case the L1 augmentation is for. L2 = 20 deg·s as the
-  # Crazyflie's attitude iLimit.
-  rate_integral_limit: [2.0, 2.0, 2.0]
+  # moment they can hold, k_i1*L1 + k_p1*k_i2*L2, is sized (control.sizing.rate_integral_limit)
+  # at 1.5x the worst static moment, the arm + the thesis' 25 g payload reaching horizontally
+  # (0.0787 N·m): 0.101 + 0.017 = 0.118 N·m on pitch; roll the same by symmetry; yaw has no
+  # arm moment. L2 = 20 deg·s as the Crazyflie's attitude iLimit.
+  rate_integral_limit: [2.3, 2.3, 2.0]
   attitude_integral_limit: [0.35, 0.35, 0.35]
 
 position_pi:

@@ -35,14 +35,15 @@ def _metrics(name: str, **changes) -> dict:
 
 
 def test_feedforward_cuts_swing_peak_pitch_error():
-    """Target ≥ 10×. Measured 41.2° → 4.71° (8.7×): missed with the committed PI tune
-    (with the pitch rate gains k_P1, k_I1 × 2.2 for the arm's inertia: 15.8° → 1.43°, 11×).
-    Kept: ≥ 8× and ff peak ≤ 5.2° (10 % over the measured level)."""
+    """Target ≥ 10×: met. Measured 15.78° → 1.428° (11.05×) with the rate loop designed on
+    the whole-vehicle inertia (control.sizing; the airframe-only tune gave 41.2° → 4.71°,
+    8.7×). Asserted: the target itself (≥ 10×, 10 % below the measured ratio) and ff peak
+    ≤ 1.6° (12 % over the measured level)."""
     base = _metrics('5.2 swing, baseline')
     ff = _metrics('5.2 swing, + feedforward')
     assert not base['lost'] and not ff['lost']
-    assert base['peak_pitch_error_deg'] / ff['peak_pitch_error_deg'] >= 8.0
-    assert ff['peak_pitch_error_deg'] <= 5.2
+    assert base['peak_pitch_error_deg'] / ff['peak_pitch_error_deg'] >= 10.0
+    assert ff['peak_pitch_error_deg'] <= 1.6
     assert ff['rms_pitch_error_deg'] < 0.15 * base['rms_pitch_error_deg']
 
 
@@ -59,7 +60,7 @@ def test_unmodelled_payload_pickup_loses_control_with_current_tune():
     ff = _metrics('5.3a pick-up, + ff')
     l1 = _metrics('5.3a pick-up, + ff + L1')
     if l1['lost']:
-        assert ff['lost']
+        assert not ff['lost']       # the whole-vehicle PI tune keeps ff alone flying
         assert l1['peak_position_error_m'] < 0.6 * ff['peak_position_error_m']
     else:
         assert ff['rms_pitch_error_deg'] / l1['rms_pitch_error_deg'] >= 3.0
@@ -67,13 +68,12 @@ def test_unmodelled_payload_pickup_loses_control_with_current_tune():
 
 
 def test_l1_halves_rms_pitch_error_of_the_swing_without_payload():
-    """Where the L1 loop holds (no payload, arm inertia cancelled by the full feedforward)
-    it does what the target asks of it, at a smaller factor: RMS 1.92° → 0.97° (2.0×),
-    steady 0.029°. Kept: ≥ 1.8× and steady < 0.1° (the target's bound)."""
+    """With no payload L1 still takes out what the feedforward leaves: RMS 0.649° → 0.277°
+    (2.3×), steady 0.009°. Kept: ≥ 2× and steady < 0.1° (the target's bound)."""
     ff = _metrics('5.2 swing, + feedforward')
     l1 = _metrics('5.2 swing, + feedforward', l1=True)
     assert not l1['lost']
-    assert ff['rms_pitch_error_deg'] / l1['rms_pitch_error_deg'] >= 1.8
+    assert ff['rms_pitch_error_deg'] / l1['rms_pitch_error_deg'] >= 2.0
     assert l1['steady_pitch_error_deg'] < 0.1
 
 

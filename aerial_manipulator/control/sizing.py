@@ -1,0 +1,119 @@
+"""Design basis of the committed tune, computed from the config (run it: ``python -m
+aerial_manipulator.control.sizing``): the inertia the loops are designed on, their
+crossover and margins, and the anti-windup clamps sized from the worst static moment.
+
+Design inertia
+--------------
+The servos hold the arm rigid, so the attitude loops move the whole vehicle
+(:func:`~aerial_manipulator.model.vehicle_inertia.vehicle_inertia`). Roll and pitch are
+designed on the hanging arm with the modelled payload (5.94e-4 kg·m² on this build, 2.2× the
+airframe's I_yy): pitch inertia does not change as a straight arm swings; roll drops to the
+airframe's 2.7e-4 with the arm reaching (the loop is then 2.2× faster, margins below).
+An unmodelled 25 g payload raises pitch to 1.6e-3 (2.7×): the L1 augmentation's case.
+
+Loop margins
+------------
+Broken at the plant input, the PI cascade of eq. 3.1 (k_D = 0) on J s² with the motor lag
+1/(τ s + 1) and a pure delay d (sampling + computation) is
+
+.. math:: L(s) = (k_{P1} + k_{I1}/s)\\,(1 + (k_{P2} + k_{I2}/s)/s)\\,
+          \\frac{e^{-s d}}{J s^2 (τ s + 1)}
+
+:func:`loop_margins` returns its crossover (|L| = 1, the highest), phase margin and delay
+margin (PM / ω_c), by a dense frequency sweep.
+
+Anti-windup clamps
+------------------
+The steady moment the clamped integrators can hold is k_I1 L_1 + k_P1 k_I2 L_2
+(:mod:`.pi_baseline`). The worst static moment is the arm plus the design payload reaching
+horizontally (|sin| = 1, inside the ±100° servo travel): g (m_1 l_1 + m_2c l_a + m_2c l_2c).
+:func:`rate_integral_limit` gives the L_1 that holds ``margin`` times that with L_2 kept.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from aerial_manipulator.model.vehicle_inertia import static_arm_moment_nm, vehicle_inertia
+
+#: [thesis] the 25 g payload of chapter 5, the design case of the clamps.
+DESIGN_PAYLOAD_KG = 0.025
+#: Margin of the integrator authority over the worst static moment.
+CLAMP_MARGIN = 1.5
+#: Rate-loop crossover target of the design, rad/s (k_P1 = J · this): below 1/τ_motor = 40.
+RATE_CROSSOVER_RAD_S = 20.0
+#: Delay in the onboard loop: one 500 Hz sample of ZOH (half a period) plus computation.
+ONBOARD_DELAY_S = 0.002
+
+
+def design_inertia(cfg) -> np.ndarray:
+    """(I_xx, I_yy, I_zz), kg·m², of the whole vehicle, arm hanging, modelled payload."""
+    return np.diag(vehicle_inertia(cfg, (0.0, 0.0))).copy()
+
+
+def worst_static_moment_nm(cfg, payload_kg: float = DESIGN_PAYLOAD_KG) -> float:
+    """Arm + tip payload reaching horizontally, vehicle level: the largest |τ_m|, N·m."""
+    return static_arm_moment_nm(cfg, (math.pi / 2, math.pi / 2), payload_kg)
+
+
+def loop_transfer(w, j, k_p1, k_i1, k_p2, k_i2, *, tau_s, delay_s):
+    """L(jω) of the cascade broken at the plant input (module doc), complex array."""
+    s = 1j * np.asarray(w, dtype=float)
+    c1 = k_p1 + k_i1 / s
+    c2 = k_p2 + k_i2 / s
+    return c1 * (1.0 + c2 / s) * np.exp(-s * delay_s) / (j * s * (tau_s * s + 1.0))
+
+
+def loop_margins(j, k_p1, k_i1, k_p2, k_i2, *, tau_s, delay_s=ONBOARD_DELAY_S) -> dict:
+    """Crossover ω_c (rad/s), phase margin (deg) and delay margin (s) of :func:`loop_transfer`."""
+    w = np.logspace(-1, 3, 40000)
+    l = loop_transfer(w, j, k_p1, k_i1, k_p2, k_i2, tau_s=tau_s, delay_s=delay_s)
+    above = np.nonzero(np.abs(l) >= 1.0)[0]
+    wc = float(w[above[-1]])
+    pm = 180.0 + math.degrees(float(np.angle(l[above[-1]])))
+    pm = (pm + 180.0) % 360.0 - 180.0
+    return {'crossover_rad_s': wc, 'phase_margin_deg': pm,
+            'delay_margin_s': math.radians(pm) / wc}
+
+
+def rate_integral_limit(cfg, axis: int = 1, *, payload_kg: float = DESIGN_PAYLOAD_KG,
+                        margin: float = CLAMP_MARGIN) -> float:
+    """L_1 (rad) so that k_I1 L_1 + k_P1 k_I2 L_2 = margin × the worst static moment."""
+    b = cfg.baseline_pi
+    held_by_attitude = b.k_p1[axis] * b.k_i2[axis] * b.attitude_integral_limit[axis]
+    return (margin * worst_static_moment_nm(cfg, payload_kg) - held_by_attitude) / b.k_i1[axis]
+
+
+def integrator_authority_nm(cfg, axis: int = 1) -> float:
+    """k_I1 L_1 + k_P1 k_I2 L_2 of the configured clamps, N·m."""
+    b = cfg.baseline_pi
+    return (b.k_i1[axis] * b.rate_integral_limit[axis]
+            + b.k_p1[axis] * b.k_i2[axis] * b.attitude_integral_limit[axis])
+
+
+def report(cfg) -> str:
+    """The design numbers above as text."""
+    j = design_inertia(cfg)
+    b, tau = cfg.baseline_pi, cfg.quadrotor.motor_time_constant_s
+    lines = [f'design inertia (arm hanging) {np.array2string(j, precision=4)} kg m^2; '
+             f'with {DESIGN_PAYLOAD_KG * 1e3:.0f} g: '
+             f'{vehicle_inertia(cfg, payload_kg=DESIGN_PAYLOAD_KG)[1, 1]:.3e} (pitch)']
+    reach = vehicle_inertia(cfg, (-math.pi / 2, -math.pi / 2))[0, 0]
+    cases = (('roll', 0, j[0]), ('roll, arm reaching', 0, reach), ('pitch', 1, j[1]),
+             ('pitch + 25 g', 1, vehicle_inertia(cfg, payload_kg=DESIGN_PAYLOAD_KG)[1, 1]),
+             ('yaw', 2, j[2]))
+    for name, i, ji in cases:
+        m = loop_margins(ji, b.k_p1[i], b.k_i1[i], b.k_p2[i], b.k_i2[i], tau_s=tau)
+        lines.append(f'{name:20s} J {ji:.3e}: crossover {m["crossover_rad_s"]:.1f} rad/s, '
+                     f'PM {m["phase_margin_deg"]:.1f} deg, delay margin '
+                     f'{m["delay_margin_s"] * 1e3:.1f} ms')
+    lines.append(f'worst static moment {worst_static_moment_nm(cfg):.4f} N m; x {CLAMP_MARGIN}'
+                 f' needs L1 = {rate_integral_limit(cfg):.3f} rad (configured '
+                 f'{b.rate_integral_limit[1]}), authority {integrator_authority_nm(cfg):.4f} N m')
+    return '\n'.join(lines)
+
+
+if __name__ == '__main__':
+    from aerial_manipulator.vehicle_config import load_vehicle_config
+    print(report(load_vehicle_config()))

@@ -1,0 +1,56 @@
+"""The committed tune against its design basis (control.sizing), computed from the config."""
+import math
+
+import pytest
+
+from aerial_manipulator.control.sizing import (CLAMP_MARGIN, RATE_CROSSOVER_RAD_S,
+                                               design_inertia, integrator_authority_nm,
+                                               loop_margins, rate_integral_limit,
+                                               worst_static_moment_nm)
+from aerial_manipulator.model.vehicle_inertia import vehicle_inertia
+from aerial_manipulator.vehicle_config import load_vehicle_config
+
+
+@pytest.fixture(scope='module')
+def cfg():
+    return load_vehicle_config()
+
+
+def test_rate_gains_are_designed_on_the_whole_vehicle_inertia(cfg):
+    """k_P1 = J · 20 rad/s on roll/pitch with J the whole vehicle (arm hanging), to the
+    yaml's rounding; the airframe alone would give 2.2× less."""
+    j = design_inertia(cfg)
+    b = cfg.baseline_pi
+    for i in (0, 1):
+        assert b.k_p1[i] == pytest.approx(j[i] * RATE_CROSSOVER_RAD_S, rel=0.01)
+        assert b.k_i1[i] / b.k_p1[i] == pytest.approx(3.7, rel=0.01)
+    assert j[1] / cfg.quadrotor.inertia_kg_m2.yy == pytest.approx(2.2, abs=0.01)
+
+
+def test_loop_margins_of_the_committed_tune(cfg):
+    """Pitch (arm hanging): PM ≥ 35° and delay margin ≥ 30 ms with the 25 ms motor lag;
+    still ≥ 20° with an unmodelled 25 g payload and on roll with the arm reaching (where the
+    airframe-only tune had PM ≈ 0 with the payload)."""
+    b, tau = cfg.baseline_pi, cfg.quadrotor.motor_time_constant_s
+    gains = (b.k_p1[1], b.k_i1[1], b.k_p2[1], b.k_i2[1])
+    hang = loop_margins(design_inertia(cfg)[1], *gains, tau_s=tau)
+    assert hang['phase_margin_deg'] >= 35.0 and hang['delay_margin_s'] >= 0.030
+    assert 15.0 < hang['crossover_rad_s'] < 25.0
+    heavy = loop_margins(vehicle_inertia(cfg, payload_kg=0.025)[1, 1], *gains, tau_s=tau)
+    assert heavy['phase_margin_deg'] >= 20.0
+    reach = vehicle_inertia(cfg, (-math.pi / 2, -math.pi / 2))[0, 0]
+    roll = loop_margins(reach, b.k_p1[0], b.k_i1[0], b.k_p2[0], b.k_i2[0], tau_s=tau)
+    assert roll['phase_margin_deg'] >= 20.0
+    old = loop_margins(vehicle_inertia(cfg, payload_kg=0.025)[1, 1], 0.0054, 0.02, 4.5, 4.0,
+                       tau_s=tau)
+    assert old['phase_margin_deg'] < 5.0
+
+
+def test_clamps_hold_the_worst_static_moment_with_margin(cfg):
+    """The rate-integral clamp is the sized one (to 1 %), and the integrators can hold
+    1.5× the arm + 25 g at full reach (0.0787 N·m)."""
+    assert worst_static_moment_nm(cfg) == pytest.approx(0.0787, abs=2e-4)
+    for i in (0, 1):
+        assert cfg.baseline_pi.rate_integral_limit[i] == pytest.approx(
+            rate_integral_limit(cfg, i), rel=0.01)
+    assert integrator_authority_nm(cfg) >= 0.99 * CLAMP_MARGIN * worst_static_moment_nm(cfg)
