@@ -74,12 +74,6 @@ class _File:
     count: int = 0
     bytes: int = 0
 
-    def add(self, t_ns: int, size: int) -> None:
-        self.start_ns = min(self.start_ns, t_ns)
-        self.end_ns = max(self.end_ns, t_ns)
-        self.count += 1
-        self.bytes += size + _OVERHEAD_BYTES
-
     def info(self) -> dict:
         start = self.start_ns if self.count else 0
         return {'path': self.name, 'starting_time': {'nanoseconds_since_epoch': start},
@@ -105,7 +99,6 @@ class _Split:
 class _Topic:
     connection: Connection
     qos_text: str
-    count: int = 0
     offered: list[Qos] = field(default_factory=list)
 
 
@@ -133,6 +126,8 @@ class BagWriter:
         self.path = Path(path)
         self.storage_id = storage
         self._split = _Split(int(max_bytes), int(round(max_duration_s * 1e9)))
+        self._splitting = bool(max_bytes or max_duration_s)
+        self._counts: list[int] = []
         self._topics: dict[str, _Topic] = {}
         self._files: list[_File] = []
         self._storage = None
@@ -193,26 +188,36 @@ class BagWriter:
             owner=self)
         entry = _Topic(connection, _qos_text(offered_qos), offered=list(offered_qos))
         self._topics[topic] = entry
+        self._counts.append(0)
         if self._storage is not None:
             self._register(entry)
         return connection
 
     def write(self, connection: Connection, t_ns: int, data: bytes | memoryview) -> None:
-        """Append one serialized (CDR) message stamped ``t_ns`` (ns) to ``connection``."""
-        current = self._files[-1]
-        if self._split.due(current, t_ns):
+        """Append one serialized (CDR) message stamped ``t_ns`` (ns) to ``connection``.
+
+        The hot path of the recorder: statistics are kept inline (no helper calls), and the
+        split check costs one comparison when no split is configured.
+        """
+        f = self._files[-1]
+        if self._splitting and self._split.due(f, t_ns):
             self._close_file()
             self._open_file()
-            current = self._files[-1]
+            f = self._files[-1]
         self._storage.write(connection, t_ns, data)
-        current.add(t_ns, len(data))
-        self._topics[connection.topic].count += 1
+        f.count += 1
+        f.bytes += len(data) + _OVERHEAD_BYTES
+        if t_ns < f.start_ns:
+            f.start_ns = t_ns
+        if t_ns > f.end_ns:
+            f.end_ns = t_ns
+        self._counts[connection.id - 1] += 1
 
     # -- bookkeeping ------------------------------------------------------------------------
     @property
     def counts(self) -> dict[str, int]:
         """Messages written so far, per topic."""
-        return {name: t.count for name, t in self._topics.items()}
+        return {name: self._counts[t.connection.id - 1] for name, t in self._topics.items()}
 
     @property
     def files(self) -> list[str]:
@@ -236,7 +241,7 @@ class BagWriter:
                     'serialization_format': 'cdr',
                     'offered_qos_profiles': dump_qos_v9(t.offered),
                     'type_description_hash': t.connection.digest},
-                 'message_count': t.count}
+                 'message_count': self._counts[t.connection.id - 1]}
                 for name, t in self._topics.items()],
             'compression_format': '',
             'compression_mode': '',
