@@ -222,3 +222,27 @@ def test_a_stale_torque_command_goes_to_zero_within_its_timeout(flight):
     assert on[-1] - on[0] <= 0.3 + 0.15
     after = [tau for t, tau in seen if t > on[-1]]
     assert len(after) > 10 and not any(after)        # zero from then on, still sent
+
+
+def test_lost_odom_stops_setpoints_and_the_vehicle_supervisor_levels(flight):
+    probe, vcf, group = flight
+    backend = vcf.backend
+    publish_mocap = backend._on_mocap
+    backend._on_mocap = None                           # the room's Vicon goes dark
+    fw = backend.sim.firmware
+    wait_until(lambda: probe.diagnostics('bridge_node').get(
+        'event.odom_lost_setpoints_stopped') == '1', spin=probe.spin, timeout_s=10.0,
+        what='the bridge stopping setpoints', group=group)
+    counts = vcf.vcf.services.counts
+    probe.spin_for(0.5)                                 # what was in flight has landed
+    sent = counts['setpoint_position']
+    wait_until(lambda: fw.state == 'levelling', spin=probe.spin, timeout_s=10.0,
+               what='the supervisor levelling without setpoints', group=group)
+    probe.spin_for(0.5)
+    assert counts['setpoint_position'] == sent          # no setpoint since the feed died
+    diag = probe.diagnostics('bridge_node')
+    assert diag['value.setpoint.active'] == 'False'
+    backend._on_mocap = publish_mocap                  # poses are back, but no new cmd/pose:
+    probe.spin_for(1.0)                                # the bridge does not fly off again
+    assert counts['setpoint_position'] == sent
+    assert fw.state in ('levelling', 'timeout')

@@ -21,7 +21,8 @@ setpoint at ``setpoint_rate_hz``; ``control/feedforward`` + ``control/l1`` (torq
 supervisor) and ``emergency_stop`` (Trigger) exist only while the link is up.
 
 Safety: a torque source older than ``torque_timeout_s`` counts as zero; ``odom`` older than
-``odom_timeout_s`` drops the position target (no more setpoints: the vehicle's supervisor
+``odom_timeout_s`` (an odom whose position σ exceeds ``odom_max_position_std_m`` — a held
+pose during a mocap dropout — does not count) drops the position target (no more setpoints: the vehicle's supervisor
 levels after 0.5 s and lands) until a new ``cmd/pose``; link loss → reconnect with backoff
 in the background, diagnostics saying so; the thrust-lock zero setpoint on the first
 connect only (after a mid-flight reconnect it would cut the thrust).
@@ -77,6 +78,9 @@ class BridgeParams(NodeParams):
                                     lo=0.005, hi=5.0)
     odom_timeout_s: float = param(0.3, 'odom older than this stops setpoints (vehicle '
                                   'lands), s.', lo=0.02, hi=10.0)
+    odom_max_position_std_m: float = param(
+        0.02, 'odom whose position σ (from its covariance) exceeds this is not a measurement '
+        '(e.g. a held pose during a mocap dropout): not sent, not fresh, m.', lo=1e-4, hi=10.0)
     link_timeout_s: float = param(0.5, 'Silence on the link that counts as lost, s (wall).',
                                   lo=0.1, hi=10.0, read_only=True)
     reconnect_backoff_s: float = param(0.2, 'First reconnect delay, doubled up to 2 s, s.',
@@ -142,6 +146,10 @@ class BridgeNode(GraphNode):
     # --- inputs -------------------------------------------------------------------------
     def on_odom(self, msg: Odometry) -> None:
         pose = convert.pose_from_msg(PoseStamped(header=msg.header, pose=msg.pose.pose))
+        var = max(msg.pose.covariance[0], msg.pose.covariance[7], msg.pose.covariance[14])
+        if var > self.params.odom_max_position_std_m ** 2:   # 0 = not given: accepted
+            self.diag.event('odom_too_uncertain')
+            return
         t = self.now_ns() * 1e-9
         self.guard.odom(t)
         if self._extpose_gate.ready(t):
