@@ -72,6 +72,7 @@ from aerial_manipulator.vehicle_config import _merge
 
 ANSWERS = {'control/feedforward': 'ff', 'control/l1': 'l1'}
 LATENCY_KEEP = 200_000
+MAX_CATCH_UP = 2
 
 
 @dataclass(frozen=True)
@@ -141,7 +142,7 @@ class SimNode(GraphNode):
         self._expect = [self.resolve_topic_name(t.strip())
                         for t in p.lockstep_expect.split(',') if t.strip()]
         self._started = not (self.lockstep and (self._expect or p.start_hold_s > 0.0))
-        self._wall0 = time.perf_counter()
+        self._wall0 = self._wall_start = time.perf_counter()   # pacing reference; start
         # "Step again as soon as the executor is free": a steady timer armed per use (works
         # with every executor; rclpy's EventsExecutor has no guard conditions).
         self._kick = self.steady_timer(1e-6, self._kicked, autostart=False)
@@ -293,12 +294,21 @@ class SimNode(GraphNode):
             self._advance()
 
     def _paced(self) -> None:
-        """real_time_factor > 0: step as many ticks as the wall clock says are due."""
-        due = (time.perf_counter() - self._wall0) * self.params.real_time_factor
-        for _ in range(50):
+        """real_time_factor > 0: step when the wall clock says the next tick is due.
+
+        At most :data:`MAX_CATCH_UP` ticks per call: when the graph cannot keep up, the run
+        slips (its achieved real-time factor, on /diagnostics, drops below the target) rather
+        than publishing bursts that a subscriber's depth-10 queue would drop."""
+        rtf = self.params.real_time_factor
+        for _ in range(MAX_CATCH_UP):
+            due = (time.perf_counter() - self._wall0) * rtf
             if (self.tick + 1) * self.period_ns * 1e-9 > due:
-                break
+                return
             self._advance()
+        lag = (time.perf_counter() - self._wall0) * rtf - (self.tick + 1) * self.period_ns * 1e-9
+        if lag > 0.0:
+            self._wall0 += lag / rtf
+            self.diag.event('slipped_behind_wall_clock')
 
     def _mission_commands(self) -> None:
         sc = self.scenario
@@ -363,7 +373,7 @@ class SimNode(GraphNode):
 
     def _diag_values(self) -> None:
         v = self.diag.values
-        wall = time.perf_counter() - self._wall0
+        wall = time.perf_counter() - self._wall_start
         v['sim_time_s'] = f'{self.tick * self.period_ns * 1e-9:.3f}'
         v['real_time_factor_achieved'] = f'{self.tick * self.period_ns * 1e-9 / wall:.2f}'
         v['vehicle_state'] = self.sim.firmware.state
