@@ -72,7 +72,8 @@ def test_wrong_namespace_or_labels_is_a_clear_error(tmp_path):
 def test_cli_writes_the_png_and_names_the_runs(tmp_path):
     _write_run(tmp_path / 'static', 10, with_l1=False)
     res = subprocess.run([executable('bag_figures'), str(tmp_path / 'static'), '-o',
-                          str(tmp_path / 'f.png'), '--label', '+ L1', '--namespace', '/cf1'],
+                          str(tmp_path / 'f.png'), '--label', '+ L1',
+                          '--ros-args', '-r', '__ns:=/cf1'],
                          env=child_env(), capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr
     assert 'pitch response: + L1 20' in res.stdout

@@ -87,3 +87,12 @@ def test_unwritable_output_path_is_refused_before_anything_starts(tmp_path):
     assert lines[0].startswith(f"bag_record: error: cannot create '{parent}/bag'")
     assert 'Traceback' not in res.stderr and res.stdout == ''
     assert not os.path.exists(f'{parent}/bag')
+
+
+def test_invalid_topic_name_is_refused_before_anything_starts(tmp_path):
+    res = subprocess.run([executable('bag_record'), '-o', 'bag', '/ok', 'bad name'],
+                         cwd=tmp_path, env=child_env(), capture_output=True, text=True,
+                         timeout=30)
+    assert res.returncode == 1
+    assert res.stderr.strip().splitlines() == ["bag_record: error: invalid topic name 'bad name'"]
+    assert not (tmp_path / 'bag').exists()

@@ -15,6 +15,7 @@ import signal
 import sys
 import threading
 
+from aerial_manipulator.bag.cli_args import check_topic_names
 from aerial_manipulator.bag.errors import BagError
 from aerial_manipulator.bag.play import CLOCK_HZ
 
@@ -74,6 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     try:
+        check_topic_names(opts.topics or [])
         counts = _play(argv, opts, stop)
     except BagError as exc:
         print(f'{PROG}: error: {exc}', file=sys.stderr)

@@ -14,6 +14,7 @@ import sys
 import threading
 from datetime import datetime
 
+from aerial_manipulator.bag.cli_args import check_topic_names
 from aerial_manipulator.bag.errors import BagError
 from aerial_manipulator.bag.storage import STORAGE_IDS, BagWriter, check_output_path
 
@@ -93,6 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     try:
+        check_topic_names(opts.topics)
         # The bag directory and its first file are created before ROS starts, so a refused
         # path is reported at once and nothing else has happened.
         writer = BagWriter(check_output_path(opts.output), storage=opts.storage,

@@ -2,6 +2,7 @@
 
     bag_rerun BAG -o OUT [--csv] [--namespace NS] [--set KEY=VALUE ...]
               [--vehicle-config FILE] [--feedforward-mode off|static|full] [--payload KG]
+              [--ros-args -r __ns:=NS]
 
 Writes a new bag (or, with ``--csv``, one CSV file) holding ``angular_acceleration``,
 ``angular_acceleration/backward_difference``, ``control/feedforward``, ``control/l1`` and
@@ -17,6 +18,7 @@ import sys
 
 import yaml
 
+from aerial_manipulator.bag.cli_args import split_ros_args
 from aerial_manipulator.errors import AerialManipulatorError, ConfigError
 
 PROG = 'bag_rerun'
@@ -28,7 +30,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('bag', help='input bag directory')
     p.add_argument('-o', '--output', required=True, help='output bag directory (or CSV file)')
     p.add_argument('--csv', action='store_true', help='write CSV instead of a bag')
-    p.add_argument('--namespace', default='', help='vehicle namespace in the bag, e.g. /cf1')
+    p.add_argument('--namespace', default='', help='vehicle namespace in the bag, e.g. /cf1 '
+                   '(default: that of --ros-args -r __ns:=NS)')
     p.add_argument('--set', action='append', default=[], metavar='KEY=VALUE',
                    help='override a vehicle-config value (repeatable)')
     p.add_argument('--vehicle-config', default=None, metavar='FILE', help='vehicle YAML')
@@ -68,7 +71,9 @@ def overrides_from_sets(sets: list[str]) -> dict:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``bag_rerun``; returns the process exit code."""
-    opts = _parser().parse_args(sys.argv[1:] if argv is None else argv[1:])
+    own, ros_namespace = split_ros_args(sys.argv if argv is None else argv)
+    opts = _parser().parse_args(own)
+    opts.namespace = opts.namespace or ros_namespace
     try:
         from aerial_manipulator.bag.rerun import (
             Rerun, RerunOptions, load_inputs, write_bag, write_csv)

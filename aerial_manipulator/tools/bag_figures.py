@@ -1,6 +1,7 @@
 """``bag_figures``: the thesis' chapter-5 panels from one or several bags, runs overlaid.
 
     bag_figures BAG [BAG ...] -o OUT.png [--label LABEL ...] [--namespace NS]
+                [--ros-args -r __ns:=NS]
 
 One PNG, four panels, one colour per run (label: ``--label`` per bag, else the bag
 directory's name, e.g. baseline / static / full / + L1), each run's time from its own
@@ -25,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from aerial_manipulator.bag.cli_args import split_ros_args
 from aerial_manipulator.bag.errors import BagError
 from aerial_manipulator.bag.reader import read_topics, stamps_ns, to_array
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
@@ -165,7 +167,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument('--label', action='append', default=None,
                    help='label of each bag, in order (default: the directory names)')
     p.add_argument('--namespace', default='', help='vehicle namespace, e.g. /cf1')
-    opts = p.parse_args(sys.argv[1:] if argv is None else argv[1:])
+    own, ros_namespace = split_ros_args(sys.argv if argv is None else argv)
+    opts = p.parse_args(own)
+    opts.namespace = opts.namespace or ros_namespace
     try:
         drawn = plot_runs(opts.bags, opts.label, opts.output, namespace=opts.namespace)
     except (BagError, OSError) as exc:
