@@ -113,6 +113,10 @@ class Mixer:
         self.u_min = lo * lo
         self.u_max = hi * hi
         self._k_f = k_f
+        self._thrust_min = 4.0 * k_f * self.u_min
+        self._thrust_max = 4.0 * k_f * self.u_max
+        self._inv_rows = tuple(tuple(r) for r in self.inverse_matrix.tolist())
+        self._fwd_rows = tuple(tuple(r) for r in self.forward_matrix.tolist())
 
     @classmethod
     def from_config(cls, cfg) -> 'Mixer':
@@ -133,6 +137,11 @@ class Mixer:
     def allocate(self, wrench) -> tuple[np.ndarray, np.ndarray]:
         """u_sq within the motor limits and the wrench it achieves (policy in the module doc).
 
+        Parameters
+        ----------
+        wrench : (4,) array_like
+            Requested [u_f N, u_φ, u_θ, u_ψ N·m], body frame.
+
         Returns
         -------
         u_sq : ndarray (4,)
@@ -140,24 +149,48 @@ class Mixer:
         achieved : ndarray (4,)
             ``forward(u_sq)``: [u_f N, u_φ, u_θ, u_ψ N·m].
         """
-        w = finite_array('wrench', wrench, (4,))
-        inv = self.inverse_matrix
-        thrust = min(max(w[0], 4.0 * self._k_f * self.u_min), 4.0 * self._k_f * self.u_max)
-        u_t = inv[:, 0] * thrust
-        u_rp = inv[:, 1] * w[1] + inv[:, 2] * w[2]
-        u_y = inv[:, 3] * w[3]
-        s_rp = self._fit_scale(u_t, u_rp)
-        base = u_t + s_rp * u_rp
-        s_y = self._fit_scale(base, u_y)
-        u = np.clip(base + s_y * u_y, self.u_min, self.u_max)
-        return u, self.forward_matrix @ u
+        w = finite_array('wrench', wrench, (4,)).tolist()
+        u, achieved = self.allocate_unchecked(w[0], w[1], w[2], w[3])
+        return np.array(u), np.array(achieved)
 
-    def _fit_scale(self, base: np.ndarray, delta: np.ndarray) -> float:
+    def allocate_unchecked(self, thrust_n: float, roll_nm: float, pitch_nm: float,
+                           yaw_nm: float) -> tuple[list[float], tuple[float, ...]]:
+        """:meth:`allocate` on plain floats, without the input checks (the firmware's 500 Hz
+        path, whose inputs are finite by construction).
+
+        Returns
+        -------
+        u_sq : list of 4 float
+            Squared rotor speeds, rad²/s², M1..M4, each in ``[ω_min², ω_max²]``.
+        achieved : tuple of 4 float
+            [u_f N, u_φ, u_θ, u_ψ N·m] that ``u_sq`` produces (:meth:`forward`).
+        """
+        lo, hi = self.u_min, self.u_max
+        thrust = min(max(thrust_n, self._thrust_min), self._thrust_max)
+        u_t, u_rp, u_y = [], [], []
+        for c0, c1, c2, c3 in self._inv_rows:
+            u_t.append(c0 * thrust)
+            u_rp.append(c1 * roll_nm + c2 * pitch_nm)
+            u_y.append(c3 * yaw_nm)
+        s_rp = self._fit_scale(u_t, u_rp)
+        base = [b + s_rp * d for b, d in zip(u_t, u_rp)]
+        s_y = self._fit_scale(base, u_y)
+        u = []
+        for b, d in zip(base, u_y):
+            v = b + s_y * d
+            u.append(lo if v < lo else (hi if v > hi else v))
+        u1, u2, u3, u4 = u
+        achieved = tuple(f1 * u1 + f2 * u2 + f3 * u3 + f4 * u4
+                         for f1, f2, f3, f4 in self._fwd_rows)
+        return u, achieved
+
+    def _fit_scale(self, base: list[float], delta: list[float]) -> float:
         """Largest s in [0, 1] with u_min ≤ base + s·delta ≤ u_max (base assumed inside)."""
         s = 1.0
-        for b, d in zip(base.tolist(), delta.tolist()):
-            if d > 0.0 and b + d > self.u_max:
-                s = min(s, max(0.0, (self.u_max - b) / d))
-            elif d < 0.0 and b + d < self.u_min:
-                s = min(s, max(0.0, (self.u_min - b) / d))
+        lo, hi = self.u_min, self.u_max
+        for b, d in zip(base, delta):
+            if d > 0.0 and b + d > hi:
+                s = min(s, max(0.0, (hi - b) / d))
+            elif d < 0.0 and b + d < lo:
+                s = min(s, max(0.0, (lo - b) / d))
         return s

@@ -204,11 +204,12 @@ class Firmware:
             thrust, mom = self._cascade(att)
         aug = self._augmentation(time_s)
         self.augmentation = aug
-        self.moment = (mom[0] + aug[0], mom[1] + aug[1], mom[2] + aug[2])
-        u, achieved = self.mixer.allocate((thrust, *self.moment))
-        self.thrust_n = float(achieved[0])
-        self.u_sq = u.tolist()
-        return self.u_sq
+        mx, my, mz = mom[0] + aug[0], mom[1] + aug[1], mom[2] + aug[2]
+        self.moment = (mx, my, mz)
+        u, achieved = self.mixer.allocate_unchecked(thrust, mx, my, mz)
+        self.thrust_n = achieved[0]
+        self.u_sq = u
+        return u
 
     def _supervise(self, time_s: float) -> None:
         if self.state not in _MOTORS_ON:
