@@ -203,3 +203,22 @@ def test_sqlite3_bag_split_by_size_is_read_back_by_rosbags(ros_context, tmp_path
     by_rosbags = _rosbags_messages(bag)
     for topic, msgs in sent.items():
         assert _same([m[1] for m in by_rosbags[topic]], msgs), topic
+
+
+def test_split_by_duration_names_files_like_rosbag2(tmp_path):
+    from aerial_manipulator.bag.storage import BagWriter
+    store = typestore()
+    Int = store.types['std_msgs/msg/Int64']
+    w = BagWriter(tmp_path / 'd', max_duration_s=0.025)
+    w.open()
+    conn = w.add_topic('/n', 'std_msgs/msg/Int64')
+    for i in range(100):    # 1 ms apart: files of 26, 26, 26 and 22 messages
+        w.write(conn, 10**9 + i * 10**6, store.serialize_cdr(Int(data=i), Int.__msgtype__))
+    info = w.close()['rosbag2_bagfile_information']
+    assert info['relative_file_paths'] == [f'd_{k}.mcap' for k in range(4)]
+    assert [f['message_count'] for f in info['files']] == [26, 26, 26, 22]
+    assert info['files'][1]['starting_time']['nanoseconds_since_epoch'] == 10**9 + 26 * 10**6
+    assert info['duration']['nanoseconds'] == 99 * 10**6
+    with Reader(tmp_path / 'd') as reader:
+        values = [store.deserialize_cdr(d, c.msgtype).data for c, _, d in reader.messages()]
+    assert values == list(range(100))

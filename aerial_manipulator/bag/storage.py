@@ -83,7 +83,9 @@ class _File:
 
 @dataclass
 class _Split:
-    """Split policy: a new file once the current one reaches either limit (0 = no limit)."""
+    """Split policy (0 = no limit), as rosbag2's writer: a new file once the current one
+    holds at least ``max_bytes``, or once a message is more than ``max_duration_ns`` after
+    the file's first one."""
 
     max_bytes: int = 0
     max_duration_ns: int = 0
@@ -92,7 +94,7 @@ class _Split:
         if f.count == 0:
             return False
         return ((self.max_bytes > 0 and f.bytes >= self.max_bytes)
-                or (self.max_duration_ns > 0 and t_ns - f.start_ns >= self.max_duration_ns))
+                or (self.max_duration_ns > 0 and t_ns - f.start_ns > self.max_duration_ns))
 
 
 @dataclass
