@@ -25,13 +25,14 @@ the RMS pitch error to the 0 ms plain run's (the baseline, measured in the same 
 and the relay's drop count. The figure goes to ``--out`` (default out/link/degradation.png),
 the numbers to ``degradation.json`` beside it.
 
-    python -m aerial_manipulator.tools.bench_link [--rtf 0.1] [--stop 2.5] [--quick]
+    python -m aerial_manipulator.tools.bench_link [--rtf 0.05] [--stop 2.5] [--quick]
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import signal
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -148,15 +149,22 @@ def figure(rows: list[dict], path: Path) -> None:
     fig.savefig(path, dpi=120)
 
 
+def _exit_cleanly(signum, _frame) -> None:
+    raise SystemExit(128 + signum)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--rtf', type=float, default=0.1, help='real-time factor of the paced sim')
+    ap.add_argument('--rtf', type=float, default=0.05, help='real-time factor of the paced sim')
     ap.add_argument('--stop', type=float, default=2.5, help='sim seconds flown per run')
     ap.add_argument('--out', type=Path, default=Path('out/link'))
     ap.add_argument('--no-l1', action='store_true', help='feedforward only (no l1_node)')
     ap.add_argument('--quick', action='store_true', help='0 and 20 ms only')
     ap.add_argument('--domain', type=int, default=77, help='ROS_DOMAIN_ID of the runs')
     args = ap.parse_args(argv)
+    # SIGTERM (and SIGINT, ignored in a background job) end the study through its clean-ups
+    signal.signal(signal.SIGTERM, _exit_cleanly)
+    signal.signal(signal.SIGINT, _exit_cleanly)
     why = netns.unavailable_reason()
     if why is not None:
         print(f'bench_link: cannot make test hosts here: {why}')

@@ -26,6 +26,7 @@ from __future__ import annotations
 import itertools
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -190,17 +191,31 @@ class TestHosts:
             _ip('route', 'add', '224.0.0.0/4', 'dev', 'eth0', netns=host.netns)
 
     def close(self) -> None:
-        """Stop processes started here, delete the namespaces (their links go with them)."""
-        for p in self._procs:
-            if p.poll() is None:
-                p.terminate()
+        """Stop what runs in the namespaces, then delete them (their links go with them).
+
+        Processes started here get SIGINT (a worker's clean shutdown stops its own children),
+        then SIGTERM, then SIGKILL; anything still inside a namespace after that — a child of
+        one of them — is sent SIGKILL by pid (``ip netns pids``) before the namespace goes.
+        """
+        for sig, grace in ((signal.SIGINT, 8.0), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+            running = [p for p in self._procs if p.poll() is None]
+            for p in running:
+                p.send_signal(sig)
+            deadline = time.monotonic() + grace
+            for p in running:
                 try:
-                    p.wait(timeout=5)
+                    p.wait(timeout=max(0.0, deadline - time.monotonic()))
                 except subprocess.TimeoutExpired:
-                    p.kill()
-                    p.wait()
+                    pass
         self._procs.clear()
         for ns in reversed(self._made):
+            pids = subprocess.run(['ip', 'netns', 'pids', ns], capture_output=True,
+                                  text=True).stdout.split()
+            for pid in pids:
+                try:
+                    os.kill(int(pid), signal.SIGKILL)
+                except (ProcessLookupError, ValueError):
+                    pass
             subprocess.run(['ip', 'netns', 'del', ns], capture_output=True)
         self._made.clear()
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import subprocess
 import sys
 import time
@@ -253,9 +254,17 @@ def _write_result(out_dir: Path, f: SplitFlight, tap, sigma: dict, diag: dict,
     (out_dir / 'result.json').write_text(json.dumps(res, indent=1))
 
 
+def _exit_cleanly(signum, _frame) -> None:
+    raise SystemExit(128 + signum)
+
+
 def main(argv=None) -> int:
     args = list(sys.argv[1:] if argv is None else argv)
     if len(args) == 2 and args[0] == 'ground':
+        # SIGTERM, and SIGINT even where a background parent ignored it: stop the ground
+        # nodes on the way out (the finally blocks), not leave them running
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, _exit_cleanly)
         return ground_worker(Path(args[1]))
     print('usage: python -m aerial_manipulator.tools.split_flight ground DIR', file=sys.stderr)
     return 2
