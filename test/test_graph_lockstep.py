@@ -33,7 +33,7 @@ def _at(headless, t):
     return idx
 
 
-def _fly(ctx, cfg, stop_s=None, executor='events'):
+def _fly(ctx, cfg, stop_s=None, executor='single'):
     return fly_in_process(cfg, context=ctx, duration_s=DURATION_S, stop_s=stop_s,
                           mission='payload_swing', executor=executor)
 

@@ -19,6 +19,7 @@ from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 
 from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS
+from aerial_manipulator.nodes.convert import ns_to_stamp
 from aerial_manipulator.nodes.sim_node import SimNode
 
 G = 9.80665
@@ -81,7 +82,7 @@ def test_landed_disarmed_then_arm_and_setpoint_take_it_up(rig):
     msg.pose.position.z = 1.0
     msg.pose.orientation.w = 1.0
     for _ in range(300):                                               # 2 s of setpoints
-        msg.header.stamp = clock[-1].clock
+        msg.header.stamp = ns_to_stamp(sim.tick * sim.period_ns)   # the sim time now
         pose_pub.publish(msg)
         n = sim.tick
         _spin_until(ex, lambda: sim.tick >= n + 5)

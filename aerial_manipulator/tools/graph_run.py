@@ -257,13 +257,14 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
                    stop_s: float | None = None, seed: int = 0,
                    payload_kg: float = FLIGHT_TEST_PAYLOAD_KG,
                    lockstep_timeout_s: float = 1.0, mission: str = 'flight_test',
-                   executor: str = 'events') -> RunResult:
+                   executor: str = 'single') -> RunResult:
     """The same run with every node built in this process on one executor (``context``
     private, e.g. a test's): what ``composed`` does, without a child process. Names are in
     the context's namespace (``rclpy.init(args=[..., '-r', '__ns:=/cf1'])`` sets one);
-    ``stop_s`` ends the run early (sim s). ``executor``: ``'events'`` (rclpy's C++
-    EventsExecutor — safe here, every callback runs on this one thread; its known hang needs
-    another thread publishing — and ~2.5× faster) or ``'single'`` (SingleThreadedExecutor)."""
+    ``stop_s`` ends the run early (sim s). ``executor``: ``'single'`` (SingleThreadedExecutor)
+    or ``'events'`` (rclpy's experimental C++ EventsExecutor: ~2.5× faster here, every
+    callback on this one thread so its known hang cannot occur; but a probe publishing from
+    a loop saw 49 of 200 reliable messages reach their callback with it, so it is opt-in)."""
     from aerial_manipulator.nodes import registry
     stop_s = duration_s if stop_s is None else stop_s
     params = node_params(cfg, lockstep_timeout_s=lockstep_timeout_s)
