@@ -54,6 +54,8 @@ class Plant:
         self.vcfg, self.scfg = vcfg, scfg
         self.model = build_model(vcfg, scfg, payload_kg=payload_kg)
         self.data = mujoco.MjData(self.model)
+        # live views into ``data`` (stable for its lifetime): fetching them costs ~0.1 µs each
+        self._ctrl = self.data.ctrl
         self.dt = self.model.opt.timestep
         q = vcfg.quadrotor
         self._k_f = q.thrust_coefficient_n_per_rad2_s2
@@ -65,7 +67,7 @@ class Plant:
         self._servo_limits = (m.joint1_limits_rad, m.joint2_limits_rad)
         self._servo_lead = scfg.servo.damping_nm_s_per_rad / scfg.servo.stiffness_nm_per_rad
         self.payload_kg = float(payload_kg)
-        self._badqacc = int(mujoco.mjtWarning.mjWARN_BADQACC)
+        self._qacc_warning = self.data.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)]
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -111,16 +113,19 @@ class Plant:
     # ------------------------------------------------------------------- step
     def step(self) -> None:
         """Advance one physics step: rotor lag, servo trajectories, MuJoCo step."""
-        ctrl = self.data.ctrl
-        k, w, c = self._lag, self.rotor_speed, self._rotor_cmd
-        kf = self._k_f
-        for i in range(4):
-            w[i] += k * (c[i] - w[i])
-            ctrl[i] = kf * w[i] * w[i]
+        k, w, c, kf = self._lag, self.rotor_speed, self._rotor_cmd, self._k_f
+        w0, w1, w2, w3 = w
+        w0 += k * (c[0] - w0)
+        w1 += k * (c[1] - w1)
+        w2 += k * (c[2] - w2)
+        w3 += k * (c[3] - w3)
+        w[0], w[1], w[2], w[3] = w0, w1, w2, w3
         self._servo_step()
-        self._apply_servo_ctrl()
+        ang, rate, lead = self._servo_angle, self._servo_rate, self._servo_lead
+        self._ctrl[:] = (kf * w0 * w0, kf * w1 * w1, kf * w2 * w2, kf * w3 * w3,
+                         ang[0] + lead * rate[0], ang[1] + lead * rate[1])
         mujoco.mj_step(self.model, self.data)
-        if self.data.warning[self._badqacc].number and not self.diverged:
+        if self._qacc_warning.number and not self._diverged:
             self.diverged, self.diverged_at_s = True, self.data.time
 
     @property
@@ -135,12 +140,12 @@ class Plant:
 
     def _servo_step(self) -> None:
         # one semi-implicit Euler step of both servos' own trajectories, with their stops
-        h, p = self.dt, self._servo_params
+        h, p, acc = self.dt, self._servo_params, servo_acceleration
         ang, rate, cmd = self._servo_angle, self._servo_rate, self._servo_cmd
-        for i in range(2):
-            lo, hi = self._servo_limits[i]
-            c = lo if cmd[i] < lo else (hi if cmd[i] > hi else cmd[i])
-            v = rate[i] + h * servo_acceleration(ang[i], rate[i], c, p)
+        for i, (lo, hi) in enumerate(self._servo_limits):
+            c = cmd[i]
+            c = lo if c < lo else (hi if c > hi else c)
+            v = rate[i] + h * acc(ang[i], rate[i], c, p)
             a = ang[i] + h * v
             if a < lo:
                 a, v = lo, max(v, 0.0)
@@ -150,7 +155,7 @@ class Plant:
 
     def _apply_servo_ctrl(self) -> None:
         ang, rate, lead = self._servo_angle, self._servo_rate, self._servo_lead
-        ctrl = self.data.ctrl
+        ctrl = self._ctrl
         ctrl[4] = ang[0] + lead * rate[0]
         ctrl[5] = ang[1] + lead * rate[1]
 

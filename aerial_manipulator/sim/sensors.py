@@ -67,14 +67,16 @@ class Imu:
         self._noise = NoiseBlock(rng, 6)
 
     def sample(self, stamp: float, sensordata) -> ImuSample:
-        """Measure from MuJoCo ``sensordata`` (gyro 0:3, accelerometer 3:6)."""
+        """Measure from MuJoCo ``sensordata`` (gyro 0:3, accelerometer 3:6).
+
+        The sample holds Python floats (numpy scalars would make every downstream operation
+        of the 1 kHz estimator ~10× slower)."""
         n = self._noise.next()
+        s0, s1, s2, s3, s4, s5 = sensordata[0:6].tolist()
         sg, sa, bg, ba = self._sg, self._sa, self._bg, self._ba
-        g = (sensordata[0] + bg[0] + sg * n[0], sensordata[1] + bg[1] + sg * n[1],
-             sensordata[2] + bg[2] + sg * n[2])
-        a = (sensordata[3] + ba[0] + sa * n[3], sensordata[4] + ba[1] + sa * n[4],
-             sensordata[5] + ba[2] + sa * n[5])
-        return ImuSample(stamp, g, a)
+        return ImuSample(stamp,
+                         (s0 + bg[0] + sg * n[0], s1 + bg[1] + sg * n[1], s2 + bg[2] + sg * n[2]),
+                         (s3 + ba[0] + sa * n[3], s4 + ba[1] + sa * n[4], s5 + ba[2] + sa * n[5]))
 
 
 def _quat_mul(a, b):

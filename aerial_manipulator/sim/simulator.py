@@ -200,8 +200,8 @@ class Simulator:
         return out
 
     def _capture_mocap(self, data) -> None:
-        q = data.qpos
-        self.mocap.capture(data.time, (q[0], q[1], q[2]), (q[4], q[5], q[6], q[3]))
+        x, y, z, qw, qx, qy, qz = data.qpos[0:7].tolist()
+        self.mocap.capture(data.time, (x, y, z), (qx, qy, qz, qw))
 
     # ---------------------------------------------------------------- truth
     def ground_truth(self) -> GroundTruth:

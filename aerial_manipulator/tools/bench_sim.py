@@ -7,8 +7,10 @@ alone (rotor lag + servo law + ``mj_step``); (3) the full :class:`Simulator` (pl
 at 500/100 Hz, IMU, Vicon, radio queues, 100 Hz logs) hovering with the arm swinging and
 setpoints at 100 Hz; (4) the same plus the in-process graph (feedforward + angular
 acceleration + L1). For each it prints the median and p99 wall time per simulated second,
-the real-time factor (simulated / wall) and the ratio against bare ``mj_step``.
-``--profile`` prints the top functions of (3) by own time (cProfile).
+the real-time factor (simulated / wall) and the ratio against bare ``mj_step``; then the same
+on this thread's CPU time (``time.thread_time``), which a loaded, shared machine inflates far
+less than wall time (the load average is printed before and after). ``--profile`` prints the
+top functions of (3) by own CPU time (cProfile).
 """
 from __future__ import annotations
 
@@ -61,14 +63,24 @@ def _simulator(sim: Simulator, graph: InProcessGraph | None):
     return one_second
 
 
-def _measure(fn, seconds: int) -> np.ndarray:
+def _measure(fn, seconds: int) -> tuple[np.ndarray, np.ndarray]:
+    """Wall and CPU seconds of each of ``seconds`` calls of ``fn`` (after one warm-up)."""
     fn()  # warm-up
-    walls = []
+    walls, cpus = [], []
     for _ in range(seconds):
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         fn()
         walls.append(time.perf_counter() - t0)
-    return np.array(walls)
+        cpus.append(time.thread_time() - c0)
+    return np.array(walls), np.array(cpus)
+
+
+def _load() -> str:
+    try:
+        with open('/proc/loadavg', encoding='ascii') as f:
+            return ' '.join(f.read().split()[:3])
+    except OSError:
+        return 'n/a'
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -91,15 +103,21 @@ def main(argv: list[str] | None = None) -> int:
     cases = (('bare mj_step', _bare(bare)), ('plant', _plant(hover)),
              ('simulator (firmware+sensors)', _simulator(sim, None)),
              ('simulator + in-process graph', _simulator(sim_g, graph)))
+    print(f'load average {_load()}; {args.seconds} simulated s per case, 1 kHz physics')
+    head = (f'{"case":32s} {"median s/sim-s":>15s} {"p99":>9s} {"RT factor":>10s} '
+            f'{"x bare":>7s} | {"cpu s/sim-s":>12s} {"cpu p99":>8s} {"cpu RT":>7s} {"x bare":>7s}')
+    print(head)
     base = None
-    print(f'{"case":32s} {"median s/sim-s":>15s} {"p99":>9s} {"RT factor":>10s} {"x bare":>8s}')
     for name, fn in cases:
-        w = _measure(fn, args.seconds)
-        med, p99 = float(np.median(w)), float(np.percentile(w, 99))
-        base = med if base is None else base
-        print(f'{name:32s} {med:15.4f} {p99:9.4f} {1.0 / med:10.1f} {med / base:8.1f}')
+        wall, cpu = _measure(fn, args.seconds)
+        med, p99 = float(np.median(wall)), float(np.percentile(wall, 99))
+        cmed, cp99 = float(np.median(cpu)), float(np.percentile(cpu, 99))
+        base = (med, cmed) if base is None else base
+        print(f'{name:32s} {med:15.4f} {p99:9.4f} {1.0 / med:10.1f} {med / base[0]:7.2f} | '
+              f'{cmed:12.4f} {cp99:8.4f} {1.0 / cmed:7.1f} {cmed / base[1]:7.2f}')
+    print(f'load average {_load()}')
     if args.profile:
-        prof = cProfile.Profile()
+        prof = cProfile.Profile(time.thread_time)
         prof.runcall(_simulator(sim, None))
         pstats.Stats(prof, stream=sys.stdout).sort_stats('tottime').print_stats(15)
     return 0
