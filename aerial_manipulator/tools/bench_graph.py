@@ -171,8 +171,7 @@ def main(argv=None) -> int:
     out = Path(args.out or tempfile.mkdtemp(prefix='bench_graph_'))
     with reserved_domain() as did:
         _run(args, out, did)
-    if args.profile:
-        with reserved_domain():
+        if args.profile:
             profile_composed(seconds=args.lockstep_seconds)
     print(f'logs: {out}')
     return 0

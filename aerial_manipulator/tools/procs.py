@@ -47,23 +47,32 @@ def find_executable(name: str) -> str:
 def reserved_domain(explicit: int | None = None):
     """A DDS domain id for a run: ``explicit``, else ``ROS_DOMAIN_ID`` from the environment,
     else one reserved with ros-jazzy-domain-coordinator (as the tests do, so a benchmark or
-    the main job does not talk into a running test), else 0. Sets ``ROS_DOMAIN_ID`` and
-    LOCALHOST discovery (unless chosen already) in ``os.environ`` for the children."""
+    the main job does not talk into a running test), else 0. ``ROS_DOMAIN_ID`` and LOCALHOST
+    discovery (unless chosen already) are set in ``os.environ`` for the children while the
+    context lasts, and restored after it."""
+    saved = {k: os.environ.get(k) for k in ('ROS_DOMAIN_ID', 'ROS_AUTOMATIC_DISCOVERY_RANGE')}
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
     chosen = explicit if explicit is not None else os.environ.get('ROS_DOMAIN_ID') or None
-    if chosen is not None:
-        os.environ['ROS_DOMAIN_ID'] = str(int(chosen))
-        yield int(chosen)
-        return
     try:
-        from domain_coordinator import domain_id
-    except ImportError:
-        os.environ['ROS_DOMAIN_ID'] = '0'
-        yield 0
-        return
-    with domain_id() as did:
-        os.environ['ROS_DOMAIN_ID'] = str(did)
-        yield did
+        if chosen is not None:
+            os.environ['ROS_DOMAIN_ID'] = str(int(chosen))
+            yield int(chosen)
+            return
+        try:
+            from domain_coordinator import domain_id
+        except ImportError:
+            os.environ['ROS_DOMAIN_ID'] = '0'
+            yield 0
+            return
+        with domain_id() as did:
+            os.environ['ROS_DOMAIN_ID'] = str(did)
+            yield did
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def _die_with_parent() -> None:
