@@ -24,7 +24,7 @@ def test_prediction_is_the_plain_feedforward_h_later(mode):
     h = 0.02
     lag = int(round(h / DT))
     cmd = (-math.pi / 2, -math.pi / 2)          # a step: the arm swings for ~0.3 s
-    pred = _run(PredictedFeedforward(CFG, horizon_s=h, mode=mode), 200, cmd)
+    pred = _run(PredictedFeedforward(TorqueFeedforward(CFG, mode=mode), horizon_s=h), 200, cmd)
     plain = _run(TorqueFeedforward(CFG, mode=mode), 200, cmd)
     for k in range(200 - lag):
         assert pred[k].torque_nm == pytest.approx(plain[k + lag].torque_nm, abs=1e-12)
@@ -35,20 +35,21 @@ def test_prediction_is_the_plain_feedforward_h_later(mode):
 
 def test_zero_horizon_is_the_plain_feedforward():
     cmd = (0.8, -0.4)
-    pred = _run(PredictedFeedforward(CFG, horizon_s=0.0), 50, cmd)
+    pred = _run(PredictedFeedforward(TorqueFeedforward(CFG), horizon_s=0.0), 50, cmd)
     plain = _run(TorqueFeedforward(CFG), 50, cmd)
     assert [p.torque_nm for p in pred] == [q.torque_nm for q in plain]
 
 
 def test_mode_and_payload_reach_both_estimates():
-    ff = PredictedFeedforward(CFG, horizon_s=0.01)
+    ff = PredictedFeedforward(TorqueFeedforward(CFG), horizon_s=0.01)
     ff.set_mode('off')
     assert _run(ff, 5, (1.0, 1.0))[-1].torque_nm == 0.0
     ff.set_payload(0.05)
     assert ff.ahead.payload_kg == ff.payload_kg == 0.05
+    assert ff.mode == ff.ahead.mode == 'off'
 
 
 @pytest.mark.parametrize('h', [-0.001, 0.5, math.nan])
 def test_bad_horizon_is_refused(h):
     with pytest.raises(InputError, match='horizon_s'):
-        PredictedFeedforward(CFG, horizon_s=h)
+        PredictedFeedforward(TorqueFeedforward(CFG), horizon_s=h)

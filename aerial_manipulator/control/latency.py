@@ -23,6 +23,8 @@ one-way latency), in s; h = 0 is exactly the uncompensated feedforward.
 """
 from __future__ import annotations
 
+import copy
+
 from aerial_manipulator.checks import finite_scalar
 from aerial_manipulator.control.feedforward import FeedforwardOutput, TorqueFeedforward
 from aerial_manipulator.errors import InputError
@@ -32,25 +34,23 @@ MAX_HORIZON_S = 0.2
 
 
 class PredictedFeedforward:
-    """A :class:`TorqueFeedforward` whose torque is evaluated ``horizon_s`` ahead.
+    """Wraps a :class:`TorqueFeedforward` so that its torque is evaluated ``horizon_s`` ahead.
 
-    Same interface as :class:`TorqueFeedforward` (``reset``, ``update``, ``set_mode``,
-    ``set_payload``, ``mode``, ``payload_kg``, ``last``), so a node can use either.
+    Same interface as the wrapped feedforward, so a node can swap one for the other:
+    ``update`` (below); every ``set_*`` method (mode, payload, gravity reference, …) applies
+    to both the estimate and its look-ahead copy; any other attribute is the wrapped one's.
 
     Parameters
     ----------
-    cfg : VehicleConfig
-        Vehicle build (arm, servo law, joint limits, modelled payload).
+    inner : TorqueFeedforward
+        The feedforward as the node built it (its configuration is kept).
     horizon_s : float, keyword-only
         Prediction horizon h, s, in [0, :data:`MAX_HORIZON_S`].
-    mode, payload_kg
-        As :class:`TorqueFeedforward`.
     """
 
-    def __init__(self, cfg, *, horizon_s: float, mode: str = 'full',
-                 payload_kg: float | None = None) -> None:
-        self.now = TorqueFeedforward(cfg, mode=mode, payload_kg=payload_kg)
-        self.ahead = TorqueFeedforward(cfg, mode=mode, payload_kg=self.now.payload_kg)
+    def __init__(self, inner: TorqueFeedforward, *, horizon_s: float) -> None:
+        self.now = inner
+        self.ahead = copy.deepcopy(inner)
         self.set_horizon(horizon_s)
         self.ahead_output: FeedforwardOutput | None = None
 
@@ -61,25 +61,15 @@ class PredictedFeedforward:
             raise InputError(f'horizon_s must be in [0, {MAX_HORIZON_S}] s, got {h!r}')
         self.horizon_s = h
 
-    @property
-    def mode(self) -> str:
-        return self.now.mode
-
-    @property
-    def payload_kg(self) -> float:
-        return self.now.payload_kg
-
-    @property
-    def last(self) -> FeedforwardOutput | None:
-        return self.now.last
-
-    def set_mode(self, mode: str) -> None:
-        self.now.set_mode(mode)
-        self.ahead.set_mode(mode)
-
-    def set_payload(self, payload_kg: float) -> None:
-        self.now.set_payload(payload_kg)
-        self.ahead.set_payload(payload_kg)
+    def __getattr__(self, name: str):
+        if name in ('now', 'ahead'):       # not yet set: during construction / unpickling
+            raise AttributeError(name)
+        if name.startswith('set_'):
+            def both(*args, **kw):
+                getattr(self.now, name)(*args, **kw)
+                getattr(self.ahead, name)(*args, **kw)
+            return both
+        return getattr(self.now, name)
 
     def reset(self, angles=None, rates=None) -> None:
         self.now.reset(angles, rates)
@@ -87,19 +77,19 @@ class PredictedFeedforward:
         self.ahead_output = None
 
     def update(self, arm_command, pitch: float, pitch_rate: float, pitch_accel: float,
-               dt: float) -> FeedforwardOutput:
+               dt: float, **kw) -> FeedforwardOutput:
         """Advance the estimate to the sample time; u_ff of the servo state h ahead.
 
         Returns the estimate at the sample time (angles, rates, accelerations, joint torques:
         what ``arm/joint_states`` reports) with ``torque_nm`` replaced by the feedforward of
-        the predicted state; that prediction is ``ahead_output``. Units as
-        :meth:`TorqueFeedforward.update`.
+        the predicted state; that prediction is ``ahead_output``. Arguments (and keyword
+        options such as ``specific_force``) as :meth:`TorqueFeedforward.update`.
         """
-        out = self.now.update(arm_command, pitch, pitch_rate, pitch_accel, dt)
+        out = self.now.update(arm_command, pitch, pitch_rate, pitch_accel, dt, **kw)
         if self.horizon_s == 0.0:
             self.ahead_output = out
             return out
         self.ahead.reset(out.body_angles, out.body_rates)
         self.ahead_output = self.ahead.update(arm_command, pitch, pitch_rate, pitch_accel,
-                                              self.horizon_s)
+                                              self.horizon_s, **kw)
         return out._replace(torque_nm=self.ahead_output.torque_nm)

@@ -18,8 +18,8 @@ received, median, in wall ms and ×r in sim ms).
 Points: added one-way delay 0, 5, 10, 20 ms (sim time), then 5 ± 2 ms with 2 % loss (the
 radio-like case). At each point the run is flown twice: the plain feedforward, and the
 feedforward with latency compensation (:mod:`aerial_manipulator.control.latency`) whose
-horizon is the loop latency *measured* in the plain run — the round trip ×r plus the
-simulated radio's one-way latency (config/sim.yaml ``radio.latency_s``). Printed per run:
+horizon is the loop latency *measured* in the plain run — its round trip ×r (the radio's
+one-way latency cancels: see :func:`measured_horizon_s`). Printed per run:
 RMS and peak pitch error (deg) over the mission, RMS and peak of L1's σ̂ (N·m), the ratio of
 the RMS pitch error to the 0 ms plain run's (the baseline, measured in the same program run),
 and the relay's drop count. The figure goes to ``--out`` (default out/link/degradation.png),
@@ -77,8 +77,13 @@ def run_point(hosts: netns.TestHosts, flight: SplitFlight, *, delay_ms: float,
 
 
 def measured_horizon_s(plain: dict) -> float:
-    """Loop latency of a plain run: round trip ×r (sim s) + the simulated radio's latency."""
-    return min(0.2, plain['rtt_sim_ms'] * 1e-3 + sim_radio_latency_s())
+    """The horizon for a run like ``plain``: its measured round trip ×r, sim s.
+
+    Not plus the radio's latency: the servo command crosses the same radio as the torque, so
+    the real arm already lags the feedforward's servo estimate (which starts each command at
+    its stamp) by that latency, and the two cancel.
+    """
+    return min(0.2, plain['rtt_sim_ms'] * 1e-3)
 
 
 def _line(tag: str, res: dict, base_rms: float | None) -> str:
@@ -158,7 +163,7 @@ def main(argv=None) -> int:
     ap.add_argument('--rtf', type=float, default=0.05, help='real-time factor of the paced sim')
     ap.add_argument('--stop', type=float, default=2.5, help='sim seconds flown per run')
     ap.add_argument('--out', type=Path, default=Path('out/link'))
-    ap.add_argument('--no-l1', action='store_true', help='feedforward only (no l1_node)')
+    ap.add_argument('--l1', action='store_true', help='run l1_node too (σ̂ recorded)')
     ap.add_argument('--quick', action='store_true', help='0 and 20 ms only')
     ap.add_argument('--domain', type=int, default=77, help='ROS_DOMAIN_ID of the runs')
     args = ap.parse_args(argv)
@@ -172,7 +177,7 @@ def main(argv=None) -> int:
     netem = netns.netem_unavailable_reason()
     print(f'link emulation: user-space relay (tc netem unavailable: {netem})' if netem else
           'link emulation: user-space relay (netem present; the relay keeps runs comparable)')
-    flight = SplitFlight(feedforward='static', l1=not args.no_l1, mission='flight_test',
+    flight = SplitFlight(feedforward='static', l1=args.l1, mission='flight_test',
                          payload_kg=0.0, duration_s=4.0, stop_s=args.stop,
                          real_time_factor=args.rtf)
     print(f'flight: {flight.name}, mission {flight.mission}, {args.stop} s at r = {args.rtf}; '

@@ -9,8 +9,8 @@ its torque reaching the mixer. Run as ``python -m aerial_manipulator.tools.link_
 applies); the link benchmark and the two-host tests start it for compensated runs.
 
 It exists until ``feedforward_node`` itself declares the parameter (proposed to its owner:
-``self.ff = PredictedFeedforward(cfg, horizon_s=p.latency_compensation_s, mode=...,
-payload_kg=...)`` in ``__init__`` and ``set_horizon`` in ``on_params_changed``).
+``self.ff = PredictedFeedforward(self.ff, horizon_s=p.latency_compensation_s)`` at the end
+of ``__init__`` and ``self.ff.set_horizon(...)`` in ``on_params_changed``).
 """
 from __future__ import annotations
 
@@ -37,8 +37,7 @@ class LinkFeedforwardNode(FeedforwardNode):
     def __init__(self, **kw) -> None:
         super().__init__(**kw)
         p = self.params
-        self.ff = PredictedFeedforward(self.vehicle, horizon_s=p.latency_compensation_s,
-                                       mode=p.mode, payload_kg=p.payload_mass)
+        self.ff = PredictedFeedforward(self.ff, horizon_s=p.latency_compensation_s)
         self.diag.values['latency_compensation_s'] = f'{p.latency_compensation_s:.4f}'
 
     def on_params_changed(self, new: LinkFeedforwardParams) -> None:
