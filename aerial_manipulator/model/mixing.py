@@ -115,7 +115,7 @@ class Mixer:
         self._k_f = k_f
         self._thrust_min = 4.0 * k_f * self.u_min
         self._thrust_max = 4.0 * k_f * self.u_max
-        self._inv_rows = tuple(tuple(r) for r in self.inverse_matrix.tolist())
+        self._inv_cols = tuple(tuple(c) for c in self.inverse_matrix.T.tolist())
         self._fwd_rows = tuple(tuple(r) for r in self.forward_matrix.tolist())
 
     @classmethod
@@ -167,30 +167,42 @@ class Mixer:
         """
         lo, hi = self.u_min, self.u_max
         thrust = min(max(thrust_n, self._thrust_min), self._thrust_max)
-        u_t, u_rp, u_y = [], [], []
-        for c0, c1, c2, c3 in self._inv_rows:
-            u_t.append(c0 * thrust)
-            u_rp.append(c1 * roll_nm + c2 * pitch_nm)
-            u_y.append(c3 * yaw_nm)
-        s_rp = self._fit_scale(u_t, u_rp)
-        base = [b + s_rp * d for b, d in zip(u_t, u_rp)]
-        s_y = self._fit_scale(base, u_y)
-        u = []
-        for b, d in zip(base, u_y):
-            v = b + s_y * d
-            u.append(lo if v < lo else (hi if v > hi else v))
+        (t1, t2, t3, t4), (r1, r2, r3, r4), (p1, p2, p3, p4), (y1, y2, y3, y4) = self._inv_cols
+        base = (t1 * thrust, t2 * thrust, t3 * thrust, t4 * thrust)            # u_T
+        delta = (r1 * roll_nm + p1 * pitch_nm, r2 * roll_nm + p2 * pitch_nm,
+                 r3 * roll_nm + p3 * pitch_nm, r4 * roll_nm + p4 * pitch_nm)  # u_RP
+        base = _add_fitted(base, delta, lo, hi)
+        delta = (y1 * yaw_nm, y2 * yaw_nm, y3 * yaw_nm, y4 * yaw_nm)            # u_Y
+        u1, u2, u3, u4 = _add_fitted(base, delta, lo, hi)
+        u = [lo if u1 < lo else (hi if u1 > hi else u1), lo if u2 < lo else (hi if u2 > hi else u2),
+             lo if u3 < lo else (hi if u3 > hi else u3), lo if u4 < lo else (hi if u4 > hi else u4)]
         u1, u2, u3, u4 = u
-        achieved = tuple(f1 * u1 + f2 * u2 + f3 * u3 + f4 * u4
-                         for f1, f2, f3, f4 in self._fwd_rows)
-        return u, achieved
+        f, r, p, y = self._fwd_rows
+        return u, (f[0] * u1 + f[1] * u2 + f[2] * u3 + f[3] * u4,
+                   r[0] * u1 + r[1] * u2 + r[2] * u3 + r[3] * u4,
+                   p[0] * u1 + p[1] * u2 + p[2] * u3 + p[3] * u4,
+                   y[0] * u1 + y[1] * u2 + y[2] * u3 + y[3] * u4)
 
-    def _fit_scale(self, base: list[float], delta: list[float]) -> float:
-        """Largest s in [0, 1] with u_min ≤ base + s·delta ≤ u_max (base assumed inside)."""
-        s = 1.0
-        lo, hi = self.u_min, self.u_max
-        for b, d in zip(base, delta):
-            if d > 0.0 and b + d > hi:
+
+def _add_fitted(base: tuple, delta: tuple, lo: float, hi: float) -> tuple:
+    """``base + s·delta`` with the largest s in [0, 1] that keeps every entry in [lo, hi]."""
+    b1, b2, b3, b4 = base
+    d1, d2, d3, d4 = delta
+    x1, x2, x3, x4 = b1 + d1, b2 + d2, b3 + d3, b4 + d4
+    if lo <= x1 <= hi and lo <= x2 <= hi and lo <= x3 <= hi and lo <= x4 <= hi:
+        return x1, x2, x3, x4          # s = 1 (b + 1.0·d is b + d exactly)
+    s = _fit_scale(base, delta, lo, hi)
+    return b1 + s * d1, b2 + s * d2, b3 + s * d3, b4 + s * d4
+
+
+def _fit_scale(base: list[float], delta: list[float], lo: float, hi: float) -> float:
+    """Largest s in [0, 1] with lo ≤ base + s·delta ≤ hi (base assumed inside)."""
+    s = 1.0
+    for b, d in zip(base, delta):
+        x = b + d
+        if x > hi:
+            if d > 0.0:
                 s = min(s, max(0.0, (hi - b) / d))
-            elif d < 0.0 and b + d < lo:
-                s = min(s, max(0.0, (lo - b) / d))
-        return s
+        elif x < lo and d < 0.0:
+            s = min(s, max(0.0, (lo - b) / d))
+    return s

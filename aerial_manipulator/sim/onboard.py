@@ -41,25 +41,11 @@ class MahonyFilter:
     def update(self, gyro, accel, dt: float) -> None:
         """One filter step over ``dt`` s."""
         gx, gy, gz = gyro
-        ax, ay, az = accel
         qw, qx, qy, qz = self.q
-        n = ax * ax + ay * ay + az * az
-        if n > 1e-6:
-            r = 1.0 / math.sqrt(n)
-            ax, ay, az = ax * r, ay * r, az * r
-            # estimated world-up in the body frame: third row of R
-            vx = 2.0 * (qx * qz - qw * qy)
-            vy = 2.0 * (qw * qx + qy * qz)
-            vz = qw * qw - qx * qx - qy * qy + qz * qz
-            ex, ey, ez = ay * vz - az * vy, az * vx - ax * vz, ax * vy - ay * vx
-            i = self._i
-            if self.ki > 0.0:
-                i[0] += self.ki * ex * dt
-                i[1] += self.ki * ey * dt
-                i[2] += self.ki * ez * dt
-            gx += self.kp * ex + i[0]
-            gy += self.kp * ey + i[1]
-            gz += self.kp * ez + i[2]
+        i = self._i
+        if self.kp != 0.0 or self.ki != 0.0 or i[0] or i[1] or i[2]:
+            # (with zero gains and integral the correction adds exactly 0: skipped)
+            gx, gy, gz = self._corrected_rates(gx, gy, gz, accel, dt)
         h = 0.5 * dt
         qw, qx, qy, qz = (qw - h * (qx * gx + qy * gy + qz * gz),
                           qx + h * (qw * gx + qy * gz - qz * gy),
@@ -67,6 +53,27 @@ class MahonyFilter:
                           qz + h * (qw * gz + qx * gy - qy * gx))
         r = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         self.q = [qw * r, qx * r, qy * r, qz * r]
+
+    def _corrected_rates(self, gx: float, gy: float, gz: float, accel, dt: float) -> tuple:
+        """ω + K_p e + K_i ∫e with e = â × ẑ_B (no correction if the accel reads ~0)."""
+        ax, ay, az = accel
+        n = ax * ax + ay * ay + az * az
+        if n <= 1e-6:
+            return gx, gy, gz
+        qw, qx, qy, qz = self.q
+        r = 1.0 / math.sqrt(n)
+        ax, ay, az = ax * r, ay * r, az * r
+        # estimated world-up in the body frame: third row of R
+        vx = 2.0 * (qx * qz - qw * qy)
+        vy = 2.0 * (qw * qx + qy * qz)
+        vz = qw * qw - qx * qx - qy * qy + qz * qz
+        ex, ey, ez = ay * vz - az * vy, az * vx - ax * vz, ax * vy - ay * vx
+        i = self._i
+        if self.ki > 0.0:
+            i[0] += self.ki * ex * dt
+            i[1] += self.ki * ey * dt
+            i[2] += self.ki * ez * dt
+        return gx + (self.kp * ex + i[0]), gy + (self.kp * ey + i[1]), gz + (self.kp * ez + i[2])
 
     def correct_attitude(self, quat_xyzw, gain_dt: float) -> None:
         """Rotate the estimate toward a measured quaternion (x, y, z, w) by the fraction
@@ -135,11 +142,14 @@ class CVKalman:
             self._c = (0.5 * dt * dt, 0.25 * q * dt ** 4, 0.5 * q * dt ** 3, q * dt * dt)
         h2, q4, q3, q2 = self._c
         p, v, P = self.p, self.v, self.P
-        for i in range(3):
-            a = accel_world[i]
-            p[i] += v[i] * dt + h2 * a
-            v[i] += a * dt
-            Pi = P[i]
+        a0, a1, a2 = accel_world
+        p[0] += v[0] * dt + h2 * a0
+        p[1] += v[1] * dt + h2 * a1
+        p[2] += v[2] * dt + h2 * a2
+        v[0] += a0 * dt
+        v[1] += a1 * dt
+        v[2] += a2 * dt
+        for Pi in P:   # per axis [Ppp, Ppv, Pvv] of F P Fᵀ + Q
             pp, pv, vv = Pi
             Pi[0] = pp + dt * (2.0 * pv + dt * vv) + q4
             Pi[1] = pv + dt * vv + q3

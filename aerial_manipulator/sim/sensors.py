@@ -104,15 +104,18 @@ class Mocap:
     def reset(self) -> None:
         """Forget pending samples; the next capture is at t = 0."""
         self._k = 0
+        self.next_capture_s = 0.0
         self.out.clear()
 
     def due(self, time_s: float) -> bool:
-        """True when a capture is due at ``time_s`` (first physics step at/after k/rate)."""
-        return time_s + 1e-9 >= self._k * self.period_s
+        """True when a capture is due at ``time_s`` (first physics step at/after k/rate);
+        ``next_capture_s`` (s) is that k/rate, for callers that test it inline."""
+        return time_s + 1e-9 >= self.next_capture_s
 
     def capture(self, time_s: float, position, quat_xyzw) -> None:
         """Take the due sample (unless in a dropout window) and queue it for delivery."""
         self._k += 1
+        self.next_capture_s = self._k * self.period_s
         for lo, hi in self._windows:
             if lo <= time_s < hi:
                 return
@@ -126,15 +129,22 @@ class Mocap:
 
 class DelayLine:
     """FIFO with a fixed latency: ``put(t, x)`` is returned by ``pop_due(t')`` once
-    ``t' ≥ t + latency`` (to within 1 ns, so physics-grid times are exact)."""
+    ``t' ≥ t + latency`` (to within 1 ns, so physics-grid times are exact).
+
+    ``next_s`` is the delivery time of the oldest pending item (s; ``inf`` when empty), so a
+    hot loop can test ``t + 1e-9 >= line.next_s`` before calling :meth:`pop_due`."""
 
     def __init__(self, latency_s: float) -> None:
         self.latency_s = float(latency_s)
         self._q: deque = deque()
+        self.next_s = math.inf
 
     def put(self, time_s: float, item) -> None:
         """Queue ``item`` sent at ``time_s``."""
-        self._q.append((time_s + self.latency_s, item))
+        due = time_s + self.latency_s
+        if not self._q:
+            self.next_s = due
+        self._q.append((due, item))
 
     def pop_due(self, time_s: float) -> list:
         """All items whose delivery time has come, oldest first."""
@@ -142,11 +152,13 @@ class DelayLine:
         out = []
         while q and q[0][0] <= time_s + 1e-9:
             out.append(q.popleft()[1])
+        self.next_s = q[0][0] if q else math.inf
         return out
 
     def clear(self) -> None:
         """Drop everything pending."""
         self._q.clear()
+        self.next_s = math.inf
 
     def __len__(self) -> int:
         return len(self._q)

@@ -47,6 +47,24 @@ from aerial_manipulator.sim.physics import Plant
 from aerial_manipulator.sim.sensors import DelayLine, Imu, Mocap
 
 
+def _finite_floats(name: str, value, n: int) -> tuple:
+    """``value`` as a tuple of ``n`` finite Python floats, or InputError naming ``name``.
+
+    The commands' boundary check (called at up to 500 Hz): the same contract as
+    :func:`~aerial_manipulator.checks.finite_array` for a flat vector, without numpy's
+    per-call overhead."""
+    try:
+        out = tuple(map(float, value))
+    except (TypeError, ValueError) as exc:
+        raise InputError(f'{name} must be {n} real numbers, got {value!r}') from exc
+    if len(out) != n or getattr(value, 'ndim', 1) != 1:
+        raise InputError(f'{name} must have shape ({n},), got {value!r}')
+    for v in out:
+        if not math.isfinite(v):
+            raise InputError(f'{name} must be finite, got {list(out)}')
+    return out
+
+
 class GroundTruth(NamedTuple):
     """True state: stamp s; position m and velocity m/s (world, base_link origin); quaternion
     (x, y, z, w) body→world; body_rates rad/s (body); arm angles/rates body-relative (rad,
@@ -83,6 +101,7 @@ class Simulator:
         self._imu_every = round(1.0 / (sim_cfg.imu.rate_hz * self.dt))
         self._ctrl_every = max(1, round(1.0 / (vehicle_cfg.baseline_pi.rate_hz * self.dt)))
         self._log_every = max(1, round(1.0 / (sim_cfg.radio.log_rate_hz * self.dt)))
+        self._sensordata = self.plant.data.sensordata   # a live view (stable with the data)
         self.reset()
 
     # ------------------------------------------------------------ lifecycle
@@ -126,26 +145,26 @@ class Simulator:
 
     def set_position_setpoint(self, position, yaw_rad: float, stamp: float) -> None:
         """Position (m, world) and yaw (rad) setpoint, over the radio."""
-        p = tuple(finite_array('position', position, (3,)).tolist())
+        p = _finite_floats('position', position, 3)
         y = finite_scalar('yaw_rad', yaw_rad)
         self._uplink.put(self.time_s, ('position', p, y, finite_scalar('stamp', stamp)))
 
     def set_attitude_setpoint(self, attitude_rad, z_m: float, stamp: float) -> None:
         """Absolute (roll, pitch, yaw) rad with altitude hold at ``z_m`` m, over the radio."""
-        a = tuple(finite_array('attitude_rad', attitude_rad, (3,)).tolist())
+        a = _finite_floats('attitude_rad', attitude_rad, 3)
         self._uplink.put(self.time_s, ('attitude', a, finite_scalar('z_m', z_m),
                                        finite_scalar('stamp', stamp)))
 
     def set_arm_command(self, angles, stamp: float) -> None:
         """Servo commands (2,), rad, body-relative, over the radio (app channel)."""
-        a = tuple(finite_array('angles', angles, (2,)).tolist())
+        a = _finite_floats('angles', angles, 2)
         self._uplink.put(self.time_s, ('arm', a, None, finite_scalar('stamp', stamp)))
 
     def set_augmentation(self, torque_nm, stamp: float, source: str = 'ff') -> None:
         """Augmentation torque (3,), N·m, body frame, from ``source`` 'ff' or 'l1'."""
         if source not in ('ff', 'l1'):
             raise InputError(f"source must be 'ff' or 'l1', got {source!r}")
-        t = tuple(finite_array('torque_nm', torque_nm, (3,)).tolist())
+        t = _finite_floats('torque_nm', torque_nm, 3)
         self._uplink.put(self.time_s, ('aug', t, source, finite_scalar('stamp', stamp)))
 
     def set_payload(self, payload_kg: float) -> None:
@@ -173,29 +192,35 @@ class Simulator:
     def step(self, n: int = 1) -> StepOutput:
         """Advance ``n`` physics steps (see the module doc for what is returned)."""
         out = StepOutput([], [], [])
-        plant, fw, data = self.plant, self.firmware, self.plant.data
+        plant, fw, imu, mocap = self.plant, self.firmware, self.imu, self.mocap
+        data, sensordata = plant.data, self._sensordata
+        uplink, downlink, poses = self._uplink, self._downlink, mocap.out
+        imu_every, ctrl_every, log_every = self._imu_every, self._ctrl_every, self._log_every
+        k = self._step_count
         for _ in range(int(n)):
             t = data.time
-            k = self._step_count
-            if self._uplink:
+            t_due = t + 1e-9   # DelayLine.pop_due's tolerance: physics-grid times are exact
+            if uplink.next_s <= t_due:
                 self._deliver(t)
-            for pose in self.mocap.out.pop_due(t):
-                fw.on_mocap(t, pose)
-                out.mocap.append(pose)
-            if k % self._imu_every == 0:
-                s = self.imu.sample(t, data.sensordata)
-                fw.on_imu(s, self.imu.period_s)
+            if poses.next_s <= t_due:
+                for pose in poses.pop_due(t):
+                    fw.on_mocap(t, pose)
+                    out.mocap.append(pose)
+            if k % imu_every == 0:
+                s = imu.sample(t, sensordata)
+                fw.on_imu(s, imu.period_s)
                 out.imu.append(s)
-            if k % self._ctrl_every == 0:
+            if k % ctrl_every == 0:
                 plant.set_rotor_commands(fw.control(t), motors_on=fw.motors_on())
                 plant.set_servo_commands(fw.servo_command(t))
-            if k % self._log_every == 0:
-                self._downlink.put(t, fw.telemetry(t))
-            if self._downlink:
-                out.logs.extend(self._downlink.pop_due(t))
+            if k % log_every == 0:
+                downlink.put(t, fw.telemetry(t))
+            if downlink.next_s <= t_due:
+                out.logs.extend(downlink.pop_due(t))
             plant.step()
-            self._step_count = k + 1
-            if self.mocap.due(data.time):
+            k += 1
+            self._step_count = k
+            if data.time + 1e-9 >= mocap.next_capture_s:
                 self._capture_mocap(data)
         return out
 
