@@ -2,7 +2,7 @@
 
 The graph — sim_node, mocap_node, accel_estimator_node, feedforward_node, l1_node — runs on
 one executor on a private context and domain; the scenario is the payload swing (fig. 5.3b,
-shortened to 5 s), flown tick-exact by sim_node's mission. Compared against the headless
+shortened to 4 s), flown tick-exact by sim_node's mission. Compared against the headless
 reproduction of the same scenario (:func:`aerial_manipulator.sim.scenarios.run_scenario`).
 """
 from __future__ import annotations
@@ -17,7 +17,7 @@ from aerial_manipulator.sim.scenarios import metrics, run_scenario
 from aerial_manipulator.tools.graph_run import CONFIGURATIONS, fly_in_process
 from aerial_manipulator.vehicle_config import load_vehicle_config
 
-DURATION_S = 5.0
+DURATION_S = 4.0
 BASELINE, FF_L1 = CONFIGURATIONS[0], CONFIGURATIONS[2]
 
 

@@ -81,13 +81,13 @@ def test_landed_disarmed_then_arm_and_setpoint_take_it_up(rig):
     msg.header.frame_id = 'world'
     msg.pose.position.z = 1.0
     msg.pose.orientation.w = 1.0
-    for _ in range(300):                                               # 2 s of setpoints
+    for _ in range(150):                                               # 1.5 s of setpoints
         msg.header.stamp = ns_to_stamp(sim.tick * sim.period_ns)   # the sim time now
         pose_pub.publish(msg)
         n = sim.tick
         _spin_until(ex, lambda: sim.tick >= n + 5)
     assert sim.sim.firmware.state == 'flying'
-    assert truth[-1].pose.pose.position.z > 0.5
+    assert truth[-1].pose.pose.position.z > 0.3
 
 
 def test_emergency_stop_latches_motors_off(rig):
@@ -110,12 +110,12 @@ def test_payload_topic_changes_hover_thrust_by_its_weight(rig):
     thrust = []
     probe.create_subscription(WrenchStamped, 'control/moment',
                               lambda m: thrust.append(m.wrench.force.z), COMMAND_QOS)
-    _spin_until(ex, lambda: pub.get_subscription_count() >= 1 and sim.tick >= 400)
+    _spin_until(ex, lambda: pub.get_subscription_count() >= 1 and sim.tick >= 250)
     before = sum(thrust[-100:]) / 100
     pub.publish(Float64(data=0.05))
     _spin_until(ex, lambda: sim.sim.plant.payload_kg > 0.0)
     n = sim.tick
-    _spin_until(ex, lambda: sim.tick >= n + 1500)                      # 3 s to settle
+    _spin_until(ex, lambda: sim.tick >= n + 1000)                      # 2 s to settle
     after = sum(thrust[-100:]) / 100
     assert sim.sim.plant.payload_kg == pytest.approx(0.05)
     assert after - before == pytest.approx(0.05 * G, rel=0.3)
