@@ -31,6 +31,7 @@ from aerial_manipulator.sim.simulator import Simulator
 from aerial_manipulator.vehicle_config import load_vehicle_config
 
 STEPS_PER_S = 1000
+TARGET_RT = 100.0   # issue 4: real-time factor of the simulator layer (3)
 
 
 def _bare(plant: Plant):
@@ -107,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     head = (f'{"case":32s} {"median s/sim-s":>15s} {"p99":>9s} {"RT factor":>10s} '
             f'{"x bare":>7s} | {"cpu s/sim-s":>12s} {"cpu p99":>8s} {"cpu RT":>7s} {"x bare":>7s}')
     print(head)
-    base = None
+    base, rt = None, {}
     for name, fn in cases:
         wall, cpu = _measure(fn, args.seconds)
         med, p99 = float(np.median(wall)), float(np.percentile(wall, 99))
@@ -115,6 +116,10 @@ def main(argv: list[str] | None = None) -> int:
         base = (med, cmed) if base is None else base
         print(f'{name:32s} {med:15.4f} {p99:9.4f} {1.0 / med:10.1f} {med / base[0]:7.2f} | '
               f'{cmed:12.4f} {cp99:8.4f} {1.0 / cmed:7.1f} {cmed / base[1]:7.2f}')
+        rt[name] = (1.0 / med, 1.0 / cmed)
+    wall_rt, cpu_rt = rt[cases[2][0]]
+    print(f'issue 4 target >= {TARGET_RT:.0f}x real time with firmware and sensors: '
+          f'{wall_rt:.1f}x wall, {cpu_rt:.1f}x CPU ({"met" if wall_rt >= TARGET_RT else "missed"})')
     print(f'load average {_load()}')
     if args.profile:
         prof = cProfile.Profile(time.thread_time)
