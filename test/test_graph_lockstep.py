@@ -79,14 +79,15 @@ def test_same_run_twice_gives_the_same_ground_truth(ros_context):
 
 def test_feedforward_l1_beats_baseline_by_the_headless_ratio(ros_context):
     """RMS pitch error over the swing, baseline / (feedforward + L1): ROS within 10 % of
-    headless, and above 1 (the augmentation helps)."""
-    ros = {c.name: _fly(ros_context, c) for c in (BASELINE, FF_L1)}
-    for r in ros.values():
-        assert not r.crashed, f'{r.config.name} crashed at {r.sim_s:.2f} s over DDS'
-    head = {c.name: metrics(_headless(c)) for c in (BASELINE, FF_L1)}
+    headless, and above 1 (the augmentation helps). A run that loses control ends when the
+    airframe nears the floor; the baseline's window is then cut there on both sides."""
+    ros_b, ros_f = (_fly(ros_context, c) for c in (BASELINE, FF_L1))
+    assert not ros_f.crashed, f'feedforward + L1 lost control at {ros_f.sim_s:.2f} s over DDS'
+    head_b, head_f = _headless(BASELINE), _headless(FF_L1)
+    lo, hi = head_b.window
+    win_b = (lo, min(hi, ros_b.trajectory.t[-1]))
     key = 'rms_pitch_error_deg'
-    ratio_ros = (metrics(ros[BASELINE.name].trajectory)[key]
-                 / metrics(ros[FF_L1.name].trajectory)[key])
-    ratio_head = head[BASELINE.name][key] / head[FF_L1.name][key]
+    ratio_ros = (metrics(ros_b.trajectory, win_b)[key] / metrics(ros_f.trajectory)[key])
+    ratio_head = metrics(head_b, win_b)[key] / metrics(head_f)[key]
     assert ratio_ros > 1.0
     assert ratio_ros == pytest.approx(ratio_head, rel=0.10)
