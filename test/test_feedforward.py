@@ -144,3 +144,64 @@ def test_bad_options(cfg):
         TorqueFeedforward(cfg, payload_kg=-0.1)
     with pytest.raises(InputError, match='command'):
         TorqueFeedforward(cfg).update((0.1, 0.2, 0.3), 0.0, 0.0, 0.0, 2e-3)
+
+
+def hold_sf(ff, body_angles, pitch, force, n=20, dt=2e-3):
+    ff.reset(body_angles)
+    out = None
+    for _ in range(n):
+        out = ff.update(body_angles, pitch, 0.0, 0.0, dt, specific_force=force)
+    return out
+
+
+@pytest.mark.parametrize('theta', [0.2, -0.35])
+def test_specific_force_tilted_hover_hanging_arm_has_no_static_torque(cfg, theta):
+    """Steady tilted hover: thrust along z_B, so the accelerometer reads f_B = (0, 0, T/m)
+    and the apparent down is −z_B: a hanging arm exerts no torque. The thesis' world form
+    gives the spurious (m1 l1 + m2c la + m2c l2c) g sin θ (≈ 0.025 N·m/rad × θ)."""
+    f = (0.0, 0.0, G / math.cos(theta))
+    sf = hold_sf(TorqueFeedforward(cfg, mode='static', gravity_reference='specific_force'),
+                 (0.0, 0.0), theta, f)
+    world = hold(TorqueFeedforward(cfg, mode='static'), (0.0, 0.0), theta)
+    assert sf.gravity_reference == 'specific_force'
+    assert abs(sf.torque_nm) < 1e-12
+    assert world.torque_nm == pytest.approx(-gravity_moment_about_a(
+        cfg, theta, theta, 0.0), rel=1e-9)
+    assert abs(world.torque_nm) > 0.02 * abs(math.sin(theta))
+
+
+@pytest.mark.parametrize('mode', ['static', 'full'])
+def test_specific_force_on_a_fixed_pivot_equals_the_thesis_form(cfg, mode):
+    """Vehicle at rest pitched by θ: f_B = Rᵀ(0, 0, g) = (−g sin θ, 0, g cos θ), φ = −θ, and
+    the gravity term is the thesis' g sin(α_b + θ) exactly, whatever the arm pose."""
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        th = rng.uniform(-0.6, 0.6)
+        arm = tuple(rng.uniform(-1.5, 1.5, 2))
+        f = (-G * math.sin(th), 0.01, G * math.cos(th))
+        sf = hold_sf(TorqueFeedforward(cfg, mode=mode, payload_kg=0.01,
+                                       gravity_reference='specific_force'), arm, th, f)
+        world = hold(TorqueFeedforward(cfg, mode=mode, payload_kg=0.01), arm, th)
+        assert sf.torque_nm == pytest.approx(world.torque_nm, rel=1e-9, abs=1e-12)
+        assert sf.joint_torques == pytest.approx(world.joint_torques, rel=1e-9, abs=1e-12)
+
+
+def test_specific_force_fallback_to_world_is_reported(cfg):
+    """No sample (None) or an implausible one (free fall 0.1 g, a 5 g shock) → the world
+    form, counted; a plausible one is used."""
+    ff = TorqueFeedforward(cfg, mode='static', gravity_reference='specific_force')
+    world = hold(TorqueFeedforward(cfg, mode='static'), (-1.0, -1.0), 0.1)
+    for f in (None, (0.0, 0.0, 0.1 * G), (0.0, 0.0, 5.0 * G)):
+        out = hold_sf(ff, (-1.0, -1.0), 0.1, f, n=1)
+        assert out.gravity_reference == 'world'
+        assert out.torque_nm == pytest.approx(world.torque_nm, rel=1e-12)
+    assert ff.fallback_count == 3
+    out = hold_sf(ff, (-1.0, -1.0), 0.1, (0.0, 0.0, G), n=1)
+    assert out.gravity_reference == 'specific_force'
+    assert out.torque_nm == pytest.approx(-gravity_moment_about_a(cfg, -1.0, -1.0, 0.0),
+                                          rel=1e-9)
+    assert ff.fallback_count == 3
+    with pytest.raises(InputError, match='gravity_reference'):
+        TorqueFeedforward(cfg, gravity_reference='body')
+    with pytest.raises(InputError, match='specific_force'):
+        ff.update((0.0, 0.0), 0.0, 0.0, 0.0, 2e-3, specific_force=(0.0, float('nan'), G))

@@ -145,6 +145,11 @@ class ArmModel:
         s = self._h * math.sin(alpha - beta)
         return np.array([[0.0, s * beta_dot], [-s * alpha_dot, 0.0]])
 
+    def gravity_coefficients(self) -> tuple[float, float]:
+        """(m_1 l_1 + m_2c l_a, m_2c l_2c), kg·m: G = g (c_1 sin α, c_2 sin β)."""
+        g = self.params.gravity_m_s2
+        return self._g1 / g, self._g2 / g
+
     def gravity_vector(self, alpha: float, beta: float) -> np.ndarray:
         """G(q), N·m."""
         return np.array([self._g1 * math.sin(alpha), self._g2 * math.sin(beta)])

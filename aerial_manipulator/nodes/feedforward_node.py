@@ -21,6 +21,13 @@ latest one received (a held set-point); the servo estimator is stepped by the im
 dt. After a gap longer than ``max_gap_s`` the servo estimate restarts at the command
 (settled: the servo reaches a set-point within ~0.3 s).
 
+Gravity reference (parameter ``gravity_reference``): ``world`` (default, the thesis and
+DESIGN.md: gravity at the inertial angles) or ``specific_force`` — the gravity term from the
+imu's linear_acceleration (the accelerometer's specific force, body frame), the apparent
+gravity the arm feels on the free-flying vehicle; an implausible sample (|f| outside
+0.3–3 g) falls back to ``world``, counted as ``event.gravity_fallback``
+(:mod:`aerial_manipulator.control.feedforward` has the derivation).
+
 Output bound: each servo can exert at most ``servo.torque_limit_nm`` on its link, so the
 arm's reaction — and u_ff — cannot exceed twice that; u_ff is clamped there (counted as
 ``event.torque_clamped``), which keeps a wild input from becoming a torque spike.
@@ -33,7 +40,8 @@ import numpy as np
 from geometry_msgs.msg import AccelStamped, WrenchStamped
 from sensor_msgs.msg import Imu, JointState
 
-from aerial_manipulator.control.feedforward import MODES, TorqueFeedforward
+from aerial_manipulator.control.feedforward import (GRAVITY_REFERENCES, MODES,
+                                                   TorqueFeedforward)
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.nodes import convert
 from aerial_manipulator.nodes.common import COMMAND_QOS, GraphNode, main_for
@@ -51,6 +59,9 @@ class FeedforwardParams(NodeParams):
                                 'config\'s manipulator.modelled_payload_kg.', lo=0.0, hi=1.0)
     accel_timeout_s: float = param(0.02, 'Longest wall-clock wait for angular_acceleration(t), s.',
                                    lo=0.0, hi=1.0)
+    gravity_reference: str = param('world', 'world (the thesis: inertial angles) | '
+                                   'specific_force (apparent gravity from the imu '
+                                   'accelerometer).', choices=GRAVITY_REFERENCES)
     max_gap_s: float = param(0.5, 'A longer gap between imu samples restarts the servo '
                              'estimate at the command, s.', lo=0.001, hi=1.0)
 
@@ -63,7 +74,8 @@ class FeedforwardNode(GraphNode):
     def __init__(self, *, context=None, name: str = 'feedforward_node', **kw) -> None:
         super().__init__(name, context=context, **kw)
         self.ff = TorqueFeedforward(self.vehicle, mode=self.params.mode,
-                                    payload_kg=self.params.payload_mass)
+                                    payload_kg=self.params.payload_mass,
+                                    gravity_reference=self.params.gravity_reference)
         m = self.vehicle.manipulator
         self._limits = np.array([m.joint1_limits_rad, m.joint2_limits_rad])
         self.command = np.clip(np.zeros(2), self._limits[:, 0], self._limits[:, 1])
@@ -82,6 +94,7 @@ class FeedforwardNode(GraphNode):
 
     def on_params_changed(self, new: FeedforwardParams) -> None:
         self.ff.set_mode(new.mode)
+        self.ff.set_gravity_reference(new.gravity_reference)
         self.ff.set_payload(new.payload_mass)
         self.matcher.set_timeout(new.accel_timeout_s)
 
@@ -117,7 +130,10 @@ class FeedforwardNode(GraphNode):
             self.ff.reset(self.command)
             gap = 1e-3   # a settled servo: the first update only evaluates the model
         self._last_stamp = stamp_ns
-        out = self.ff.update(self.command, pitch, float(imu.gyro[1]), pitch_accel, gap)
+        out = self.ff.update(self.command, pitch, float(imu.gyro[1]), pitch_accel, gap,
+                             specific_force=imu.accel)
+        if self.ff.gravity_reference != out.gravity_reference:
+            self.diag.event('gravity_fallback')
         u_ff = min(max(out.torque_nm, -self._torque_bound), self._torque_bound)
         if u_ff != out.torque_nm:
             self.diag.event('torque_clamped')
