@@ -124,27 +124,43 @@ position_pi:
 geometric:
   # Lee et al. SE(3) controller (thesis 3.2.2) as the Crazyflie's controller_lee.
   # Scaling: the CF's K_R 0.0055 N·m/rad, K_Omega 0.0013 N·m·s/rad for I ~ 1.66e-5 kg m^2 are
-  # K_R/I = 331 1/s^2, K_Omega/I = 78 1/s. Scaling by the inertia ratio (16x) would keep that
-  # loop (K_R 0.089, K_Omega 0.021) but its ~50 rad/s crossover leaves only ~28 deg phase
-  # margin with this vehicle's 25 ms motor lag, so the per-inertia gains are lowered to
-  # K_R/I = 120 1/s^2, K_Omega/I = 25 1/s (roll/pitch: crossover ~22 rad/s, ~46 deg margin);
-  # yaw K_R/I = 60, K_Omega/I = 15 on I_zz = 5.2e-4.
-  # Position gains scale with mass (0.264 kg total): K_x = m * 2^2, K_v = m * 2*0.9*2 on x/y
-  # (omega 2 rad/s), z: m * 2.5^2, m * 2*0.9*2.5.
+  # K_R/I = 331 1/s^2, K_Omega/I = 78 1/s; that ~50 rad/s loop leaves ~28 deg phase margin
+  # with this vehicle's 25 ms motor lag. Design inertia: the WHOLE vehicle with the arm held
+  # rigid (model.vehicle_inertia, 5.94e-4 on roll/pitch with the arm hanging, 2.2x the
+  # airframe). Loop (K_R + K_Omega s) / (J s^2 (tau s + 1)) with a 2 ms delay:
+  # * roll K_R/J = 120, K_Omega/J = 25 (crossover 22 rad/s, PM 46 deg, delay margin 36 ms;
+  #   with the arm reaching roll J drops to 2.7e-4: 39 rad/s, 34 deg, 15 ms);
+  # * pitch (J does not change as a straight arm swings) K_R/J = 218, K_Omega/J = 45.5:
+  #   35 rad/s, PM 37 deg, delay margin 19 ms (with a 25 g payload, 1.6e-3: 16 rad/s, 50 deg).
+  #   The stiffer pitch loop is what holds the 5 cm target against the feedforward's
+  #   residual (it arrives over the radio: 100 Hz logs + 4 ms each way);
+  # * yaw K_R/I = 60, K_Omega/I = 15 on I_zz = 5.2e-4 (the hanging arm adds nothing).
+  # Position gains scale with mass (0.264 kg total): x/y omega 3 rad/s, zeta 0.9
+  # (K_x = m 3^2, K_v = m 2 0.9 3), ~12x below the pitch loop; z omega 2.5 rad/s.
   rate_hz: 500.0
-  k_x_n_per_m: [1.06, 1.06, 1.65]
-  k_v_n_s_per_m: [0.95, 0.95, 1.19]
-  k_r_nm_per_rad: [0.0324, 0.0324, 0.0312]
-  k_omega_nm_s_per_rad: [0.00675, 0.00675, 0.0078]
+  k_x_n_per_m: [2.38, 2.38, 1.65]
+  k_v_n_s_per_m: [1.43, 1.43, 1.19]
+  k_r_nm_per_rad: [0.0713, 0.1296, 0.0312]
+  k_omega_nm_s_per_rad: [0.01485, 0.027, 0.0078]
 
 l1:
   # L1 augmentation (thesis 3.4) on the axes listed; pitch as in the thesis.
+  # J_0 (control.l1.L1Augmentation.from_config): the whole vehicle, arm hanging, at the
+  # geometric centre of the range it must cover — no payload (5.94e-4) to the thesis' 25 g
+  # (1.61e-3): J_0 = 9.76e-4 kg m^2 on pitch, off by 1.65x either way.
   axes: [pitch]
-  adaptation_period_s: 0.002       # T_s, the 500 Hz loop
-  filter_bandwidth_rad_s: 30.0     # omega of C(s) = (omega / (s + omega))^n
-  # n, relative degree of C(s); strictly proper C*H1^-1*H2 needs n >= 2 (control.l1_design).
-  # omega 30 rad/s: ~4x the attitude loop, yet omega*tau_motor = 0.75 < 1 for the 25 ms lag.
+  adaptation_period_s: 0.002       # T_s = the 500 Hz attitude loop the augmentation enters
+  # omega, n of C(s) = (omega / (s + omega))^n; n >= 2 for a strictly proper C*H1^-1*H2.
+  # Chosen against what the L1 model leaves out — the 25 ms motor lag, the inertia range and
+  # the in-vehicle graph's ~2 ms latency — with control.l1_margins (loop broken at u_a, exact
+  # ZOH at T_s, 2 ms delay): delay margin 11.8 ms (PM 20 deg, crossover 29 rad/s) with no
+  # payload, 30 ms with 10 g, 32 ms with 25 g. Higher omega cuts the pick-up error further but
+  # thins the no-payload margin (omega 60: 7.7 ms); n = 4 at omega 50 gives 17 ms but 12 %
+  # more RMS error on the pick-up. Over the radio (off-board graph: 4 ms each way + 100 Hz
+  # logs, ~13 ms) the no-payload margin is not enough: there use omega 30, n 4 (222 ms no
+  # payload, 27 ms with 25 g).
+  filter_bandwidth_rad_s: 50.0
   filter_order: 3
-  # Clamp on sigma_hat_1 (N·m, ~4x a 25 g payload at full reach); each sigma_hat_2 entry is
-  # clamped at sigma_limit / (J0 * omega) (control.l1 module doc).
+  # Clamp on sigma_hat_1 (N·m, ~2.5x the arm + a 25 g payload at full reach); each
+  # sigma_hat_2 entry is clamped at sigma_limit / (J0 * omega) (control.l1 module doc).
   sigma_limit_nm: 0.2

@@ -47,8 +47,10 @@ from aerial_manipulator.checks import finite_array, finite_scalar, positive_scal
 from aerial_manipulator.control.l1_design import (C_M, L1Design, closed_loop_matrices,
                                                   design_l1_axis, zoh_matrices)
 from aerial_manipulator.control.pi_baseline import AXES, PIGains
+from aerial_manipulator.control.sizing import DESIGN_PAYLOAD_KG
 from aerial_manipulator.errors import InputError
 from aerial_manipulator.model.manipulator import ArmModel, ArmParams
+from aerial_manipulator.model.vehicle_inertia import vehicle_inertia
 
 __all__ = ['C_M', 'L1Axis', 'L1Augmentation', 'L1Design', 'PayloadEstimate', 'PayloadEstimator',
            'SigmaHat', 'closed_loop_matrices', 'design_l1_axis']
@@ -170,12 +172,34 @@ class L1Augmentation:
 
     @classmethod
     def from_config(cls, cfg, *, matched_only: bool = False, bias_free_control: bool = True,
-                    integrator_zero_rad_s: float | None = None) -> 'L1Augmentation':
-        """Design every axis of ``cfg.l1.axes`` from ``cfg.baseline_pi`` and the airframe
-        inertia (J_0 = I_xx, I_yy, I_zz); raises StartupError with the reason if one fails."""
+                    integrator_zero_rad_s: float | None = None,
+                    inertia: str = 'vehicle',
+                    design_payload_kg: float | None = None) -> 'L1Augmentation':
+        """Design every axis of ``cfg.l1.axes`` from ``cfg.baseline_pi`` and J_0; raises
+        StartupError with the reason if one fails.
+
+        ``inertia='vehicle'`` (default): J_0 = √(J_lo J_hi), the geometric centre of the range
+        the augmentation must cover — J_lo the whole vehicle's principal inertia with the arm
+        hanging and the modelled payload (the plant the baseline was designed on), J_hi the
+        same with ``design_payload_kg`` more at the tip (default
+        :data:`~aerial_manipulator.control.sizing.DESIGN_PAYLOAD_KG`, the thesis' 25 g), both
+        from :func:`~aerial_manipulator.model.vehicle_inertia.vehicle_inertia`. The model is
+        then off by the same factor (1.65 on pitch) either way, and the loop's delay margin
+        (:mod:`.l1_margins`) is balanced between the two ends. ``'airframe'``: the
+        airframe's I_xx, I_yy, I_zz, as the thesis' model.
+        """
         gains = PIGains.from_config(cfg)
-        inertia = cfg.quadrotor.inertia_kg_m2
-        j = {'roll': inertia.xx, 'pitch': inertia.yy, 'yaw': inertia.zz}
+        if inertia == 'vehicle':
+            extra = DESIGN_PAYLOAD_KG if design_payload_kg is None else float(design_payload_kg)
+            modelled = cfg.manipulator.modelled_payload_kg
+            lo = np.diag(vehicle_inertia(cfg, (0.0, 0.0), modelled))
+            hi = np.diag(vehicle_inertia(cfg, (0.0, 0.0), modelled + extra))
+            j = dict(zip(AXES, (float(v) for v in np.sqrt(lo * hi))))
+        elif inertia == 'airframe':
+            a = cfg.quadrotor.inertia_kg_m2
+            j = {'roll': a.xx, 'pitch': a.yy, 'yaw': a.zz}
+        else:
+            raise InputError(f"inertia must be 'vehicle' or 'airframe', got {inertia!r}")
         l1 = cfg.l1
         out = {}
         for name in l1.axes:

@@ -46,14 +46,21 @@ class InProcessGraph:
         inertial angles. False gives it θ = 0 (body-relative angles; rates and accelerations
         unchanged) — the quasi-static moment of a *free-flying* vehicle, whose thrust passes
         through the system's centre of mass; an experiment switch (see test_sim_targets).
+    gravity_reference : {'world', 'specific_force'}, keyword-only
+        The feedforward's gravity form (:mod:`aerial_manipulator.control.feedforward`);
+        ``'specific_force'`` passes the accelerometer sample (``Telemetry.accel``, body
+        frame, m/s²) of each tick, as ``feedforward_node`` passes imu.linear_acceleration.
+    l1_inertia : {'vehicle', 'airframe'}, keyword-only
+        J_0 of the L1 design (:meth:`~aerial_manipulator.control.l1.L1Augmentation.from_config`).
     """
 
     def __init__(self, vcfg, *, feedforward: str = 'off', l1: bool = False,
                  tap: str = 'vehicle', rate_hz: float = 500.0,
-                 inertial_gravity: bool = True) -> None:
-        self.ff = TorqueFeedforward(vcfg, mode=feedforward)
+                 inertial_gravity: bool = True, gravity_reference: str = 'world',
+                 l1_inertia: str = 'vehicle') -> None:
+        self.ff = TorqueFeedforward(vcfg, mode=feedforward, gravity_reference=gravity_reference)
         self.accel = AngularAccelerationFilter.from_config(vcfg)
-        self.l1 = L1Augmentation.from_config(vcfg) if l1 else None
+        self.l1 = L1Augmentation.from_config(vcfg, inertia=l1_inertia) if l1 else None
         self.use_ff = feedforward != 'off'
         self.inertial_gravity = inertial_gravity
         self.tap = tap
@@ -107,7 +114,7 @@ class InProcessGraph:
         acc = self.accel.estimate
         if self.use_ff:
             self.u_ff = self.ff.update(arm_command, pitch, float(rate[1]), float(acc[1]),
-                                       dt).torque_nm
+                                       dt, specific_force=tel.accel).torque_nm
             sim.set_augmentation((0.0, self.u_ff, 0.0), stamp, source='ff')
         if self.l1 is not None:
             states = [[tel.attitude[i], tel.gyro[i], tel.rate_integral[i],

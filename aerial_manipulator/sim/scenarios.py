@@ -65,7 +65,8 @@ class Scenario:
     ``setpoint='attitude'`` holds a zero attitude reference with altitude hold at ``hold[2]``
     (the thesis' simulations, 5.1); ``'position'`` holds ``hold`` (its flight tests, 5.2).
     ``payload_kg`` is physical, added at ``payload_time_s``; ``modelled_payload_kg`` is what
-    the feedforward (and geometric mass) believe.
+    the feedforward (and geometric mass) believe. ``gravity_reference`` is the feedforward's
+    gravity form ('world' the thesis', 'specific_force'); ``l1_inertia`` the L1's J_0 basis.
     """
 
     name: str
@@ -81,6 +82,8 @@ class Scenario:
     modelled_payload_kg: float = 0.0
     tap: str = 'vehicle'
     inertial_gravity: bool = True
+    gravity_reference: str = 'world'
+    l1_inertia: str = 'vehicle'
     metric_window_s: tuple = (0.0, math.inf)
     sim_overrides: dict = field(default_factory=dict)
     seed: int = 0
@@ -138,7 +141,8 @@ def run_scenario(vcfg, scfg, sc: Scenario) -> Trajectory:
     arm0 = sc.arm(0.0)
     sim.reset(airborne=True, position=sc.hold, arm_angles=arm0)
     graph = InProcessGraph(v, feedforward=sc.feedforward, l1=sc.l1, tap=sc.tap,
-                           inertial_gravity=sc.inertial_gravity)
+                           inertial_gravity=sc.inertial_gravity,
+                           gravity_reference=sc.gravity_reference, l1_inertia=sc.l1_inertia)
     graph.reset(arm0)
     rows = []
     steps = round(sc.duration_s / sim.dt)
@@ -219,12 +223,19 @@ def markdown_table(rows: list[tuple[str, dict]]) -> str:
 # ------------------------------------------------------------------ chapter 5 scenario sets
 _THESIS_SIM = {'radio': {'latency_s': 0.0}}   # 5.1 ran in Simulink: no radio in the loop
 PAYLOAD_KG = 0.025                            # [thesis] 25 g at the end effector
+#: The feedforward's gravity form in the chapter-5 runs (control.feedforward module doc).
+#: Measured with the committed tune, 'specific_force' vs the thesis' 'world': swing peak
+#: 1.33° vs 1.43°, pick-up with ff alone RMS 6.25° vs 7.71°, geometric flight (full) peak
+#: position error 0.25 m vs 0.37 m (former geometric gains) — lower on every run, because the
+#: world form adds a spurious +G θ pitch stiffness on a free-flying vehicle.
+GRAVITY_REFERENCE = 'specific_force'
 
 
 def fig52_scenarios() -> list[Scenario]:
     """5.1.2: zero pitch reference, 1 s swing fully forward → fully backward, no payload."""
     return [Scenario(f'5.2 swing, {label}', 8.0, swing_profile(5.0), feedforward=ff,
-                     metric_window_s=(5.0, 8.0), sim_overrides=_THESIS_SIM)
+                     metric_window_s=(5.0, 8.0), sim_overrides=_THESIS_SIM,
+                     gravity_reference=GRAVITY_REFERENCE)
             for label, ff in (('baseline', 'off'), ('+ feedforward', 'full'))]
 
 
@@ -237,10 +248,12 @@ def fig53_scenarios() -> list[Scenario]:
                           ('+ ff + L1', 'full', True)):
         runs.append(Scenario(f'5.3a pick-up, {label}', 9.0, pick, feedforward=ff, l1=l1,
                              payload_kg=PAYLOAD_KG, payload_time_s=4.0,
-                             metric_window_s=(4.0, 9.0), sim_overrides=_THESIS_SIM))
+                             metric_window_s=(4.0, 9.0), sim_overrides=_THESIS_SIM,
+                             gravity_reference=GRAVITY_REFERENCE))
         runs.append(Scenario(f'5.3b swing + payload, {label}', 8.0, swing_profile(5.0),
                              feedforward=ff, l1=l1, payload_kg=PAYLOAD_KG,
-                             metric_window_s=(5.0, 8.0), sim_overrides=_THESIS_SIM))
+                             metric_window_s=(5.0, 8.0), sim_overrides=_THESIS_SIM,
+                             gravity_reference=GRAVITY_REFERENCE))
     return runs
 
 
@@ -259,5 +272,6 @@ def flight_test_scenarios() -> list[Scenario]:
             tag = 'payload' if payload else 'no payload'
             runs.append(Scenario(f'5.2 flight, {label}, {tag}', 12.0, prof,
                                  controller='geometric', setpoint='position', feedforward=ff,
-                                 payload_kg=payload, modelled_payload_kg=payload, tap='logs'))
+                                 payload_kg=payload, modelled_payload_kg=payload, tap='logs',
+                                 gravity_reference=GRAVITY_REFERENCE))
     return runs
