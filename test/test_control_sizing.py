@@ -54,3 +54,21 @@ def test_clamps_hold_the_worst_static_moment_with_margin(cfg):
         assert cfg.baseline_pi.rate_integral_limit[i] == pytest.approx(
             rate_integral_limit(cfg, i), rel=0.01)
     assert integrator_authority_nm(cfg) >= 0.99 * CLAMP_MARGIN * worst_static_moment_nm(cfg)
+
+
+def test_geometric_gains_on_the_whole_vehicle_inertia(cfg):
+    """Roll K_R/J = 120 s⁻², K_Ω/J = 25 s⁻¹ and pitch 218, 45.5 on the whole-vehicle inertia
+    (to the yaml's rounding); pitch PM ≥ 35° with delay margin ≥ 15 ms, roll with the arm
+    reaching (J = 2.7e-4) PM ≥ 30°."""
+    from aerial_manipulator.control.sizing import geometric_margins
+    j = design_inertia(cfg)
+    g, tau = cfg.geometric, cfg.quadrotor.motor_time_constant_s
+    assert g.k_r_nm_per_rad[0] / j[0] == pytest.approx(120.0, rel=0.01)
+    assert g.k_omega_nm_s_per_rad[0] / j[0] == pytest.approx(25.0, rel=0.01)
+    assert g.k_r_nm_per_rad[1] / j[1] == pytest.approx(218.0, rel=0.01)
+    assert g.k_omega_nm_s_per_rad[1] / j[1] == pytest.approx(45.5, rel=0.01)
+    pitch = geometric_margins(j[1], g.k_r_nm_per_rad[1], g.k_omega_nm_s_per_rad[1], tau_s=tau)
+    assert pitch['phase_margin_deg'] >= 35.0 and pitch['delay_margin_s'] >= 0.015
+    reach = vehicle_inertia(cfg, (-math.pi / 2, -math.pi / 2))[0, 0]
+    roll = geometric_margins(reach, g.k_r_nm_per_rad[0], g.k_omega_nm_s_per_rad[0], tau_s=tau)
+    assert roll['phase_margin_deg'] >= 30.0

@@ -30,9 +30,12 @@ so that
 The thesis prints A_m(2,2) = k_P1 k_D / J_0; the −q inside q_c − q makes it k_P1(k_D − 1)/J_0,
 in agreement with its own row 3. The tests compare these matrices with a finite-difference
 linearisation of :class:`~aerial_manipulator.control.pi_baseline.PIBaseline` on a rigid body.
-J_0 is the airframe's principal inertia of the axis (I_yy for pitch), as in the thesis' model:
-the arm's inertia changes with its pose, and what the nominal model misses is exactly what σ̂
-is there to absorb.
+J_0 is the thesis' airframe inertia in its model; here the caller chooses it
+(:meth:`~aerial_manipulator.control.l1.L1Augmentation.from_config`: by default the *whole*
+vehicle's, arm held rigid, at the centre of the payload range — the airframe alone is 2.2×
+lighter than the plant the baseline moves, and an L1 designed on it loses control with 10 g
+at the tip, :mod:`.l1_margins`). What the nominal model still misses (pose, payload, motor
+lag) is what σ̂ is there to absorb.
 
 The integrator zeros of H_1, and how C H_1⁻¹ H_2 is kept stable
 ---------------------------------------------------------------

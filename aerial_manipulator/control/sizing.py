@@ -22,6 +22,10 @@ Broken at the plant input, the PI cascade of eq. 3.1 (k_D = 0) on J s² with the
 :func:`loop_margins` returns its crossover (|L| = 1, the highest), phase margin and delay
 margin (PM / ω_c), by a dense frequency sweep.
 
+The geometric controller's attitude loop, linearised (e_R ≈ the angle error), is
+L(s) = (K_R + K_Ω s) e^{−s d} / (J s² (τ s + 1)); :func:`geometric_margins` gives the same
+three numbers for it.
+
 Anti-windup clamps
 ------------------
 The steady moment the clamped integrators can hold is k_I1 L_1 + k_P1 k_I2 L_2
@@ -77,6 +81,17 @@ def loop_margins(j, k_p1, k_i1, k_p2, k_i2, *, tau_s, delay_s=ONBOARD_DELAY_S) -
             'delay_margin_s': math.radians(pm) / wc}
 
 
+def geometric_margins(j, k_r, k_omega, *, tau_s, delay_s=ONBOARD_DELAY_S) -> dict:
+    """Crossover (rad/s), phase margin (deg), delay margin (s) of the geometric attitude loop."""
+    w = np.logspace(-1, 3, 40000)
+    s = 1j * w
+    l = (k_r + k_omega * s) * np.exp(-s * delay_s) / (j * s * s * (tau_s * s + 1.0))
+    i = np.nonzero(np.abs(l) >= 1.0)[0][-1]
+    pm = 180.0 + math.degrees(float(np.angle(l[i])))
+    return {'crossover_rad_s': float(w[i]), 'phase_margin_deg': pm,
+            'delay_margin_s': math.radians(pm) / float(w[i])}
+
+
 def rate_integral_limit(cfg, axis: int = 1, *, payload_kg: float = DESIGN_PAYLOAD_KG,
                         margin: float = CLAMP_MARGIN) -> float:
     """L_1 (rad) so that k_I1 L_1 + k_P1 k_I2 L_2 = margin × the worst static moment."""
@@ -106,6 +121,12 @@ def report(cfg) -> str:
     for name, i, ji in cases:
         m = loop_margins(ji, b.k_p1[i], b.k_i1[i], b.k_p2[i], b.k_i2[i], tau_s=tau)
         lines.append(f'{name:20s} J {ji:.3e}: crossover {m["crossover_rad_s"]:.1f} rad/s, '
+                     f'PM {m["phase_margin_deg"]:.1f} deg, delay margin '
+                     f'{m["delay_margin_s"] * 1e3:.1f} ms')
+    geo = cfg.geometric
+    for name, i, ji in cases:
+        m = geometric_margins(ji, geo.k_r_nm_per_rad[i], geo.k_omega_nm_s_per_rad[i], tau_s=tau)
+        lines.append(f'geometric {name:20s}: crossover {m["crossover_rad_s"]:.1f} rad/s, '
                      f'PM {m["phase_margin_deg"]:.1f} deg, delay margin '
                      f'{m["delay_margin_s"] * 1e3:.1f} ms')
     lines.append(f'worst static moment {worst_static_moment_nm(cfg):.4f} N m; x {CLAMP_MARGIN}'
