@@ -217,6 +217,13 @@ def run(factories: Sequence[NodeFactory], args: Sequence[str] | None = None, *,
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # SIGINT/SIGTERM shut the context down (rclpy's signal handler) while a callback was
+        # publishing or the executor was building its wait set: rclpy then raises RCLError
+        # ("context is invalid") instead of ExternalShutdownException. That is the clean
+        # stop, exit 0; any error while the context is still up is a real one.
+        if rclpy.ok():
+            raise
     finally:
         executor.shutdown()
         for n in nodes:
