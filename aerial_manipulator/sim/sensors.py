@@ -37,21 +37,22 @@ class MocapPose(NamedTuple):
 
 
 class NoiseBlock:
-    """Standard normal draws served one vector at a time, refilled in blocks of 4096."""
+    """Standard normal draws served one vector at a time, refilled in blocks of 4096.
+
+    ``next()`` returns the next ``width`` numbers; ``draw`` is the same as a bound built-in
+    (no Python frame per call, for the 1 kHz IMU)."""
 
     def __init__(self, rng: np.random.Generator, width: int) -> None:
-        self._rng, self._width = rng, width
-        self._rows: list = []
-        self._i = 0
+        self.draw = _rows(rng, width).__next__
 
     def next(self) -> list[float]:
         """The next ``width`` standard normal numbers."""
-        if self._i >= len(self._rows):
-            self._rows = self._rng.standard_normal((_BLOCK, self._width)).tolist()
-            self._i = 0
-        row = self._rows[self._i]
-        self._i += 1
-        return row
+        return self.draw()
+
+
+def _rows(rng: np.random.Generator, width: int):
+    while True:
+        yield from rng.standard_normal((_BLOCK, width)).tolist()
 
 
 class Imu:
@@ -64,14 +65,14 @@ class Imu:
         self._sa = imu_cfg.accel_noise_density_m_s2_sqrt_hz * math.sqrt(rate)
         self._bg = tuple(imu_cfg.gyro_bias_rad_s)
         self._ba = tuple(imu_cfg.accel_bias_m_s2)
-        self._noise = NoiseBlock(rng, 6)
+        self._draw = NoiseBlock(rng, 6).draw
 
     def sample(self, stamp: float, sensordata) -> ImuSample:
         """Measure from MuJoCo ``sensordata`` (gyro 0:3, accelerometer 3:6).
 
         The sample holds Python floats (numpy scalars would make every downstream operation
         of the 1 kHz estimator ~10× slower)."""
-        n = self._noise.next()
+        n = self._draw()
         s0, s1, s2, s3, s4, s5 = sensordata[0:6].tolist()
         sg, sa, bg, ba = self._sg, self._sa, self._bg, self._ba
         return ImuSample(stamp,
