@@ -107,8 +107,11 @@ def test_feedforward_term_gives_lee_error_dynamics(cfg):
 @pytest.mark.parametrize('axis', ['x', 'y'])
 def test_recovers_from_170_degree_attitude_error(cfg, axis):
     """Near-inverted start at a hover setpoint: the attitude error falls monotonically while
-    the vehicle flips (first 0.7 s), is < 0.03 rad from 4 s on, and the position is back
-    within 5 cm of the setpoint from 5 s on (it falls ~3.7 m and drifts while upside down)."""
+    the vehicle flips (first 0.7 s), is < 0.03 rad from 5 s on, and the position is back
+    within 2 cm of the setpoint from 5 s on (it falls ~3.4 m and drifts while upside down).
+    With the x/y position loop at ω = 3 rad/s (vehicle.yaml) the return is faster — 0.6 cm
+    at 5 s, where the former 2 rad/s loop was allowed 5 cm — and still braking at 4 s, when
+    the attitude error to the moving R_d is 0.068 rad (measured; 0.012 rad from 5 s)."""
     R0 = rot_x(math.radians(170.0)) if axis == 'x' else rot_y(math.radians(170.0))
     state = RigidBodyState(np.array([0.0, 0.0, 2.0]), np.zeros(3), R0, np.zeros(3))
     t, p, err, tilt = fly(cfg, state, lambda _t: hover([0.0, 0.0, 2.0]), 6.0)
@@ -117,8 +120,8 @@ def test_recovers_from_170_degree_attitude_error(cfg, axis):
           f'height lost {-np.min(p[:, 2]):.2f} m, largest drift {np.max(np.abs(p)):.2f} m')
     assert err[0] == pytest.approx(math.radians(170.0), abs=1e-6)
     assert np.all(np.diff(err[t < 0.7]) < 0.0)
-    assert np.all(err[t >= 4.0] < 0.03)
-    assert np.all(np.linalg.norm(p[t >= 5.0], axis=1) < 0.05)
+    assert np.all(err[t >= 5.0] < 0.03)
+    assert np.all(np.linalg.norm(p[t >= 5.0], axis=1) < 0.02)
 
 
 def test_tracks_a_one_metre_circle_at_one_rad_s(cfg):
