@@ -20,9 +20,9 @@ matching rules of ``accel_estimator_node``, ``feedforward_node`` and ``l1_node``
   held); none yet → zero output and a predictor restart.
 
 With a bag recorded from the live nodes and the same vehicle config, the outputs equal the
-recorded ones (the test checks angular_acceleration to 1e-12). With changed gains (``cfg``
-built with overrides) they show what the new settings would have done on that flight, open
-loop: the recorded vehicle did not react to them.
+recorded ones (the test checks all three against the live nodes, to 1e-12). With changed
+gains (``cfg`` built with overrides) they show what the new settings would have done on that
+flight, open loop: the recorded vehicle did not react to them.
 """
 from __future__ import annotations
 
