@@ -205,8 +205,9 @@ def test_topic_filter_start_offset_and_loop(ros_context, rosbags_bag):
     start_ns = sched[0][1] + int(offset_s * 1e9)
     expected = [i for tp, t, i in sched if tp == '/p/b' and t >= start_ns]
     rx = Receiver(ros_context)
-    player = Child('bag_play', str(rosbags_bag), '-r', '5', '-l', '--topics', '/p/b',
-                   '--start-offset', str(offset_s), '--wait-for-subscribers', '15')
+    player = Child('bag_play', str(rosbags_bag), '-r', '5', '-l', '--topics', 'b',
+                   '--start-offset', str(offset_s), '--wait-for-subscribers', '15',
+                   '--ros-args', '-r', '__ns:=/p')   # relative 'b' is /p/b
     try:
         deadline = time.monotonic() + 30
         while len(rx.got) < 2 * len(expected) + 3 and time.monotonic() < deadline:

@@ -31,7 +31,7 @@ from rosgraph_msgs.msg import Clock
 
 from aerial_manipulator.bag.errors import BagError
 from aerial_manipulator.bag.qos import playback_qos
-from aerial_manipulator.bag.reader import open_bag
+from aerial_manipulator.bag.reader import full_name, open_bag
 from aerial_manipulator.bag.record import message_class
 
 #: At the end, wait at most this long for reliable subscribers to acknowledge, s.
@@ -53,7 +53,8 @@ class PlayOptions:
     rate
         Rate factor r > 0 (2.0 = twice as fast).
     topics
-        Topics to play (absolute names as in the bag); ``None`` = all.
+        Topics to play, as in the bag; a relative name is taken under the player node's
+        namespace (``imu`` with ``-r __ns:=/cf1`` is ``/cf1/imu``); ``None`` = all.
     start_offset_s
         Skip the first seconds of the bag, s.
     clock_hz
@@ -92,10 +93,11 @@ class Player:
         self.options = options
         self._publishers = {}
         with open_bag(path) as reader:
-            conns = [c for c in reader.connections
-                     if options.topics is None or c.topic in options.topics]
-            if options.topics is not None:
-                missing = sorted(set(options.topics) - {c.topic for c in conns})
+            wanted = None if options.topics is None else {
+                full_name(t, node.get_namespace()) for t in options.topics}
+            conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+            if wanted is not None:
+                missing = sorted(wanted - {c.topic for c in conns})
                 if missing:
                     raise BagError(f'bag {str(path)!r} has no topic {", ".join(missing)}')
             self.start_ns = reader.start_time
