@@ -28,8 +28,12 @@ sample — the firmware's moment of that tick, as the in-process graph (``sim/gr
 the Crazyflie's log blocks pair them; ``before`` uses the latest one stamped before it, the
 moment that was held over the interval ending at t. With the filter's triangle hold the
 first leads by half a sample and the second lags by half a sample. Either way it is paired
-with the latest ``control/feedforward`` stamped before that moment — the answer to an
-earlier tick, the one the firmware had added into it; both are waited for (:mod:`.matching`) so lockstep runs stay deterministic.
+with the feedforward that is *inside* that moment: ``control/feedforward_applied`` stamped
+like the moment, where the vehicle publishes it (``sim_node`` does: the radio delays the
+feedforward by a tick or two, and subtracting a different one than the firmware added
+re-opens the u_ff → θ̈̂ → u_ff loop, which then diverges under the payload scenario); else
+the latest ``control/feedforward`` stamped before that moment — the answer to an earlier
+tick. All are waited for (:mod:`.matching`) so lockstep runs stay deterministic.
 """
 from __future__ import annotations
 
@@ -46,6 +50,7 @@ from aerial_manipulator.nodes.matching import Need, StampMatcher
 from aerial_manipulator.nodes.params import NodeParams, param
 
 MOMENT, FEEDFORWARD = 'control/moment', 'control/feedforward'
+APPLIED = 'control/feedforward_applied'
 
 
 @dataclass(frozen=True)
@@ -73,11 +78,13 @@ class AccelEstimatorNode(GraphNode):
         self._last_stamp: int | None = None
         self.pub = self.create_publisher(AccelStamped, 'angular_acceleration', SENSOR_QOS)
         need = Need.SAME if self.params.moment_match == 'same' else Need.BEFORE
-        self.matcher = StampMatcher(self, {MOMENT: need, FEEDFORWARD: Need.BEFORE},
+        self.matcher = StampMatcher(self, {MOMENT: need, FEEDFORWARD: Need.BEFORE,
+                                           APPLIED: need},
                                     self.on_matched, timeout_s=self.params.match_timeout_s)
         self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1)
         self.subscribe(WrenchStamped, MOMENT, self.on_aux(MOMENT))
         self.subscribe(WrenchStamped, FEEDFORWARD, self.on_aux(FEEDFORWARD))
+        self.subscribe(WrenchStamped, APPLIED, self.on_aux(APPLIED))
 
     def on_params_changed(self, new: AccelEstimatorParams) -> None:
         self.matcher.set_timeout(new.match_timeout_s)
@@ -102,6 +109,9 @@ class AccelEstimatorNode(GraphNode):
             return np.zeros(3)
         if not self.params.moment_includes_augmentation:
             return m[1]
+        applied = self.matcher.buffers[APPLIED].exact(m[0])
+        if applied is not None:
+            return m[1] - applied
         ff = self.matcher.buffers[FEEDFORWARD].last_before(m[0])
         return m[1] if ff is None else m[1] - ff[1]
 
