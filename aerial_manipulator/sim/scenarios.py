@@ -224,10 +224,12 @@ def markdown_table(rows: list[tuple[str, dict]]) -> str:
 _THESIS_SIM = {'radio': {'latency_s': 0.0}}   # 5.1 ran in Simulink: no radio in the loop
 PAYLOAD_KG = 0.025                            # [thesis] 25 g at the end effector
 #: The feedforward's gravity form in the chapter-5 runs (control.feedforward module doc).
-#: Measured with the committed tune, 'specific_force' vs the thesis' 'world': swing peak
-#: 1.33° vs 1.43°, pick-up with ff alone RMS 6.25° vs 7.71°, geometric flight (full) peak
-#: position error 0.25 m vs 0.37 m (former geometric gains) — lower on every run, because the
-#: world form adds a spurious +G θ pitch stiffness on a free-flying vehicle.
+#: Measured with the committed tune, 'specific_force' vs the thesis' 'world': swing with ff
+#: peak 1.33° vs 1.43°; 25 g pick-up with ff alone RMS 6.25° vs 7.71°, with ff + L1 1.92° vs
+#: 1.96°; payload through the swing with ff RMS 15.8° vs 19.0°; geometric flight, full
+#: compensation, peak position error 4.3 vs 4.7 cm (no payload), 0.20 vs 0.28 m (25 g
+#: modelled). Lower on all but the static-compensation peaks (3.9° vs 3.7°, no payload):
+#: the world form adds a spurious +G θ pitch stiffness on a free-flying vehicle.
 GRAVITY_REFERENCE = 'specific_force'
 
 
