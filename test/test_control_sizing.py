@@ -72,3 +72,10 @@ def test_geometric_gains_on_the_whole_vehicle_inertia(cfg):
     reach = vehicle_inertia(cfg, (-math.pi / 2, -math.pi / 2))[0, 0]
     roll = geometric_margins(reach, g.k_r_nm_per_rad[0], g.k_omega_nm_s_per_rad[0], tau_s=tau)
     assert roll['phase_margin_deg'] >= 30.0
+
+
+def test_position_z_integral_holds_the_design_payload_with_margin(cfg):
+    """m k_I,z L_z = 0.40 N ≥ 1.5 × the 25 g payload's weight (0.245 N): the clamp is not
+    what lets an unmodelled payload sag (its integration band is, see the report)."""
+    from aerial_manipulator.control.sizing import DESIGN_PAYLOAD_KG, position_integral_authority_n
+    assert position_integral_authority_n(cfg) >= CLAMP_MARGIN * DESIGN_PAYLOAD_KG * 9.80665

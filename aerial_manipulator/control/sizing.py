@@ -100,6 +100,12 @@ def rate_integral_limit(cfg, axis: int = 1, *, payload_kg: float = DESIGN_PAYLOA
     return (margin * worst_static_moment_nm(cfg, payload_kg) - held_by_attitude) / b.k_i1[axis]
 
 
+def position_integral_authority_n(cfg) -> float:
+    """The z force the position loop's clamped integral can hold, N: m k_I,z L_z."""
+    p = cfg.position_pi
+    return cfg.total_mass_kg * p.k_i_1_s3[2] * p.integral_limit_m_s[2]
+
+
 def integrator_authority_nm(cfg, axis: int = 1) -> float:
     """k_I1 L_1 + k_P1 k_I2 L_2 of the configured clamps, N·m."""
     b = cfg.baseline_pi
@@ -132,6 +138,9 @@ def report(cfg) -> str:
     lines.append(f'worst static moment {worst_static_moment_nm(cfg):.4f} N m; x {CLAMP_MARGIN}'
                  f' needs L1 = {rate_integral_limit(cfg):.3f} rad (configured '
                  f'{b.rate_integral_limit[1]}), authority {integrator_authority_nm(cfg):.4f} N m')
+    w = DESIGN_PAYLOAD_KG * 9.80665
+    lines.append(f'position z integral authority {position_integral_authority_n(cfg):.3f} N '
+                 f'= {position_integral_authority_n(cfg) / w:.2f}x the design payload weight')
     return '\n'.join(lines)
 
 
