@@ -124,31 +124,33 @@ def study(flight: SplitFlight, *, out: Path, points, domain_id: int) -> list[dic
 
 
 def figure(rows: list[dict], path: Path) -> None:
-    """Pitch RMS and σ̂ RMS against added delay, plain vs compensated; radio case marked."""
+    """RMS and peak pitch error (and L1's σ̂ RMS, when it ran) against added delay, plain vs
+    compensated; the radio-like lossy point marked apart."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 4))
-    for tag, comp, mk in (('plain feedforward', False, 'o-'), ('compensated', True, 's--')):
-        pts = [r for r in rows if (r['flight']['latency_compensation_s'] > 0) == comp
-               and r['loss'] == 0.0 and r['metrics']]
-        x = [r['delay_ms'] for r in pts]
-        ax1.plot(x, [r['metrics']['rms_pitch_error_deg'] for r in pts], mk, label=tag)
-        ax2.plot(x, [r['sigma_hat_rms_nm'] or float('nan') for r in pts], mk, label=tag)
-        lossy = [r for r in rows if (r['flight']['latency_compensation_s'] > 0) == comp
-                 and r['loss'] > 0.0 and r['metrics']]
-        for r in lossy:
-            ax1.plot(r['delay_ms'], r['metrics']['rms_pitch_error_deg'], 'x' if not comp
-                     else '+', ms=10, color='k', label=f'{tag}, ±{r["jitter_ms"]:g} ms, '
-                     f'{100 * r["loss"]:g} % loss')
-    ax1.set_xlabel('added one-way link delay [ms, sim time]')
-    ax1.set_ylabel('RMS pitch error [deg]')
-    ax2.set_xlabel('added one-way link delay [ms, sim time]')
-    ax2.set_ylabel('RMS of L1 σ̂ (pitch) [N·m]')
-    for ax in (ax1, ax2):
+    with_l1 = any(r['sigma_hat_rms_nm'] for r in rows)
+    panels = [('rms_pitch_error_deg', 'RMS pitch error [deg]'),
+              ('peak_pitch_error_deg', 'peak pitch error [deg]')]
+    if with_l1:
+        panels.append(('sigma_hat_rms_nm', 'RMS of L1 σ̂ (pitch) [N·m]'))
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 4))
+    for ax, (key, label) in zip(axes, panels):
+        for tag, comp, mk in (('plain feedforward', False, 'o-'), ('compensated', True, 's--')):
+            mine = [r for r in rows if r['metrics']
+                    and (r['flight']['latency_compensation_s'] > 0) == comp]
+            value = (lambda r: r[key]) if key == 'sigma_hat_rms_nm' else \
+                (lambda r: r['metrics'][key])
+            clean = [r for r in mine if r['loss'] == 0.0]
+            ax.plot([r['delay_ms'] for r in clean], [value(r) for r in clean], mk, label=tag)
+            for r in (r for r in mine if r['loss'] > 0.0):
+                ax.plot(r['delay_ms'], value(r), '+' if comp else 'x', ms=10, color='k',
+                        label=f'{tag}, ±{r["jitter_ms"]:g} ms, {100 * r["loss"]:g} % loss')
+        ax.set_xlabel('added one-way link delay [ms, sim time]')
+        ax.set_ylabel(label)
         ax.grid(True)
         ax.legend(fontsize=7)
-    fig.suptitle('Closed loop split across two hosts: degradation with link delay')
+    fig.suptitle('Closed loop split across two hosts (relayed veth): degradation with link delay')
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
