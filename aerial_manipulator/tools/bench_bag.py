@@ -8,9 +8,10 @@
     prints published vs recorded per topic (lost = difference) and the recorder's resident
     memory (VmRSS) at start, middle and end.
 (b) throughput: one reliable topic offered at stepped rates (default 10k..40k msg/s, 2 s
-    each); prints published vs recorded per step and the rate the bag shows, the highest rate
-    recorded without loss ("sustained"), and its ratio to rosbags' own ``Writer`` writing the
-    same bytes alone, measured in this run.
+    each); prints published vs recorded per step, the rate the bag shows, the recorder's CPU
+    time per message (all its threads, DDS included: a load-independent capacity figure),
+    the highest rate recorded without loss ("sustained"), and its ratio to rosbags' own
+    ``Writer`` writing the same bytes alone, measured in this run.
 
 Run it on an otherwise idle machine: it measures a 2-process pipeline on shared cores.
 """
@@ -38,6 +39,12 @@ def _rss_kb(pid: int) -> int:
         if line.startswith('VmRSS:'):
             return int(line.split()[1])
     return 0
+
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time of process ``pid`` (all its threads), s."""
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
 def _recorder(out: Path, *topics: str) -> subprocess.Popen:
@@ -181,11 +188,13 @@ def throughput(node, workdir: Path, seconds: float, rates: list[float]) -> None:
     pub = node.create_publisher(Imu, '/bench/fast', QoSProfile(
         depth=20_000, reliability=ReliabilityPolicy.RELIABLE))
     _wait_matched(node, [pub])
-    sent = {}
+    sent, cpu = {}, {}
     for step, rate in enumerate(rates, start=1):
+        c0 = _cpu_s(proc.pid)
         sent[step] = (rate, _paced(pub, msg, rate, seconds, step))
         pub.wait_for_all_acked()
         time.sleep(0.3)
+        cpu[step] = _cpu_s(proc.pid) - c0
     time.sleep(0.5)
     _stop(proc)
     got: dict[int, list[int]] = {}
@@ -203,8 +212,10 @@ def throughput(node, workdir: Path, seconds: float, rates: list[float]) -> None:
         recorded = len(got.get(step, []))
         if recorded == n:
             sustained = max(sustained, achieved)
+        per_msg_us = 1e6 * cpu[step] / max(1, recorded)
         print(f'    offered {rate:6.0f} msg/s: published {n:6d} recorded {recorded:6d} '
-              f'lost {n - recorded:5d}; bag shows {achieved:6.0f} msg/s')
+              f'lost {n - recorded:5d}; bag shows {achieved:6.0f} msg/s; recorder CPU '
+              f'{per_msg_us:5.1f} us/msg (= {1e6 / per_msg_us:6.0f} msg/s per core)')
     print(f'    sustained without loss: {sustained:.0f} msg/s (the bag rate of the fastest '
           f'lossless step); ratio to rosbags Writer {sustained / base:.3f}')
 
