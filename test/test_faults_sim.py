@@ -3,9 +3,9 @@
 The cases, their criteria and the reasoning behind them are in
 :mod:`aerial_manipulator.sim.faults` (and the mocap-loss policy in
 :mod:`aerial_manipulator.sim.failsafe`); each test runs one case (deterministic, seed 0) and
-asserts every one of its checks, naming the measured value on failure. Two cases are known
-to miss their criterion with the committed tune (``xfail(strict=True)``: a retune that fixes
-them makes the suite say so).
+asserts every one of its checks, naming the measured value on failure. One case is known
+to miss its criterion with the committed tune (``xfail(strict=True)``: a retune that fixes
+it makes the suite say so).
 """
 
 import pytest
@@ -54,8 +54,8 @@ def test_payload_pick_up_and_release(cfgs):
     _assert_passes(faults.case_payload(*cfgs))
 
 
-@pytest.mark.xfail(strict=True, reason='25 g at -45 deg loses control with the committed PI/L1 '
-                   'tune (test_sim_targets: the L1 loop designed on J_0 goes unstable)')
+@pytest.mark.xfail(strict=True, reason='25 g at -45 deg: attitude and L1 pass, but the position '
+                   'excursion (0.21 m) exceeds the 0.15 m bound with the committed tune')
 def test_thesis_payload_pick_up(cfgs):
     _assert_passes(faults.case_thesis_payload(*cfgs))
 
@@ -68,8 +68,6 @@ def test_ff_loss_times_out_to_baseline(cfgs):
     _assert_passes(faults.case_ff_loss(*cfgs))
 
 
-@pytest.mark.xfail(strict=True, reason='dropping a held 0.025 N·m feedforward at full reach '
-                   'swings the soft PI + L1 to ~55 deg, beyond the never-had-it envelope')
 def test_ff_loss_with_arm_extended(cfgs):
     _assert_passes(faults.case_ff_loss_arm_extended(*cfgs))
 
