@@ -26,7 +26,7 @@ from aerial_manipulator.nodes import convert
 from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS
 from aerial_manipulator.nodes.mocap_node import MocapNode
 from aerial_manipulator.nodes.virtual_crazyflie_node import VirtualCrazyflieNode
-from aerial_manipulator.tools.procs import ProcessGroup, wait_until
+from aerial_manipulator.tools.procs import ProcessError, ProcessGroup, wait_until
 
 
 def _free_udp_port() -> int:
@@ -83,9 +83,13 @@ def test_mixer_drops_a_stale_torque_and_the_guard_a_lost_pose_feed():
     guard.odom(0.0)
     guard.set_target((0.0, 0.0, 0.5), 0.0)
     assert guard.due(0.2) == ((0.0, 0.0, 0.5, 0.0), False)
-    assert guard.due(0.31) == (None, True)                  # feed lost: target dropped
-    guard.odom(0.4)
-    assert guard.due(0.5) == (None, False)                  # ... until a new cmd/pose
+    assert guard.due(0.31) == (None, False)                 # stale once: held back
+    guard.odom(0.32)
+    assert guard.due(0.33) == ((0.0, 0.0, 0.5, 0.0), False)   # (a stall, not a loss)
+    assert guard.due(0.7) == (None, False)
+    assert guard.due(0.75) == (None, True)                  # stale twice: feed lost
+    guard.odom(0.8)
+    assert guard.due(0.85) == (None, False)                 # ... until a new cmd/pose
 
 
 def test_vehicle_clock_gives_one_stamp_per_vehicle_tick():
@@ -144,39 +148,64 @@ def test_vehicle_topics_appear_and_carry_data(ros_context, tmp_path):
 
 @pytest.fixture
 def flight(ros_context, tmp_path):
-    """In-process virtual Crazyflie + mocap_node, the bridge as a process, vehicle flying."""
+    """In-process virtual Crazyflie + mocap_node, the bridge as a process, vehicle flying.
+
+    The simulator runs at half real time: on a shared 2-core machine that keeps it, and the
+    vehicle's supervisor timeouts, clear of scheduling stalls; the link (and the bridge's
+    timeouts, on its wall clock) are unchanged.
+    """
     vcf = VirtualCrazyflieNode(context=ros_context, parameter_overrides=[
-        Parameter('port', value=0)])
+        Parameter('port', value=0), Parameter('real_time_factor', value=0.5)])
     probe = Probe(ros_context, nodes=[vcf, MocapNode(context=ros_context)])
     probe.listen(Imu, 'imu')
     probe.listen(DiagnosticArray, '/diagnostics', COMMAND_QOS)
-    with ProcessGroup(tmp_path / 'logs') as group:
-        group.start('bridge_node', params={
-            'uri': vcf.vcf.uri, 'toc_cache_dir': str(tmp_path / 'toc'),
-            'torque_timeout_s': 0.3})
-        arm = probe.node.create_client(SetBool, 'arm')
-        wait_until(lambda: arm.service_is_ready(), spin=probe.spin, timeout_s=30.0,
-                   what='the arm service', group=group)
-        future = arm.call_async(SetBool.Request(data=True))
-        wait_until(future.done, spin=probe.spin, timeout_s=5.0, what='arming')
-        assert future.result().success
-        cmd = probe.node.create_publisher(PoseStamped, 'cmd/pose', COMMAND_QOS)
-        truth = vcf.backend.sim.ground_truth
-        wait_until(lambda: cmd.get_subscription_count() > 0, spin=probe.spin, timeout_s=10.0,
-                   what='the bridge subscribing cmd/pose')
-        cmd.publish(convert.pose_msg(vcf.now_ns(), (0.0, 0.0, 0.5), (0.0, 0.0, 0.0, 1.0)))
-        wait_until(lambda: truth().position[2] > 0.4, spin=probe.spin, timeout_s=15.0,
-                   what='take-off to 0.5 m', group=group)
-        try:
+    try:
+        with ProcessGroup(tmp_path / 'logs') as group:
+            group.start('bridge_node', params={
+                'uri': vcf.vcf.uri, 'toc_cache_dir': str(tmp_path / 'toc'),
+                'torque_timeout_s': 0.3})
+            _take_off(probe, vcf, group)
             yield probe, vcf, group
-        finally:
-            probe.close()
+    finally:
+        probe.close()
+
+
+def _take_off(probe, vcf, group) -> None:
+    arm = probe.node.create_client(SetBool, 'arm')
+    wait_until(lambda: arm.service_is_ready(), spin=probe.spin, timeout_s=30.0,
+               what='the arm service', group=group)
+    future = arm.call_async(SetBool.Request(data=True))
+    wait_until(future.done, spin=probe.spin, timeout_s=15.0, what='arming', group=group)
+    assert future.result().success
+    cmd = probe.node.create_publisher(PoseStamped, 'cmd/pose', COMMAND_QOS)
+    truth = vcf.backend.sim.ground_truth
+    wait_until(lambda: cmd.get_subscription_count() > 0, spin=probe.spin, timeout_s=10.0,
+               what='the bridge subscribing cmd/pose')
+    last = [0.0]
+
+    def climbing() -> bool:                 # a ground station repeats its target (a target
+        if time.monotonic() - last[0] > 0.2:   # sent before odom is fresh is dropped)
+            last[0] = time.monotonic()
+            cmd.publish(convert.pose_msg(vcf.now_ns(), (0.0, 0.0, 0.5), (0.0, 0.0, 0.0, 1.0)))
+        return truth().position[2] > 0.4
+
+    try:
+        wait_until(climbing, spin=probe.spin, timeout_s=20.0, what='take-off', group=group)
+    except ProcessError as exc:
+        raise ProcessError(f'{exc}: vehicle {vcf.backend.sim.firmware.state} at '
+                           f'{truth().position}, {vcf.vcf.services.counts}; bridge '
+                           f'{probe.diagnostics("bridge_node")}') from None
 
 
 def test_link_pause_mid_flight_reconnects_and_resumes(flight):
     probe, vcf, group = flight
+    backend, fw = vcf.backend, vcf.backend.sim.firmware
     n_before = len(probe.got['imu'])
+    arrivals = []                                      # (sim time, firmware state) per setpoint
+    forward = backend.setpoint
+    backend.setpoint = lambda sp: (arrivals.append((backend.time_s(), fw.state)), forward(sp))
     vcf.vcf.pause(1.0)
+    t_pause = backend.time_s()
     probe.spin_for(0.3)
     during = len(probe.got['imu'])
     wait_until(lambda: int(probe.diagnostics('bridge_node').get('value.link.connects', 0)) >= 2,
@@ -184,15 +213,22 @@ def test_link_pause_mid_flight_reconnects_and_resumes(flight):
     n_back = len(probe.got['imu'])
     wait_until(lambda: len(probe.got['imu']) - n_back >= 100, spin=probe.spin, timeout_s=10.0,
                what='imu after the reconnect', group=group)
-    probe.spin_for(0.5)
+    # setpoints flow again and the vehicle (levelling, if the outage outlasted its 0.5 s
+    # supervisor timeout) is flying again
+    try:
+        wait_until(lambda: sum(t > t_pause for t, _ in arrivals) >= 10 and fw.state == 'flying',
+                   spin=probe.spin, timeout_s=10.0, what='setpoints after the reconnect')
+    except ProcessError as exc:
+        raise ProcessError(f'{exc}: {fw.state}, {arrivals[-3:]}, {t_pause}, '
+                           f'{probe.diagnostics("bridge_node")}') from None
+    backend.setpoint = forward
     diag = probe.diagnostics('bridge_node')
     assert int(diag['value.link.losses']) == 1 and int(diag['event.link_lost']) == 1
     assert during - n_before < 40                    # the stream stopped during the pause
     stamps = [convert.stamp_to_ns(m.header.stamp) for m in probe.got['imu'][n_before:]]
     assert np.all(np.diff(stamps) > 0)               # one stream, never backwards
-    fw = vcf.backend.sim.firmware
-    assert fw.state == 'flying'                       # setpoints resumed after the reconnect
-    assert vcf.backend.sim.ground_truth().position[2] > 0.3
+    assert 'timeout' not in {state for _, state in arrivals}    # motors never went off
+    assert backend.sim.ground_truth().position[2] > 0.3
 
 
 def test_a_stale_torque_command_goes_to_zero_within_its_timeout(flight):

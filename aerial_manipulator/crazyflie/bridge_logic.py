@@ -83,12 +83,19 @@ class RateGate:
 
 
 class SetpointGuard:
-    """Position target (x, y, z m world, yaw rad) gated by the freshness of the pose feed."""
+    """Position target (x, y, z m world, yaw rad) gated by the freshness of the pose feed.
 
-    def __init__(self, *, odom_timeout_s: float) -> None:
+    The feed counts as lost when ``due`` finds it stale on ``confirm`` consecutive calls: a
+    process that was starved runs its timer before the pose callbacks queued meanwhile, and
+    one stale look right after a stall is not a lost feed (costs one setpoint period).
+    """
+
+    def __init__(self, *, odom_timeout_s: float, confirm: int = 2) -> None:
         self.odom_timeout_s = positive_scalar('odom_timeout_s', odom_timeout_s)
+        self.confirm = int(confirm)
         self.target: tuple[float, float, float, float] | None = None
         self._last_odom = -math.inf
+        self._stale_looks = 0
         self.odom_losses = 0
 
     def odom(self, t_s: float) -> None:
@@ -105,11 +112,16 @@ class SetpointGuard:
         """(target to send or None, True if the feed was just lost and the target dropped)."""
         if self.target is None:
             return None, False
-        if not self.odom_fresh(t_s):
-            self.target = None
-            self.odom_losses += 1
-            return None, True
-        return self.target, False
+        if self.odom_fresh(t_s):
+            self._stale_looks = 0
+            return self.target, False
+        self._stale_looks += 1
+        if self._stale_looks < self.confirm:
+            return None, False                      # hold this one back, look again
+        self.target = None
+        self._stale_looks = 0
+        self.odom_losses += 1
+        return None, True
 
 
 class VehicleClock:

@@ -160,8 +160,9 @@ class CrazyflieLink:
         cf = Crazyflie(rw_cache=self._cache_dir)
         cf.connected.add_callback(lambda uri: ready.set())
         cf.connection_failed.add_callback(lambda uri, msg: (failure.append(msg), ready.set()))
-        cf.connection_lost.add_callback(self._on_lost)
-        cf.packet_received.add_callback(self._on_packet)
+        # bound to this connection: a previous one still closing must not touch this one
+        cf.connection_lost.add_callback(lambda uri, msg: self._on_lost(cf, msg))
+        cf.packet_received.add_callback(lambda pk: self._on_packet(cf))
         cf.appchannel.packet_received.add_callback(self._on_app_packet)
         cf.add_port_callback(p.Port.SUPERVISOR, self._on_supervisor)
         self._cf = cf
@@ -194,14 +195,14 @@ class CrazyflieLink:
         """'' once the TOCs are in; else why not (failure, silence, timeout or stop).
 
         TOC download is a stream of request/answer pairs, so silence longer than the link
-        timeout (at least 1 s) means a lost request (UDP has no resend): fail fast, retry.
+        timeout means a lost request (UDP has no resend): fail fast, retry.
         """
         start = time.monotonic()
-        while not ready.wait(0.05):
+        while not ready.wait(0.02):
             now = time.monotonic()
             if self._stop.is_set():
                 return 'stopped'
-            if now - self._last_rx > max(self._link_timeout_s, 1.0):
+            if now - self._last_rx > self._link_timeout_s:
                 return f'no answer for {now - self._last_rx:.1f} s while connecting'
             if now - start > self._connect_timeout_s:
                 return f'no TOC within {self._connect_timeout_s} s'
@@ -237,22 +238,33 @@ class CrazyflieLink:
         cf, self._cf = self._cf, None
         if cf is None:
             return
-        if not clean:
-            link, cf.link = cf.link, None           # skip close_link's zero-thrust setpoint
+        if clean:
+            self._close(cf, None)
+            return
+        link, cf.link = cf.link, None               # skip close_link's zero-thrust setpoint
+        # A dead link's driver takes up to its 1 s receive timeout to stop: close it in the
+        # background so the next connection attempt starts at once (a new socket).
+        threading.Thread(target=self._close, args=(cf, link), daemon=True,
+                         name='CrazyflieLinkTeardown').start()
+
+    @staticmethod
+    def _close(cf, link) -> None:
+        try:
             if link is not None:
                 link.close()
-        try:
             cf.close_link()
         except Exception as exc:                    # cflib teardown of a dead link
             _log.debug('close_link: %s', exc)
 
     # --- cflib callbacks (cflib threads: queue or flag only) ----------------------------
-    def _on_lost(self, uri, msg) -> None:
-        self.status.last_error = str(msg).splitlines()[0] if msg else 'link lost'
-        self._lost.set()
+    def _on_lost(self, cf, msg) -> None:
+        if cf is self._cf:
+            self.status.last_error = str(msg).splitlines()[0] if msg else 'link lost'
+            self._lost.set()
 
-    def _on_packet(self, pk) -> None:
-        self._last_rx = time.monotonic()
+    def _on_packet(self, cf) -> None:
+        if cf is self._cf:
+            self._last_rx = time.monotonic()
 
     def _on_app_packet(self, data) -> None:
         try:

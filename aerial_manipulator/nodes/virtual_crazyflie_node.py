@@ -94,17 +94,23 @@ class VirtualCrazyflieNode(GraphNode):
         self.backend.request_payload(kg)
         self.diag.values['payload_kg'] = f'{kg:.4f}'
 
-    # --- called on the virtual Crazyflie's thread ----------------------------------------
+    # --- called on the virtual Crazyflie's thread (quiet once the context is shut down) --
     def publish_clock(self, t_s: float) -> None:
+        if not self.context.ok():
+            return
         msg = Clock()
         msg.clock = convert.ns_to_stamp(convert.s_to_ns(t_s))
         self.pub_clock.publish(msg)
 
     def publish_mocap(self, pose) -> None:
+        if not self.context.ok():
+            return
         self.pub_mocap.publish(convert.pose_msg(convert.s_to_ns(pose.stamp), pose.position,
                                                 pose.quaternion))
 
     def publish_truth(self, truth) -> None:
+        if not self.context.ok():
+            return
         R = quat_to_matrix(truth.quaternion)
         v_body = R.T @ np.asarray(truth.velocity)
         self.pub_truth.publish(convert.odometry_msg(
