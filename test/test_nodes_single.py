@@ -108,7 +108,10 @@ def test_feedforward_moving_arm_equals_core_with_accel(ros_context, cfg):
 
 def test_mocap_node_velocity_of_constant_velocity_track(ros_context):
     """Yawed 90°, moving +x in world at 0.5 m/s: odom twist (base_link) ≈ (0, −0.5, 0)."""
-    h = Harness(ros_context, MocapNode, FAST, listen=[(Odometry, 'odom')])
+    # The stamps advance 1/240 s a step whatever the wall clock does: a wall-clock dropout
+    # (held-pose odom after stale_after_s of node clock) must not fire on a loaded machine.
+    h = Harness(ros_context, MocapNode, {**FAST, 'stale_after_s': 5.0, 'reset_after_s': 10.0},
+                listen=[(Odometry, 'odom')])
     rng = np.random.default_rng(3)
     q = euler_zyx_to_quat(0.0, 0.0, math.pi / 2)
     try:
@@ -117,7 +120,8 @@ def test_mocap_node_velocity_of_constant_velocity_track(ros_context):
         dt = 1e9 / 240
         for k in range(480):
             p = np.array([0.5 * k / 240, 0.0, 1.0]) + rng.normal(0, 5e-4, 3)
-            out = h.step([('mocap/pose', cv.pose_msg(T0 + int(k * dt), p, q))], 'odom')
+            stamp = T0 + int(k * dt)
+            out = h.step_for_stamp([('mocap/pose', cv.pose_msg(stamp, p, q))], 'odom', stamp)
         v = np.mean([[m.twist.twist.linear.x, m.twist.twist.linear.y, m.twist.twist.linear.z]
                      for m in h.out['odom'][-120:]], axis=0)
         assert v == pytest.approx([0.0, -0.5, 0.0], abs=0.03)
@@ -160,6 +164,8 @@ def test_l1_node_sigma_hat_of_constant_disturbance(ros_context, cfg):
             states[1] = x
             core_u.append(core.update(states, np.zeros(3), dt)[1] - u_a)
             x = ad @ x + bd * (u_a + sigma)
+        # l1/disturbance goes out after control/l1: wait for the last step's, not the one before
+        assert h.spin_until(lambda: len(h.out['l1/disturbance']) == 500)
         sig = h.out['l1/disturbance'][-1].wrench.torque.y
         assert sig == pytest.approx(sigma, rel=0.05)
         assert sig == pytest.approx(core.disturbance_torque_nm[1], abs=1e-12)
