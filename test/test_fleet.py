@@ -53,7 +53,7 @@ def test_swinging_one_arm_leaves_the_other_vehicles_feedforward_at_zero(fleet_ru
 
 def test_one_shared_clock_in_lockstep(fleet_run):
     cf1, cf2 = fleet_run.trajectories['/cf1'], fleet_run.trajectories['/cf2']
-    assert fleet_run.clock_publishers == 1
+    assert fleet_run.clock_publishers == ['/cf1/sim_node']
     # both vehicles published every 100 Hz sample of the same run, stamp for stamp
     assert cf1.t.size == cf2.t.size >= round(STOP_S * 100) - 1
     assert np.array_equal(cf1.t, cf2.t)

@@ -151,3 +151,23 @@ def test_split_loop_keeps_the_compensation_benefit(split_runs):
         return float(np.sqrt(np.mean(e[d['t'] <= 1.6] ** 2)))
     base, comp = rms_pitch_error(split_runs['off']), rms_pitch_error(split_runs['static'])
     assert comp < 0.7 * base
+
+
+def test_degraded_link_smoke(tmp_path):
+    """A short paced run of the degradation study: 5 ± 2 ms (sim time), 2 % loss, r = 0.25."""
+    from domain_coordinator import domain_id
+
+    from aerial_manipulator.tools.bench_link import run_point
+    from aerial_manipulator.tools.split_flight import SplitFlight
+    r = 0.25
+    f = SplitFlight(feedforward='static', l1=False, mission='flight_test', payload_kg=0.0,
+                    stop_s=1.2, real_time_factor=r)
+    with domain_id() as did, netns.TestHosts(relayed=True) as h:
+        res = run_point(h, f, delay_ms=5.0, jitter_ms=2.0, loss=0.02, domain_id=did,
+                        out_dir=tmp_path)
+    assert not res['crashed'] and res['sim_s'] >= 1.19
+    assert res['metrics'] is not None and np.isfinite(res['metrics']['rms_pitch_error_deg'])
+    # the relay carried the loop and dropped some of it
+    assert res['relay']['la->lb']['forwarded'] > 1000 and res['dropped'] > 0
+    # the round trip crossed the relay twice: at least 2 × (5 − 2) ms of sim time
+    assert res['rtt_sim_ms'] >= 2 * (5.0 - 2.0)

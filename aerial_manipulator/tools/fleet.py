@@ -187,11 +187,12 @@ def start_ground(group: ProcessGroup, v: Vehicle, out_dir: Path, *,
 
 @dataclass
 class FleetResult:
-    """Per vehicle (namespace): its Trajectory; wall s; the run's /clock publisher count."""
+    """Per vehicle (namespace): its Trajectory; wall s; the nodes publishing /clock at the end
+    of the run (fully qualified names)."""
 
     trajectories: dict
     wall_s: float
-    clock_publishers: int
+    clock_publishers: list
     log_dir: Path
     crashed: dict
 
@@ -224,7 +225,7 @@ def fly_fleet(vehicles: list[Vehicle], *, context, out_dir: Path, duration_s: fl
         taps[v.namespace] = TrajectoryTap(n)
     spin = lambda dt: ex.spin_once(timeout_sec=dt)  # noqa: E731
     group = ProcessGroup(out_dir / 'logs')
-    clock_pubs = 0
+    clock_pubs: list[str] = []
     try:
         for v in vehicles:
             start_ground(group, v, out_dir, lockstep_timeout_s=lockstep_timeout_s)
@@ -244,13 +245,14 @@ def fly_fleet(vehicles: list[Vehicle], *, context, out_dir: Path, duration_s: fl
                 not any(t.crashed for t in taps.values()):
             group.check_alive()
             spin(0.05)
-            clock_pubs = max(clock_pubs, nodes[0].count_publishers('/clock'))
             if time.perf_counter() - t0 > 60.0 * stop_s + 60.0:
                 raise RuntimeError(f'fleet run did not finish; logs in {group.log_dir}')
         wall = time.perf_counter() - t0
         end = time.perf_counter() + 0.5
         while time.perf_counter() < end:
             spin(0.02)
+        clock_pubs = sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}'
+                            for i in nodes[0].get_publishers_info_by_topic('/clock'))
     finally:
         group.stop()
         ex.shutdown()

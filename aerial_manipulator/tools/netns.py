@@ -263,23 +263,30 @@ class TestHosts:
             time.sleep(0.02)
         return p
 
-    def udp_round_trip_s(self, *, port: int = 47999, timeout_s: float = 2.0) -> float:
-        """Send one UDP datagram from ``a`` to ``b`` and back; the round trip in s.
+    def udp_round_trip_s(self, *, port: int = 47999, timeout_s: float = 5.0) -> float:
+        """UDP from ``a`` to ``b`` and back: the first round trip that succeeds, in s.
 
         The connectivity check (there is no ``ping`` here): an echo server in ``b``, a client
-        in ``a``, both plain Python sockets bound to the hosts' own addresses.
+        in ``a``, both plain Python sockets bound to the hosts' own addresses. The client
+        resends every 0.25 s until an echo comes (a lossy link may drop a try, or the ARP
+        exchange before it), for ``timeout_s`` at most.
         """
-        echo = ('import socket,sys;s=socket.socket(socket.AF_INET,socket.SOCK_DGRAM);'
+        echo = ('import socket;s=socket.socket(socket.AF_INET,socket.SOCK_DGRAM);'
                 f's.bind(("{self.b.address}",{port}));print("up",flush=True);'
-                f's.settimeout({timeout_s * 3});d,a=s.recvfrom(64);s.sendto(d,a)')
+                f's.settimeout({timeout_s + 2})\nwhile True:\n d,a=s.recvfrom(64);s.sendto(d,a)')
         server = self.popen('b', [sys.executable, '-c', echo], stdout=subprocess.PIPE)
         server.stdout.readline()
         client = ('import socket,time;s=socket.socket(socket.AF_INET,socket.SOCK_DGRAM);'
-                  f's.bind(("{self.a.address}",0));s.settimeout({timeout_s});t=time.perf_counter();'
-                  f's.sendto(b"x",("{self.b.address}",{port}));s.recvfrom(64);'
-                  'print(time.perf_counter()-t)')
-        res = self.run('a', [sys.executable, '-c', client], timeout_s=timeout_s + 10)
-        server.wait(timeout=timeout_s + 10)
+                  f's.bind(("{self.a.address}",0));s.settimeout(0.25)\n'
+                  f'for _ in range({max(1, int(timeout_s / 0.25))}):\n t=time.perf_counter()\n'
+                  f' s.sendto(b"x",("{self.b.address}",{port}))\n'
+                  ' try: s.recvfrom(64)\n except OSError: continue\n'
+                  ' print(time.perf_counter()-t);break\nelse: raise SystemExit("no echo")')
+        try:
+            res = self.run('a', [sys.executable, '-c', client], timeout_s=timeout_s + 10)
+        finally:
+            server.kill()
+            server.wait()
         if res.returncode != 0:
             raise NetnsError(f'no UDP echo from {self.b.address}: {res.stderr.strip()}')
         return float(res.stdout.strip())
