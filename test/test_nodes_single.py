@@ -11,8 +11,6 @@ from sensor_msgs.msg import Imu, JointState
 
 from aerial_manipulator.control.feedforward import TorqueFeedforward
 from aerial_manipulator.control.l1 import L1Augmentation
-from aerial_manipulator.control.l1_design import closed_loop_matrices
-from aerial_manipulator.control.pi_baseline import PIGains
 from aerial_manipulator.estimation.angular_acceleration import AngularAccelerationFilter
 from aerial_manipulator.model.manipulator import ArmModel, ArmParams
 from aerial_manipulator.model.rotation import euler_zyx_to_quat
@@ -137,9 +135,8 @@ def test_l1_node_sigma_hat_of_constant_disturbance(ros_context, cfg):
     2 ms, closed through the node: σ̂₁ → σ within 5 % and u_a → −σ after 1 s, and every
     output equals L1Augmentation run on the same states. (The piecewise-constant law's fixed
     point of the raw law is [B_m B_um]⁻¹ e^{A_m T_s} B_m σ; the core corrects that bias.)"""
-    gains = PIGains.from_config(cfg)
-    a_m, b_r, b_m = closed_loop_matrices(cfg.quadrotor.inertia_kg_m2.yy, **gains.axis(1))
-    a_m, b_m = np.asarray(a_m, float), np.asarray(b_m, float).reshape(4)
+    design = L1Augmentation.from_config(cfg).axes['pitch'].design   # the L1's own model
+    a_m, b_m = np.asarray(design.a_m, float), np.asarray(design.b_m, float).reshape(4)
     dt, sigma = 0.002, 0.01
     ad = scipy.linalg.expm(a_m * dt)
     bd = np.linalg.solve(a_m, (ad - np.eye(4))) @ b_m
