@@ -12,11 +12,9 @@ The children get a Fast DDS profile with a 1 s participant lease, so a killed pr
 the graph after ~1 s (default 20 s); until then the stamp matchers and the lockstep gate wait
 their timeouts, which slows the run but does not stall it.
 
-``feedforward_node`` runs in mode ``off`` (it answers every tick, with zero): with ``full``
-the ROS graph's feedforward ↔ angular-acceleration loop diverges at this commit (u_ff
-alternating at its ±0.4 N·m clamp from 0.16 s of a plain hover; the headless graph, same
-classes, flies — see the report), so the feedforward's own torque step is covered by the
-headless case ``test_faults_sim.py::test_ff_loss_times_out_to_baseline``.
+``feedforward_node`` runs in mode ``full``; the hover keeps the arm hanging, so its torque
+is small (the arm-extended loss is the headless case
+``test_faults_sim.py::test_ff_loss_with_arm_extended``).
 """
 from __future__ import annotations
 
@@ -39,7 +37,7 @@ from aerial_manipulator.nodes.sim_node import SimNode
 from aerial_manipulator.tools.procs import ProcessGroup, graph_ready
 
 NS = '/cf1'
-FF_MODE = 'off'
+FF_MODE = 'full'
 LEASE_XML = """<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <participant profile_name="short_lease" is_default_profile="true"><rtps><builtin>
@@ -60,7 +58,8 @@ class Flight:
     """Per-tick firmware record and the stamps each answer topic carried."""
 
     def __init__(self) -> None:
-        self.ticks: list[tuple] = []          # (t, augmentation, moment, state, pitch, z)
+        # (t, L1 part, feedforward part, pitch moment, state, pitch, z): N·m, rad, m
+        self.ticks: list[tuple] = []
         self.stamps = {'control/l1': [], 'control/feedforward': []}
         self.diag: dict[str, dict[str, str]] = {}
         self.events: dict[str, float] = {}
@@ -88,8 +87,9 @@ def _probe(node: Node, flight: Flight) -> None:
 def _record(sim: SimNode, flight: Flight) -> None:
     s, g = sim.sim, sim.sim.ground_truth()
     fw = s.firmware
-    flight.ticks.append((sim.tick * sim.period_ns * 1e-9, fw.augmentation, fw.moment, fw.state,
-                         quat_to_euler_zyx(g.quaternion)[1], g.position[2]))
+    flight.ticks.append((sim.tick * sim.period_ns * 1e-9,
+                         fw.augmentation[1] - fw.feedforward[1], fw.feedforward[1], fw.moment[1],
+                         fw.state, quat_to_euler_zyx(g.quaternion)[1], g.position[2]))
 
 
 def _fly(ex, sim: SimNode, flight: Flight, group: ProcessGroup, procs: dict) -> None:
@@ -166,25 +166,32 @@ def _ticks(flight: Flight, lo: float, hi: float = float('inf')) -> list[tuple]:
     return [r for r in flight.ticks if lo - 1e-9 <= r[0] <= hi + 1e-9]
 
 
+def _times_out(flight: Flight, topic: str, part: int, t_kill: float, t_until: float) -> None:
+    """The source's part of the augmentation goes to exactly 0 within the firmware's timeout
+    of its last message, in one step no larger than its last value, and stays 0."""
+    last = max(s for s in flight.stamps[topic] if s <= t_kill + 0.1)
+    rows = _ticks(flight, t_kill - 0.1, t_until)
+    zero = next(i for i, r in enumerate(rows) if r[0] > last and r[part] == 0.0)
+    assert rows[zero][0] - last <= 0.1 + 0.004 + 0.006 + 1e-9   # timeout + radio + 3 ticks
+    step = abs(rows[zero][3] - rows[zero - 1][3])
+    assert step <= abs(rows[zero - 1][part]) + STEP_SLACK_NM
+    assert all(r[part] == 0.0 for r in rows[zero:])
+
+
 def test_l1_killed_torque_times_out_to_zero_without_a_spike(flight):
-    """The L1 part of the augmentation (all of it: the feedforward is off) goes to exactly 0
-    within the firmware's timeout of the last L1 message, in one step no larger than its last
-    value, and stays 0 until a new l1_node answers."""
-    last = max(s for s in flight.stamps['control/l1'] if s <= flight.events['kill l1_node'] + 0.1)
-    rows = _ticks(flight, flight.events['kill l1_node'] - 0.1, flight.events['start l1_node'])
-    zero = next(i for i, r in enumerate(rows) if r[0] > last and r[1] == (0.0, 0.0, 0.0))
-    assert rows[zero][0] - last <= 0.1 + 0.004 + 0.004          # timeout + radio + 2 ticks
-    step = abs(rows[zero][2][1] - rows[zero - 1][2][1])
-    assert step <= abs(rows[zero - 1][1][1]) + STEP_SLACK_NM
-    assert all(r[1] == (0.0, 0.0, 0.0) for r in rows[zero:] if r[0] < flight.events[
-        'start l1_node'] + 0.05)
+    _times_out(flight, 'control/l1', 1, flight.events['kill l1_node'],
+               flight.events['start l1_node'] + 0.05)
+
+
+def test_feedforward_killed_torque_times_out_to_zero_without_a_spike(flight):
+    _times_out(flight, 'control/feedforward', 2, flight.events['kill feedforward_node'], END)
 
 
 def test_restarted_l1_node_rejoins_and_its_torque_resumes(flight):
     t0 = flight.events['start l1_node']
     after = [s for s in flight.stamps['control/l1'] if s > t0]
     assert len(after) >= 50                                     # answers again, every tick
-    assert any(r[1][1] != 0.0 for r in _ticks(flight, t0, flight.events['kill feedforward_node']))
+    assert any(r[1] != 0.0 for r in _ticks(flight, t0, flight.events['kill feedforward_node']))
 
 
 def test_accel_estimator_killed_feedforward_falls_back_and_keeps_answering(flight):
@@ -201,9 +208,9 @@ def test_flight_goes_on_after_every_kill(flight):
     flying level at its hold point on the baseline."""
     t_ff = flight.events['kill feedforward_node']
     assert not [s for s in flight.stamps['control/feedforward'] if s > t_ff + 0.2]
-    assert flight.ticks[-1][0] >= END - 1e-9 and flight.ticks[-1][3] == 'flying'
-    assert max(abs(r[4]) for r in flight.ticks) < 0.05           # rad, |pitch|
-    assert min(r[5] for r in flight.ticks) > 0.95                 # m, altitude held
+    assert flight.ticks[-1][0] >= END - 1e-9 and flight.ticks[-1][4] == 'flying'
+    assert max(abs(r[5]) for r in flight.ticks) < 0.05           # rad, |pitch|
+    assert min(r[6] for r in flight.ticks) > 0.95                 # m, altitude held
     assert flight.gate_timeouts >= 1                              # it did wait for the dead
 
 

@@ -13,7 +13,8 @@ Rows come from three places, each run here, so the table says what *this* checko
 3. the soak's summary (``out/soak/soak.md`` from :mod:`aerial_manipulator.tools.soak`),
    referenced when present.
 
-``--no-pytest`` leaves out part 2 (its rows then say "not run").
+``--no-pytest`` leaves out part 2 (its rows then say "not run"); ``--junit FILE`` reuses the
+JUnit XML of an earlier pytest run of those files.
 """
 from __future__ import annotations
 
@@ -45,8 +46,12 @@ PYTEST_ROWS = {
     'answering': (
         'accel_estimator_node SIGKILLed',
         'feedforward_node falls back to θ̈ = 0 (event.accel_fallback) and answers every tick'),
+    'test_faults_graph.py::test_feedforward_killed_torque_times_out_to_zero_without_a_spike': (
+        'feedforward_node SIGKILLed mid-flight (mode full)',
+        'feedforward torque in the firmware exactly 0 within the timeout of its last message, '
+        'one step ≤ its last value + 1 mN·m; vehicle on baseline + L1'),
     'test_faults_graph.py::test_flight_goes_on_after_every_kill': (
-        'feedforward_node SIGKILLed (after the two others)',
+        'l1_node, accel_estimator_node, feedforward_node killed in turn',
         'lockstep does not stall (waits its timeout for a dead publisher until DDS drops it); '
         'vehicle still flying, |pitch| < 0.05 rad, altitude > 0.95 m'),
     'test_faults_graph.py::test_commands_fly_only_once_armed_through_the_service': (
@@ -168,11 +173,16 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--out', type=Path, default=Path('out/faults'), help='output directory')
     ap.add_argument('--no-pytest', action='store_true', help='headless cases only')
+    ap.add_argument('--junit', type=Path, default=None,
+                    help='reuse this pytest JUnit XML instead of running pytest')
     ap.add_argument('--soak', type=Path, default=Path('out/soak/soak.md'),
                     help='soak summary to reference')
     args = ap.parse_args(argv)
     results = run_cases(load_vehicle_config(), load_sim_config())
-    outcomes = None if args.no_pytest else run_pytest(xml_path=args.out / 'pytest.xml')
+    if args.junit is not None:
+        outcomes = parse_junit(args.junit)
+    else:
+        outcomes = None if args.no_pytest else run_pytest(xml_path=args.out / 'pytest.xml')
     text = table(results, outcomes, args.soak)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / 'table.md').write_text(text)

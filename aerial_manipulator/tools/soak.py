@@ -134,10 +134,8 @@ def _start(group, node, spin, *, minutes: float, lockstep_timeout_s: float) -> d
     return {name: ProcStat(p.popen.pid) for name, p in procs.items()}
 
 
-#: feedforward_node's mode in the soak. 'off' (it still runs, answers every tick with zero):
-#: with 'full' the ROS graph's feedforward ↔ angular-acceleration loop diverges at this
-#: commit (u_ff alternating at its ±0.4 N·m clamp from 0.16 s of a plain hover).
-FF_MODE = 'off'
+#: feedforward_node's mode in the soak.
+FF_MODE = 'full'
 
 
 def _line(sim_s: float, wall_s: float, procs: dict) -> str:
