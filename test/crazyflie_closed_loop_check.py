@@ -1,0 +1,45 @@
+"""The hardware path closes the loop: compensation through cflib helps as much as via sim_node.
+
+The flight-test mission (hover at 1 m, the arm swung through its range, 25 g unmodelled tip
+payload) is flown twice through ``sim_node`` in lockstep (:func:`aerial_manipulator.tools.
+graph_run.fly`) and twice through ``bridge_node`` + the virtual Crazyflie in real time
+(:func:`crazyflie_flight.fly_bridge`): without augmentation and with feedforward + L1. The
+benefit — baseline RMS pitch error over the compensated one — must agree within 20 %.
+
+Not collected by default (the file name does not start with ``test_``): at the time of
+writing, the flight-test mission flown through the ROS graph loses the vehicle with
+feedforward + L1 on *both* paths (sim_node in lockstep as well as the bridge), while the
+headless in-process run does not, so the comparison has nothing to compare yet. Run it
+explicitly once the graph path flies (~90 s)::
+
+    .venv/bin/python -m pytest test/crazyflie_closed_loop_check.py
+"""
+from __future__ import annotations
+
+import pytest
+
+from aerial_manipulator.sim.scenarios import metrics
+from aerial_manipulator.tools.graph_run import CONFIGURATIONS, fly
+from crazyflie_flight import fly_bridge
+
+BASELINE, COMPENSATED = CONFIGURATIONS[0], CONFIGURATIONS[2]
+DURATION_S = 6.0
+
+
+def _benefit(baseline: dict, compensated: dict) -> float:
+    assert not baseline.get('lost') and not compensated.get('lost'), (baseline, compensated)
+    return baseline['rms_pitch_error_deg'] / compensated['rms_pitch_error_deg']
+
+
+def test_compensation_benefit_through_the_bridge_matches_sim_node(ros_context, tmp_path):
+    via_sim = {c.name: metrics(fly(c, context=ros_context, out_dir=tmp_path / f'sim{i}',
+                                   duration_s=DURATION_S).trajectory)
+               for i, c in enumerate((BASELINE, COMPENSATED))}
+    via_bridge = {c.name: metrics(fly_bridge(context=ros_context, out_dir=tmp_path / f'cf{i}',
+                                             feedforward=c.feedforward, l1=c.l1,
+                                             duration_s=DURATION_S, settle_s=0.0))
+                  for i, c in enumerate((BASELINE, COMPENSATED))}
+    sim_benefit = _benefit(via_sim[BASELINE.name], via_sim[COMPENSATED.name])
+    bridge_benefit = _benefit(via_bridge[BASELINE.name], via_bridge[COMPENSATED.name])
+    assert sim_benefit > 1.5                     # the compensation helps at all
+    assert bridge_benefit == pytest.approx(sim_benefit, rel=0.2)
