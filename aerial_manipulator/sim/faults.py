@@ -26,7 +26,7 @@ from typing import Callable, NamedTuple
 import numpy as np
 
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
-from aerial_manipulator.sim.failsafe import MocapFailsafe
+from aerial_manipulator.sim.failsafe import MocapFailsafe, StopSetpoints
 from aerial_manipulator.sim.graph import InProcessGraph
 from aerial_manipulator.sim.firmware import Firmware
 from aerial_manipulator.sim.scenarios import waypoint_profile
@@ -102,14 +102,14 @@ class Flight:
 
     sim: Simulator
     graph: InProcessGraph
-    failsafe: MocapFailsafe | None = None
+    failsafe: MocapFailsafe | StopSetpoints | None = None
     rows: list = field(default_factory=list)
     disarmed_s: float | None = None
 
 
 def fly(vcfg, scfg, *, duration_s: float, arm: Callable = manoeuvre,
         feedforward: str = 'full', l1: bool = True, events=(), payload_kg: float = 0.0,
-        failsafe: MocapFailsafe | None = None, plant_vcfg=None, seed: int = 0) -> Record:
+        failsafe: MocapFailsafe | StopSetpoints | None = None, plant_vcfg=None, seed: int = 0) -> Record:
     """Fly ``duration_s`` s from a hover at :data:`HOLD_M` with ``events`` applied.
 
     ``plant_vcfg``: a different vehicle build for the physics only (the firmware keeps
@@ -119,8 +119,9 @@ def fly(vcfg, scfg, *, duration_s: float, arm: Callable = manoeuvre,
     sim = Simulator(plant_vcfg or vcfg, scfg, seed=seed, payload_kg=payload_kg)
     if plant_vcfg is not None:      # the firmware keeps believing in vcfg's build
         sim.firmware = Firmware(vcfg, scfg)
-    a0 = arm(0.0)
-    sim.reset(airborne=True, position=HOLD_M, arm_angles=np.clip(a0, -1.745, 1.745))
+    m = vcfg.manipulator
+    lo, hi = zip(m.joint1_limits_rad, m.joint2_limits_rad)
+    sim.reset(airborne=True, position=HOLD_M, arm_angles=np.clip(arm(0.0), lo, hi))
     graph = InProcessGraph(vcfg, feedforward=feedforward, l1=l1)
     graph.reset(sim.plant.joint_angles())
     flight = Flight(sim, graph, failsafe)
@@ -137,9 +138,8 @@ def fly(vcfg, scfg, *, duration_s: float, arm: Callable = manoeuvre,
             sim.set_arm_command(cmd, t)
             _send_setpoint(flight, t, tel)
         out = sim.step(2)
-        if failsafe is not None:
-            for pose in out.mocap:
-                failsafe.on_pose(sim.time_s)
+        if failsafe is not None and out.mocap:
+            failsafe.on_pose(sim.time_s)
         tel = out.logs[-1] if out.logs else tel
         graph.process(sim, out, cmd)
         flight.rows.append(_row(sim, graph, cmd))
@@ -290,7 +290,6 @@ def case_mocap_dead_reckoning(vcfg, scfg) -> FaultResult:
 
 def case_mocap_stop_setpoints(vcfg, scfg) -> FaultResult:
     """The bridge's current policy: setpoints stop 0.3 s after the feed; supervisor acts."""
-    from aerial_manipulator.sim.failsafe import StopSetpoints
     rec = fly(vcfg, with_mocap_dropout(scfg, DROPOUT_START_S, DROPOUT_S), duration_s=8.0,
               arm=_hover, failsafe=StopSetpoints())
     td_t, td_v = _touchdown(rec, scfg.physics.landing_gear_height_m) or (math.nan, 0.0)
