@@ -9,8 +9,9 @@ matching rules of ``accel_estimator_node``, ``feedforward_node`` and ``l1_node``
 
 - angular acceleration, per imu sample t (stamp order): the ``control/moment`` stamped t
   (``moment_match='same'``, the node's default; ``'before'``: the latest stamped before t),
-  minus the latest ``control/feedforward`` stamped before that moment (û_c = u_m − u_ff, see
-  ``accel_estimator_node``); a gap > ``max_gap_s`` resets the filter at the gyro and
+  minus the feedforward inside it — ``control/feedforward_applied`` stamped like the moment
+  where the vehicle recorded it, else the latest ``control/feedforward`` stamped before that
+  moment (û_c = u_m − u_ff, see ``accel_estimator_node``); a gap > ``max_gap_s`` resets the filter at the gyro and
   outputs zero. The backward difference of the gyro is computed alongside
   (thesis figs. 3.3/3.4).
 - feedforward, per imu sample t: the latest ``arm/command`` received before the sample (bag
@@ -45,9 +46,10 @@ from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.nodes import convert
 
 IMU, MOMENT, FEEDFORWARD = 'imu', 'control/moment', 'control/feedforward'
+APPLIED = 'control/feedforward_applied'
 COMMAND, REFERENCE = 'arm/command', 'control/attitude_reference'
 RATE_INT, ATT_INT = 'control/rate_integral', 'control/attitude_integral'
-INPUTS = (IMU, MOMENT, FEEDFORWARD, COMMAND, REFERENCE, RATE_INT, ATT_INT)
+INPUTS = (IMU, MOMENT, FEEDFORWARD, APPLIED, COMMAND, REFERENCE, RATE_INT, ATT_INT)
 #: Output topic → message kind ('accel' = AccelStamped angular, 'wrench' = WrenchStamped
 #: torque); the feedforward and L1 topics have the live nodes' names.
 OUTPUTS = {'angular_acceleration': 'accel',
@@ -86,6 +88,7 @@ _CONVERT = {
     IMU: lambda m: convert.imu_from_msg(m),
     MOMENT: lambda m: convert.wrench_from_msg(m),
     FEEDFORWARD: lambda m: convert.wrench_from_msg(m),
+    APPLIED: lambda m: convert.wrench_from_msg(m),
     COMMAND: lambda m: convert.joint_state_from_msg(m),
     REFERENCE: lambda m: convert.vector3_from_msg(m, limit=convert.LIMITS.angle_rad,
                                                   name=REFERENCE),
@@ -163,6 +166,10 @@ class Rerun:
         m_stamp, _, m = inputs.samples[MOMENT][i]
         if not self.options.moment_includes_augmentation:
             return m.torque
+        applied = inputs.stamps(APPLIED)
+        k = _last_before(applied, m_stamp, inclusive=True)
+        if k is not None and applied[k] == m_stamp:
+            return m.torque - inputs.samples[APPLIED][k][2].torque
         j = _last_before(fs, m_stamp)
         return m.torque if j is None else m.torque - inputs.samples[FEEDFORWARD][j][2].torque
 
