@@ -92,7 +92,7 @@ def _get_params(node, fqn, names):
 
 BAD_FILES = {
     'unknown key': ('max_speed_m_s_typo: 5.0', 'max_speed_m_s_typo', 'unknown key'),
-    'wrong type': ('max_gap_s: 1', 'max_gap_s', 'wrong type'),
+    'wrong type': ('max_gap_s: fast', 'max_gap_s', 'wrong type'),
     'out of range': ('diagnostics_period_s: 500.0', 'diagnostics_period_s', 'out of range'),
     'not a choice': ('mode: strong', 'mode', 'must be one of'),
 }
@@ -149,7 +149,7 @@ def test_bad_runtime_set_parameters_refused_and_nothing_changes(ros_context):
                                              timeout_sec=10.0)
             return fut.result().results[0]
 
-        cases = [(('max_speed_m_s', 1000.0),), (('max_speed_m_s', 5),),
+        cases = [(('max_speed_m_s', 1000.0),), (('max_speed_m_s', 'fast'),),
                  (('reset_after_s', 0.05),), (('vehicle_config', '/tmp/x.yaml'),),
                  (('max_speed_m_s', float('nan')),)]
         for params in cases:
@@ -160,6 +160,9 @@ def test_bad_runtime_set_parameters_refused_and_nothing_changes(ros_context):
         r = set_(('max_speed_m_s', 5.0))
         assert r.successful
         assert _get_params(probe, '/cf1/mocap_node', names) == [5.0, 1.0, 0.1]
+        r = set_(('max_speed_m_s', 7))     # an integer for a double: taken as 7.0
+        assert r.successful
+        assert _get_params(probe, '/cf1/mocap_node', names) == [7.0, 1.0, 0.1]
     finally:
         probe.destroy_node()
         codes = _stop([proc])

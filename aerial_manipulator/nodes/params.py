@@ -8,6 +8,11 @@ or ``-p`` *before* declaring (so the refusal names the key and says why), and in
 on-set callback that refuses a bad runtime ``set_parameters`` with a reason and changes
 nothing (ros2/demos ``set_parameters_callback.py`` style). Cross-parameter checks are the
 dataclass' ``check()`` method, returning a reason or None.
+
+An integer given for a double parameter (``-p real_time_factor:=0``, ``rate: 20`` in a
+params file, a runtime ``set_parameters``) is taken as that double: DESIGN.md itself writes
+``real_time_factor`` 0, and the conversion is exact. Every other type mismatch (a string,
+a bool, a double for an integer) is refused.
 """
 from __future__ import annotations
 
@@ -24,7 +29,7 @@ from aerial_manipulator.errors import ConfigError
 
 _TYPES = {float: Parameter.Type.DOUBLE, int: Parameter.Type.INTEGER,
           bool: Parameter.Type.BOOL, str: Parameter.Type.STRING}
-_TYPE_WORDS = {Parameter.Type.DOUBLE: 'a double (write 1.0, not 1)',
+_TYPE_WORDS = {Parameter.Type.DOUBLE: 'a double',
                Parameter.Type.INTEGER: 'an integer', Parameter.Type.BOOL: 'a bool',
                Parameter.Type.STRING: 'a string'}
 # Overrides rclpy itself interprets; never "unknown".
@@ -73,6 +78,13 @@ def fields_of(cls) -> dict[str, tuple[dataclasses.Field, Parameter.Type, dict]]:
         ptype, meta = _spec(f, hints[f.name])
         out[f.name] = (f, ptype, meta)
     return out
+
+
+def coerce(value, ptype: Parameter.Type):
+    """An integer (not a bool) for a double parameter as that double; else ``value``."""
+    if ptype == Parameter.Type.DOUBLE and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    return value
 
 
 def value_problem(name: str, value, ptype: Parameter.Type, meta: dict) -> str | None:
@@ -136,7 +148,7 @@ class ParameterSet:
         for name, (f, ptype, meta) in self._fields.items():
             value = (defaults or {}).get(name, f.default)
             if name in overrides:
-                value = overrides[name].value
+                value = coerce(overrides[name].value, ptype)
                 problem = value_problem(name, value, ptype, meta)
                 if problem:
                     raise ConfigError(problem)
@@ -145,14 +157,28 @@ class ParameterSet:
         reason = self.values.check()
         if reason:
             raise ConfigError(reason)
+        node.add_pre_set_parameters_callback(self._pre_set)
         node.add_on_set_parameters_callback(self._on_set)
         for name, (f, ptype, meta) in self._fields.items():
-            node.declare_parameter(name, values[name], _descriptor(name, ptype, meta))
+            # values[] already holds the (checked, coerced) override
+            node.declare_parameter(name, values[name], _descriptor(name, ptype, meta),
+                                   ignore_override=True)
         node.add_post_set_parameters_callback(self._post_set)
 
     @property
     def names(self) -> frozenset[str]:
         return frozenset(self._fields)
+
+    def _pre_set(self, params: list[Parameter]) -> list[Parameter]:
+        """Runtime sets: an integer for one of our double parameters becomes that double."""
+        out = []
+        for p in params:
+            if p.name in self._fields:
+                value = coerce(p.value, self._fields[p.name][1])
+                if value is not p.value:
+                    p = Parameter(p.name, Parameter.Type.DOUBLE, value)
+            out.append(p)
+        return out
 
     def _on_set(self, params: list[Parameter]) -> SetParametersResult:
         mine = [p for p in params if p.name in self._fields]
