@@ -104,3 +104,22 @@ def test_failsafe_disarms_at_the_floor_when_touchdown_is_not_seen():
 def test_failsafe_refuses_a_non_positive_rate():
     with pytest.raises(ValueError, match='land_rate_m_s'):
         FailsafeParams(land_rate_m_s=0.0)
+
+
+# ------------------------------------------------------------- the soak's accounting
+def test_soak_counts_published_against_received_and_flags_lost_waits():
+    from aerial_manipulator.tools import soak
+    diag = {'sim_node': {'value.ticks_published': '100', 'value.lockstep.timeouts': '0',
+                         'value.answers./cf1/control/feedforward': '99',
+                         'value.answers./cf1/control/l1': '100'},
+            'feedforward_node': {'imu.received': '99', 'angular_acceleration.received': '98',
+                                 'event.timeout.angular_acceleration': '2'},
+            'l1_node': {'imu.received': '100'}}
+    rows = {(t, s): (p, r) for t, _, s, p, r in soak.drop_rows(diag)}
+    assert rows[('imu', 'feedforward_node')] == (100, 99)
+    assert rows[('control/feedforward', 'sim_node')] == (99, 99)
+    assert rows[('control/l1', 'sim_node')] == (100, 100)
+    assert rows[('imu', 'accel_estimator_node')] == (100, 0)      # no diagnostics: 0 seen
+    lost = soak.loss_counters(diag)
+    assert lost == {'sim_node lockstep.timeouts': 0,
+                    'feedforward_node event.timeout.angular_acceleration': 2}
