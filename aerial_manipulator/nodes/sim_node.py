@@ -62,7 +62,8 @@ from std_srvs.srv import SetBool, Trigger
 from aerial_manipulator.errors import ConfigError
 from aerial_manipulator.model.rotation import quat_to_euler_zyx, quat_to_matrix
 from aerial_manipulator.nodes import convert as cv
-from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS, GraphNode, main_for
+from aerial_manipulator.nodes.common import (COMMAND_QOS, SENSOR_QOS, SUBSCRIBE_ANY_QOS,
+                                             GraphNode, main_for)
 from aerial_manipulator.nodes.lockstep import LockstepGate
 from aerial_manipulator.nodes.mission import MISSIONS, mission_scenario
 from aerial_manipulator.nodes.params import NodeParams, param
@@ -82,7 +83,7 @@ class SimNodeParams(NodeParams):
     sim_config: str = param('', 'Simulation YAML; empty = the package\'s config/sim.yaml.',
                             read_only=True)
     payload_mass: float = param(0.0, 'Physical tip payload at start, kg (unknown to the '
-                                'controllers).', lo=0.0, hi=0.2, read_only=True)
+                                'controllers).', lo=0.0, hi=1.0, read_only=True)
     real_time_factor: float = param(1.0, 'Sim time per wall time; 0 = lockstep, as fast as '
                                     'the graph answers.', lo=0.0, hi=1000.0, read_only=True)
     seed: int = param(0, 'Seed of every noise stream (same seed, same run).', lo=0,
@@ -195,8 +196,9 @@ class SimNode(GraphNode):
         self.pub_truth = pub(Odometry, 'sim/ground_truth', COMMAND_QOS)
         self.pub_joints = pub(JointState, 'sim/arm_joint_states', COMMAND_QOS)
         self.pub_battery = pub(BatteryState, 'battery', COMMAND_QOS)
-        self.pub_cmd_pose = pub(PoseStamped, 'cmd/pose', COMMAND_QOS)
-        self.pub_arm_cmd = pub(JointState, 'arm/command', COMMAND_QOS)
+        if self.scenario is not None:   # a mission publishes the commands it flies
+            self.pub_cmd_pose = pub(PoseStamped, 'cmd/pose', COMMAND_QOS)
+            self.pub_arm_cmd = pub(JointState, 'arm/command', COMMAND_QOS)
         self.answer_subs = {}
         for rel, source in ANSWERS.items():
             topic = self.resolve_topic_name(rel)
@@ -205,7 +207,8 @@ class SimNode(GraphNode):
         if self.scenario is None:   # a mission owns (and publishes) the commands itself
             self.subscribe(PoseStamped, 'cmd/pose', self._on_cmd_pose, qos=COMMAND_QOS)
             self.subscribe(JointState, 'arm/command', self._on_arm_command, qos=COMMAND_QOS)
-        self.subscribe(Float64, 'sim/payload', self._on_payload, qos=COMMAND_QOS)
+        # Best-effort: matches a reliable and a best-effort publisher alike.
+        self.subscribe(Float64, 'sim/payload', self._on_payload, qos=SUBSCRIBE_ANY_QOS)
         self.create_service(SetBool, 'arm', self._srv_arm)
         self.create_service(Trigger, 'emergency_stop', self._srv_estop)
 
@@ -396,3 +399,6 @@ def make(**kw) -> SimNode:
 
 
 main = main_for(make, 'sim_node')
+
+if __name__ == '__main__':
+    main()

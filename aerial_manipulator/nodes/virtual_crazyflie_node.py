@@ -28,7 +28,8 @@ from aerial_manipulator.crazyflie.sim_backend import SimBackend
 from aerial_manipulator.crazyflie.virtual import DEFAULT_PORT, VirtualCrazyflie
 from aerial_manipulator.model.rotation import quat_to_matrix
 from aerial_manipulator.nodes import convert
-from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS, GraphNode, main_for
+from aerial_manipulator.nodes.common import (COMMAND_QOS, SENSOR_QOS, SUBSCRIBE_ANY_QOS,
+                                             GraphNode, main_for)
 from aerial_manipulator.nodes.params import NodeParams, param
 from aerial_manipulator.sim.config import load_sim_config
 from aerial_manipulator.sim.simulator import Simulator
@@ -75,7 +76,8 @@ class VirtualCrazyflieNode(GraphNode):
         self.backend = SimBackend(sim, battery_v=prm.battery_v, on_mocap=self.publish_mocap,
                                   on_truth=self.publish_truth,
                                   truth_period_s=1.0 / prm.truth_rate_hz)
-        self.subscribe(Float64, 'sim/payload', self.on_payload, qos=COMMAND_QOS)
+        self.subscribe(Float64, 'sim/payload', self.on_payload,
+                       qos=SUBSCRIBE_ANY_QOS)   # matches either publisher's QoS
         self.vcf = VirtualCrazyflie(self.backend, host=prm.host, port=prm.port,
                                     real_time_factor=prm.real_time_factor,
                                     on_advance=self.publish_clock)
