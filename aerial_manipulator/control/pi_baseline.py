@@ -103,9 +103,10 @@ class PIBaseline:
 
     def __init__(self, gains: PIGains) -> None:
         self.gains = gains
-        self._x_i1 = np.zeros(3)
-        self._x_i2 = np.zeros(3)
-        self._q_c = np.zeros(3)
+        self._axes = tuple(zip(*(getattr(gains, n).tolist() for n in (
+            'k_p1', 'k_i1', 'k_p2', 'k_i2', 'k_d', 'rate_integral_limit',
+            'attitude_integral_limit'))))
+        self.reset()
 
     @classmethod
     def from_config(cls, cfg) -> 'PIBaseline':
@@ -119,24 +120,24 @@ class PIBaseline:
                                                                      rate_integral, (3,))
         x2 = np.zeros(3) if attitude_integral is None else finite_array('attitude_integral',
                                                                          attitude_integral, (3,))
-        self._x_i1 = np.clip(x1, -g.rate_integral_limit, g.rate_integral_limit)
-        self._x_i2 = np.clip(x2, -g.attitude_integral_limit, g.attitude_integral_limit)
-        self._q_c = np.zeros(3)
+        self._x_i1 = np.clip(x1, -g.rate_integral_limit, g.rate_integral_limit).tolist()
+        self._x_i2 = np.clip(x2, -g.attitude_integral_limit, g.attitude_integral_limit).tolist()
+        self._q_c = [0.0, 0.0, 0.0]
 
     @property
     def rate_integral(self) -> np.ndarray:
         """x_I1 per axis, ∫(q_c − q) dt, rad (roll, pitch, yaw); a copy."""
-        return self._x_i1.copy()
+        return np.array(self._x_i1)
 
     @property
     def attitude_integral(self) -> np.ndarray:
         """x_I2 per axis, ∫(θ_c − θ) dt, rad·s (roll, pitch, yaw); a copy."""
-        return self._x_i2.copy()
+        return np.array(self._x_i2)
 
     @property
     def rate_command(self) -> np.ndarray:
         """q_c of the last update per axis, rad/s, body frame; a copy."""
-        return self._q_c.copy()
+        return np.array(self._q_c)
 
     def update(self, attitude_ref, attitude, rates, dt: float) -> np.ndarray:
         """One 500 Hz step of eq. 3.1.
@@ -163,11 +164,21 @@ class PIBaseline:
         dt = positive_scalar('dt', dt)
         if dt > 1.0:
             raise InputError(f'dt must be <= 1 s for a 500 Hz loop, got {dt!r}')
-        g = self.gains
-        e2 = wrap_angle(ref - att)
-        self._x_i2 = np.clip(self._x_i2 + e2 * dt, -g.attitude_integral_limit,
-                             g.attitude_integral_limit)
-        self._q_c = g.k_p2 * e2 + g.k_i2 * self._x_i2 + g.k_d * w
-        e1 = self._q_c - w
-        self._x_i1 = np.clip(self._x_i1 + e1 * dt, -g.rate_integral_limit, g.rate_integral_limit)
-        return g.k_p1 * e1 + g.k_i1 * self._x_i1
+        return np.array(self.update_unchecked(ref.tolist(), att.tolist(), w.tolist(), dt))
+
+    def update_unchecked(self, attitude_ref, attitude, rates, dt: float) -> tuple:
+        """:meth:`update` on plain float 3-sequences, no checks (the firmware's 500 Hz path)."""
+        x1, x2, qc, out = self._x_i1, self._x_i2, self._q_c, [0.0, 0.0, 0.0]
+        two_pi, pi = 2.0 * math.pi, math.pi
+        for i, (kp1, ki1, kp2, ki2, kd, l1, l2) in enumerate(self._axes):
+            e2 = (attitude_ref[i] - attitude[i] + pi) % two_pi - pi
+            v = x2[i] + e2 * dt
+            x2[i] = -l2 if v < -l2 else (l2 if v > l2 else v)
+            w = rates[i]
+            q = kp2 * e2 + ki2 * x2[i] + kd * w
+            qc[i] = q
+            e1 = q - w
+            v = x1[i] + e1 * dt
+            x1[i] = -l1 if v < -l1 else (l1 if v > l1 else v)
+            out[i] = kp1 * e1 + ki1 * x1[i]
+        return tuple(out)

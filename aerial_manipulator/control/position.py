@@ -70,6 +70,9 @@ class PositionPI:
         self.integration_band_m = positive_scalar('integration_band_m', integration_band_m)
         self.gravity = positive_scalar('gravity_m_s2', gravity_m_s2)
         self._integral = np.zeros(3)
+        self._kp, self._ki, self._kd = self.k_p.tolist(), self.k_i.tolist(), self.k_d.tolist()
+        self._lim = self.integral_limit.tolist()
+        self._tan_tilt = math.tan(self.tilt_limit_rad)
 
     @classmethod
     def from_config(cls, cfg, mass_kg: float | None = None) -> 'PositionPI':
@@ -138,3 +141,31 @@ class PositionPI:
         roll = math.atan2(-ay, math.hypot(ax, a[2]))
         thrust = self.mass_kg * a[2] / (math.cos(roll) * math.cos(pitch))
         return min(max(thrust, 0.0), self.max_thrust_n), np.array([roll, pitch, yaw_ref])
+
+    def update_unchecked(self, pos_ref, pos, vel, yaw_ref: float, yaw: float,
+                         dt: float) -> tuple[float, tuple]:
+        """:meth:`update` on plain floats, no checks; returns (thrust N, (φ_c, θ_c, ψ_c) rad)."""
+        band, g = self.integration_band_m, self.gravity
+        integ = self._integral.tolist()
+        a = [0.0, 0.0, 0.0]
+        for i in range(3):
+            e = pos_ref[i] - pos[i]
+            eb = -band if e < -band else (band if e > band else e)
+            lim = self._lim[i]
+            v = integ[i] + eb * dt
+            integ[i] = -lim if v < -lim else (lim if v > lim else v)
+            a[i] = self._kp[i] * e - self._kd[i] * vel[i] + self._ki[i] * integ[i]
+        self._integral = np.array(integ)
+        a[2] = max(a[2] + g, 0.1 * g)
+        horizontal = math.hypot(a[0], a[1])
+        limit = a[2] * self._tan_tilt
+        if horizontal > limit:
+            f = limit / horizontal
+            a[0] *= f
+            a[1] *= f
+        c, s = math.cos(yaw), math.sin(yaw)
+        ax, ay = c * a[0] + s * a[1], -s * a[0] + c * a[1]
+        pitch = math.atan2(ax, a[2])
+        roll = math.atan2(-ay, math.hypot(ax, a[2]))
+        thrust = self.mass_kg * a[2] / (math.cos(roll) * math.cos(pitch))
+        return min(max(thrust, 0.0), self.max_thrust_n), (roll, pitch, yaw_ref)

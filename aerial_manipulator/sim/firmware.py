@@ -237,15 +237,15 @@ class Firmware:
         if (self._tick - 1) % self._pos_every == 0:
             dt_pos = self._pos_every * self.dt
             if kind == 'position':
-                thrust, ref = self.position_loop.update(a, pos, vel, b, att[2], dt_pos)
+                thrust, ref = self.position_loop.update_unchecked(a, pos, vel, b, att[2], dt_pos)
             else:
-                thrust, _ = self.position_loop.update((pos[0], pos[1], b), pos, vel, a[2],
-                                                      att[2], dt_pos)
+                thrust, _ = self.position_loop.update_unchecked((pos[0], pos[1], b), pos, vel,
+                                                                a[2], att[2], dt_pos)
                 ref = a
             self._pos_out = (float(thrust), tuple(float(r) for r in ref))
         thrust, ref = self._pos_out
         self.attitude_ref = ref
-        return thrust, self.pi.update(ref, att, self.gyro, self.dt).tolist()
+        return thrust, self.pi.update_unchecked(ref, att, self.gyro, self.dt)
 
     def _level(self, att) -> tuple:
         ref = (0.0, 0.0, att[2])
@@ -253,7 +253,7 @@ class Firmware:
         vz = self.kalman.v[2]
         tilt = max(0.5, math.cos(att[0]) * math.cos(att[1]))
         thrust = self.mass_kg * (GRAVITY_M_S2 + self._kd_z * (-self.fw.level_descent_rate_m_s - vz))
-        return max(0.0, thrust / tilt), self.pi.update(ref, att, self.gyro, self.dt).tolist()
+        return max(0.0, thrust / tilt), self.pi.update_unchecked(ref, att, self.gyro, self.dt)
 
     def _geometric(self, att) -> tuple:
         _, sp_pos, sp_yaw = self._setpoint
