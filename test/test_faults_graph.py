@@ -270,8 +270,6 @@ def test_commands_fly_only_once_armed_through_the_service(landed):
     assert sim.sim.ground_truth().position[2] > gear + 0.2
 
 
-@pytest.mark.xfail(strict=True, reason='the firmware model drives the servos from arm/command '
-                   'while disarmed (Firmware.servo_command ignores the arming state)')
 def test_servo_commands_are_ignored_while_disarmed(landed):
     ex, sim, probe = landed
     pub = probe.create_publisher(JointState, 'arm/command', COMMAND_QOS)

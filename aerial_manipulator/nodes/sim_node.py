@@ -52,6 +52,7 @@ from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
@@ -72,6 +73,8 @@ from aerial_manipulator.sim.simulator import Simulator
 from aerial_manipulator.vehicle_config import _merge
 
 ANSWERS = {'control/feedforward': 'ff', 'control/l1': 'l1'}
+TRUTH_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                       depth=100)
 LATENCY_KEEP = 200_000
 MAX_CATCH_UP = 2
 
@@ -94,6 +97,8 @@ class SimNodeParams(NodeParams):
     clock_rate_hz: float = param(100.0, 'Rate of /clock, Hz (must divide control_rate_hz); every '
                                  'use_sim_time node takes each one, so it costs in lockstep.',
                                  lo=1.0, hi=1000.0, read_only=True)
+    publish_clock: bool = param(True, 'Publish /clock; false on every simulator of a fleet but '
+                                'the one that owns the shared clock.', read_only=True)
     truth_rate_hz: float = param(100.0, 'Rate of sim/ground_truth and sim/arm_joint_states, '
                                  'Hz (must divide control_rate_hz).', lo=1.0, hi=1000.0,
                                  read_only=True)
@@ -185,7 +190,7 @@ class SimNode(GraphNode):
 
     def _make_io(self) -> None:
         pub = self.create_publisher
-        self.pub_clock = pub(Clock, '/clock', COMMAND_QOS)
+        self.pub_clock = pub(Clock, '/clock', COMMAND_QOS) if self.params.publish_clock else None
         self.pub_imu = pub(Imu, 'imu', SENSOR_QOS)
         self.pub_moment = pub(WrenchStamped, 'control/moment', COMMAND_QOS)
         self.pub_ff_applied = pub(WrenchStamped, 'control/feedforward_applied', COMMAND_QOS)
@@ -193,8 +198,10 @@ class SimNode(GraphNode):
         self.pub_xi1 = pub(Vector3Stamped, 'control/rate_integral', COMMAND_QOS)
         self.pub_xi2 = pub(Vector3Stamped, 'control/attitude_integral', COMMAND_QOS)
         self.pub_mocap = pub(PoseStamped, 'mocap/pose', SENSOR_QOS)
-        self.pub_truth = pub(Odometry, 'sim/ground_truth', COMMAND_QOS)
-        self.pub_joints = pub(JointState, 'sim/arm_joint_states', COMMAND_QOS)
+        # Reliable and 100 deep: test rigs and recorders that stall for a moment under load
+        # still get every ground-truth sample (lockstep does not wait for them).
+        self.pub_truth = pub(Odometry, 'sim/ground_truth', TRUTH_QOS)
+        self.pub_joints = pub(JointState, 'sim/arm_joint_states', TRUTH_QOS)
         self.pub_battery = pub(BatteryState, 'battery', COMMAND_QOS)
         if self.scenario is not None:   # a mission publishes the commands it flies
             self.pub_cmd_pose = pub(PoseStamped, 'cmd/pose', COMMAND_QOS)
@@ -340,7 +347,7 @@ class SimNode(GraphNode):
         t = stamp_ns * 1e-9
         tel = sim.firmware.telemetry(t)
         stamp = cv.ns_to_stamp(stamp_ns)
-        if self.tick % self._clock_every == 0 or self.tick == 1:
+        if self.pub_clock is not None and (self.tick % self._clock_every == 0 or self.tick == 1):
             self.pub_clock.publish(Clock(clock=stamp))
         for pose in self._pending_mocap:
             self.pub_mocap.publish(cv.pose_msg(cv.s_to_ns(pose.stamp), pose.position,

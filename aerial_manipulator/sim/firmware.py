@@ -105,6 +105,7 @@ class Firmware:
         self._aug = {'ff': ((0.0, 0.0, 0.0), -math.inf), 'l1': ((0.0, 0.0, 0.0), -math.inf)}
         self.arm_command = tuple(arm_command)
         self._arm_command_time = -math.inf
+        self.ignored_arm_commands = 0
         self._tick = 0
         self._mocap_time = -math.inf
         self.attitude_ref = (0.0, 0.0, 0.0)
@@ -153,7 +154,11 @@ class Firmware:
                              time_s)
 
     def receive_arm_command(self, time_s: float, angles) -> None:
-        """Servo commands (2,), rad, body-relative."""
+        """Servo commands (2,), rad, body-relative; ignored while disarmed or stopped (the
+        vehicle app moves the arm only once the supervisor has armed the vehicle)."""
+        if self.state in ('disarmed', 'stopped'):
+            self.ignored_arm_commands += 1
+            return
         self.arm_command = (float(angles[0]), float(angles[1]))
         self._arm_command_time = time_s
 

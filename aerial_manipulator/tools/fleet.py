@@ -14,9 +14,8 @@ first publishes ``/clock``, and closing a tick goes through a :class:`FleetBarri
 steps every vehicle to t_{k+1} once all of them have their answers to t_k. So every vehicle
 publishes tick k with the same stamp, the one clock says t_k, and the run stays deterministic.
 
-Proposed to sim_node's owner (so this module shrinks to the barrier): ``GraphNode`` taking a
-``namespace`` keyword (used here through the :class:`_InNamespace` mixin), and a
-``publish_clock`` parameter on ``sim_node``.
+Only the first vehicle's sim_node has ``publish_clock`` true. ``GraphNode`` takes no
+``namespace`` keyword, hence the :class:`_InNamespace` mixin.
 
 :func:`fly_fleet` is what the main job calls for ``--vehicles N`` (see its docstring).
 """
@@ -90,22 +89,14 @@ class _InNamespace(Node):
 class FleetSimNode(SimNode, _InNamespace):
     """``sim_node`` of one fleet vehicle (see the module doc); lockstep only."""
 
-    def __init__(self, *, namespace: str, barrier: FleetBarrier, publish_clock: bool,
-                 **kw) -> None:
+    def __init__(self, *, namespace: str, barrier: FleetBarrier, **kw) -> None:
         self._fleet_namespace = namespace
         self._barrier = barrier
-        self._publish_clock = publish_clock
         super().__init__(**kw)
         if not self.lockstep or not self._expect:
             raise ValueError(f'{namespace}: a fleet vehicle needs real_time_factor 0 and '
                              'lockstep_expect (the barrier steps ticks, not the wall clock)')
         barrier.add(self)
-
-    def _make_io(self) -> None:
-        super()._make_io()
-        if not self._publish_clock:
-            self.destroy_publisher(self.pub_clock)
-            self.pub_clock = _NoClock()
 
     def _advance(self) -> None:
         if self._started:
@@ -114,13 +105,6 @@ class FleetSimNode(SimNode, _InNamespace):
     def step_tick(self) -> None:
         """Called by the barrier: close the open tick as sim_node does."""
         SimNode._advance(self)
-
-
-class _NoClock:
-    """The clock publisher of every vehicle but the first: the fleet has one ``/clock``."""
-
-    def publish(self, _msg) -> None:
-        return None
 
 
 def sim_params(v: Vehicle, *, duration_s: float, lockstep_timeout_s: float) -> dict:
@@ -142,8 +126,9 @@ def fleet_sim_main(spec_path: Path) -> int:
     nodes = []
     for i, member in enumerate(spec):
         over = [Parameter(k, value=v) for k, v in member['params'].items()]
+        over.append(Parameter('publish_clock', value=(i == 0)))   # one /clock for the fleet
         nodes.append(FleetSimNode(namespace=member['namespace'], barrier=barrier,
-                                  publish_clock=(i == 0), parameter_overrides=over))
+                                  parameter_overrides=over))
     ex = SingleThreadedExecutor()
     for n in nodes:
         ex.add_node(n)
