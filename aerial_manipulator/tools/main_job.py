@@ -13,6 +13,7 @@ and draws the runs overlaid (``OUT/flight.png`` from the bags with
 :func:`aerial_manipulator.tools.bag_figures.plot_runs`).
 
     flight [--duration S] [--out DIR] [--composed] [--no-bag] [--seed N]
+    flight --vehicles N            # a fleet /cf1 … /cfN, one shared /clock, lockstep
     flight --demo feedforward      # the arm's feedforward torque over a 1 s swing, no ROS
 """
 from __future__ import annotations
@@ -132,6 +133,36 @@ def flight(args) -> int:
     return 0
 
 
+def fly_fleet_job(args) -> int:
+    """``--vehicles N``: N vehicles at once, each with its own ground nodes (feedforward +
+    L1) under its namespace, the thesis' flight test with the 25 g payload on every one."""
+    import rclpy
+    from rclpy.context import Context
+
+    from aerial_manipulator.tools import fleet
+    from aerial_manipulator.tools.procs import reserved_domain
+    args.out.mkdir(parents=True, exist_ok=True)
+    sc = flight_test_scenario(duration_s=args.duration)
+    vehicles = fleet.fleet_of(args.vehicles, mission=MISSION, payload_kg=sc.payload_kg,
+                              feedforward='full', l1=True)
+    _print(f'fleet of {args.vehicles}: {", ".join(v.namespace for v in vehicles)}; flight test, '
+           f'{args.duration:.1f} s of sim time, one /clock, lockstep over DDS')
+    with reserved_domain(args.domain_id) as did:
+        ctx = Context()
+        rclpy.init(context=ctx, domain_id=did)
+        try:
+            res = fleet.fly_fleet(vehicles, context=ctx, out_dir=args.out / 'fleet',
+                                  duration_s=args.duration)
+        finally:
+            rclpy.shutdown(context=ctx)
+    rows = [(f'{ns} ff + L1' + (' (lost control)' if res.crashed[ns] else ''), metrics(tr))
+            for ns, tr in res.trajectories.items()]
+    table = markdown_table(rows)
+    _print(table + f'\n/clock publishers: {res.clock_publishers}; {res.wall_s:.0f} s wall')
+    (args.out / 'fleet_table.md').write_text('## Fleet flight test (lockstep)\n\n' + table)
+    return 0
+
+
 def _min_jerk(t: float, T: float, a0: float, a1: float) -> tuple[float, float, float]:
     s = min(max(t / T, 0.0), 1.0)
     d = a1 - a0
@@ -169,13 +200,19 @@ def main(argv=None) -> int:
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--domain-id', type=int, default=None,
                     help='DDS domain (default: ROS_DOMAIN_ID, else a free one)')
+    ap.add_argument('--vehicles', type=int, default=1,
+                    help='fly a fleet of N vehicles /cf1 … /cfN (feedforward + L1 each)')
     ap.add_argument('--demo', choices=('feedforward',), default=None,
                     help='run a demo instead of the flight')
     args = ap.parse_args(argv)
     if args.duration < 4.0:
         ap.error('--duration must be >= 4 s')
+    if not 1 <= args.vehicles <= 16:
+        ap.error('--vehicles must be 1 to 16')
     if args.demo == 'feedforward':
         return demo_feedforward(args)
+    if args.vehicles > 1:
+        return fly_fleet_job(args)
     return flight(args)
 
 
