@@ -343,20 +343,35 @@ def load_vehicle_config(path: str | os.PathLike | None = None, *,
         (e.g. ``{'manipulator': {'modelled_payload_kg': 0.025}}``).
     """
     p = Path(path) if path is not None else default_config_path()
+    return load_yaml_config(p, config_from_mapping, what='vehicle config', overrides=overrides)
+
+
+def load_yaml_config(path: Path, from_mapping, *, what: str, overrides: dict | None = None):
+    """Read YAML at ``path``, merge ``overrides`` over it and build it with
+    ``from_mapping(data, source=...)``; every failure is a ConfigError naming the file.
+
+    Shared by this module and :mod:`aerial_manipulator.sim.config`.
+    """
+    p = Path(path)
     try:
         text = p.read_text()
     except OSError as exc:
-        raise ConfigError(f'cannot read vehicle config {p}: {exc.strerror}') from exc
+        raise ConfigError(f'cannot read {what} {p}: {exc.strerror}') from exc
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise ConfigError(f'vehicle config {p} is not valid YAML: {exc}') from exc
+        raise ConfigError(f'{what} {p} is not valid YAML: {exc}') from exc
     if overrides:
-        data = _merge(data, overrides)
+        data = merge(data, overrides)
     try:
-        return config_from_mapping(data, source=str(p))
+        return from_mapping(data, source=str(p))
     except ConfigError as exc:
         raise ConfigError(f'{p}: {exc}') from None
+
+
+def merge(base, over):
+    """``over`` merged into ``base`` (nested dicts merged key by key; anything else replaced)."""
+    return _merge(base, over)
 
 
 def _merge(base, over):

@@ -70,7 +70,7 @@ from aerial_manipulator.nodes.mission import MISSIONS, mission_scenario
 from aerial_manipulator.nodes.params import NodeParams, param
 from aerial_manipulator.sim.config import default_sim_config_path, load_sim_config
 from aerial_manipulator.sim.simulator import Simulator
-from aerial_manipulator.vehicle_config import _merge
+from aerial_manipulator.vehicle_config import merge as _merge
 
 ANSWERS = {'control/feedforward': 'ff', 'control/l1': 'l1'}
 TRUTH_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,

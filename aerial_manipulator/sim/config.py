@@ -12,12 +12,11 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
-
 from aerial_manipulator.errors import ConfigError
 # The vehicle loader's field-metadata helper, builder and merge are the package's one
 # implementation of "typed YAML with named errors"; sharing them keeps both files identical.
-from aerial_manipulator.vehicle_config import Offset2D, _build, _c, _fail, _merge, config_dir
+from aerial_manipulator.vehicle_config import (Offset2D, _build, _c, _fail, config_dir, merge,
+                                               load_yaml_config)
 
 SIM_SCHEMA_VERSION = 1
 Triple = tuple[float, float, float]
@@ -125,7 +124,7 @@ def sim_config_from_mapping(data, *, source: str = '') -> SimConfig:
         if gp is not None and not isinstance(gp, bool):
             _fail('physics.ground_plane', f'expected true or false, got {gp!r}')
         # The shared builder knows numbers, strings and tuples; booleans are checked above.
-        data = _merge(data, {'physics': {'ground_plane': int(bool(gp))}}) if gp is not None \
+        data = merge(data, {'physics': {'ground_plane': int(bool(gp))}}) if gp is not None \
             else data
     cfg = _build(SimConfig, data, '')
     cfg = dataclasses.replace(cfg, physics=dataclasses.replace(
@@ -152,17 +151,4 @@ def load_sim_config(path: str | os.PathLike | None = None, *,
         (e.g. ``{'firmware': {'controller': 'geometric'}}``).
     """
     p = Path(path) if path is not None else default_sim_config_path()
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ConfigError(f'cannot read sim config {p}: {exc.strerror}') from exc
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        raise ConfigError(f'sim config {p} is not valid YAML: {exc}') from exc
-    if overrides:
-        data = _merge(data, overrides)
-    try:
-        return sim_config_from_mapping(data, source=str(p))
-    except ConfigError as exc:
-        raise ConfigError(f'{p}: {exc}') from None
+    return load_yaml_config(p, sim_config_from_mapping, what='sim config', overrides=overrides)

@@ -113,7 +113,7 @@ class Trajectory:
 
 def _configs(vcfg, scfg, sc: Scenario):
     from aerial_manipulator.sim.config import sim_config_from_mapping
-    from aerial_manipulator.vehicle_config import _merge
+    from aerial_manipulator.vehicle_config import merge as _merge
     v = dataclasses.replace(vcfg, manipulator=dataclasses.replace(
         vcfg.manipulator, modelled_payload_kg=sc.modelled_payload_kg))
     over = _merge(_merge({}, {'firmware': {'controller': sc.controller}}), sc.sim_overrides)

@@ -35,7 +35,7 @@ class StepResponse:
 def _sim(vcfg, scfg, seed: int) -> Simulator:
     from aerial_manipulator.sim.scenarios import _as_mapping
     from aerial_manipulator.sim.config import sim_config_from_mapping
-    from aerial_manipulator.vehicle_config import _merge
+    from aerial_manipulator.vehicle_config import merge as _merge
     s = sim_config_from_mapping(_merge(_as_mapping(scfg), {'radio': {'latency_s': 0.0},
                                                             'firmware': {'controller': 'pi'}}))
     sim = Simulator(vcfg, s, seed=seed)
