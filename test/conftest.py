@@ -6,26 +6,18 @@ Two rclpy Contexts on one domain see each other, so every ROS test reserves its 
 from __future__ import annotations
 
 import os
-import shutil
-import sys
 from pathlib import Path
 
 import pytest
 
+from aerial_manipulator.tools.procs import find_executable
+
 REPO = Path(__file__).resolve().parent.parent
-# Where the editable/ament install puts console scripts (setup.cfg script_dir).
-EXE_DIR = Path(sys.prefix) / 'lib' / 'aerial_manipulator'
 
 
 def executable(name: str) -> str:
     """Absolute path of one of the package's executables (lib/aerial_manipulator/<name>)."""
-    p = EXE_DIR / name
-    if p.exists():
-        return str(p)
-    found = shutil.which(name)
-    if found is None:
-        raise FileNotFoundError(f'executable {name!r} not found in {EXE_DIR} or on PATH')
-    return found
+    return find_executable(name)
 
 
 @pytest.fixture
