@@ -210,6 +210,13 @@ def run(factories: Sequence[NodeFactory], args: Sequence[str] | None = None, *,
     except STARTUP_ERRORS as exc:
         rclpy.try_shutdown()
         return _refuse(prog, str(exc).replace('\n', ' '))
+    spin_nodes(nodes)
+    return 0
+
+
+def spin_nodes(nodes) -> None:
+    """Spin ``nodes`` on one SingleThreadedExecutor until SIGINT/SIGTERM, then destroy them
+    and shut rclpy down (a shutdown racing a callback counts as the clean stop)."""
     executor = SingleThreadedExecutor()
     for n in nodes:
         executor.add_node(n)
@@ -229,7 +236,6 @@ def run(factories: Sequence[NodeFactory], args: Sequence[str] | None = None, *,
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown()
-    return 0
 
 
 def main_for(factory: NodeFactory, prog: str) -> Callable[[], None]:

@@ -118,8 +118,9 @@ def sim_params(v: Vehicle, *, duration_s: float, lockstep_timeout_s: float) -> d
 def fleet_sim_main(spec_path: Path) -> int:
     """The fleet's simulator process: one :class:`FleetSimNode` per vehicle, one executor."""
     import rclpy
-    from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.parameter import Parameter
+
+    from aerial_manipulator.nodes.common import spin_nodes
     spec = json.loads(Path(spec_path).read_text())
     rclpy.init()
     barrier = FleetBarrier()
@@ -129,18 +130,7 @@ def fleet_sim_main(spec_path: Path) -> int:
         over.append(Parameter('publish_clock', value=(i == 0)))   # one /clock for the fleet
         nodes.append(FleetSimNode(namespace=member['namespace'], barrier=barrier,
                                   parameter_overrides=over))
-    ex = SingleThreadedExecutor()
-    for n in nodes:
-        ex.add_node(n)
-    try:
-        ex.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        ex.shutdown()
-        for n in nodes:
-            n.destroy_node()
-        rclpy.try_shutdown()
+    spin_nodes(nodes)
     return 0
 
 
