@@ -93,3 +93,12 @@ def test_stamp_guard():
     assert g.check(now + 4 * 10**8, now) == now + 4 * 10**8   # within the 0.5 s allowance
     g2 = StampGuard()
     assert g2.check(10**18, 0) == 10**18      # clock not running yet (sim time): no future check
+
+
+def test_odometry_from_world_puts_the_twist_in_base_link():
+    q = (0.0, 0.0, math.sin(math.pi / 4), math.cos(math.pi / 4))   # yaw +90°: x_B = +y_W
+    m = cv.odometry_from_world(10 ** 9, (1.0, 2.0, 3.0), q, (0.0, 0.5, 0.0), (0.0, 0.0, 0.1))
+    v = m.twist.twist.linear
+    assert (v.x, v.y, v.z) == pytest.approx((0.5, 0.0, 0.0), abs=1e-12)
+    assert (m.header.frame_id, m.child_frame_id) == ('world', 'base_link')
+    assert m.twist.twist.angular.z == 0.1

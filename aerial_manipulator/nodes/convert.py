@@ -30,6 +30,7 @@ from nav_msgs.msg import Odometry
 from sensor_msgs.msg import BatteryState, Imu, JointState
 
 from aerial_manipulator.errors import InputError
+from aerial_manipulator.model.rotation import quat_to_matrix
 
 FRAME_WORLD = 'world'
 FRAME_BODY = 'base_link'
@@ -386,6 +387,15 @@ def odometry_msg(stamp_ns: int, position, quaternion_xyzw, velocity_body, rate_b
     if twist_covariance is not None:
         msg.twist.covariance = np.asarray(twist_covariance, dtype=float).reshape(36).tolist()
     return msg
+
+
+def odometry_from_world(stamp_ns: int, position, quaternion_xyzw, velocity_world, rate_body,
+                        **kw) -> Odometry:
+    """As :func:`odometry_msg`, from a velocity in ``world`` (m/s): rotated into ``base_link``
+    (v_body = Rᵀ v_world, R body→world of the quaternion), as DESIGN.md puts the twist."""
+    R = quat_to_matrix(quaternion_xyzw)
+    return odometry_msg(stamp_ns, position, quaternion_xyzw,
+                        R.T @ np.asarray(velocity_world, dtype=float), rate_body, **kw)
 
 
 def imu_msg(stamp_ns: int, quaternion_xyzw, gyro, accel, *, frame: str = FRAME_BODY) -> Imu:

@@ -22,7 +22,6 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 
 from aerial_manipulator.estimation.mocap import MocapFilter, MocapFilterParams, MocapRejection
-from aerial_manipulator.model.rotation import quat_to_matrix
 from aerial_manipulator.nodes import convert
 from aerial_manipulator.nodes.common import SENSOR_QOS, GraphNode, main_for
 from aerial_manipulator.nodes.params import NodeParams, param
@@ -112,14 +111,12 @@ class MocapNode(GraphNode):
         self.publish(stamp, est)
 
     def publish(self, stamp_ns: int, est) -> None:
-        R = quat_to_matrix(est.quaternion)
-        v_body = R.T @ est.velocity
         pose_cov = np.diag([est.position_var] * 3 + [est.orientation_var] * 3)
         # The velocity covariance is isotropic (one 2×2 P for all axes), hence the same in
         # the body frame.
         twist_cov = np.diag([est.velocity_var] * 3 + [UNKNOWN_VAR] * 3)
-        self.pub.publish(convert.odometry_msg(
-            stamp_ns, est.position, est.quaternion, v_body, np.zeros(3),
+        self.pub.publish(convert.odometry_from_world(
+            stamp_ns, est.position, est.quaternion, est.velocity, np.zeros(3),
             pose_covariance=pose_cov, twist_covariance=twist_cov))
 
 

@@ -61,7 +61,7 @@ from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 
 from aerial_manipulator.errors import ConfigError
-from aerial_manipulator.model.rotation import quat_to_euler_zyx, quat_to_matrix
+from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.nodes import convert as cv
 from aerial_manipulator.nodes.common import (COMMAND_QOS, SENSOR_QOS, SUBSCRIBE_ANY_QOS,
                                              GraphNode, main_for)
@@ -369,10 +369,8 @@ class SimNode(GraphNode):
 
     def _publish_truth(self, stamp_ns: int) -> None:
         g = self.sim.ground_truth()
-        R = quat_to_matrix(g.quaternion)
-        v_body = R.T @ np.asarray(g.velocity)
-        self.pub_truth.publish(cv.odometry_msg(stamp_ns, g.position, g.quaternion, v_body,
-                                               g.body_rates))
+        self.pub_truth.publish(cv.odometry_from_world(stamp_ns, g.position, g.quaternion,
+                                                      g.velocity, g.body_rates))
         self.pub_joints.publish(cv.joint_state_msg(stamp_ns, g.arm_angles, g.arm_rates,
                                                    self.sim.plant.joint_torques()))
 

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
@@ -26,7 +25,6 @@ from std_msgs.msg import Float64
 
 from aerial_manipulator.crazyflie.sim_backend import SimBackend
 from aerial_manipulator.crazyflie.virtual import DEFAULT_PORT, VirtualCrazyflie
-from aerial_manipulator.model.rotation import quat_to_matrix
 from aerial_manipulator.nodes import convert
 from aerial_manipulator.nodes.common import (COMMAND_QOS, SENSOR_QOS, SUBSCRIBE_ANY_QOS,
                                              GraphNode, main_for)
@@ -113,10 +111,8 @@ class VirtualCrazyflieNode(GraphNode):
     def publish_truth(self, truth) -> None:
         if not self.context.ok():
             return
-        R = quat_to_matrix(truth.quaternion)
-        v_body = R.T @ np.asarray(truth.velocity)
-        self.pub_truth.publish(convert.odometry_msg(
-            convert.s_to_ns(truth.stamp), truth.position, truth.quaternion, v_body,
+        self.pub_truth.publish(convert.odometry_from_world(
+            convert.s_to_ns(truth.stamp), truth.position, truth.quaternion, truth.velocity,
             truth.body_rates))
 
     def update_diagnostics(self) -> None:
