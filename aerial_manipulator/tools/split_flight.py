@@ -32,6 +32,7 @@ import numpy as np
 import yaml
 
 from aerial_manipulator.nodes.mission import FLIGHT_TEST_PAYLOAD_KG, mission_scenario
+from aerial_manipulator.tools.graph_run import START_HOLD_S
 from aerial_manipulator.tools.procs import NodeProcess, ProcessGroup, find_executable, ros_args
 
 
@@ -99,7 +100,10 @@ def sim_node_params(f: SplitFlight) -> dict:
             'mission_duration_s': float(f.duration_s), 'seed': int(f.seed),
             'payload_mass': float(f.payload_kg),
             'lockstep_expect': ','.join(expect) if f.lockstep else '',
-            'lockstep_timeout_s': float(f.lockstep_timeout_s)}
+            'lockstep_timeout_s': float(f.lockstep_timeout_s),
+            # the recorder on host b discovers sim_node across the link on its own: hold the
+            # first tick (re-published) until it has joined, as graph_run does
+            'start_hold_s': START_HOLD_S if f.lockstep else 0.0}
 
 
 def ground_node_params(f: SplitFlight) -> dict[str, dict]:
