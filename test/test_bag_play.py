@@ -187,13 +187,19 @@ def test_play_delivers_every_message_in_order_with_recorded_timing(ros_context, 
 
 
 def test_sim_time_node_follows_clock_at_rate_two(ros_context, rosbags_bag):
-    got, _ = _timed_play(ros_context, rosbags_bag, 2.0, '--clock', '200', sim_time=True)
     sched = {i: t for _, t, i in _schedule()}
     # The node's clock is bag time: in the callback of message k it reads the bag time of the
     # playback position, t_k + (callback time - reception time) x rate, less at most one /clock
     # period of bag time (5 ms x 2). Executor and VM stalls add a few ms either way; a clock
-    # at the wrong rate or origin would be off by up to seconds.
-    lag_ms = np.array([(sched[g[1]] + (g[4] - g[2]) * 2.0 - g[3]) * 1e-6 for g in got])
+    # at the wrong rate or origin would be off by up to seconds. A stall of this VM (up to
+    # ~0.5 s seen in CI) can spoil one pass, so up to three passes are played, as in the
+    # timing test above; the bounds are the same on every pass.
+    for attempt in range(3):
+        got, _ = _timed_play(ros_context, rosbags_bag, 2.0, '--clock', '200', sim_time=True)
+        lag_ms = np.array([(sched[g[1]] + (g[4] - g[2]) * 2.0 - g[3]) * 1e-6 for g in got])
+        ok = (-2.0 < np.median(lag_ms) < 12.0 and np.percentile(np.abs(lag_ms), 90) < 20.0)
+        if ok or attempt == 2:
+            break
     assert -2.0 < np.median(lag_ms) < 10.0 + 2.0, np.median(lag_ms)
     assert np.percentile(np.abs(lag_ms), 90) < 20.0, np.sort(lag_ms)
     assert got[-1][3] * 1e-9 == pytest.approx(sched[got[-1][1]] * 1e-9, abs=0.05)
