@@ -13,6 +13,11 @@ auxiliary topic has delivered what the sample needs:
   ``control/feedforward`` for ``accel_estimator_node``: the moment that acted over the
   interval ending at t).
 
+A topic may name a *substitute* (``substitutes``): while the substitute has publishers the
+topic is not waited for (``accel_estimator_node`` reads ``control/feedforward`` only when
+the vehicle does not publish ``control/feedforward_applied``; waiting for both would chain
+the estimate of tick k to the graph's own answer to tick k−1).
+
 It stops waiting for a topic without publishers (``count_publishers``, cached 0.2 s), and
 after ``timeout_s`` of wall-clock (steady) time, so that a dead node delays the graph but
 cannot stall it; a sample resolved without its auxiliary is passed on with that topic
@@ -80,11 +85,19 @@ class StampMatcher:
         Longest wall-clock wait for one sample's auxiliaries, s (0: never wait).
     primary_topic : str
         Where a domain error raised by ``on_ready`` is counted as a rejection.
+    substitutes : dict, optional
+        Auxiliary topic → the topic that replaces it: not waited for while that one has
+        publishers (still buffered and matched).
     """
 
     def __init__(self, node, needs: dict[str, Need], on_ready: Callable, *,
-                 timeout_s: float, primary_topic: str = 'imu') -> None:
+                 timeout_s: float, primary_topic: str = 'imu',
+                 substitutes: dict[str, str] | None = None) -> None:
         self.node = node
+        self.substitutes = dict(substitutes or {})
+        for t, sub in self.substitutes.items():
+            if t not in needs or sub not in needs:
+                raise ValueError(f'substitute {t} -> {sub}: both must be auxiliary topics')
         self.primary_topic = primary_topic
         self.needs = dict(needs)
         self.buffers = {t: StampBuffer() for t in needs}
@@ -120,6 +133,9 @@ class StampMatcher:
 
     def _waiting_for(self, stamp_ns: int, topic: str) -> bool:
         """True while ``topic`` may still deliver what sample ``stamp_ns`` needs."""
+        sub = self.substitutes.get(topic)
+        if sub is not None and self._publishers(sub) > 0:
+            return False
         latest = self.buffers[topic].latest_stamp
         if self.needs[topic] is Need.SAME:
             done = latest is not None and latest >= stamp_ns
