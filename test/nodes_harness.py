@@ -10,10 +10,10 @@ from collections import defaultdict
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
 from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS
+from aerial_manipulator.nodes.executor import LeanExecutor
 
 
 class Harness:
@@ -21,7 +21,7 @@ class Harness:
         overrides = [Parameter(k, value=v) for k, v in (params or {}).items()]
         self.node = node_cls(context=ctx, parameter_overrides=overrides)
         self.probe = rclpy.create_node('probe', context=ctx)
-        self.ex = SingleThreadedExecutor(context=ctx)
+        self.ex = LeanExecutor(context=ctx)   # what the nodes' executables spin on
         self.ex.add_node(self.node)
         self.ex.add_node(self.probe)
         self.out = defaultdict(list)

@@ -1,5 +1,6 @@
 """Each node alone, in-process on a private context, driven sample by sample."""
 import math
+import time
 
 import numpy as np
 import pytest
@@ -228,6 +229,46 @@ def test_accel_estimator_equals_core_filter(ros_context, cfg, match):
         h.close()
 
 
+def test_accel_estimator_with_applied_feedforward_does_not_wait_for_the_graphs(ros_context,
+                                                                             cfg):
+    """The vehicle publishes control/feedforward_applied(t) with moment(t): the estimator
+    answers imu(t) at once — no control/feedforward is ever sent, and the match timeout is
+    long (1 s), so waiting for it would show as 1 s per sample and a timeout count — and
+    the total moment is moment − applied."""
+    h = Harness(ros_context, AccelEstimatorNode, LOCKSTEP,
+                listen=[(AccelStamped, 'angular_acceleration')])
+    core = AngularAccelerationFilter.from_config(cfg)
+    try:
+        h.publisher(Imu, 'imu', qos=SENSOR_QOS)
+        h.publisher(WrenchStamped, 'control/moment')
+        h.publisher(WrenchStamped, 'control/feedforward_applied')
+        h.publisher(WrenchStamped, 'control/feedforward')     # present, silent
+        h.connect(['imu', 'control/moment', 'control/feedforward_applied',
+                   'control/feedforward'], ['angular_acceleration'])
+        got, want = [], []
+        t_start = time.monotonic()
+        for k in range(40):
+            t = T0 + k * DT
+            gyro = (0.0, 0.4 * math.sin(k / 7), 0.0)
+            m = np.array([0.0, 0.02 * math.cos(k / 5), 0.0])
+            applied = np.array([0.0, 0.01 * math.sin(k / 3), 0.0])
+            out = h.step([('control/moment', cv.wrench_msg(t, (0, 0, 3.0), m)),
+                          ('control/feedforward_applied', cv.wrench_msg(t, (0, 0, 0), applied)),
+                          ('imu', imu(t, gyro=gyro))], 'angular_acceleration')
+            got.append(out.accel.angular.y)
+            if k == 0:
+                core.reset(gyro)
+                want.append(0.0)
+            else:
+                want.append(float(core.update(gyro, m - applied, DT * 1e-9)[1]))
+        elapsed = time.monotonic() - t_start
+        np.testing.assert_allclose(got, want, atol=1e-9)
+        assert elapsed < 20.0, elapsed        # 40 samples; waiting would take ≥ 40 s
+        assert 'event.timeout.control/feedforward' not in h.diagnostics()
+    finally:
+        h.close()
+
+
 def test_feedforward_times_out_on_a_missing_accel_sample(ros_context):
     """An accel estimator is present but its sample for t never comes: after accel_timeout_s
     (steady time) the node answers t with θ̈ = 0, counting the timeout and the fallback; the
@@ -268,5 +309,24 @@ def test_use_sim_time_is_honoured(ros_context):
         stamp = cv.stamp_to_ns(h.out['/diagnostics'][-1].header.stamp)
         assert sim_ns <= stamp <= sim_ns + 40 * 10**7
         assert h.node.now_ns() == sim_ns + 39 * 10**7
+    finally:
+        h.close()
+
+
+def test_incompatible_qos_publisher_is_reported_in_diagnostics(ros_context):
+    """sim_node subscribes its answers reliable; a best-effort publisher can never reach it.
+    The node's QoS-event handlers are off (executor cost), so diagnostics must say it."""
+    from aerial_manipulator.nodes.sim_node import SimNode
+    h = Harness(ros_context, SimNode, {**FAST, 'real_time_factor': 0.0})
+    try:
+        h.publisher(WrenchStamped, 'control/l1', qos=SENSOR_QOS)          # best-effort
+        h.publisher(WrenchStamped, 'control/feedforward', qos=COMMAND_QOS)  # reliable: fine
+        assert h.spin_until(lambda: h.node.count_publishers('control/l1') > 0)
+        d = {}
+        assert h.spin_until(lambda: d.update(h.diagnostics()) or
+                            d.get('qos_incompatible.control/l1') == '1', 10.0), d
+        assert d['qos_incompatible.control/feedforward'] == '0'
+        assert 'incompatible QoS from /probe' in d['__message__']
+        assert 'Best effort publisher and reliable subscription' in d['__message__']
     finally:
         h.close()

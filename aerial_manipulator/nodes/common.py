@@ -10,7 +10,7 @@
   :class:`~.convert.RejectedMessage` or a domain error is counted by reason, logged
   rate-limited and the message dropped: nothing on the wire crashes a node.
 * :func:`run`: the standard ``main()`` — ``rclpy.init`` with the command line, one
-  SingleThreadedExecutor for one or several nodes, clean exit on SIGINT/SIGTERM, exit code 2
+  single-threaded executor (:mod:`.executor`) for one or several nodes, clean exit on SIGINT/SIGTERM, exit code 2
   and a one-line reason on stderr when a node refuses to start.
 """
 from __future__ import annotations
@@ -22,13 +22,15 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                               ParameterException)
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import ExternalShutdownException
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from aerial_manipulator.errors import AerialManipulatorError, ConfigError
 from aerial_manipulator.nodes.convert import RejectedMessage, StampGuard
 from aerial_manipulator.nodes.diagnostics import Diagnostics
+from aerial_manipulator.nodes.executor import LeanExecutor
 from aerial_manipulator.nodes.params import NodeParams, ParameterSet, unknown_overrides
 from aerial_manipulator.vehicle_config import load_vehicle_config
 
@@ -82,6 +84,30 @@ class GraphNode(Node):
         self.diag = Diagnostics(self, self.params.diagnostics_period_s)
         self._stamp_guards: dict[str, StampGuard] = {}
 
+    # ------------------------------------------------------------------ entities
+    def create_publisher(self, msg_type, topic, qos_profile, *, event_callbacks=None, **kw):
+        """rclpy's, without its default QoS-event handlers unless asked for (see
+        :meth:`create_subscription`)."""
+        if event_callbacks is None:
+            event_callbacks = PublisherEventCallbacks(use_default_callbacks=False)
+        return super().create_publisher(msg_type, topic, qos_profile,
+                                        event_callbacks=event_callbacks, **kw)
+
+    def create_subscription(self, msg_type, topic, callback, qos_profile, *,
+                            event_callbacks=None, **kw):
+        """rclpy's, without its default QoS-event handlers unless asked for.
+
+        rclpy gives every publisher and subscription two event handlers (incompatible QoS,
+        incompatible type) that only log; each is one more waitable the executor adds to its
+        wait set on every wake-up, and at 500 Hz that rebuild is most of a node's time
+        (``bench_graph --profile``: ~96 handlers per rebuild in the composed graph). The
+        incompatible-QoS check is done instead by :class:`~.diagnostics.Diagnostics` from
+        the graph, once per diagnostics period."""
+        if event_callbacks is None:
+            event_callbacks = SubscriptionEventCallbacks(use_default_callbacks=False)
+        return super().create_subscription(msg_type, topic, callback, qos_profile,
+                                           event_callbacks=event_callbacks, **kw)
+
     # ------------------------------------------------------------------ parameters
     def _vehicle_config_override(self) -> str | None:
         """The ``vehicle_config`` override if it is a non-empty string (else the default;
@@ -130,7 +156,9 @@ class GraphNode(Node):
         """Subscribe with the guarded callback: received/rejected counted, errors contained."""
         self.diag.add_input(topic, nominal_rate_hz=nominal_rate_hz, stale_after_s=stale_after_s)
         self._stamp_guards[topic] = StampGuard(max_future_s=self.params.max_future_stamp_s)
-        return self.create_subscription(msg_type, topic, self.guarded(topic, handler), qos)
+        sub = self.create_subscription(msg_type, topic, self.guarded(topic, handler), qos)
+        self.diag.watch_qos(topic, sub)
+        return sub
 
     def guarded(self, topic: str, handler: Callable) -> Callable:
         """Wrap ``handler(msg)``: count, catch RejectedMessage / domain errors, drop, log."""
@@ -215,9 +243,10 @@ def run(factories: Sequence[NodeFactory], args: Sequence[str] | None = None, *,
 
 
 def spin_nodes(nodes) -> None:
-    """Spin ``nodes`` on one SingleThreadedExecutor until SIGINT/SIGTERM, then destroy them
-    and shut rclpy down (a shutdown racing a callback counts as the clean stop)."""
-    executor = SingleThreadedExecutor()
+    """Spin ``nodes`` on one :class:`~.executor.LeanExecutor` (rclpy's single-threaded
+    contract, less overhead per wake-up) until SIGINT/SIGTERM, then destroy them and shut
+    rclpy down (a shutdown racing a callback counts as the clean stop)."""
+    executor = LeanExecutor()
     for n in nodes:
         executor.add_node(n)
     try:

@@ -7,6 +7,10 @@ One ``DiagnosticStatus`` per node, named by its fully qualified name. Key/values
 * ``rejected.<topic>.<reason>`` (cumulative counts), ``rejected.total``,
 * ``event.<name>`` (cumulative counts of fallbacks and other notable events),
 * ``over_rate.<topic>`` (periods in which a topic came faster than 3× its nominal rate),
+* ``qos_incompatible.<topic>`` (publishers of a subscribed topic whose QoS cannot reach this
+  subscription, from the ROS graph once per period — this replaces rclpy's per-entity
+  QoS-event handlers, which cost the executor a waitable each; see
+  :meth:`~.common.GraphNode.create_subscription`), logged once per publisher,
 * any ``value.<key>`` a node sets, and ``last_error``.
 
 Level: ERROR after an internal error, WARN when something was rejected in the last period,
@@ -18,7 +22,7 @@ from collections import Counter
 from dataclasses import dataclass
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rclpy.qos import QoSProfile, ReliabilityPolicy
+from rclpy.qos import QoSCompatibility, QoSProfile, ReliabilityPolicy, qos_check_compatible
 
 OVER_RATE_FACTOR = 3.0
 DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -32,6 +36,7 @@ class _Input:
     window: int = 0
     last_rx_ns: int | None = None
     over_rate: int = 0
+    subscription: object = None     # rclpy Subscription (its topic name and QoS), if known
 
 
 class Diagnostics:
@@ -49,6 +54,7 @@ class Diagnostics:
         self._internal_errors = 0
         self._rejected_in_window = 0
         self._window_start_ns = node.get_clock().now().nanoseconds
+        self._incompatible_seen: set[tuple[str, str, str]] = set()
         self._timer = node.create_timer(period_s, self.publish)
 
     def set_period(self, period_s: float) -> None:
@@ -58,6 +64,29 @@ class Diagnostics:
     def add_input(self, topic: str, *, nominal_rate_hz: float | None = None,
                   stale_after_s: float | None = None) -> None:
         self._inputs[topic] = _Input(nominal_rate_hz, stale_after_s)
+
+    def watch_qos(self, topic: str, subscription) -> None:
+        """Check ``topic``'s publishers against ``subscription``'s QoS each period."""
+        self._inputs[topic].subscription = subscription
+
+    def incompatible_publishers(self, topic: str) -> list[str]:
+        """Publishers of ``topic`` (``node: reason``) that cannot reach our subscription."""
+        sub = self._inputs[topic].subscription
+        if sub is None:
+            return []
+        out = []
+        for info in self._node.get_publishers_info_by_topic(sub.topic_name):
+            compat, reason = qos_check_compatible(info.qos_profile, sub.qos_profile)
+            if compat == QoSCompatibility.ERROR:
+                who = f'{info.node_namespace.rstrip("/")}/{info.node_name}'
+                out.append(f'{who}: {reason}')
+                key = (sub.topic_name, who, reason)
+                if key not in self._incompatible_seen:
+                    self._incompatible_seen.add(key)
+                    self._node.get_logger().warning(
+                        f'{sub.topic_name}: publisher {who} offers an incompatible QoS; no '
+                        f'message of it will arrive ({reason})')
+        return out
 
     def received(self, topic: str) -> None:
         s = self._inputs[topic]
@@ -94,8 +123,12 @@ class Diagnostics:
             if (s.stale_after_s is not None and s.last_rx_ns is not None
                     and (now - s.last_rx_ns) * 1e-9 > s.stale_after_s):
                 warnings.append(f'{topic} stale')
+            bad = self.incompatible_publishers(topic)
+            if bad:
+                warnings.append(f'{topic}: incompatible QoS from {"; ".join(bad)}')
             kv += [(f'{topic}.received', str(s.received)), (f'{topic}.rate_hz', f'{rate:.1f}'),
-                   (f'{topic}.age_s', age), (f'over_rate.{topic}', str(s.over_rate))]
+                   (f'{topic}.age_s', age), (f'over_rate.{topic}', str(s.over_rate)),
+                   (f'qos_incompatible.{topic}', str(len(bad)))]
             s.window = 0
         for (topic, reason), n in sorted(self.rejected.items()):
             kv.append((f'rejected.{topic}.{reason}', str(n)))
