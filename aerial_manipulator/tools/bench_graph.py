@@ -52,8 +52,10 @@ BENCH_CONFIG = Configuration('static feedforward + L1', 'static', True)
 ANSWERS = (f'{NS}/control/feedforward', f'{NS}/control/l1')
 
 
-def _sim_diag(ctx, group: ProcessGroup, *, seconds: float) -> dict[str, str]:
-    """Spin a listener on /diagnostics until sim_node reports ``seconds`` of sim time."""
+def _sim_diag(ctx, group: ProcessGroup, *, seconds: float,
+              others: dict | None = None) -> dict[str, str]:
+    """Spin a listener on /diagnostics until sim_node reports ``seconds`` of sim time;
+    ``others`` (if given) collects every other node's latest status (name → key → value)."""
     node = Node('bench_diag', context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
@@ -64,6 +66,8 @@ def _sim_diag(ctx, group: ProcessGroup, *, seconds: float) -> dict[str, str]:
             if st.name.endswith('/sim_node'):
                 latest.clear()
                 latest.update({kv.key: kv.value for kv in st.values})
+            elif others is not None:
+                others[st.name] = {kv.key: kv.value for kv in st.values}
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag,
                              QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
     try:
@@ -99,15 +103,27 @@ def graph_at_rate(ctx, *, composed: bool, seconds: float, log_dir: Path) -> dict
             group.start('sim_node', namespace=NS, params=sim)
         ex.shutdown()
         probe.destroy_node()
-        d = _sim_diag(ctx, group, seconds=seconds)
+        others: dict = {}
+        d = _sim_diag(ctx, group, seconds=seconds, others=others)
     finally:
         group.stop()
     ticks = int(d.get('value.ticks_published', 0))
-    out = {'ticks': ticks}
+    out = {'ticks': ticks, 'events': _match_events(others)}
     for t in ANSWERS:
         out[t] = {'median_ms': float(d.get(f'value.latency_ms.{t}.median', 'nan')),
                   'p99_ms': float(d.get(f'value.latency_ms.{t}.p99', 'nan')),
                   'answers': int(d.get(f'value.answers.{t}', 0))}
+    return out
+
+
+def _match_events(statuses: dict) -> dict[str, int]:
+    """The ground nodes' matching events (waits given up, overflows): where answers go."""
+    out = {}
+    for name, kv in sorted(statuses.items()):
+        for k, v in kv.items():
+            if k.startswith('event.') and ('timeout' in k or 'overflow' in k
+                                           or 'fallback' in k):
+                out[f'{name.rsplit("/", 1)[-1]}: {k[6:]}'] = int(v)
     return out
 
 
@@ -142,7 +158,7 @@ def profile_composed(*, seconds: float, top: int = 14) -> None:
     wall = time.perf_counter() - t0
     print(f'\nprofile: composed lockstep in one process, {seconds:.1f} s sim in {wall:.2f} s '
           f'wall (real-time factor {seconds / wall:.2f} under the profiler)')
-    pstats.Stats(prof).sort_stats('tottime').print_stats(top)
+    pstats.Stats(prof).sort_stats(os.environ.get("BENCH_SORT", "tottime")).print_stats(top)
     ex.shutdown()
     for n in nodes:
         n.destroy_node()
@@ -157,6 +173,8 @@ def _print_rate(label: str, r: dict, rtt_ms: float) -> None:
         print(f'    {t:<24} median {a["median_ms"]:.3f} ms  p99 {a["p99_ms"]:.3f} ms  '
               f'ratio to ping-pong {a["median_ms"] / rtt_ms:.2f}  answers {a["answers"]}  '
               f'dropped {drops}')
+    if r['events']:
+        print('    matching: ' + ', '.join(f'{k} {v}' for k, v in r['events'].items()))
 
 
 def main(argv=None) -> int:
@@ -198,7 +216,7 @@ def _run(args, out: Path, did: int) -> None:
             target = 5.0 if composed else 2.0
             print(f'  {"composed" if composed else "separate processes"}: real-time factor '
                   f'{rtf:.2f} (target >= {target:.0f})')
-        for kind in ('single', 'events'):
+        for kind in ("single", "lean", "events"):
             r = fly_in_process(BENCH_CONFIG, context=ctx,
                                duration_s=max(4.0, args.lockstep_seconds),
                                stop_s=args.lockstep_seconds, mission='hover', payload_kg=0.0,

@@ -66,7 +66,8 @@ CONFIGURATIONS = (Configuration('baseline', 'off', False),
 @dataclass
 class RunResult:
     """One run: its trajectory (100 Hz), wall time s, sim time flown s, log directory, bag,
-    messages recorded per topic, and whether it ended early in a crash."""
+    messages recorded per topic, whether it ended early in a crash, and the sim and wall
+    seconds of the run once it was moving (past the held first tick; None if not seen)."""
 
     config: Configuration
     trajectory: Trajectory
@@ -76,10 +77,35 @@ class RunResult:
     bag_dir: Path | None = None
     topic_counts: dict = field(default_factory=dict)
     crashed: bool = False
+    moving: tuple[float, float] | None = None
 
     @property
     def real_time_factor(self) -> float:
+        """Sim time / wall time while moving (start-up and the start hold excluded), else
+        over the whole run."""
+        if self.moving is not None and self.moving[1] > 0.0:
+            return self.moving[0] / self.moving[1]
         return self.sim_s / self.wall_s
+
+
+class _Moving:
+    """When a run's sim time first advanced past its first sample (the held first tick)."""
+
+    def __init__(self) -> None:
+        self.first_s: float | None = None
+        self.since: tuple[float, float] | None = None   # (sim s, wall perf_counter)
+
+    def see(self, sim_s: float) -> None:
+        if self.first_s is None:
+            if sim_s > 0.0:
+                self.first_s = sim_s
+        elif self.since is None and sim_s > self.first_s:
+            self.since = (sim_s, time.perf_counter())
+
+    def result(self, sim_s: float) -> tuple[float, float] | None:
+        if self.since is None:
+            return None
+        return sim_s - self.since[0], time.perf_counter() - self.since[1]
 
 
 def node_params(cfg: Configuration, *, lockstep_timeout_s: float | None) -> dict[str, dict]:
@@ -123,6 +149,7 @@ class TrajectoryTap:
     def __init__(self, node: Node) -> None:
         import importlib
         self.data: dict[str, dict[int, tuple]] = {t: {} for t in self.TOPICS}
+        self._last_truth_ns = 0
         for topic, (mod, name) in self.TOPICS.items():
             cls = getattr(importlib.import_module(mod), name)
             node.create_subscription(cls, topic, self._callback(topic), RECORD_QOS)
@@ -131,20 +158,25 @@ class TrajectoryTap:
         store = self.data[topic]
         extract = _EXTRACT[topic]
 
+        truth = topic == 'sim/ground_truth'
+
         def cb(msg) -> None:
-            store[stamp_to_ns(msg.header.stamp)] = extract(msg)
+            ns = stamp_to_ns(msg.header.stamp)
+            store[ns] = extract(msg)
+            if truth and ns > self._last_truth_ns:
+                self._last_truth_ns = ns
         return cb
 
     @property
     def last_truth_s(self) -> float:
-        truth = self.data['sim/ground_truth']
-        return max(truth) * 1e-9 if truth else 0.0
+        """The latest ground-truth stamp received, s (0 before any)."""
+        return self._last_truth_ns * 1e-9
 
     @property
     def crashed(self) -> bool:
         """The vehicle is down: its base within :data:`CRASH_HEIGHT_M` of the floor."""
         truth = self.data['sim/ground_truth']
-        return bool(truth) and truth[max(truth)][0][2] < CRASH_HEIGHT_M
+        return bool(truth) and truth[self._last_truth_ns][0][2] < CRASH_HEIGHT_M
 
     def trajectory(self, name: str, hold, window=(0.0, math.inf)) -> Trajectory:
         """The joined samples at the ground truth's stamps (absent answers count as 0)."""
@@ -228,9 +260,11 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         t0 = time.perf_counter()
         shown = 0.0
         polled = 0.0
+        moving = _Moving()
         while tap.last_truth_s < stop_s - 1e-6 and not tap.crashed:
             group.check_alive()
             spin(0.05)
+            moving.see(tap.last_truth_s)
             if recorder is not None and time.perf_counter() - polled > 0.1:
                 recorder.poll()    # its own timer runs on sim time, frozen while held
                 polled = time.perf_counter()
@@ -240,6 +274,7 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
             if time.perf_counter() - t0 > 60.0 * stop_s + 60.0:
                 raise RuntimeError(f'{cfg.name}: run did not finish; logs in {group.log_dir}')
         wall = time.perf_counter() - t0
+        moved = moving.result(tap.last_truth_s)
         end = time.perf_counter() + 0.3
         while time.perf_counter() < end:
             spin(0.02)
@@ -250,7 +285,8 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         node.destroy_node()
     traj = _trajectory(tap, cfg, mission, duration_s, payload_kg)
     return RunResult(cfg, traj, wall, tap.last_truth_s, group.log_dir,
-                     out_dir / 'bag' if bag else None, counts, crashed=tap.crashed)
+                     out_dir / 'bag' if bag else None, counts, crashed=tap.crashed,
+                     moving=moved)
 
 
 def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
@@ -297,10 +333,13 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
 def _executor(kind: str, context):
     if kind == 'single':
         return SingleThreadedExecutor(context=context)
+    if kind == 'lean':
+        from aerial_manipulator.nodes.executor import LeanExecutor
+        return LeanExecutor(context=context)
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
         return EventsExecutor(context=context)
-    raise ValueError(f"executor must be 'events' or 'single', got {kind!r}")
+    raise ValueError(f"executor must be 'single', 'lean' or 'events', got {kind!r}")
 
 
 def _trajectory(tap: TrajectoryTap, cfg: Configuration, mission: str, duration_s: float,
