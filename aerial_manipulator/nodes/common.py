@@ -16,6 +16,7 @@
 from __future__ import annotations
 
 import sys
+import time
 from typing import Callable, Sequence
 
 import rclpy
@@ -135,8 +136,10 @@ class GraphNode(Node):
 
     # ------------------------------------------------------------------ time
     def now_ns(self) -> int:
-        """Node clock (ROS time: /clock under ``use_sim_time``), ns."""
-        return self.get_clock().now().nanoseconds
+        """Node clock (ROS time: /clock under ``use_sim_time``), ns. Read from the clock's
+        handle: ``Clock.now()`` builds a ``Time`` object, and the graph reads the clock a
+        few dozen times per control tick."""
+        return self._clock.handle.get_now().nanoseconds
 
     def steady_timer(self, period_s: float, callback, *, autostart: bool = True):
         """A wall-clock (steady) timer, independent of ``/clock``: for timeouts of a graph
@@ -144,7 +147,9 @@ class GraphNode(Node):
         return self.create_timer(period_s, callback, clock=self._steady, autostart=autostart)
 
     def steady_ns(self) -> int:
-        return self._steady.now().nanoseconds
+        """The steady clock of :meth:`steady_timer`, ns (rcl's steady time is
+        CLOCK_MONOTONIC, which ``time.monotonic_ns`` reads without an rclpy ``Time``)."""
+        return time.monotonic_ns()
 
     # ------------------------------------------------------------------ inputs
     def check_stamp(self, topic: str, stamp_ns: int) -> int:

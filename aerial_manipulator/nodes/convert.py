@@ -143,27 +143,40 @@ def check_frame(frame_id: str, expected: str, *, field: str = 'header.frame_id')
 
 
 def bounded(name: str, values: Sequence[float], limit: float) -> np.ndarray:
-    """Values as a float array; ``non_finite`` / ``out_of_range`` (|v| > limit) otherwise."""
-    arr = np.array(values, dtype=float)
-    if not np.all(np.isfinite(arr)):
-        raise RejectedMessage('non_finite', f'{name} = {arr.tolist()}')
-    if np.any(np.abs(arr) > limit):
-        raise RejectedMessage('out_of_range', f'|{name}| > {limit:g}: {arr.tolist()}')
-    return arr
+    """Values as a float array; ``non_finite`` / ``out_of_range`` (|v| > limit) otherwise.
+
+    A few scalars (a message's x, y, z) are checked with ``math`` before the one array is
+    built — numpy's reductions cost more than the check on three floats, and every message
+    of the graph passes here; long arrays (covariances) take the numpy path."""
+    if isinstance(values, np.ndarray) or len(values) > 8:
+        arr = np.array(values, dtype=float)
+        if not np.all(np.isfinite(arr)):
+            raise RejectedMessage('non_finite', f'{name} = {arr.tolist()}')
+        if np.any(np.abs(arr) > limit):
+            raise RejectedMessage('out_of_range', f'|{name}| > {limit:g}: {arr.tolist()}')
+        return arr
+    vals = [float(v) for v in values]
+    if not all(map(math.isfinite, vals)):
+        raise RejectedMessage('non_finite', f'{name} = {vals}')
+    if any(abs(v) > limit for v in vals):
+        raise RejectedMessage('out_of_range', f'|{name}| > {limit:g}: {vals}')
+    return np.array(vals)
 
 
 def unit_quaternion(q_xyzw: Sequence[float], *, tolerance: float = 0.05,
                     name: str = 'orientation') -> np.ndarray:
     """Return the quaternion (x, y, z, w) normalised; reject zero or norm off 1 by > tolerance."""
-    q = np.array(q_xyzw, dtype=float)
-    if not np.all(np.isfinite(q)):
-        raise RejectedMessage('non_finite', f'{name} = {q.tolist()}')
-    n = float(np.linalg.norm(q))
+    q = [float(v) for v in q_xyzw]
+    if len(q) != 4:
+        raise RejectedMessage('invalid', f'{name} has {len(q)} components, expected 4')
+    if not all(map(math.isfinite, q)):
+        raise RejectedMessage('non_finite', f'{name} = {q}')
+    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     if n < 1e-9:
         raise RejectedMessage('quat_zero', f'{name} is the zero quaternion')
     if abs(n - 1.0) > tolerance:
         raise RejectedMessage('quat_not_unit', f'|{name}| = {n:.6g}, off 1 by > {tolerance:g}')
-    return q / n
+    return np.array(q) / n
 
 
 def _xyz(v) -> tuple[float, float, float]:
