@@ -131,6 +131,41 @@ def test_mocap_node_velocity_of_constant_velocity_track(ros_context):
         h.close()
 
 
+def test_mocap_node_odom_stamps_only_increase_when_late_poses_follow_a_held_one(ros_context):
+    """Delivery stalls (not the Vicon): held-pose odom goes out stamped ahead of the last
+    pose; the late poses that then arrive, stamped before it, update the filter but publish
+    no odom (counted); the first pose after the held stamp publishes again."""
+    h = Harness(ros_context, MocapNode, {**FAST, 'stale_after_s': 0.05, 'reset_after_s': 5.0,
+                                         'stale_rate_hz': 50.0},
+                listen=[(Odometry, 'odom')])
+    q = (0.0, 0.0, 0.0, 1.0)
+    try:
+        h.publisher(PoseStamped, 'mocap/pose', qos=SENSOR_QOS)
+        h.connect(['mocap/pose'], ['odom'])
+        dt = int(1e9 / 240)
+        for k in range(10):
+            stamp = T0 + k * dt
+            h.step_for_stamp([('mocap/pose', cv.pose_msg(stamp, (0.0, 0.0, 1.0), q))], 'odom',
+                             stamp)
+        n = len(h.out['odom'])
+        assert h.spin_until(lambda: len(h.out['odom']) > n + 2, 5.0)    # held poses out
+        held = cv.stamp_to_ns(h.out['odom'][-1].header.stamp)
+        assert held > T0 + 9 * dt + int(0.05e9)
+        late = [T0 + k * dt for k in range(10, 14)]                      # stamped before it
+        assert late[-1] < held
+        for stamp in late:
+            h.step([('mocap/pose', cv.pose_msg(stamp, (0.0, 0.0, 1.0), q))], None)
+        after = held + dt
+        h.step_for_stamp([('mocap/pose', cv.pose_msg(after, (0.0, 0.0, 1.0), q))], 'odom',
+                         after)
+        stamps = [cv.stamp_to_ns(m.header.stamp) for m in h.out['odom']]
+        assert all(b > a for a, b in zip(stamps, stamps[1:])), stamps
+        assert not set(late) & set(stamps)
+        assert int(h.diagnostics()['event.odom_behind_held']) >= len(late)
+    finally:
+        h.close()
+
+
 def test_l1_node_sigma_hat_of_constant_disturbance(ros_context, cfg):
     """Pitch loop of the linear model ẋ = A_m x + B_m (u_a + σ), σ = 0.01 N·m, exact ZOH at
     2 ms, closed through the node: σ̂₁ → σ within 5 % and u_a → −σ after 1 s, and every

@@ -12,6 +12,13 @@ arrived) a node-clock timer at ``stale_rate_hz`` publishes the held pose with th
 grown to the time elapsed, stamped last pose stamp + elapsed time (so the stamps stay in the
 source's clock domain and increasing), so consumers see the stream go stale instead of
 silently stopping; ``/diagnostics`` warns.
+
+``odom`` stamps only increase. A held pose is stamped ahead of the last measurement by the
+node-clock time since it arrived; when delivery stalled rather than the Vicon (the poses
+were sent, then arrive late in a burst), the late poses carry stamps *before* the held
+odom already published. Each still updates the filter, but its odom is not published
+(``event.odom_behind_held``): a consumer's stamp check would reject it as going backwards.
+Publishing resumes with the first pose stamped after the last odom.
 """
 from __future__ import annotations
 
@@ -81,6 +88,7 @@ class MocapNode(GraphNode):
         self.subscribe(PoseStamped, 'mocap/pose', self.on_pose, nominal_rate_hz=NOMINAL_RATE_HZ,
                        stale_after_s=self.params.stale_after_s)
         self._arrival: tuple[int, int] | None = None    # (stamp, node-clock arrival), ns
+        self._last_out_ns = 0                             # stamp of the last odom published
         self._stale_timer = self.create_timer(1.0 / self.params.stale_rate_hz, self.on_stale_tick)
 
     def on_params_changed(self, new: MocapNodeParams) -> None:
@@ -111,6 +119,10 @@ class MocapNode(GraphNode):
         self.publish(stamp, est)
 
     def publish(self, stamp_ns: int, est) -> None:
+        if stamp_ns <= self._last_out_ns:      # behind a held pose already sent (see doc)
+            self.diag.event('odom_behind_held')
+            return
+        self._last_out_ns = stamp_ns
         pose_cov = np.diag([est.position_var] * 3 + [est.orientation_var] * 3)
         # The velocity covariance is isotropic (one 2×2 P for all axes), hence the same in
         # the body frame.
