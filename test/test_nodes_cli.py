@@ -135,6 +135,36 @@ def test_bad_yaml_cross_check_and_vehicle_config_refuse(ros_domain, tmp_path):
     assert 'reset_after_s (1.0) must be >= stale_after_s (2.0)' in err2.splitlines()[-1]
 
 
+def test_unknown_executor_choice_refuses_and_rclpys_executor_runs(ros_context):
+    """AERIAL_MANIPULATOR_EXECUTOR picks the executables' executor: a wrong value refuses
+    to start naming it; ``single`` (rclpy's own, the escape hatch) runs the node."""
+    bad = subprocess.Popen([executable('mocap_node')], env=child_env(
+        {'AERIAL_MANIPULATOR_EXECUTOR': 'turbo'}), stderr=subprocess.PIPE, text=True)
+    _, err = bad.communicate(timeout=30)
+    assert bad.returncode == EXIT_REFUSED
+    assert "AERIAL_MANIPULATOR_EXECUTOR='turbo': expected lean or single" in err
+    p = subprocess.Popen([executable('mocap_node'), '--ros-args', '-r', '__ns:=/cf1'],
+                         env=child_env({'AERIAL_MANIPULATOR_EXECUTOR': 'single'}),
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    node = rclpy.create_node('cli_probe_exec', context=ros_context)
+    got = []
+    node.create_subscription(Odometry, '/cf1/odom', got.append, SENSOR_QOS)
+    pub = node.create_publisher(PoseStamped, '/cf1/mocap/pose', SENSOR_QOS)
+    try:
+        assert _spin_until(node, lambda: pub.get_subscription_count() > 0 and
+                           node.count_publishers('/cf1/odom') > 0)
+        stamp = [cv.s_to_ns(1.0)]
+
+        def sent() -> bool:
+            stamp[0] += 4_166_667
+            pub.publish(cv.pose_msg(stamp[0], (0.0, 0.0, 1.0), (0.0, 0.0, 0.0, 1.0)))
+            return bool(got)
+        assert _spin_until(node, sent)
+    finally:
+        assert _stop([p]) == [0]
+        node.destroy_node()
+
+
 def test_bad_runtime_set_parameters_refused_and_nothing_changes(ros_context):
     proc = _start('mocap_node', '-r', '__ns:=/cf1')
     probe = rclpy.create_node('probe', context=ros_context)

@@ -15,6 +15,7 @@
 """
 from __future__ import annotations
 
+import os
 import sys
 import time
 from typing import Callable, Sequence
@@ -23,7 +24,7 @@ import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import (InvalidParameterTypeException, InvalidParameterValueException,
                               ParameterException)
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -239,19 +240,37 @@ def run(factories: Sequence[NodeFactory], args: Sequence[str] | None = None, *,
     except Exception as exc:  # malformed --ros-args or params file: rcl says why
         return _refuse(prog, f'bad --ros-args: {exc}'.replace('\n', ' '))
     try:
+        executor = make_executor(os.environ.get(EXECUTOR_ENV, 'lean'))
         nodes = build_nodes(factories)
     except STARTUP_ERRORS as exc:
         rclpy.try_shutdown()
         return _refuse(prog, str(exc).replace('\n', ' '))
-    spin_nodes(nodes)
+    spin_nodes(nodes, executor=executor)
     return 0
 
 
-def spin_nodes(nodes) -> None:
-    """Spin ``nodes`` on one :class:`~.executor.LeanExecutor` (rclpy's single-threaded
-    contract, less overhead per wake-up) until SIGINT/SIGTERM, then destroy them and shut
-    rclpy down (a shutdown racing a callback counts as the clean stop)."""
-    executor = LeanExecutor()
+#: Environment variable choosing the executables' executor: ``lean`` (default,
+#: :class:`~.executor.LeanExecutor`) or ``single`` (rclpy's SingleThreadedExecutor, the
+#: escape hatch should the lean one ever misbehave with a future rclpy).
+EXECUTOR_ENV = 'AERIAL_MANIPULATOR_EXECUTOR'
+
+
+def make_executor(kind: str, *, context=None):
+    """The single-threaded executor named ``kind`` (``lean`` or ``single``)."""
+    if kind == 'lean':
+        return LeanExecutor(context=context)
+    if kind == 'single':
+        return SingleThreadedExecutor(context=context)
+    raise ConfigError(f'{EXECUTOR_ENV}={kind!r}: expected lean or single')
+
+
+def spin_nodes(nodes, *, executor=None) -> None:
+    """Spin ``nodes`` on one single-threaded ``executor`` (default: the one
+    :data:`EXECUTOR_ENV` names, :class:`~.executor.LeanExecutor` unless it says otherwise)
+    until SIGINT/SIGTERM, then destroy them and shut rclpy down (a shutdown racing a
+    callback counts as the clean stop)."""
+    if executor is None:
+        executor = make_executor(os.environ.get(EXECUTOR_ENV, 'lean'))
     for n in nodes:
         executor.add_node(n)
     try:
