@@ -42,7 +42,8 @@ sim_node then publishes ``cmd/pose`` / ``arm/command`` itself and does not subsc
 not by timers, and each ``/clock`` costs every ``use_sim_time`` node a callback).
 
 Latency: the steady time from publishing ``imu`` of tick k to each answer stamped t_k
-arriving here is kept per answer topic (``latency_s``) and summarised on ``/diagnostics``.
+arriving here is kept per answer topic (``latency_s``, the last :data:`LATENCY_KEEP`: a
+60 s benchmark at 500 Hz) and summarised on ``/diagnostics``.
 """
 from __future__ import annotations
 
@@ -75,7 +76,9 @@ from aerial_manipulator.vehicle_config import merge as _merge
 ANSWERS = {'control/feedforward': 'ff', 'control/l1': 'l1'}
 TRUTH_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                        depth=100)
-LATENCY_KEEP = 200_000
+#: Latency samples kept per answer topic: 60 s at 500 Hz (~1 MB each). 200 000 grew
+#: sim_node's RSS by 13 MB over its first 400 s in the soak before levelling off.
+LATENCY_KEEP = 30_000
 MAX_CATCH_UP = 2
 
 
