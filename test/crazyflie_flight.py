@@ -24,6 +24,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool
 
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.nodes import convert
@@ -72,14 +73,31 @@ def _ground_params(feedforward: str, l1: bool) -> dict[str, dict]:
     return out
 
 
+def _arm(probe: Node, spin, group: ProcessGroup) -> None:
+    """Arm through the bridge's ``arm`` service (the supervisor's arming request)."""
+    client = probe.create_client(SetBool, 'arm')
+    wait_until(client.service_is_ready, spin=spin, timeout_s=30.0, what='the arm service',
+               group=group)
+    future = client.call_async(SetBool.Request(data=True))
+    wait_until(future.done, spin=spin, timeout_s=15.0, what='arming', group=group)
+    if not future.result().success:
+        raise ProcessError(f'arming refused: {future.result().message}')
+
+
 def fly_bridge(*, context, out_dir: Path, feedforward: str, l1: bool, duration_s: float = 6.0,
                payload_kg: float = FLIGHT_TEST_PAYLOAD_KG, seed: int = 0,
-               settle_s: float = 2.0) -> Trajectory:
-    """Fly the flight-test mission through the bridge; the trajectory of the mission window."""
+               settle_s: float = 2.0, real_time_factor: float = 0.5) -> Trajectory:
+    """Fly the flight-test mission through the bridge; the trajectory of the mission window.
+
+    The vehicle runs at ``real_time_factor`` × wall clock: the link, the ground processes and
+    the bridge's wall-clock timeouts are real, and at 0.5 a 2-core machine shared with other
+    work keeps their scheduling stalls (tens of ms) short against the vehicle's dynamics.
+    """
     scenario = flight_test_scenario(duration_s=duration_s, feedforward=feedforward, l1=l1,
                                     payload_kg=payload_kg, seed=seed)
     vcf = VirtualCrazyflieNode(context=context, parameter_overrides=[
         Parameter('port', value=0), Parameter('seed', value=seed),
+        Parameter('real_time_factor', value=float(real_time_factor)),
         Parameter('start_airborne', value=True),
         Parameter('start_height_m', value=float(scenario.hold[2]))])
     vcf.vcf.freeze(True)            # hovering, held, until the graph is up around it
@@ -123,6 +141,7 @@ def fly_bridge(*, context, out_dir: Path, feedforward: str, l1: bool, duration_s
             joints.publish(convert.joint_state_msg(stamp, rec.command))
             cmd.publish(convert.pose_msg(stamp, hold, (0.0, 0.0, 0.0, 1.0)))
 
+        _arm(probe, spin, group)                    # as a ground station does, before it flies
         vcf.vcf.freeze(False)
         truth = vcf.backend.sim.ground_truth
         wait_until(lambda: (command(0.0), sim_t() > 0.5)[1], spin=spin, timeout_s=30.0,
@@ -136,7 +155,7 @@ def fly_bridge(*, context, out_dir: Path, feedforward: str, l1: bool, duration_s
         vcf.backend.request_payload(payload_kg)
         t0 = sim_t()
         rec.active = True
-        end = time.monotonic() + 30.0 * duration_s
+        end = time.monotonic() + 30.0 * duration_s / real_time_factor
         while sim_t() < t0 + duration_s:
             group.check_alive()
             command(sim_t() - t0)

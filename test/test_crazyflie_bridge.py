@@ -22,10 +22,12 @@ from std_srvs.srv import SetBool
 from aerial_manipulator.crazyflie import appchannel_packet as ap
 from aerial_manipulator.crazyflie.bridge_logic import (AugmentationMixer, SetpointGuard,
                                                        VehicleClock)
+from aerial_manipulator.errors import ConfigError
 from aerial_manipulator.nodes import convert
 from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS
 from aerial_manipulator.nodes.mocap_node import MocapNode
 from aerial_manipulator.nodes.virtual_crazyflie_node import VirtualCrazyflieNode
+from aerial_manipulator.sim.failsafe import FailsafeParams
 from aerial_manipulator.tools.procs import ProcessError, ProcessGroup, wait_until
 
 
@@ -79,17 +81,28 @@ def test_mixer_drops_a_stale_torque_and_the_guard_a_lost_pose_feed():
     cmd = mixer.command(1.2)
     assert cmd.torque_nm == (0.0, 0.0, 0.0) and cmd.torque_valid and not cmd.servos_valid
     assert mixer.stale_drops == 2 and cmd.seq == 3
-    guard = SetpointGuard(odom_timeout_s=0.3)
+    guard = SetpointGuard(odom_timeout_s=0.3, failsafe=FailsafeParams(
+        hold_s=1.0, land_rate_m_s=0.5, touchdown_confirm_s=0.2))
+    assert not guard.set_target((0.0, 0.0, 0.5), 0.0, 0.0)      # no odom yet: refused
     guard.odom(0.0)
-    guard.set_target((0.0, 0.0, 0.5), 0.0)
-    assert guard.due(0.2) == ((0.0, 0.0, 0.5, 0.0), False)
-    assert guard.due(0.31) == (None, False)                 # stale once: held back
-    guard.odom(0.32)
-    assert guard.due(0.33) == ((0.0, 0.0, 0.5, 0.0), False)   # (a stall, not a loss)
-    assert guard.due(0.7) == (None, False)
-    assert guard.due(0.75) == (None, True)                  # stale twice: feed lost
-    guard.odom(0.8)
-    assert guard.due(0.85) == (None, False)                 # ... until a new cmd/pose
+    assert guard.set_target((0.0, 0.0, 0.5), 0.0, 0.1)
+    est, still = (0.1, 0.0, 0.45), (0.0, 0.0, 0.0)
+    assert guard.due(0.2, est, still) == (0.0, 0.0, 0.5, 0.0) and guard.state(0.2) == 'nominal'
+    assert guard.due(0.9, est, still) == (0.0, 0.0, 0.5, 0.0)   # odom lost: target held
+    assert guard.state(0.9) == 'holding'
+    x, y, z, _ = guard.due(1.5, est, still)                      # 1 s after the last odom:
+    assert (x, y, z) == (0.1, 0.0, 0.45) and guard.state(1.5) == 'landing'   # from the estimate
+    assert guard.due(2.1, est, (0.0, 0.0, -0.5))[2] == pytest.approx(0.45 - 0.5 * 0.6)
+    guard.odom(2.2)                                               # the feed returns: latched
+    assert not guard.set_target((0.0, 0.0, 1.0), 0.0, 2.25) and guard.state(2.25) == 'landing'
+    assert guard.due(2.3, est, still) is not None                 # stalled: not yet confirmed
+    assert guard.due(2.55, est, still) is None and guard.state(2.55) == 'landed'  # disarm
+    assert guard.landings == 1
+    guard.odom(2.55)
+    guard.rearm()                                                 # the operator re-arms
+    assert guard.state(2.6) == 'idle' and guard.set_target((0.0, 0.0, 0.5), 0.0, 2.6)
+    with pytest.raises(ConfigError, match='hold_s'):
+        SetpointGuard(odom_timeout_s=0.3, failsafe=FailsafeParams(hold_s=0.2))
 
 
 def test_vehicle_clock_gives_one_stamp_per_vehicle_tick():
@@ -260,25 +273,48 @@ def test_a_stale_torque_command_goes_to_zero_within_its_timeout(flight):
     assert len(after) > 10 and not any(after)        # zero from then on, still sent
 
 
-def test_lost_odom_stops_setpoints_and_the_vehicle_supervisor_levels(flight):
+def test_lost_odom_holds_then_lands_under_control_and_disarms(flight):
+    """Vicon dark mid-hover (0.5 m): the bridge holds the target 1 s after the last odom,
+    then descends at 0.3 m/s from the vehicle's own estimate; the vehicle reaches the floor
+    with |v_z| < 1 m/s all the way down (a free fall from 0.5 m lands at 3.1 m/s) and the
+    bridge disarms it; poses coming back and a new cmd/pose do not fly it again."""
     probe, vcf, group = flight
     backend = vcf.backend
+    fw = backend.sim.firmware
+    down: list[tuple[float, float, float]] = []       # truth (t, z, v_z) once the feed is gone
+    publish_truth = backend._on_truth
+    backend._on_truth = lambda g: (down.append((g.stamp, g.position[2], g.velocity[2])),
+                                   publish_truth(g))
     publish_mocap = backend._on_mocap
     backend._on_mocap = None                           # the room's Vicon goes dark
-    fw = backend.sim.firmware
-    wait_until(lambda: probe.diagnostics('bridge_node').get(
-        'event.odom_lost_setpoints_stopped') == '1', spin=probe.spin, timeout_s=10.0,
-        what='the bridge stopping setpoints', group=group)
+    t_dark = backend.time_s()
     counts = vcf.vcf.services.counts
-    probe.spin_for(0.5)                                 # what was in flight has landed
+    diag = lambda: probe.diagnostics('bridge_node')  # noqa: E731
+    wait_until(lambda: diag().get('event.failsafe_landing') == '1', spin=probe.spin,
+               timeout_s=15.0, what='the failsafe landing', group=group)
+    t_landing = backend.time_s()
     sent = counts['setpoint_position']
-    wait_until(lambda: fw.state == 'levelling', spin=probe.spin, timeout_s=10.0,
-               what='the supervisor levelling without setpoints', group=group)
-    probe.spin_for(0.5)
-    assert counts['setpoint_position'] == sent          # no setpoint since the feed died
-    diag = probe.diagnostics('bridge_node')
-    assert diag['value.setpoint.active'] == 'False'
-    backend._on_mocap = publish_mocap                  # poses are back, but no new cmd/pose:
-    probe.spin_for(1.0)                                # the bridge does not fly off again
-    assert counts['setpoint_position'] == sent
-    assert fw.state in ('levelling', 'timeout')
+    try:
+        wait_until(lambda: fw.state == 'disarmed', spin=probe.spin, timeout_s=30.0,
+                   what='touchdown and disarm', group=group)
+    except ProcessError as exc:
+        raise ProcessError(f'{exc}: {fw.state}, z {backend.sim.ground_truth().position}, '
+                           f'{diag()}') from None
+    assert counts['setpoint_position'] > sent          # the descent was flown on setpoints
+    assert t_landing - t_dark > 0.7                    # held (≈ 1 s minus odom's own lag)
+    rows = np.array(down)
+    assert rows[-1, 1] < 0.1                           # on the floor (gear 0.05 m)
+    assert np.max(np.abs(rows[:, 2])) < 1.0            # no free fall at any time
+    wait_until(lambda: diag().get('value.failsafe.state') == 'landed', spin=probe.spin,
+               timeout_s=5.0, what='diagnostics saying landed', group=group)
+    backend._on_mocap = publish_mocap                  # poses are back, an operator target:
+    cmd = probe.node.create_publisher(PoseStamped, 'cmd/pose', COMMAND_QOS)
+    sent = counts['setpoint_position']
+    for _ in range(5):
+        cmd.publish(convert.pose_msg(vcf.now_ns(), (0.0, 0.0, 0.5), (0.0, 0.0, 0.0, 1.0)))
+        probe.spin_for(0.2)
+    assert counts['setpoint_position'] == sent         # latched until re-armed
+    assert int(diag().get('event.cmd_pose_refused', 0)) >= 1
+    assert fw.state == 'disarmed'
+    print(f'failsafe: max |v_z| {np.max(np.abs(rows[:, 2])):.2f} m/s, '
+          f'landing {t_landing - t_dark:.2f} s after dark')

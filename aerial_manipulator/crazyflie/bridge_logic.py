@@ -4,9 +4,10 @@
   once older than its timeout) and the latest servo command, into one
   :class:`~aerial_manipulator.crazyflie.appchannel_packet.AugmentationCommand` per tick.
 * :class:`RateGate` — decimation: at most one event per period.
-* :class:`SetpointGuard` — position setpoints flow only while the pose feed (``odom``) is
-  fresh; a lost feed drops the target, so the vehicle's supervisor levels and lands, and
-  only a new ``cmd/pose`` flies again.
+* :class:`SetpointGuard` — position setpoints from ``cmd/pose``, taken only while the pose
+  feed (``odom``) is fresh; a lost feed → hold, then a controlled landing from the vehicle's
+  own estimate, latched, touchdown → disarm
+  (:class:`~aerial_manipulator.sim.failsafe.MocapFailsafe`).
 * :class:`VehicleClock` — the vehicle's log timestamps to node-clock stamps, so that every
   topic sampled at one vehicle tick carries one stamp (the graph's stamp matchers pair
   ``imu`` with the integrator topics by equal stamps).
@@ -22,6 +23,8 @@ import numpy as np
 
 from aerial_manipulator.checks import finite_array, positive_scalar
 from aerial_manipulator.crazyflie.appchannel_packet import AugmentationCommand
+from aerial_manipulator.errors import ConfigError
+from aerial_manipulator.sim.failsafe import FailsafeParams, MocapFailsafe
 
 G_M_S2 = 9.80665
 
@@ -55,6 +58,11 @@ class AugmentationMixer:
                 self.stale_drops += 1
         return total
 
+    def part(self, source: str, t_s: float) -> np.ndarray:
+        """The torque of one source in the sum at ``t_s`` (zero if absent or stale), N·m."""
+        t_rx, tau = self._torques.get(source, (-math.inf, np.zeros(3)))
+        return tau.copy() if t_s - t_rx <= self.torque_timeout_s else np.zeros(3)
+
     def fresh_sources(self, t_s: float) -> list[str]:
         return sorted(s for s, (t, _) in self._torques.items()
                       if t_s - t <= self.torque_timeout_s)
@@ -83,45 +91,81 @@ class RateGate:
 
 
 class SetpointGuard:
-    """Position target (x, y, z m world, yaw rad) gated by the freshness of the pose feed.
+    """Position target (x, y, z m world, yaw rad), and the landing when the pose feed is lost.
 
-    The feed counts as lost when ``due`` finds it stale on ``confirm`` consecutive calls: a
-    process that was starved runs its timer before the pose callbacks queued meanwhile, and
-    one stale look right after a stall is not a lost feed (costs one setpoint period).
+    A ``cmd/pose`` target is accepted only while ``odom`` is fresh (no older than
+    ``odom_timeout_s``): a target sent before the feed is up is refused, as is any target
+    while a failsafe landing is latched. While the feed is fresh the target goes out. Once it
+    is stale, :class:`~aerial_manipulator.sim.failsafe.MocapFailsafe` decides (the policy the
+    simulator's fault cases show safe): the target is held until ``failsafe.hold_s`` after the
+    last odom (the vehicle dead-reckons meanwhile), then a descent at
+    ``failsafe.land_rate_m_s`` from the vehicle's own position estimate, latched (a
+    returning feed does not resume the mission); touchdown → ``'landed'``: nothing is sent
+    and the caller disarms. Only :meth:`rearm` (the operator arming again) clears the latch.
+
+    :meth:`state` is ``'idle'`` (no target), ``'nominal'``, ``'holding'`` (odom stale, target
+    kept), ``'landing'`` or ``'landed'``. Times are the node clock's, s.
     """
 
-    def __init__(self, *, odom_timeout_s: float, confirm: int = 2) -> None:
+    def __init__(self, *, odom_timeout_s: float,
+                 failsafe: FailsafeParams = FailsafeParams()) -> None:
         self.odom_timeout_s = positive_scalar('odom_timeout_s', odom_timeout_s)
-        self.confirm = int(confirm)
-        self.target: tuple[float, float, float, float] | None = None
+        if failsafe.hold_s <= self.odom_timeout_s:
+            raise ConfigError(f'failsafe hold_s ({failsafe.hold_s} s) must exceed '
+                              f'odom_timeout_s ({self.odom_timeout_s} s)')
+        self._failsafe_params = failsafe
+        self.rearm()
         self._last_odom = -math.inf
-        self._stale_looks = 0
-        self.odom_losses = 0
+        self.landings = 0
+
+    def rearm(self) -> None:
+        """Clear a latched landing and the target (the operator re-armed the vehicle)."""
+        self.failsafe = MocapFailsafe(self._failsafe_params)
+        self.failsafe.on_pose(getattr(self, '_last_odom', -math.inf))
+        self.target: tuple[float, float, float, float] | None = None
+
+    @property
+    def latched(self) -> bool:
+        return self.failsafe.state in ('landing', 'landed')
 
     def odom(self, t_s: float) -> None:
         self._last_odom = t_s
-
-    def set_target(self, position, yaw_rad: float) -> None:
-        x, y, z = finite_array('cmd/pose position', position, (3,)).tolist()
-        self.target = (x, y, z, float(yaw_rad))
+        self.failsafe.on_pose(t_s)
 
     def odom_fresh(self, t_s: float) -> bool:
         return t_s - self._last_odom <= self.odom_timeout_s
 
-    def due(self, t_s: float) -> tuple[tuple[float, float, float, float] | None, bool]:
-        """(target to send or None, True if the feed was just lost and the target dropped)."""
+    def set_target(self, position, yaw_rad: float, t_s: float) -> bool:
+        """Take ``cmd/pose`` as the target; False (refused) without fresh odom or latched."""
+        x, y, z = finite_array('cmd/pose position', position, (3,)).tolist()
+        if self.latched or not self.odom_fresh(t_s):
+            return False
+        self.target = (x, y, z, float(yaw_rad))
+        return True
+
+    def state(self, t_s: float) -> str:
+        if self.latched:
+            return self.failsafe.state
         if self.target is None:
-            return None, False
-        if self.odom_fresh(t_s):
-            self._stale_looks = 0
-            return self.target, False
-        self._stale_looks += 1
-        if self._stale_looks < self.confirm:
-            return None, False                      # hold this one back, look again
-        self.target = None
-        self._stale_looks = 0
-        self.odom_losses += 1
-        return None, True
+            return 'idle'
+        return 'nominal' if self.odom_fresh(t_s) else 'holding'
+
+    def due(self, t_s: float, est_position=None, est_velocity=None
+            ) -> tuple[float, float, float, float] | None:
+        """The setpoint to send now, or None (no target, or landed: disarm).
+
+        ``est_position`` (3,) m and ``est_velocity`` (3,) m/s are the vehicle's own estimate
+        (world); without one the landing starts from the target at rest.
+        """
+        if self.target is None:
+            return None
+        x, y, z, yaw = self.target
+        pos = (x, y, z) if est_position is None else tuple(est_position)
+        vel = (0.0, 0.0, 0.0) if est_velocity is None else tuple(est_velocity)
+        was_landing = self.failsafe.state == 'landing'
+        xyz = self.failsafe.target(t_s, (x, y, z), pos, vel)
+        self.landings += self.failsafe.state == 'landing' and not was_landing
+        return None if xyz is None else (*xyz, yaw)
 
 
 class VehicleClock:

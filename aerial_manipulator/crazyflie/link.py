@@ -55,6 +55,7 @@ class LinkStatus:
     failed_attempts: int = 0
     last_error: str = ''
     samples_dropped: int = 0
+    thrust_lock: str = 'not yet connected'
     block_samples: dict = field(default_factory=dict)
 
 
@@ -101,6 +102,8 @@ class CrazyflieLink:
         self._last_rx = 0.0
         self._arm_reply: tuple[bool, bool] | None = None
         self._arm_event = threading.Event()
+        self._bits: int | None = None
+        self._bits_event = threading.Event()
         self._thread: threading.Thread | None = None
         self._notify = notify or (lambda: None)
         self._unlocked = False
@@ -182,14 +185,43 @@ class CrazyflieLink:
             self._teardown(clean=False)
             self._stop.wait(self._backoff[1])
             return False
-        if not self._unlocked:                      # release the firmware's thrust lock
-            cf.commander.send_setpoint(0, 0, 0, 0)  # once: mid-flight it would cut thrust
-            self._unlocked = True
+        self._release_thrust_lock(cf)
         self._connected.set()
         self.status.state = 'connected'
         self.status.connects += 1
         self._event('connected', self.uri)
         return True
+
+    def _release_thrust_lock(self, cf) -> None:
+        """The legacy commander's thrust-lock release (a zero setpoint), on the first connect
+        only and only to a vehicle whose supervisor answers that it is not flying.
+
+        The zero setpoint is a real thrust command: the firmware's controller zeroes the
+        motors on it, so sent to a flying vehicle (a bridge restarted mid-flight, a vehicle
+        that starts airborne in the simulator) it cuts the thrust until the next position
+        setpoint. Position setpoints (the generic commander) are not thrust-locked, so
+        skipping the release when the state is unknown (no answer, pre-supervisor firmware)
+        loses nothing the bridge sends.
+        """
+        if self._unlocked:
+            return
+        bits = self._supervisor_bits(cf)
+        self.status.thrust_lock = ('unknown: not released' if bits is None else
+                                   'flying: not released' if bits >> p.SupervisorBit.IS_FLYING & 1
+                                   else 'released')
+        if self.status.thrust_lock == 'released':
+            cf.commander.send_setpoint(0, 0, 0, 0)
+        self._unlocked = True
+
+    def _supervisor_bits(self, cf, timeout_s: float = 0.5) -> int | None:
+        """The supervisor's state bitfield (protocol.SupervisorBit), or None without answer."""
+        from cflib.crtp.crtpstack import CRTPPacket
+        self._bits_event.clear()
+        pk = CRTPPacket()
+        pk.set_header(p.Port.SUPERVISOR, p.SupervisorChannel.INFO)
+        pk.data = bytes((p.SupervisorCommand.GET_STATE_BITFIELD,))
+        cf.send_packet(pk)
+        return self._bits if self._bits_event.wait(timeout_s) else None
 
     def _wait_connected(self, ready: threading.Event, failure: list) -> str:
         """'' once the TOCs are in; else why not (failure, silence, timeout or stop).
@@ -274,10 +306,13 @@ class CrazyflieLink:
             pass
 
     def _on_supervisor(self, pk) -> None:
-        d = pk.data
-        if len(d) >= 3 and d[0] == (p.SupervisorCommand.RESPONSE | p.SupervisorCommand.ARM):
+        d, c = pk.data, p.SupervisorCommand
+        if len(d) >= 3 and d[0] == (c.RESPONSE | c.ARM):
             self._arm_reply = (bool(d[1]), bool(d[2]))
             self._arm_event.set()
+        elif len(d) >= 3 and d[0] == (c.RESPONSE | c.GET_STATE_BITFIELD):
+            self._bits = int.from_bytes(bytes(d[1:3]), 'little')
+            self._bits_event.set()
 
     def _make_log_cb(self, block: BlockPlan):
         def on_data(timestamp, data, conf) -> None:
@@ -323,6 +358,17 @@ class CrazyflieLink:
 
     def emergency_stop(self) -> bool:
         return self._with_cf(lambda cf: cf.supervisor.send_emergency_stop())
+
+    @property
+    def arm_reply(self) -> tuple[bool, bool] | None:
+        """The supervisor's last answer to an arming request: (accepted, armed), or None."""
+        return self._arm_reply
+
+    def request_arming_nowait(self, arm: bool) -> bool:
+        """Send an arming request without waiting; the answer lands in :attr:`arm_reply`."""
+        self._arm_event.clear()
+        self._arm_reply = None
+        return self._with_cf(lambda cf: cf.supervisor.send_arming_request(bool(arm)))
 
     def request_arming(self, arm: bool, *, timeout_s: float = 1.0) -> tuple[bool, bool] | None:
         """Arm/disarm through the supervisor; (accepted, armed) or None without an answer."""

@@ -15,7 +15,16 @@ Variables and units on the wire (what the vehicle logs)
   ``mx/my/mz`` the commanded body moment N·m (augmentation included), ``rollRef/pitchRef/
   yawRef`` the attitude reference rad (pitch nose-down positive, as
   :mod:`aerial_manipulator.model.manipulator`), ``xI1*`` the rate integrators x_I1 rad,
-  ``xI2*`` the attitude integrators x_I2 rad·s (thesis eq. 3.1).
+  ``xI2*`` the attitude integrators x_I2 rad·s (thesis eq. 3.1); ``seq`` (uint16) the
+  sequence number of the app-channel packet whose torque is in that tick's moment — the
+  bridge sums feedforward and L1 into one packet, so only it knows the feedforward part,
+  and it publishes that part of packet ``seq`` as ``control/feedforward_applied`` (the
+  angular-acceleration estimator must subtract the feedforward *inside* the moment, not the
+  latest one sent: through the link they differ by the round trip, and the difference
+  re-opens the u_ff → θ̈̂ → u_ff loop).
+* ``stateEstimate.x/y/z`` m and ``stateEstimate.vz`` m/s — the onboard position estimate
+  and vertical velocity, world (what the vehicle flies on; the bridge lands from it when the
+  pose feed is lost).
 * ``pm.vbat`` — battery voltage, V.
 """
 from __future__ import annotations
@@ -52,6 +61,8 @@ FAST_GROUPS = (
     LogGroup('attitude_ref', tuple(f'amctl.{a.lower()}Ref' for a in _AXES)),
     LogGroup('rate_integral', tuple(f'amctl.xI1{a}' for a in _AXES)),
     LogGroup('attitude_integral', tuple(f'amctl.xI2{a}' for a in _AXES)),
+    LogGroup('app_seq', ('amctl.seq',), fetch='uint16_t'),
+    LogGroup('estimate', tuple(f'stateEstimate.{n}' for n in ('x', 'y', 'z', 'vz'))),
 )
 #: The slow groups (battery and the like).
 SLOW_GROUPS = (LogGroup('battery', ('pm.vbat',)),)

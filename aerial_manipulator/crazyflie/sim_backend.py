@@ -35,8 +35,10 @@ from aerial_manipulator.model.manipulator import GRAVITY_M_S2
 from aerial_manipulator.sim.sensors import MocapPose
 
 _EXTRA_LOGS = (('stateEstimate', 'x'), ('stateEstimate', 'y'), ('stateEstimate', 'z'),
+               ('stateEstimate', 'vx'), ('stateEstimate', 'vy'), ('stateEstimate', 'vz'),
                ('stateEstimate', 'roll'), ('stateEstimate', 'pitch'), ('stateEstimate', 'yaw'),
                ('amctl', 'augX'), ('amctl', 'augY'), ('amctl', 'augZ'))
+_UINT16_LOGS = (('supervisor', 'info'), ('amctl', 'seq'))
 _PARAMS = (ParamVariable('amapp', 'timeoutMs', 'uint16_t'),
            ParamVariable('amapp', 'servoMaxRad', 'float'),
            ParamVariable('stabilizer', 'controller', 'uint8_t', read_only=True),
@@ -70,8 +72,8 @@ class SimBackend:
         self._firmware_mocap = fw.on_mocap
         fw.on_mocap = lambda *args: None        # the room reaches the vehicle as extpose only
         names = _log_names()
-        self.log_variables = [LogVariable(g, n, 'uint16_t' if g == 'supervisor' else 'float')
-                              for g, n in names]
+        self.log_variables = [LogVariable(g, n, 'uint16_t' if (g, n) in _UINT16_LOGS
+                                          else 'float') for g, n in names]
         self._log_index = {f'{g}.{n}': i for i, (g, n) in enumerate(names)}
         self.param_variables = list(_PARAMS)
         timeout_s = simulator.scfg.firmware.augmentation_timeout_s
@@ -86,6 +88,9 @@ class SimBackend:
         self._telemetry = fw.telemetry(simulator.time_s)
         self.extposes = 0
         self._pending_payload: float | None = None
+        self._latency_s = simulator.scfg.radio.latency_s
+        self._seq_line: list[tuple[float, int]] = []    # (firmware delivery time, seq)
+        self._applied_seq = 0
 
     def request_payload(self, payload_kg: float) -> None:
         """Set the physical tip payload (kg) at the next ``advance`` — callable from any
@@ -136,6 +141,8 @@ class SimBackend:
                 return tm.quaternion[axis[v.name[1]]]
             if v.name in axis:
                 return tm.position[axis[v.name]]
+            if v.name in ('vx', 'vy', 'vz'):
+                return tm.velocity[axis[v.name[1]]]
             # the stock firmware's legacy Euler log: degrees, pitch nose-up positive
             rpy = {'roll': 0, 'pitch': 1, 'yaw': 2}[v.name]
             return math.degrees(tm.attitude[rpy]) * (-1.0 if v.name == 'pitch' else 1.0)
@@ -150,6 +157,8 @@ class SimBackend:
         axes = {'Roll': 0, 'Pitch': 1, 'Yaw': 2}
         if name == 'thrust':
             return tm.thrust_n
+        if name == 'seq':
+            return self._seq_in_force(tm.stamp)
         if name in ('mx', 'my', 'mz'):
             return tm.moment['xyz'.index(name[1])]
         if name.endswith('Ref'):
@@ -159,6 +168,15 @@ class SimBackend:
         if name.startswith('xI2'):
             return tm.attitude_integral[axes[name[3:]]]
         return tm.augmentation['XYZ'.index(name[3])]       # augX/Y/Z
+
+    def _seq_in_force(self, t_s: float) -> int:
+        """amctl.seq: the packet whose torque the firmware applies at ``t_s`` — the app
+        forwards it through the radio model, so it takes effect ``radio.latency_s`` after
+        arrival. (Once the app's own timeout zeroes the torque the seq stays: the bridge's
+        heartbeat keeps packets coming well within it, so that is a lost link.)"""
+        while self._seq_line and self._seq_line[0][0] <= t_s + 1e-9:
+            self._applied_seq = self._seq_line.pop(0)[1]
+        return self._applied_seq
 
     def log_index(self, complete_name: str) -> int:
         return self._log_index[complete_name]
@@ -198,13 +216,18 @@ class SimBackend:
         if self.app.accepted > before:
             self._forwarded_torque = self.app.torque(t)
             self.sim.set_augmentation(self._forwarded_torque, t, source='ff')
+            self._seq_line.append((t + self._latency_s, self.app.last_seq_applied))
             if self.app.servo_rad is not None:
                 limit = float(self._params[1])
                 self.sim.set_arm_command(np.clip(self.app.servo_rad, -limit, limit), t)
         return ack
 
     def request_arming(self, arm: bool) -> bool:
-        self.sim.arm(bool(arm))
+        """The supervisor's arming request: accepted; a request for the state the vehicle is
+        already in changes nothing (arming a flying vehicle must not reset it to idle)."""
+        armed = bool(self.supervisor_bits() >> SupervisorBit.IS_ARMED & 1)
+        if bool(arm) != armed:
+            self.sim.arm(bool(arm))
         return True
 
     def emergency_stop(self) -> None:

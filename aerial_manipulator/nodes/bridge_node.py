@@ -10,8 +10,10 @@ Publishes from the logs, stamped with the vehicle's sample time mapped to the no
 topic of one vehicle tick, as the stamp matchers of the graph need): ``imu`` (best-effort;
 the gyro's block triggers it, with the latest attitude and accelerometer),
 ``control/moment`` (force.z thrust N, torque N·m, augmentation included),
-``control/attitude_reference``, ``control/rate_integral`` (x_I1), ``control/attitude_integral``
-(x_I2), ``battery``; ``/diagnostics`` (link state, reconnects, log rates, app-channel RTT).
+``control/feedforward_applied`` (torque N·m: the feedforward part of the app packet in force
+in that tick's moment, from the logged ``amctl.seq``; see
+:mod:`~aerial_manipulator.crazyflie.log_plan`), ``control/attitude_reference``,
+``control/rate_integral`` (x_I1), ``control/attitude_integral`` (x_I2), ``battery``; ``/diagnostics`` (link state, reconnects, log rates, app-channel RTT).
 
 Sends: ``odom`` → extpose, at most ``extpose_rate_hz``; the latest ``cmd/pose`` → position
 setpoint at ``setpoint_rate_hz``; ``control/feedforward`` + ``control/l1`` (torque) and
@@ -20,17 +22,29 @@ setpoint at ``setpoint_rate_hz``; ``control/feedforward`` + ``control/l1`` (torq
 ``app_max_rate_hz``) and at ``app_rate_hz`` in between. Services ``arm`` (SetBool, through the
 supervisor) and ``emergency_stop`` (Trigger) exist only while the link is up.
 
-Safety: a torque source older than ``torque_timeout_s`` counts as zero; ``odom`` older than
-``odom_timeout_s`` (an odom whose position σ exceeds ``odom_max_position_std_m`` — a held
-pose during a mocap dropout — does not count) drops the position target (no more setpoints: the vehicle's supervisor
-levels after 0.5 s and lands) until a new ``cmd/pose``; link loss → reconnect with backoff
-in the background, diagnostics saying so; the thrust-lock zero setpoint on the first
-connect only (after a mid-flight reconnect it would cut the thrust).
+Safety: a torque source older than ``torque_timeout_s`` counts as zero. A ``cmd/pose`` is
+taken only while ``odom`` is fresh (no older than ``odom_timeout_s``; an odom whose position
+σ exceeds ``odom_max_position_std_m`` — a held pose during a mocap dropout — does not count).
+Lost ``odom`` → the failsafe of :class:`~aerial_manipulator.crazyflie.bridge_logic.
+SetpointGuard` (:class:`~aerial_manipulator.sim.failsafe.MocapFailsafe`): the target is held
+until ``odom_loss_hold_s`` after the last odom, then a descent at ``odom_loss_land_rate_m_s``
+from the vehicle's own estimate (log ``stateEstimate.x/y/z/vz``), latched — returning poses do
+not resume the mission, and ``cmd/pose`` is refused until the ``arm`` service arms again;
+touchdown (the estimated descent stalled for ``odom_loss_touchdown_s``) → setpoints stop and
+the bridge disarms through the supervisor. (Stopping the setpoints instead would let the
+vehicle's supervisor level and then cut the motors 2 s later, in mid-air.) Diagnostics:
+``failsafe.state`` (idle, nominal, holding, landing, landed), events ``failsafe_*`` and
+``cmd_pose_refused``. Link loss → reconnect with backoff in the background, diagnostics saying
+so; the thrust-lock zero setpoint on the first connect only, and only if the supervisor
+answers that the vehicle is not flying (``link.thrust_lock``: the zero setpoint is a thrust
+command, it would cut a flying vehicle's motors).
 """
 from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+
+import numpy as np
 
 from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
@@ -48,7 +62,9 @@ from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.nodes import convert
 from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS, GraphNode, main_for
 from aerial_manipulator.nodes.params import NodeParams, param
+from aerial_manipulator.sim.failsafe import FailsafeParams
 
+_FF_KEPT = 512                                  # packets remembered for feedforward_applied
 _VECTOR_TOPICS = {'attitude_ref': 'control/attitude_reference',
                   'rate_integral': 'control/rate_integral',
                   'attitude_integral': 'control/attitude_integral'}
@@ -76,8 +92,16 @@ class BridgeParams(NodeParams):
                            'diagnostics); 0 = never.', lo=0, hi=10000)
     torque_timeout_s: float = param(0.1, 'A torque command older than this counts as zero, s.',
                                     lo=0.005, hi=5.0)
-    odom_timeout_s: float = param(0.3, 'odom older than this stops setpoints (vehicle '
-                                  'lands), s.', lo=0.02, hi=10.0)
+    odom_timeout_s: float = param(0.3, 'odom older than this is lost: the target is held, '
+                                  'then the failsafe lands; a cmd/pose without fresh odom is '
+                                  'refused, s.', lo=0.02, hi=10.0)
+    odom_loss_hold_s: float = param(1.0, 'After the last odom, hold the target this long, then '
+                                    'land (latched until re-armed), s; > odom_timeout_s.',
+                                    lo=0.05, hi=10.0)
+    odom_loss_land_rate_m_s: float = param(0.3, 'Failsafe landing descent from the vehicle\'s '
+                                           'own estimate, m/s.', lo=0.05, hi=1.0)
+    odom_loss_touchdown_s: float = param(0.5, 'Failsafe touchdown: the estimated descent '
+                                         'stalled this long, then disarm, s.', lo=0.05, hi=5.0)
     odom_max_position_std_m: float = param(
         0.02, 'odom whose position σ (from its covariance) exceeds this is not a measurement '
         '(e.g. a held pose during a mocap dropout): not sent, not fresh, m.', lo=1e-4, hi=10.0)
@@ -89,6 +113,8 @@ class BridgeParams(NodeParams):
     def check(self) -> str | None:
         if self.app_max_rate_hz < self.app_rate_hz:
             return 'app_max_rate_hz must be >= app_rate_hz'
+        if self.odom_loss_hold_s <= self.odom_timeout_s:
+            return 'odom_loss_hold_s must be > odom_timeout_s'
         return None
 
 
@@ -101,7 +127,10 @@ class BridgeNode(GraphNode):
         super().__init__(name, context=context, **kw)
         prm = self.params
         self.mixer = AugmentationMixer(torque_timeout_s=prm.torque_timeout_s)
-        self.guard = SetpointGuard(odom_timeout_s=prm.odom_timeout_s)
+        self.guard = SetpointGuard(odom_timeout_s=prm.odom_timeout_s, failsafe=FailsafeParams(
+            hold_s=prm.odom_loss_hold_s, land_rate_m_s=prm.odom_loss_land_rate_m_s,
+            touchdown_confirm_s=prm.odom_loss_touchdown_s))
+        self._failsafe_state = 'idle'
         self._extpose_gate = RateGate(prm.extpose_rate_hz)
         self._app_gate = RateGate(prm.app_max_rate_hz)
         self._latest: dict[str, tuple] = {}
@@ -109,6 +138,7 @@ class BridgeNode(GraphNode):
         self.clock = VehicleClock(period_ms=round(1000.0 / prm.log_rate_hz))
         self._sent_at: dict[int, float] = {}
         self._rtt_ms: list[float] = []
+        self._ff_sent: dict[int, np.ndarray] = {}   # app packet seq → its feedforward part
         self._services: list = []
         self._make_publishers()
         self._make_subscriptions()
@@ -131,6 +161,8 @@ class BridgeNode(GraphNode):
     def _make_publishers(self) -> None:
         self.pub_imu = self.create_publisher(Imu, 'imu', SENSOR_QOS)
         self.pub_moment = self.create_publisher(WrenchStamped, 'control/moment', COMMAND_QOS)
+        self.pub_ff_applied = self.create_publisher(WrenchStamped, 'control/feedforward_applied',
+                                                    COMMAND_QOS)
         self.pub_vec = {k: self.create_publisher(Vector3Stamped, t, COMMAND_QOS)
                         for k, t in _VECTOR_TOPICS.items()}
         self.pub_battery = self.create_publisher(BatteryState, 'battery', COMMAND_QOS)
@@ -158,8 +190,12 @@ class BridgeNode(GraphNode):
     def on_cmd_pose(self, msg: PoseStamped) -> None:
         pose = convert.pose_from_msg(msg)
         previous = self.guard.target
-        self.guard.set_target(pose.position, quat_to_euler_zyx(pose.quaternion)[2])
-        if self.guard.target != previous:           # a new target goes out at once
+        if not self.guard.set_target(pose.position, quat_to_euler_zyx(pose.quaternion)[2],
+                                     self.now_ns() * 1e-9):
+            self.diag.event('cmd_pose_refused')
+            self.warn('cmd/pose refused: ' + ('failsafe landing latched, re-arm first'
+                                              if self.guard.latched else 'odom is not fresh'))
+        elif self.guard.target != previous:         # a new target goes out at once
             self.send_setpoint()
 
     def on_arm_command(self, msg: JointState) -> None:
@@ -172,14 +208,32 @@ class BridgeNode(GraphNode):
 
     # --- outputs to the vehicle ---------------------------------------------------------
     def send_setpoint(self) -> None:
-        target, lost = self.guard.due(self.now_ns() * 1e-9)
-        if lost:
-            self.diag.event('odom_lost_setpoints_stopped')
-            self.diag.warning = 'odom lost: setpoints stopped, the vehicle levels and lands'
-            self.link.send_notify_setpoint_stop()
+        t = self.now_ns() * 1e-9
+        est = self._latest.get('estimate')
+        target = self.guard.due(t, None if est is None else est[:3],
+                                None if est is None else (0.0, 0.0, est[3]))
+        self._on_failsafe_state(self.guard.state(t), est is None)
         if target is not None:
             x, y, z, yaw = target
             self.link.send_position_setpoint(x, y, z, yaw * 57.29577951308232)
+        elif self._failsafe_state == 'landed' and self.link.arm_reply != (True, False):
+            self.link.request_arming_nowait(False)  # until the supervisor says disarmed
+
+    def _on_failsafe_state(self, state: str, no_estimate: bool) -> None:
+        if state == self._failsafe_state:
+            return
+        self._failsafe_state = state
+        if state in ('holding', 'landing', 'landed'):
+            self.diag.event(f'failsafe_{state}')
+        if state == 'landing' and no_estimate:
+            self.diag.event('failsafe_landing_without_estimate')
+        self.diag.warning = {
+            'holding': 'odom lost: holding the target',
+            'landing': 'odom lost: failsafe landing from the vehicle estimate (latched)',
+            'landed': 'odom lost: failsafe touchdown, disarming; re-arm to fly again',
+        }.get(state, '' if self.link.connected else self.diag.warning)
+        if state in ('landing', 'landed'):
+            self.warn(self.diag.warning)
 
     def send_app_heartbeat(self) -> None:
         if self._app_gate.ready(self.now_ns() * 1e-9):
@@ -187,7 +241,10 @@ class BridgeNode(GraphNode):
 
     def send_app_packet(self) -> None:
         n = self.params.ack_every
-        cmd = self.mixer.command(self.now_ns() * 1e-9, ack=False)
+        t = self.now_ns() * 1e-9
+        cmd = self.mixer.command(t, ack=False)
+        self._ff_sent[cmd.seq] = self.mixer.part('feedforward', t)
+        self._ff_sent.pop((cmd.seq - _FF_KEPT) & 0xFFFF, None)
         if n and cmd.seq % n == 0:
             cmd = ap.AugmentationCommand(cmd.seq, cmd.torque_nm, cmd.servo_rad,
                                          cmd.torque_valid, cmd.servos_valid, True)
@@ -219,6 +276,9 @@ class BridgeNode(GraphNode):
         if group == 'gyro' and 'quat' in self._latest and 'acc' in self._latest:
             self.pub_imu.publish(convert.imu_msg(now, self._latest['quat'], v,
                                                  self._latest['acc']))
+        elif group == 'app_seq':                    # the feedforward inside this tick's moment
+            ff = self._ff_sent.get(int(v[0]), np.zeros(3))
+            self.pub_ff_applied.publish(convert.wrench_msg(now, (0.0, 0.0, 0.0), ff))
         elif group == 'moment':
             self.pub_moment.publish(convert.wrench_msg(now, (0.0, 0.0, v[0]), v[1:4]))
         elif group in self.pub_vec:
@@ -262,6 +322,8 @@ class BridgeNode(GraphNode):
             self.create_service(Trigger, 'emergency_stop', self.on_emergency_stop)]
 
     def on_arm(self, request, response):
+        if request.data and self.guard.latched:     # the operator takes over again
+            self.guard.rearm()
         reply = self.link.request_arming(bool(request.data))
         if reply is None:
             response.success, response.message = False, 'no answer from the vehicle'
@@ -286,7 +348,9 @@ class BridgeNode(GraphNode):
             'augmentation.fresh_sources': ','.join(self.mixer.fresh_sources(
                 self.now_ns() * 1e-9)) or 'none',
             'augmentation.stale_drops': str(self.mixer.stale_drops),
-            'setpoint.active': str(self.guard.target is not None)})
+            'setpoint.active': str(self.guard.target is not None and
+                                   self._failsafe_state != 'landed'),
+            'failsafe.state': self._failsafe_state, 'link.thrust_lock': s.thrust_lock})
         for block, n in s.block_samples.items():
             self.diag.values[f'log.{block}.samples'] = str(n)
         if self._rtt_ms:
