@@ -3,8 +3,9 @@
 ROS-free, called once per setpoint period with what the ground station knows: when the last
 Vicon pose arrived, the operator's target, and the vehicle's own position/velocity estimate
 from its logs (m, m/s, world). :class:`MocapFailsafe` is the policy the fault cases
-(:mod:`aerial_manipulator.sim.faults`) show to be safe; :class:`StopSetpoints` is the
-bridge's current one (``bridge_node`` ``odom_timeout_s``), kept for comparison.
+(:mod:`aerial_manipulator.sim.faults`) show to be safe, and the one ``bridge_node`` runs
+(:class:`~aerial_manipulator.crazyflie.bridge_logic.SetpointGuard`); :class:`StopSetpoints`
+is the bridge's former policy, kept as the unsafe comparison.
 
 Why (measured in :mod:`aerial_manipulator.sim.faults`): with Vicon gone the firmware
 dead-reckons on the accelerometer, whose bias b integrates to ½·b·t² of position error —
@@ -91,8 +92,9 @@ class MocapFailsafe:
 
 
 class StopSetpoints:
-    """The bridge's current policy (``bridge_node`` ``odom_timeout_s``): setpoints stop once
-    the pose feed is older than ``timeout_s``; the vehicle's supervisor does the rest."""
+    """The bridge's former policy (before it ran :class:`MocapFailsafe`): setpoints stop once
+    the pose feed is older than ``timeout_s``; the vehicle's supervisor does the rest —
+    levels, then cuts the motors 2 s later, in mid-air. Kept as the comparison."""
 
     def __init__(self, timeout_s: float = 0.3) -> None:
         self.timeout_s = positive_scalar('timeout_s', timeout_s)
