@@ -49,3 +49,13 @@ def test_error_while_the_context_is_up_propagates(ros_domain):
     with pytest.raises(Boom, match='tick 1'):
         run([_factory(_fail)], ['run_probe'], prog='run_probe')
     assert not rclpy.ok()     # run() still shut rclpy down on the way out
+
+
+def test_dds_defaults_fill_only_what_the_user_left_unset():
+    from aerial_manipulator.dds import DDS_DEFAULTS, apply_dds_defaults
+    env = {}
+    apply_dds_defaults(env)
+    assert env == DDS_DEFAULTS and env['RMW_FASTRTPS_PUBLICATION_MODE'] == 'SYNCHRONOUS'
+    mine = {'RMW_FASTRTPS_PUBLICATION_MODE': 'ASYNCHRONOUS'}
+    apply_dds_defaults(mine)
+    assert mine == {'RMW_FASTRTPS_PUBLICATION_MODE': 'ASYNCHRONOUS'}

@@ -15,6 +15,7 @@ import signal
 import sys
 import threading
 
+from aerial_manipulator.dds import apply_dds_defaults
 from aerial_manipulator.bag.cli_args import check_topic_names
 from aerial_manipulator.bag.errors import BagError
 from aerial_manipulator.bag.play import CLOCK_HZ
@@ -50,6 +51,7 @@ def _play(argv: list[str], opts: argparse.Namespace, stop: threading.Event) -> d
     options = PlayOptions(rate=opts.rate, topics=tuple(opts.topics) if opts.topics else None,
                           start_offset_s=opts.start_offset, clock_hz=opts.clock,
                           loop=opts.loop)
+    apply_dds_defaults()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     try:
         player = Player(Node('bag_player'), opts.bag, options)

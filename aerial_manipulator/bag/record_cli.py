@@ -14,6 +14,7 @@ import sys
 import threading
 from datetime import datetime
 
+from aerial_manipulator.dds import apply_dds_defaults
 from aerial_manipulator.bag.cli_args import check_topic_names
 from aerial_manipulator.bag.errors import BagError
 from aerial_manipulator.bag.storage import STORAGE_IDS, BagWriter, check_output_path
@@ -69,6 +70,7 @@ def _record(argv: list[str], opts: argparse.Namespace, writer: BagWriter,
 
     from aerial_manipulator.bag.record import Recorder
 
+    apply_dds_defaults()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = Node('bag_recorder')

@@ -29,6 +29,7 @@ from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallba
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from aerial_manipulator.dds import apply_dds_defaults
 from aerial_manipulator.errors import AerialManipulatorError, ConfigError
 from aerial_manipulator.nodes.convert import RejectedMessage, StampGuard
 from aerial_manipulator.nodes.diagnostics import Diagnostics
@@ -235,6 +236,7 @@ def run(factories: Sequence[NodeFactory], args: Sequence[str] | None = None, *,
     """Init rclpy with ``args`` (the command line), build the nodes, spin one
     SingleThreadedExecutor until SIGINT/SIGTERM; return the process exit code."""
     args = list(sys.argv if args is None else args)
+    apply_dds_defaults()
     try:
         rclpy.init(args=args)
     except Exception as exc:  # malformed --ros-args or params file: rcl says why

@@ -237,6 +237,8 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
     from rclpy.node import Node
     os.environ.setdefault('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+    from aerial_manipulator.dds import apply_dds_defaults
+    apply_dds_defaults()
     rclpy.init()
     workdir = Path(tempfile.mkdtemp(prefix='bench_bag_'))
     try:

@@ -39,6 +39,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+from aerial_manipulator.dds import apply_dds_defaults
 from aerial_manipulator.tools import bench_pingpong
 from aerial_manipulator.tools.graph_run import Configuration, fly, fly_in_process, node_params
 from aerial_manipulator.tools.procs import (ProcessGroup, graph_ready, reserved_domain,
@@ -137,6 +138,7 @@ def profile_composed(*, seconds: float, top: int = 14) -> None:
     """The composed lockstep loop in this process under cProfile; prints the top functions."""
     from aerial_manipulator.nodes import registry
     ctx = Context()
+    apply_dds_defaults()
     rclpy.init(context=ctx, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '0')))
     params = node_params(BENCH_CONFIG, lockstep_timeout_s=1.0)
     params['sim_node'] = {'real_time_factor': 0.0, 'mission': 'hover',
@@ -197,6 +199,7 @@ def main(argv=None) -> int:
 
 def _run(args, out: Path, did: int) -> None:
     ctx = Context()
+    apply_dds_defaults()
     rclpy.init(context=ctx, domain_id=did)
     try:
         pp = bench_pingpong.measure(seconds=min(args.seconds, 10.0), context=ctx)

@@ -66,6 +66,8 @@ class Pinger(Node):
 
 def run_echo() -> int:
     """The echo process' main: spin until SIGINT."""
+    from aerial_manipulator.dds import apply_dds_defaults
+    apply_dds_defaults()
     rclpy.init()
     node = Echo()
     try:
@@ -145,6 +147,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.echo:
         return run_echo()
+    from aerial_manipulator.dds import apply_dds_defaults
+    apply_dds_defaults()
     rclpy.init()
     try:
         r = measure(seconds=args.seconds, rate_hz=args.rate_hz)

@@ -29,6 +29,7 @@ from pathlib import Path
 
 from rclpy.node import Node
 
+from aerial_manipulator.dds import apply_dds_defaults
 from aerial_manipulator.nodes.sim_node import SimNode
 from aerial_manipulator.tools.procs import ProcessGroup, graph_ready, wait_until
 from aerial_manipulator.tools.split_flight import params_file, start_argv
@@ -122,6 +123,7 @@ def fleet_sim_main(spec_path: Path) -> int:
 
     from aerial_manipulator.nodes.common import spin_nodes
     spec = json.loads(Path(spec_path).read_text())
+    apply_dds_defaults()
     rclpy.init()
     barrier = FleetBarrier()
     nodes = []

@@ -25,6 +25,7 @@ import sys
 import time
 from pathlib import Path
 
+from aerial_manipulator.dds import apply_dds_defaults
 from aerial_manipulator.nodes.mission import flight_test_scenario
 from aerial_manipulator.sim.scenarios import markdown_table, metrics, run_scenario
 
@@ -44,6 +45,7 @@ def run_flights(args) -> list:
     from aerial_manipulator.tools.procs import reserved_domain
     with reserved_domain(args.domain_id) as did:
         ctx = Context()
+        apply_dds_defaults()
         rclpy.init(context=ctx, domain_id=did)
         _print(f'    (DDS domain {did}, discovery {os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"]})')
         try:
@@ -149,6 +151,7 @@ def fly_fleet_job(args) -> int:
            f'{args.duration:.1f} s of sim time, one /clock, lockstep over DDS')
     with reserved_domain(args.domain_id) as did:
         ctx = Context()
+        apply_dds_defaults()
         rclpy.init(context=ctx, domain_id=did)
         try:
             res = fleet.fly_fleet(vehicles, context=ctx, out_dir=args.out / 'fleet',

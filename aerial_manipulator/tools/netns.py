@@ -372,6 +372,8 @@ def _probe_talker(topic: str, rate_hz: float) -> int:
     import rclpy
     from rclpy.executors import ExternalShutdownException
     from std_msgs.msg import String
+    from aerial_manipulator.dds import apply_dds_defaults
+    apply_dds_defaults()
     rclpy.init()
     node = rclpy.create_node('probe_talker')
     pub = node.create_publisher(String, topic, 10)
@@ -391,6 +393,8 @@ def _probe_listener(topic: str, count: int, timeout_s: float) -> int:
 
     import rclpy
     from std_msgs.msg import String
+    from aerial_manipulator.dds import apply_dds_defaults
+    apply_dds_defaults()
     rclpy.init()
     node = rclpy.create_node('probe_listener')
     t0 = time.monotonic()

@@ -159,6 +159,8 @@ def soak(minutes: float, *, interval_s: float = 30.0, wall_limit_s: float = floa
         os.environ['ROS_DOMAIN_ID'] = str(did)
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
         ctx = Context()
+        from aerial_manipulator.dds import apply_dds_defaults
+        apply_dds_defaults()
         rclpy.init(context=ctx, domain_id=did)
         node = Node('soak_monitor', namespace=NS, context=ctx)
         ex = SingleThreadedExecutor(context=ctx)

@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from aerial_manipulator.dds import apply_dds_defaults
 from aerial_manipulator.nodes.mission import FLIGHT_TEST_PAYLOAD_KG, mission_scenario
 from aerial_manipulator.tools.graph_run import START_HOLD_S
 from aerial_manipulator.tools.procs import NodeProcess, ProcessGroup, find_executable, ros_args
@@ -194,6 +195,7 @@ def ground_worker(out_dir: Path) -> int:
     from aerial_manipulator.tools.procs import graph_ready, wait_until
 
     f = SplitFlight(**json.loads((out_dir / 'flight.json').read_text()))
+    apply_dds_defaults()
     rclpy.init()
     node = Node('flight_recorder', namespace=f.namespace,
                 parameter_overrides=[Parameter('use_sim_time', value=True)])
