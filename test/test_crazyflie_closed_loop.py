@@ -6,13 +6,15 @@ graph_run.fly`) and twice through ``bridge_node`` + the virtual Crazyflie in rea
 (:func:`crazyflie_flight.fly_bridge`): without augmentation and with feedforward + L1. The
 benefit — baseline RMS pitch error over the compensated one — must agree within 20 %.
 
-Not collected by default (the file name does not start with ``test_``): at the time of
-writing, the flight-test mission flown through the ROS graph loses the vehicle with
-feedforward + L1 on *both* paths (sim_node in lockstep as well as the bridge), while the
-headless in-process run does not, so the comparison has nothing to compare yet. Run it
-explicitly once the graph path flies (~90 s)::
+The bridge path needs what a ground station does and what sim_node gives the estimator:
+the vehicle armed through the bridge's ``arm`` service, no thrust-lock zero setpoint to the
+(airborne) vehicle, and ``control/feedforward_applied`` (the feedforward inside each logged
+moment, from the app packet's sequence number): subtracting the latest feedforward sent
+instead — a round trip off — re-opened the u_ff → θ̈̂ → u_ff loop and lost the vehicle. The
+virtual Crazyflie runs at 0.5 × real time (the link and the ground processes are real; on a
+shared 2-core machine that keeps their stalls short against the vehicle). ~80 s::
 
-    .venv/bin/python -m pytest test/crazyflie_closed_loop_check.py
+    .venv/bin/python -m pytest test/test_crazyflie_closed_loop.py -s
 """
 from __future__ import annotations
 
@@ -41,5 +43,10 @@ def test_compensation_benefit_through_the_bridge_matches_sim_node(ros_context, t
                   for i, c in enumerate((BASELINE, COMPENSATED))}
     sim_benefit = _benefit(via_sim[BASELINE.name], via_sim[COMPENSATED.name])
     bridge_benefit = _benefit(via_bridge[BASELINE.name], via_bridge[COMPENSATED.name])
+    print(f'benefit (baseline / ff+L1 RMS pitch error): sim_node {sim_benefit:.2f} '
+          f'({via_sim[BASELINE.name]["rms_pitch_error_deg"]:.2f} / '
+          f'{via_sim[COMPENSATED.name]["rms_pitch_error_deg"]:.2f} deg), bridge '
+          f'{bridge_benefit:.2f} ({via_bridge[BASELINE.name]["rms_pitch_error_deg"]:.2f} / '
+          f'{via_bridge[COMPENSATED.name]["rms_pitch_error_deg"]:.2f} deg)')
     assert sim_benefit > 1.5                     # the compensation helps at all
     assert bridge_benefit == pytest.approx(sim_benefit, rel=0.2)
