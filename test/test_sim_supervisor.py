@@ -41,6 +41,18 @@ def test_arm_and_setpoint_take_it_up(sim):
     assert sim.ground_truth().position[2] == pytest.approx(0.6, abs=0.05)
 
 
+def test_arming_a_flying_vehicle_keeps_it_flying(sim):
+    sim.reset(airborne=True, position=(0.0, 0.0, 1.0))
+    _fly(sim, 0.5, setpoint=(0.0, 0.0, 1.0))
+    assert sim.firmware.state == 'flying'
+    sim.arm(True)                                 # a ground station re-sends "arm"
+    _fly(sim, 0.5, setpoint=(0.0, 0.0, 1.0))
+    assert sim.firmware.state == 'flying'
+    assert sim.ground_truth().position[2] == pytest.approx(1.0, abs=0.05)
+    sim.arm(False)
+    assert sim.firmware.state == 'disarmed'
+
+
 def test_timeouts_level_then_stop_motors(sim):
     sim.reset(airborne=True, position=(0.0, 0.0, 1.5))
     sim.set_attitude_setpoint((0.0, math.radians(8.0), 0.0), 1.5, 0.0)

@@ -123,7 +123,12 @@ class Firmware:
         self._pos_out = (0.0, (0.0, 0.0, 0.0))
 
     def arm(self, on: bool) -> None:
-        """Arm (→ ``idle``; the next setpoint → ``flying``) or disarm (→ ``disarmed``)."""
+        """Arm (→ ``idle``; the next setpoint → ``flying``) or disarm (→ ``disarmed``).
+        Arming a vehicle whose motors are running (``flying``, ``levelling``) changes
+        nothing, as the Crazyflie supervisor ignores a request for the state it is in: a
+        ground station re-sending "arm" must not drop a flying vehicle to idle."""
+        if on and self.state in _MOTORS_ON:
+            return
         self.state = 'idle' if on else 'disarmed'
 
     def emergency_stop(self) -> None:
