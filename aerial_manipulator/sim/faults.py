@@ -289,13 +289,14 @@ def case_mocap_dead_reckoning(vcfg, scfg) -> FaultResult:
 
 
 def case_mocap_stop_setpoints(vcfg, scfg) -> FaultResult:
-    """The bridge's current policy: setpoints stop 0.3 s after the feed; supervisor acts."""
+    """The bridge's former policy (now :class:`MocapFailsafe`): setpoints stop 0.3 s after
+    the feed; the supervisor acts."""
     rec = fly(vcfg, with_mocap_dropout(scfg, DROPOUT_START_S, DROPOUT_S), duration_s=8.0,
               arm=_hover, failsafe=StopSetpoints())
     td_t, td_v = _touchdown(rec, scfg.physics.landing_gear_height_m) or (math.nan, 0.0)
     checks = (Check('touchdown descent speed', td_v, '>=', 2.0, 'm/s'),)
     return FaultResult(
-        'Vicon dropout, setpoints stopped (bridge_node today)', 'no poses; setpoints stop '
+        'Vicon dropout, setpoints stopped (bridge_node\'s former policy)', 'no poses; setpoints stop '
         'after odom_timeout_s 0.3 s', f'supervisor levels at 0.5 s, motors off at 2 s in '
         f'mid-air: falls, touchdown at {td_v:.1f} m/s — unsafe, use MocapFailsafe', checks,
         'test_faults_sim.py::test_stopping_setpoints_drops_the_vehicle')

@@ -27,7 +27,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 PYTEST_FILES = ('test/test_faults_graph.py', 'test/test_nodes_bad_input.py',
-                'test/test_nodes_cli.py', 'test/test_security_posture.py')
+                'test/test_nodes_cli.py', 'test/test_security_posture.py',
+                'test/test_crazyflie_bridge.py')
 _MATRIX = ('NaN/inf fields, non-unit and zero quaternions, wrong frame_id, JointState wrong '
            'names/lengths, stamps zero/backwards/duplicate/far future, huge values, bursts '
            'of 10× the nominal rate, on every subscribed topic')
@@ -60,7 +61,19 @@ PYTEST_ROWS = {
         'the setpoints fly it'),
     'test_faults_graph.py::test_servo_commands_are_ignored_while_disarmed': (
         'arm/command to a disarmed sim_node',
-        'KNOWN GAP: the firmware model moves the servos while disarmed'),
+        'ignored: the firmware takes servo commands only while armed (counted)'),
+    'test_crazyflie_bridge.py::test_lost_odom_holds_then_lands_under_control_and_disarms': (
+        'Vicon dark behind bridge_node (virtual Crazyflie over cflib, mid-hover)',
+        'holds the target 1 s, then lands at 0.3 m/s on the vehicle\'s own estimate '
+        '(stateEstimate log), |v_z| < 1 m/s, disarms at touchdown; returning poses and a new '
+        'cmd/pose do not resume the mission'),
+    'test_crazyflie_bridge.py::test_link_pause_mid_flight_reconnects_and_resumes': (
+        'radio link silent for 1 s mid-flight (virtual Crazyflie stops answering)',
+        'bridge_node reconnects with backoff in the same process, diagnostics count the loss; '
+        'log stream and setpoints resume, stamps never go backwards, vehicle still flying'),
+    'test_crazyflie_bridge.py::test_a_stale_torque_command_goes_to_zero_within_its_timeout': (
+        'one control/feedforward message, then nothing (bridge_node)',
+        'held while fresh, zero in the app-channel packets within torque_timeout_s'),
     'test_nodes_bad_input.py::test_mocap_node_bad_input': (
         f'mocap_node: {_MATRIX}', _KEPT),
     'test_nodes_bad_input.py::test_accel_estimator_node_bad_input': (
