@@ -29,6 +29,11 @@ from nodes_harness import Harness
 DT = 2_000_000
 COPIES = 10
 PARAMS = {'diagnostics_period_s': 0.05, 'log_throttle_s': 30.0}
+#: The stamps advance a fixed step per sample whatever the wall clock does; mocap_node's
+#: dropout detection runs on the node (wall) clock, so a stall of a loaded machine would
+#: publish held-pose odom stamped ahead of the next sample (whose odom is then withheld as
+#: behind it). The dropout has its own tests; here it stays out of the way.
+NODE_PARAMS = {'mocap_node': {'stale_after_s': 5.0, 'reset_after_s': 10.0}}
 FAR_FUTURE_NS = 10 ** 6 * 10 ** 9      # 11.6 days ahead of the clock
 
 
@@ -146,7 +151,8 @@ class Rig:
 
     def __init__(self, ctx, name):
         cls, self.inputs, self.output, out_type, self.bound = NODES[name]
-        self.h = Harness(ctx, cls, PARAMS, listen=[(out_type, self.output)])
+        self.h = Harness(ctx, cls, {**PARAMS, **NODE_PARAMS.get(name, {})},
+                         listen=[(out_type, self.output)])
         for topic in self.inputs:
             msg_type, qos, _ = VALID[topic]
             self.h.publisher(msg_type, topic, qos=qos)
