@@ -102,3 +102,87 @@ def test_odometry_from_world_puts_the_twist_in_base_link():
     assert (v.x, v.y, v.z) == pytest.approx((0.5, 0.0, 0.0), abs=1e-12)
     assert (m.header.frame_id, m.child_frame_id) == ('world', 'base_link')
     assert m.twist.twist.angular.z == 0.1
+
+
+# ------------------------------------------------------------ the CDR twins of the converters
+
+def _pad_free(data: bytes) -> bytes:
+    n = int.from_bytes(data[12:16], 'little')
+    end = 16 + n
+    pad = (-(end - 4)) % 8
+    return data[:end] + b'\x00' * pad + data[end + pad:]
+
+
+def _twin_cases():
+    """(from_msg, from_cdr, message) over good and bad variants of each hot type."""
+    from geometry_msgs.msg import AccelStamped, PoseStamped, Vector3Stamped, WrenchStamped
+    from sensor_msgs.msg import Imu
+    nan, inf = float('nan'), float('inf')
+    cases = []
+    for frame in ('base_link', 'cf1/base_link', 'world'):
+        for gyro in ((0.1, 0.2, 0.3), (nan, 0.0, 0.0), (0.0, inf, 0.0), (1e6, 0.0, 0.0)):
+            for q in ((0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.2),
+                      (0.0, 0.01, 0.0, 1.0)):
+                m = cv.imu_msg(10**9, q, gyro, (0.0, 0.0, 9.81), frame=frame)
+                cases.append((cv.imu_from_msg, cv.imu_from_cdr, m))
+        m = cv.imu_msg(10**9, (0, 0, 0, 1), (0, 0, 0), (0, 0, 9.81), frame=frame)
+        m.orientation_covariance[0] = -1.0
+        cases.append((cv.imu_from_msg, cv.imu_from_cdr, m))
+        for t in ((0.0, 0.01, 0.0), (nan, 0.0, 0.0), (0.0, 1e9, 0.0)):
+            cases.append((cv.wrench_from_msg, cv.wrench_from_cdr,
+                          cv.wrench_msg(10**9, (0.0, 0.0, 3.0), t, frame=frame)))
+            cases.append((cv.angular_accel_from_msg, cv.angular_accel_from_cdr,
+                          cv.angular_accel_msg(10**9, t, frame=frame)))
+            cases.append((lambda m: cv.vector3_from_msg(m, limit=1.0),
+                          lambda d: cv.vector3_from_cdr(d, limit=1.0),
+                          cv.vector3_msg(10**9, t, frame=frame)))
+            cases.append((cv.pose_from_msg, cv.pose_from_cdr,
+                          cv.pose_msg(10**9, t, (0.0, 0.0, 0.0, 1.0), frame=frame)))
+    assert {type(c[2]) for c in cases} == {Imu, WrenchStamped, AccelStamped, Vector3Stamped,
+                                          PoseStamped}
+    return cases
+
+
+def test_cdr_converters_accept_and_reject_exactly_what_the_msg_ones_do():
+    from rclpy.serialization import serialize_message
+    outcomes = set()
+    for from_msg, from_cdr, msg in _twin_cases():
+        try:
+            want = ('ok', from_msg(msg))
+        except cv.RejectedMessage as exc:
+            want = ('rejected', exc.reason, str(exc))
+        try:
+            got = ('ok', from_cdr(serialize_message(msg)))
+        except cv.RejectedMessage as exc:
+            got = ('rejected', exc.reason, str(exc))
+        outcomes.add(want[0] if want[0] == 'ok' else want[1])
+        if want[0] == 'ok':
+            assert got[0] == 'ok', (msg, got)
+            for a, b in zip(want[1], got[1]):
+                np.testing.assert_array_equal(a, b)
+        else:
+            assert got == want, msg
+    # the cases reach every outcome they are meant to
+    assert outcomes >= {'ok', 'non_finite', 'out_of_range', 'quat_zero', 'quat_not_unit',
+                        'no_orientation', 'frame_id'}
+
+
+def test_cdr_builders_write_what_the_msg_builders_serialise_to():
+    from rclpy.serialization import serialize_message
+    pairs = [
+        (cv.imu_cdr(123, (0.1, 0.2, 0.3, 0.9), (1, 2, 3), (4, 5, 6)),
+         cv.imu_msg(123, (0.1, 0.2, 0.3, 0.9), (1, 2, 3), (4, 5, 6))),
+        (cv.wrench_cdr(5 * 10**9, (1, 2, 3), (0.1, 0.2, 0.3), frame='cf1/base_link'),
+         cv.wrench_msg(5 * 10**9, (1, 2, 3), (0.1, 0.2, 0.3), frame='cf1/base_link')),
+        (cv.vector3_cdr(7, np.array([1.0, -2.0, 3.5])), cv.vector3_msg(7, [1.0, -2.0, 3.5])),
+        (cv.angular_accel_cdr(9, (0.0, 4.0, 0.0)), cv.angular_accel_msg(9, (0.0, 4.0, 0.0))),
+        (cv.pose_cdr(11, (1, 2, 3), (0, 0, 0, 1)), cv.pose_msg(11, (1, 2, 3), (0, 0, 0, 1))),
+    ]
+    for ours, msg in pairs:
+        assert ours == _pad_free(serialize_message(msg)), type(msg).__name__
+
+
+def test_malformed_bytes_are_rejected_as_malformed():
+    with pytest.raises(cv.RejectedMessage) as exc:
+        cv.wrench_from_cdr(b'\x00\x01\x00\x00' + b'\x00' * 8)
+    assert exc.value.reason == 'malformed' and 'WrenchStamped' in str(exc.value)

@@ -5,6 +5,11 @@ with a short machine-readable ``reason`` code (counted per reason in ``/diagnost
 human-readable text naming the field. Every ``*_msg`` builder takes arrays and a stamp in
 integer nanoseconds and returns a filled message. The math never sees a message.
 
+The hot types of the control path also come as ``*_from_cdr`` (the bytes of a ``raw=True``
+subscription) and ``*_cdr`` (bytes to publish), through :mod:`.cdr`; each applies the same
+checks as its ``*_from_msg`` twin (one private function does both), so the two paths accept
+and reject exactly the same messages (``test_nodes_convert.py`` asserts it).
+
 Conventions: SI units; quaternions are ROS order **(x, y, z, w)**; ``world`` is the mocap /
 odometry frame (z up), ``base_link`` the body frame (x forward, y left, z up). A frame id
 matches if it equals the expected name or ends in ``/<name>`` (a tf prefix such as
@@ -15,7 +20,8 @@ Reason codes
 ``non_finite``, ``out_of_range`` (beyond :data:`LIMITS`, physically impossible for this
 vehicle), ``quat_zero``, ``quat_not_unit``, ``no_orientation``, ``frame_id``,
 ``child_frame_id``, ``joint_names``, ``joint_lengths``, ``stamp_zero``, ``stamp_backwards``,
-``stamp_duplicate``, ``stamp_future``; the mocap filter adds ``outlier_jump``.
+``stamp_duplicate``, ``stamp_future``, ``malformed`` (bytes that are not the message's CDR);
+the mocap filter adds ``outlier_jump``.
 """
 from __future__ import annotations
 
@@ -31,6 +37,7 @@ from sensor_msgs.msg import BatteryState, Imu, JointState
 
 from aerial_manipulator.errors import InputError
 from aerial_manipulator.model.rotation import quat_to_matrix
+from aerial_manipulator.nodes import cdr
 
 FRAME_WORLD = 'world'
 FRAME_BODY = 'base_link'
@@ -258,11 +265,29 @@ class Battery(NamedTuple):
 def pose_from_msg(msg: PoseStamped, *, frame: str = FRAME_WORLD,
                   quat_tolerance: float = 0.05, limits: Limits = LIMITS) -> Pose:
     """``PoseStamped`` → :class:`Pose` (normalised quaternion)."""
-    check_frame(msg.header.frame_id, frame)
-    p = bounded('pose.position', _xyz(msg.pose.position), limits.position_m)
-    q = unit_quaternion(_quat(msg.pose.orientation), tolerance=quat_tolerance,
-                        name='pose.orientation')
-    return Pose(stamp_to_ns(msg.header.stamp), p, q)
+    return _pose(msg.header.frame_id, stamp_to_ns(msg.header.stamp), _xyz(msg.pose.position),
+                 _quat(msg.pose.orientation), frame, quat_tolerance, limits)
+
+
+def pose_from_cdr(data: bytes, *, frame: str = FRAME_WORLD, quat_tolerance: float = 0.05,
+                  limits: Limits = LIMITS) -> Pose:
+    """The CDR of a ``PoseStamped`` → :class:`Pose` (as :func:`pose_from_msg`)."""
+    stamp, frame_id, v = _decode(cdr.POSE_STAMPED, data)
+    return _pose(frame_id, stamp, v[0:3], v[3:7], frame, quat_tolerance, limits)
+
+
+def _pose(frame_id, stamp_ns, position, quaternion, frame, quat_tolerance, limits) -> Pose:
+    check_frame(frame_id, frame)
+    p = bounded('pose.position', position, limits.position_m)
+    q = unit_quaternion(quaternion, tolerance=quat_tolerance, name='pose.orientation')
+    return Pose(stamp_ns, p, q)
+
+
+def _decode(codec, data: bytes):
+    try:
+        return codec.decode(data)
+    except cdr.CdrError as exc:
+        raise RejectedMessage('malformed', str(exc)) from None
 
 
 def odometry_from_msg(msg: Odometry, *, frame: str = FRAME_WORLD, child_frame: str = FRAME_BODY,
@@ -285,23 +310,48 @@ def imu_from_msg(msg: Imu, *, frame: str = FRAME_BODY, quat_tolerance: float = 0
                  limits: Limits = LIMITS) -> ImuSample:
     """``sensor_msgs/Imu`` → :class:`ImuSample`; the attitude estimate is required
     (``orientation_covariance[0] == -1`` means none, reason ``no_orientation``)."""
-    check_frame(msg.header.frame_id, frame)
-    if msg.orientation_covariance[0] == -1.0:
+    return _imu(msg.header.frame_id, stamp_to_ns(msg.header.stamp), _quat(msg.orientation),
+                msg.orientation_covariance[0], _xyz(msg.angular_velocity),
+                _xyz(msg.linear_acceleration), frame, quat_tolerance, limits)
+
+
+def imu_from_cdr(data: bytes, *, frame: str = FRAME_BODY, quat_tolerance: float = 0.05,
+                 limits: Limits = LIMITS) -> ImuSample:
+    """The CDR of an ``Imu`` → :class:`ImuSample` (as :func:`imu_from_msg`)."""
+    stamp, frame_id, v = _decode(cdr.IMU, data)
+    return _imu(frame_id, stamp, v[cdr.IMU_ORIENTATION], v[cdr.IMU_ORIENTATION_COV][0],
+                v[cdr.IMU_GYRO], v[cdr.IMU_ACCEL], frame, quat_tolerance, limits)
+
+
+def _imu(frame_id, stamp_ns, quaternion, orientation_cov0, gyro, accel, frame, quat_tolerance,
+         limits) -> ImuSample:
+    check_frame(frame_id, frame)
+    if orientation_cov0 == -1.0:
         raise RejectedMessage('no_orientation', 'imu carries no orientation estimate')
-    q = unit_quaternion(_quat(msg.orientation), tolerance=quat_tolerance,
-                        name='imu.orientation')
-    w = bounded('imu.angular_velocity', _xyz(msg.angular_velocity), limits.rate_rad_s)
-    a = bounded('imu.linear_acceleration', _xyz(msg.linear_acceleration), limits.accel_m_s2)
-    return ImuSample(stamp_to_ns(msg.header.stamp), q, w, a)
+    q = unit_quaternion(quaternion, tolerance=quat_tolerance, name='imu.orientation')
+    w = bounded('imu.angular_velocity', gyro, limits.rate_rad_s)
+    a = bounded('imu.linear_acceleration', accel, limits.accel_m_s2)
+    return ImuSample(stamp_ns, q, w, a)
 
 
 def wrench_from_msg(msg: WrenchStamped, *, frame: str = FRAME_BODY,
                     limits: Limits = LIMITS) -> Wrench:
     """``WrenchStamped`` → :class:`Wrench` (force N, torque N·m)."""
-    check_frame(msg.header.frame_id, frame)
-    f = bounded('wrench.force', _xyz(msg.wrench.force), limits.force_n)
-    t = bounded('wrench.torque', _xyz(msg.wrench.torque), limits.moment_nm)
-    return Wrench(stamp_to_ns(msg.header.stamp), f, t)
+    return _wrench(msg.header.frame_id, stamp_to_ns(msg.header.stamp), _xyz(msg.wrench.force),
+                   _xyz(msg.wrench.torque), frame, limits)
+
+
+def wrench_from_cdr(data: bytes, *, frame: str = FRAME_BODY, limits: Limits = LIMITS) -> Wrench:
+    """The CDR of a ``WrenchStamped`` → :class:`Wrench` (as :func:`wrench_from_msg`)."""
+    stamp, frame_id, v = _decode(cdr.WRENCH_STAMPED, data)
+    return _wrench(frame_id, stamp, v[0:3], v[3:6], frame, limits)
+
+
+def _wrench(frame_id, stamp_ns, force, torque, frame, limits) -> Wrench:
+    check_frame(frame_id, frame)
+    f = bounded('wrench.force', force, limits.force_n)
+    t = bounded('wrench.torque', torque, limits.moment_nm)
+    return Wrench(stamp_ns, f, t)
 
 
 def vector3_from_msg(msg: Vector3Stamped, *, limit: float, frame: str = FRAME_BODY,
@@ -311,13 +361,33 @@ def vector3_from_msg(msg: Vector3Stamped, *, limit: float, frame: str = FRAME_BO
     return Stamped3(stamp_to_ns(msg.header.stamp), bounded(name, _xyz(msg.vector), limit))
 
 
+def vector3_from_cdr(data: bytes, *, limit: float, frame: str = FRAME_BODY,
+                     name: str = 'vector') -> Stamped3:
+    """The CDR of a ``Vector3Stamped`` → :class:`Stamped3` (as :func:`vector3_from_msg`)."""
+    stamp, frame_id, v = _decode(cdr.VECTOR3_STAMPED, data)
+    check_frame(frame_id, frame)
+    return Stamped3(stamp, bounded(name, v, limit))
+
+
 def angular_accel_from_msg(msg: AccelStamped, *, frame: str = FRAME_BODY,
                            limits: Limits = LIMITS) -> Stamped3:
     """``AccelStamped`` → its angular part (3,), rad/s², body frame."""
-    check_frame(msg.header.frame_id, frame)
-    bounded('accel.linear', _xyz(msg.accel.linear), limits.accel_m_s2)
-    w = bounded('accel.angular', _xyz(msg.accel.angular), limits.angular_accel_rad_s2)
-    return Stamped3(stamp_to_ns(msg.header.stamp), w)
+    return _angular_accel(msg.header.frame_id, stamp_to_ns(msg.header.stamp),
+                          _xyz(msg.accel.linear), _xyz(msg.accel.angular), frame, limits)
+
+
+def angular_accel_from_cdr(data: bytes, *, frame: str = FRAME_BODY,
+                           limits: Limits = LIMITS) -> Stamped3:
+    """The CDR of an ``AccelStamped`` → its angular part (as :func:`angular_accel_from_msg`)."""
+    stamp, frame_id, v = _decode(cdr.ACCEL_STAMPED, data)
+    return _angular_accel(frame_id, stamp, v[0:3], v[3:6], frame, limits)
+
+
+def _angular_accel(frame_id, stamp_ns, linear, angular, frame, limits) -> Stamped3:
+    check_frame(frame_id, frame)
+    bounded('accel.linear', linear, limits.accel_m_s2)
+    w = bounded('accel.angular', angular, limits.angular_accel_rad_s2)
+    return Stamped3(stamp_ns, w)
 
 
 def _joint_field(name: str, values, order: list[int], n: int, limit: float,
@@ -448,6 +518,38 @@ def angular_accel_msg(stamp_ns: int, angular, *, frame: str = FRAME_BODY) -> Acc
     msg.header.frame_id = frame
     _fill_xyz(msg.accel.angular, angular)
     return msg
+
+
+_ZERO9 = (0.0,) * 9
+_ZERO3 = (0.0, 0.0, 0.0)
+
+
+def imu_cdr(stamp_ns: int, quaternion_xyzw, gyro, accel, *, frame: str = FRAME_BODY) -> bytes:
+    """The CDR of :func:`imu_msg`'s message (covariances zero), to publish as bytes."""
+    return cdr.IMU.encode(stamp_ns, frame, (*map(float, quaternion_xyzw), *_ZERO9,
+                                            *map(float, gyro), *_ZERO9, *map(float, accel),
+                                            *_ZERO9))
+
+
+def wrench_cdr(stamp_ns: int, force, torque, *, frame: str = FRAME_BODY) -> bytes:
+    """The CDR of :func:`wrench_msg`'s message."""
+    return cdr.WRENCH_STAMPED.encode(stamp_ns, frame, (*map(float, force), *map(float, torque)))
+
+
+def vector3_cdr(stamp_ns: int, vector, *, frame: str = FRAME_BODY) -> bytes:
+    """The CDR of :func:`vector3_msg`'s message."""
+    return cdr.VECTOR3_STAMPED.encode(stamp_ns, frame, tuple(map(float, vector)))
+
+
+def angular_accel_cdr(stamp_ns: int, angular, *, frame: str = FRAME_BODY) -> bytes:
+    """The CDR of :func:`angular_accel_msg`'s message (linear part zero)."""
+    return cdr.ACCEL_STAMPED.encode(stamp_ns, frame, (*_ZERO3, *map(float, angular)))
+
+
+def pose_cdr(stamp_ns: int, position, quaternion_xyzw, *, frame: str = FRAME_WORLD) -> bytes:
+    """The CDR of :func:`pose_msg`'s message."""
+    return cdr.POSE_STAMPED.encode(stamp_ns, frame, (*map(float, position),
+                                                     *map(float, quaternion_xyzw)))
 
 
 def joint_state_msg(stamp_ns: int, position, velocity=None, effort=None, *,

@@ -1,0 +1,104 @@
+"""The graph's hot message types straight from and to their CDR bytes.
+
+Why: at 500 Hz each control tick moves ~20 messages through the graph, and rclpy turns every
+one into Python message objects (``Header``, ``Time``, ``Vector3``… — each a Python
+``__init__`` with checked setters) on the way in and back into bytes on the way out: ~18 µs
+to deserialise a ``WrenchStamped`` and ~15 µs to build and serialise one, against ~0.4 µs
+and ~1 µs for the ``struct`` code here (measured with ``timeit`` on this machine). The nodes
+therefore subscribe these topics ``raw=True`` and publish bytes (rclpy's ``publish`` takes
+either); the wire format is the same, so any publisher or subscriber, typed or raw,
+interoperates.
+
+The layout (OMG XCDR1, what rmw_fastrtps writes for these plain types): a 4-byte
+encapsulation header (``00 01`` little-endian, ``00 00`` big-endian; two option bytes), then
+the fields in declaration order, each aligned to its own size *relative to the end of the
+encapsulation header*:
+
+* ``std_msgs/Header``: ``int32 sec``, ``uint32 nanosec``, ``string frame_id`` as a uint32
+  length that counts the terminating NUL, the bytes, the NUL;
+* then only ``float64`` fields (fixed arrays such as a covariance carry no length), so one
+  pad to 8 after the frame id and a contiguous run of doubles.
+
+Each :class:`StampedDoubles` is "a Header followed by N float64"; which double is which
+follows the message definition (the ``*_FIELDS`` constants). The tests compare every encoder
+byte for byte with ``rclpy.serialization.serialize_message`` and every decoder with
+``deserialize_message``, over random values and frame ids.
+
+Bad bytes (truncated, a length running past the end, a missing NUL, an unknown
+encapsulation, trailing bytes that are not padding) raise :class:`CdrError`, which
+:mod:`.convert` reports as a rejected message (reason ``malformed``); what the values mean
+is checked there too. This module knows bytes only.
+"""
+from __future__ import annotations
+
+import struct
+
+NS_PER_S = 1_000_000_000
+_LE, _BE = b'\x00\x01', b'\x00\x00'
+_HEAD = {_LE: struct.Struct('<iII'), _BE: struct.Struct('>iII')}
+
+
+class CdrError(ValueError):
+    """The bytes are not the CDR of the expected message."""
+
+
+class StampedDoubles:
+    """A message made of a ``std_msgs/Header`` and ``n`` float64 fields (module doc)."""
+
+    def __init__(self, name: str, n: int) -> None:
+        self.name = name
+        self.n = int(n)
+        self._le = struct.Struct(f'<{self.n}d')
+        self._be = struct.Struct(f'>{self.n}d')
+        self._tails: dict[str, bytes] = {}     # frame id → length + bytes + NUL + pad
+
+    def decode(self, data: bytes) -> tuple[int, str, tuple[float, ...]]:
+        """CDR bytes → (stamp ns, frame_id, the n doubles)."""
+        size = len(data)
+        if size < 16:
+            raise CdrError(f'{self.name}: {size} bytes, too short')
+        enc = bytes(data[0:2])
+        head = _HEAD.get(enc)
+        if head is None:
+            raise CdrError(f'{self.name}: unknown encapsulation {enc.hex()}')
+        sec, nanosec, length = head.unpack_from(data, 4)
+        end = 16 + length
+        if length < 1 or end > size or data[end - 1] != 0:
+            raise CdrError(f'{self.name}: frame_id length {length} does not fit {size} '
+                           'bytes')
+        try:
+            frame_id = bytes(data[16:end - 1]).decode('utf-8')
+        except UnicodeDecodeError:
+            raise CdrError(f'{self.name}: frame_id is not UTF-8') from None
+        offset = end + (-(end - 4)) % 8
+        body = self._le if enc == _LE else self._be
+        if offset + body.size > size or size - (offset + body.size) > 3:
+            raise CdrError(f'{self.name}: {size} bytes, expected {offset + body.size}')
+        return sec * NS_PER_S + nanosec, frame_id, body.unpack_from(data, offset)
+
+    def encode(self, stamp_ns: int, frame_id: str, values) -> bytes:
+        """(stamp ns ≥ 0, frame_id, n doubles) → little-endian CDR bytes."""
+        tail = self._tails.get(frame_id)
+        if tail is None:
+            raw = frame_id.encode('utf-8') + b'\x00'
+            end = 16 + len(raw)
+            tail = struct.pack('<I', len(raw)) + raw + b'\x00' * ((-(end - 4)) % 8)
+            self._tails[frame_id] = tail
+        sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
+        return b''.join((_LE, b'\x00\x00', struct.pack('<iI', sec, nanosec), tail,
+                         self._le.pack(*values)))
+
+
+#: geometry_msgs/WrenchStamped: force x y z, torque x y z.
+WRENCH_STAMPED = StampedDoubles('WrenchStamped', 6)
+#: geometry_msgs/Vector3Stamped: vector x y z.
+VECTOR3_STAMPED = StampedDoubles('Vector3Stamped', 3)
+#: geometry_msgs/AccelStamped: linear x y z, angular x y z.
+ACCEL_STAMPED = StampedDoubles('AccelStamped', 6)
+#: geometry_msgs/PoseStamped: position x y z, orientation x y z w.
+POSE_STAMPED = StampedDoubles('PoseStamped', 7)
+#: sensor_msgs/Imu: orientation x y z w, orientation_covariance[9], angular_velocity x y z,
+#: its covariance[9], linear_acceleration x y z, its covariance[9].
+IMU = StampedDoubles('Imu', 37)
+IMU_ORIENTATION, IMU_ORIENTATION_COV = slice(0, 4), slice(4, 13)
+IMU_GYRO, IMU_ACCEL = slice(13, 16), slice(25, 28)

@@ -1,0 +1,137 @@
+"""The CDR codecs against rclpy's own serialisation: byte for byte out (padding aside: Fast
+CDR leaves its pad bytes uninitialised), value for value in."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from geometry_msgs.msg import AccelStamped, PoseStamped, Vector3Stamped, WrenchStamped
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import Imu
+
+from aerial_manipulator.nodes import cdr
+
+FRAMES = ('', 'w', 'world', 'base_link', 'cf1/base_link', 'a' * 13, 'ünïcode')
+
+
+def _random_msg(msg_type, rng, frame):
+    msg = msg_type()
+    msg.header.frame_id = frame
+    msg.header.stamp.sec = int(rng.integers(0, 2**31 - 1))
+    msg.header.stamp.nanosec = int(rng.integers(0, 10**9))
+    values = rng.normal(0.0, 100.0, CODECS[msg_type][1].n)
+    CODECS[msg_type][0](msg, values)
+    return msg, values
+
+
+def _fill_wrench(m, v):
+    (m.wrench.force.x, m.wrench.force.y, m.wrench.force.z,
+     m.wrench.torque.x, m.wrench.torque.y, m.wrench.torque.z) = v
+
+
+def _fill_vector(m, v):
+    m.vector.x, m.vector.y, m.vector.z = v
+
+
+def _fill_accel(m, v):
+    (m.accel.linear.x, m.accel.linear.y, m.accel.linear.z,
+     m.accel.angular.x, m.accel.angular.y, m.accel.angular.z) = v
+
+
+def _fill_pose(m, v):
+    (m.pose.position.x, m.pose.position.y, m.pose.position.z, m.pose.orientation.x,
+     m.pose.orientation.y, m.pose.orientation.z, m.pose.orientation.w) = v
+
+
+def _fill_imu(m, v):
+    m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w = v[0:4]
+    m.orientation_covariance = v[4:13]
+    m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z = v[13:16]
+    m.angular_velocity_covariance = v[16:25]
+    m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z = v[25:28]
+    m.linear_acceleration_covariance = v[28:37]
+
+
+CODECS = {WrenchStamped: (_fill_wrench, cdr.WRENCH_STAMPED),
+          Vector3Stamped: (_fill_vector, cdr.VECTOR3_STAMPED),
+          AccelStamped: (_fill_accel, cdr.ACCEL_STAMPED),
+          PoseStamped: (_fill_pose, cdr.POSE_STAMPED),
+          Imu: (_fill_imu, cdr.IMU)}
+
+
+def _without_padding(data: bytes) -> bytes:
+    """The bytes with the pad after the frame id zeroed (its content is unspecified)."""
+    n = int.from_bytes(data[12:16], 'little')
+    end = 16 + n
+    pad = (-(end - 4)) % 8
+    return data[:end] + b'\x00' * pad + data[end + pad:]
+
+
+@pytest.mark.parametrize('msg_type', list(CODECS), ids=lambda t: t.__name__)
+def test_encode_is_rclpys_serialisation_byte_for_byte(msg_type):
+    rng = np.random.default_rng(1)
+    codec = CODECS[msg_type][1]
+    for frame in FRAMES:
+        for _ in range(5):
+            msg, values = _random_msg(msg_type, rng, frame)
+            stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+            ours = codec.encode(stamp, frame, values.tolist())
+            assert ours == _without_padding(serialize_message(msg))
+            assert ours == _without_padding(ours)          # our pad is zeros
+
+
+@pytest.mark.parametrize('msg_type', list(CODECS), ids=lambda t: t.__name__)
+def test_decode_reads_what_rclpy_wrote(msg_type):
+    rng = np.random.default_rng(2)
+    codec = CODECS[msg_type][1]
+    for frame in FRAMES:
+        msg, values = _random_msg(msg_type, rng, frame)
+        stamp, got_frame, got = codec.decode(serialize_message(msg))
+        assert stamp == msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+        assert got_frame == frame
+        assert got == tuple(values)
+        back = deserialize_message(codec.encode(stamp, frame, got), msg_type)
+        assert _without_padding(serialize_message(back)) == \
+            _without_padding(serialize_message(msg))
+
+
+def test_imu_slices_name_the_fields():
+    msg = Imu()
+    msg.orientation.w = 1.0
+    msg.orientation_covariance[0] = -1.0
+    msg.angular_velocity.y = 0.5
+    msg.linear_acceleration.z = 9.81
+    _, _, v = cdr.IMU.decode(serialize_message(msg))
+    assert v[cdr.IMU_ORIENTATION] == (0.0, 0.0, 0.0, 1.0)
+    assert v[cdr.IMU_ORIENTATION_COV][0] == -1.0
+    assert v[cdr.IMU_GYRO] == (0.0, 0.5, 0.0)
+    assert v[cdr.IMU_ACCEL] == (0.0, 0.0, 9.81)
+
+
+def test_big_endian_encapsulation_is_read():
+    good = cdr.VECTOR3_STAMPED.encode(5 * 10**9 + 7, 'base_link', (1.0, -2.0, math.pi))
+    import struct
+    sec, nsec, n = struct.unpack_from('<iII', good, 4)
+    frame = good[16:16 + n]
+    body = struct.unpack_from('<3d', good, len(good) - 24)
+    big = (b'\x00\x00\x00\x00' + struct.pack('>iII', sec, nsec, n) + frame
+           + good[16 + n:len(good) - 24] + struct.pack('>3d', *body))
+    assert cdr.VECTOR3_STAMPED.decode(big) == (5 * 10**9 + 7, 'base_link', (1.0, -2.0, math.pi))
+
+
+@pytest.mark.parametrize('mangle, what', [
+    (lambda b: b[:10], 'too short'),
+    (lambda b: b[:-1], 'expected'),
+    (lambda b: b + b'\x00' * 8, 'expected'),
+    (lambda b: b'\x00\x03' + b[2:], 'unknown encapsulation'),
+    (lambda b: b[:12] + (200).to_bytes(4, 'little') + b[16:], 'does not fit'),
+    (lambda b: b[:12] + (0).to_bytes(4, 'little') + b[16:], 'does not fit'),
+    (lambda b: b[:25] + b'X' + b[26:], 'does not fit'),     # the NUL of 'base_link'
+    (lambda b: b[:16] + b'\xff' + b[17:], 'not UTF-8'),
+])
+def test_malformed_bytes_raise_cdr_error_naming_what(mangle, what):
+    good = cdr.WRENCH_STAMPED.encode(10**9, 'base_link', (0.0,) * 6)
+    assert cdr.WRENCH_STAMPED.decode(good)[1] == 'base_link'
+    with pytest.raises(cdr.CdrError, match=what):
+        cdr.WRENCH_STAMPED.decode(mangle(good))
