@@ -87,22 +87,22 @@ class AccelEstimatorNode(GraphNode):
                                            APPLIED: need},
                                     self.on_matched, timeout_s=self.params.match_timeout_s,
                                     substitutes={FEEDFORWARD: APPLIED})
-        self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1)
-        self.subscribe(WrenchStamped, MOMENT, self.on_aux(MOMENT))
-        self.subscribe(WrenchStamped, FEEDFORWARD, self.on_aux(FEEDFORWARD))
-        self.subscribe(WrenchStamped, APPLIED, self.on_aux(APPLIED))
+        self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1,
+                       raw=True)
+        for topic in (MOMENT, FEEDFORWARD, APPLIED):
+            self.subscribe(WrenchStamped, topic, self.on_aux(topic), raw=True)
 
     def on_params_changed(self, new: AccelEstimatorParams) -> None:
         self.matcher.set_timeout(new.match_timeout_s)
 
-    def on_imu(self, msg: Imu) -> None:
-        s = convert.imu_from_msg(msg)
+    def on_imu(self, data: bytes) -> None:
+        s = convert.imu_from_cdr(data)
         self.check_stamp('imu', s.stamp_ns)
         self.matcher.add_primary(s.stamp_ns, s.gyro)
 
     def on_aux(self, topic: str):
-        def handler(msg: WrenchStamped) -> None:
-            w = convert.wrench_from_msg(msg)
+        def handler(data: bytes) -> None:
+            w = convert.wrench_from_cdr(data)
             self.check_stamp(topic, w.stamp_ns)
             self.matcher.add_aux(topic, w.stamp_ns, w.torque)
         return handler
@@ -131,7 +131,7 @@ class AccelEstimatorNode(GraphNode):
         else:
             est = self.filter.update(gyro, moment, (stamp_ns - self._last_stamp) * 1e-9)
         self._last_stamp = stamp_ns
-        self.pub.publish(convert.angular_accel_msg(stamp_ns, est))
+        self.pub.publish(convert.angular_accel_cdr(stamp_ns, est))
 
 
 main = main_for(AccelEstimatorNode, 'accel_estimator_node')

@@ -159,11 +159,15 @@ class GraphNode(Node):
         return self._stamp_guards[topic].check(stamp_ns, self.now_ns())
 
     def subscribe(self, msg_type, topic: str, handler: Callable, *, qos=SUBSCRIBE_ANY_QOS,
-                  nominal_rate_hz: float | None = None, stale_after_s: float | None = None):
-        """Subscribe with the guarded callback: received/rejected counted, errors contained."""
+                  nominal_rate_hz: float | None = None, stale_after_s: float | None = None,
+                  raw: bool = False):
+        """Subscribe with the guarded callback: received/rejected counted, errors contained.
+        ``raw``: the handler gets the message's CDR bytes (decoded by a ``convert.*_from_cdr``;
+        the control path's hot topics, :mod:`.cdr` says why)."""
         self.diag.add_input(topic, nominal_rate_hz=nominal_rate_hz, stale_after_s=stale_after_s)
         self._stamp_guards[topic] = StampGuard(max_future_s=self.params.max_future_stamp_s)
-        sub = self.create_subscription(msg_type, topic, self.guarded(topic, handler), qos)
+        sub = self.create_subscription(msg_type, topic, self.guarded(topic, handler), qos,
+                                       raw=raw)
         self.diag.watch_qos(topic, sub)
         return sub
 

@@ -49,6 +49,7 @@ from aerial_manipulator.nodes.matching import Need, StampMatcher
 from aerial_manipulator.nodes.params import NodeParams, param
 
 ACCEL = 'angular_acceleration'
+_ZERO3 = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -86,8 +87,9 @@ class FeedforwardNode(GraphNode):
         self.matcher = StampMatcher(self, {ACCEL: Need.SAME}, self.on_matched,
                                     timeout_s=self.params.accel_timeout_s)
         self.subscribe(JointState, 'arm/command', self.on_command)
-        self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1)
-        self.subscribe(AccelStamped, ACCEL, self.on_accel)
+        self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1,
+                       raw=True)
+        self.subscribe(AccelStamped, ACCEL, self.on_accel, raw=True)
 
     def vehicle_defaults(self, cfg) -> dict:
         return {'mode': cfg.feedforward.mode, 'payload_mass': cfg.manipulator.modelled_payload_kg}
@@ -106,13 +108,13 @@ class FeedforwardNode(GraphNode):
             self.diag.event('command_clipped')
         self.command = clipped
 
-    def on_imu(self, msg: Imu) -> None:
-        s = convert.imu_from_msg(msg)
+    def on_imu(self, data: bytes) -> None:
+        s = convert.imu_from_cdr(data)
         self.check_stamp('imu', s.stamp_ns)
         self.matcher.add_primary(s.stamp_ns, s)
 
-    def on_accel(self, msg: AccelStamped) -> None:
-        a = convert.angular_accel_from_msg(msg)
+    def on_accel(self, data: bytes) -> None:
+        a = convert.angular_accel_from_cdr(data)
         self.check_stamp(ACCEL, a.stamp_ns)
         self.matcher.add_aux(ACCEL, a.stamp_ns, a.vector)
 
@@ -137,7 +139,7 @@ class FeedforwardNode(GraphNode):
         u_ff = min(max(out.torque_nm, -self._torque_bound), self._torque_bound)
         if u_ff != out.torque_nm:
             self.diag.event('torque_clamped')
-        self.pub_ff.publish(convert.wrench_msg(stamp_ns, np.zeros(3), (0.0, u_ff, 0.0)))
+        self.pub_ff.publish(convert.wrench_cdr(stamp_ns, _ZERO3, (0.0, u_ff, 0.0)))
         self.pub_js.publish(convert.joint_state_msg(stamp_ns, out.body_angles, out.body_rates,
                                                     out.joint_torques))
 

@@ -38,6 +38,7 @@ RATE_INT = 'control/rate_integral'
 ATT_INT = 'control/attitude_integral'
 LIMIT = {REFERENCE: convert.LIMITS.angle_rad, RATE_INT: convert.LIMITS.integrator,
          ATT_INT: convert.LIMITS.integrator}
+_ZERO3 = (0.0, 0.0, 0.0)
 ABSENT = 'integrator topics absent (geometric baseline?): publishing zero augmentation'
 
 
@@ -65,21 +66,22 @@ class L1Node(GraphNode):
         needs = {REFERENCE: Need.SAME, RATE_INT: Need.SAME, ATT_INT: Need.SAME}
         self.matcher = StampMatcher(self, needs, self.on_matched,
                                     timeout_s=self.params.match_timeout_s)
-        self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1)
+        self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1,
+                       raw=True)
         for topic in needs:
-            self.subscribe(Vector3Stamped, topic, self.on_vehicle(topic))
+            self.subscribe(Vector3Stamped, topic, self.on_vehicle(topic), raw=True)
 
     def on_params_changed(self, new: L1NodeParams) -> None:
         self.matcher.set_timeout(new.match_timeout_s)
 
-    def on_imu(self, msg: Imu) -> None:
-        s = convert.imu_from_msg(msg)
+    def on_imu(self, data: bytes) -> None:
+        s = convert.imu_from_cdr(data)
         self.check_stamp('imu', s.stamp_ns)
         self.matcher.add_primary(s.stamp_ns, s)
 
     def on_vehicle(self, topic: str):
-        def handler(msg: Vector3Stamped) -> None:
-            v = convert.vector3_from_msg(msg, limit=LIMIT[topic], name=topic)
+        def handler(data: bytes) -> None:
+            v = convert.vector3_from_cdr(data, limit=LIMIT[topic], name=topic)
             self.check_stamp(topic, v.stamp_ns)
             self.matcher.add_aux(topic, v.stamp_ns, v.vector)
         return handler
@@ -110,9 +112,8 @@ class L1Node(GraphNode):
         angles = np.array(quat_to_euler_zyx(imu.quaternion))
         states = np.column_stack([angles, imu.gyro, values[RATE_INT], values[ATT_INT]])
         u_a = self.l1.update(states, values[REFERENCE], gap)
-        self.pub.publish(convert.wrench_msg(stamp_ns, np.zeros(3), u_a))
-        self.pub_sigma.publish(convert.wrench_msg(stamp_ns, np.zeros(3),
-                                                  self.l1.disturbance_torque_nm))
+        self.pub.publish(convert.wrench_cdr(stamp_ns, _ZERO3, u_a))
+        self.pub_sigma.publish(convert.wrench_cdr(stamp_ns, _ZERO3, self.l1.disturbance_torque_nm))
 
     def _publish_zero(self, stamp_ns: int, values: dict) -> None:
         absent = [t for t, v in values.items() if v is None]
@@ -125,8 +126,8 @@ class L1Node(GraphNode):
         self.diag.event('zero_output')
         self.warn(why)
         self._last_stamp = None
-        self.pub.publish(convert.wrench_msg(stamp_ns, np.zeros(3), np.zeros(3)))
-        self.pub_sigma.publish(convert.wrench_msg(stamp_ns, np.zeros(3), np.zeros(3)))
+        self.pub.publish(convert.wrench_cdr(stamp_ns, _ZERO3, _ZERO3))
+        self.pub_sigma.publish(convert.wrench_cdr(stamp_ns, _ZERO3, _ZERO3))
 
 
 main = main_for(L1Node, 'l1_node')

@@ -86,7 +86,7 @@ class MocapNode(GraphNode):
         self.filter = MocapFilter(self.params.filter_params())
         self.pub = self.create_publisher(Odometry, 'odom', SENSOR_QOS)
         self.subscribe(PoseStamped, 'mocap/pose', self.on_pose, nominal_rate_hz=NOMINAL_RATE_HZ,
-                       stale_after_s=self.params.stale_after_s)
+                       stale_after_s=self.params.stale_after_s, raw=True)
         self._arrival: tuple[int, int] | None = None    # (stamp, node-clock arrival), ns
         self._last_out_ns = 0                             # stamp of the last odom published
         self._stale_timer = self.create_timer(1.0 / self.params.stale_rate_hz, self.on_stale_tick)
@@ -96,8 +96,8 @@ class MocapNode(GraphNode):
         self._stale_timer.timer_period_ns = int(1e9 / new.stale_rate_hz)
         self._stale_timer.reset()
 
-    def on_pose(self, msg: PoseStamped) -> None:
-        pose = convert.pose_from_msg(msg, quat_tolerance=self.params.quaternion_tolerance)
+    def on_pose(self, data: bytes) -> None:
+        pose = convert.pose_from_cdr(data, quat_tolerance=self.params.quaternion_tolerance)
         self.check_stamp('mocap/pose', pose.stamp_ns)
         est = self.filter.update(pose.stamp_ns * 1e-9, pose.position, pose.quaternion)
         if isinstance(est, MocapRejection):

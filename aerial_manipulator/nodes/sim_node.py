@@ -213,7 +213,8 @@ class SimNode(GraphNode):
         for rel, source in ANSWERS.items():
             topic = self.resolve_topic_name(rel)
             self.answer_subs[topic] = self.subscribe(
-                WrenchStamped, rel, self._answer_handler(topic, source), qos=COMMAND_QOS)
+                WrenchStamped, rel, self._answer_handler(topic, source), qos=COMMAND_QOS,
+                raw=True)
         if self.scenario is None:   # a mission owns (and publishes) the commands itself
             self.subscribe(PoseStamped, 'cmd/pose', self._on_cmd_pose, qos=COMMAND_QOS)
             self.subscribe(JointState, 'arm/command', self._on_arm_command, qos=COMMAND_QOS)
@@ -224,8 +225,8 @@ class SimNode(GraphNode):
 
     # ------------------------------------------------------------------ inputs
     def _answer_handler(self, topic: str, source: str):
-        def handler(msg: WrenchStamped) -> None:
-            w = cv.wrench_from_msg(msg)
+        def handler(data: bytes) -> None:
+            w = cv.wrench_from_cdr(data)
             sent = self._sent_at.get(w.stamp_ns)
             if sent is not None:
                 self.latency_s[topic].append(time.perf_counter() - sent)
@@ -353,17 +354,18 @@ class SimNode(GraphNode):
         if self.pub_clock is not None and (self.tick % self._clock_every == 0 or self.tick == 1):
             self.pub_clock.publish(Clock(clock=stamp))
         for pose in self._pending_mocap:
-            self.pub_mocap.publish(cv.pose_msg(cv.s_to_ns(pose.stamp), pose.position,
+            self.pub_mocap.publish(cv.pose_cdr(cv.s_to_ns(pose.stamp), pose.position,
                                                pose.quaternion))
         self._pending_mocap = ()
-        self.pub_moment.publish(cv.wrench_msg(stamp_ns, (0.0, 0.0, tel.thrust_n), tel.moment))
-        self.pub_ff_applied.publish(cv.wrench_msg(stamp_ns, (0.0, 0.0, 0.0), tel.feedforward))
-        self.pub_ref.publish(cv.vector3_msg(stamp_ns, tel.attitude_ref))
-        self.pub_xi1.publish(cv.vector3_msg(stamp_ns, tel.rate_integral))
-        self.pub_xi2.publish(cv.vector3_msg(stamp_ns, tel.attitude_integral))
+        # the control path's samples as CDR bytes (nodes/cdr.py: no Python message objects)
+        self.pub_moment.publish(cv.wrench_cdr(stamp_ns, (0.0, 0.0, tel.thrust_n), tel.moment))
+        self.pub_ff_applied.publish(cv.wrench_cdr(stamp_ns, (0.0, 0.0, 0.0), tel.feedforward))
+        self.pub_ref.publish(cv.vector3_cdr(stamp_ns, tel.attitude_ref))
+        self.pub_xi1.publish(cv.vector3_cdr(stamp_ns, tel.rate_integral))
+        self.pub_xi2.publish(cv.vector3_cdr(stamp_ns, tel.attitude_integral))
         self._sent_at[stamp_ns] = time.perf_counter()
         self._sent_at.pop(stamp_ns - 64 * self.period_ns, None)
-        self.pub_imu.publish(cv.imu_msg(stamp_ns, tel.quaternion, tel.gyro, tel.accel))
+        self.pub_imu.publish(cv.imu_cdr(stamp_ns, tel.quaternion, tel.gyro, tel.accel))
         if self.tick % self._truth_every == 0:
             self._publish_truth(stamp_ns)
         if stamp_ns % 1_000_000_000 == 0:
