@@ -18,6 +18,7 @@ from aerial_manipulator.dds import apply_dds_defaults
 from aerial_manipulator.bag.cli_args import check_topic_names
 from aerial_manipulator.bag.errors import BagError
 from aerial_manipulator.bag.storage import STORAGE_IDS, BagWriter, check_output_path
+from aerial_manipulator.nodes.executor import LeanExecutor
 
 PROG = 'bag_record'
 
@@ -64,7 +65,6 @@ def _print_summary(out, meta: dict) -> None:
 def _record(argv: list[str], opts: argparse.Namespace, writer: BagWriter,
             stop: threading.Event) -> dict:
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.signals import SignalHandlerOptions
 
@@ -75,7 +75,7 @@ def _record(argv: list[str], opts: argparse.Namespace, writer: BagWriter,
     try:
         node = Node('bag_recorder')
         recorder = Recorder(node, writer, topics=None if opts.all else opts.topics)
-        executor = SingleThreadedExecutor()
+        executor = LeanExecutor()
         executor.add_node(node)
         print(f'{PROG}: recording to {writer.path}', flush=True)
         while not stop.is_set():

@@ -30,9 +30,10 @@ from pathlib import Path
 from rclpy.node import Node
 
 from aerial_manipulator.dds import apply_dds_defaults
+from aerial_manipulator.nodes.executor import LeanExecutor
 from aerial_manipulator.nodes.sim_node import SimNode
 from aerial_manipulator.tools.procs import ProcessGroup, graph_ready, wait_until
-from aerial_manipulator.tools.split_flight import params_file, start_argv
+from aerial_manipulator.tools.split_flight import start_argv
 
 
 @dataclass(frozen=True)
@@ -186,13 +187,12 @@ def fly_fleet(vehicles: list[Vehicle], *, context, out_dir: Path, duration_s: fl
     ``duration_s`` timing.
     """
     stop_s = duration_s if stop_s is None else float(stop_s)
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
     from aerial_manipulator.nodes.mission import mission_scenario
     from aerial_manipulator.tools.graph_run import TrajectoryTap
     out_dir = Path(out_dir)
-    ex = SingleThreadedExecutor(context=context)
+    ex = LeanExecutor(context=context)
     taps, nodes = {}, []
     for v in vehicles:
         n = Node('flight_recorder', namespace=v.namespace, context=context,
@@ -225,9 +225,8 @@ def fly_fleet(vehicles: list[Vehicle], *, context, out_dir: Path, duration_s: fl
             if time.perf_counter() - t0 > 60.0 * stop_s + 60.0:
                 raise RuntimeError(f'fleet run did not finish; logs in {group.log_dir}')
         wall = time.perf_counter() - t0
-        end = time.perf_counter() + 0.5
-        while time.perf_counter() < end:
-            spin(0.02)
+        for v in vehicles:
+            taps[v.namespace].drain(spin, ['control/feedforward'], min_s=0.5)
         clock_pubs = sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}'
                             for i in nodes[0].get_publishers_info_by_topic('/clock'))
     finally:

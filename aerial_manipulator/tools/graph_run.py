@@ -37,6 +37,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.nodes.convert import stamp_to_ns
+from aerial_manipulator.nodes.executor import LeanExecutor
 from aerial_manipulator.nodes.mission import FLIGHT_TEST_PAYLOAD_KG, mission_scenario
 from aerial_manipulator.sim.scenarios import Trajectory
 from aerial_manipulator.tools.procs import ProcessGroup, graph_ready, wait_until
@@ -167,6 +168,23 @@ class TrajectoryTap:
                 self._last_truth_ns = ns
         return cb
 
+    def drain(self, spin, topics, *, min_s: float = 0.3, timeout_s: float = 10.0) -> bool:
+        """Spin (``spin(dt)``) until each of ``topics`` has delivered a sample stamped at or
+        after the latest ground truth (at least ``min_s``, at most ``timeout_s`` wall s).
+
+        Why: an executor takes one message per ready subscription per wake-up, so when this
+        process lags, the 100 Hz truth runs ahead of the 500 Hz answers in sim time; a run
+        stopped on the truth's stamp would otherwise miss the last answers (seen under load:
+        up to 0.2 sim s of u_ff/u_l1 absent). Returns whether they caught up."""
+        until = self._last_truth_ns
+        start = time.perf_counter()
+        while True:
+            caught = all(self.data[t] and max(self.data[t]) >= until for t in topics)
+            waited = time.perf_counter() - start
+            if (caught and waited >= min_s) or waited >= timeout_s:
+                return caught
+            spin(0.02)
+
     @property
     def last_truth_s(self) -> float:
         """The latest ground-truth stamp received, s (0 before any)."""
@@ -242,7 +260,7 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
     stop_s = duration_s if stop_s is None else stop_s
     node = Node('flight_recorder', namespace=namespace, context=context,
                 parameter_overrides=[Parameter('use_sim_time', value=True)])
-    ex = SingleThreadedExecutor(context=context)
+    ex = LeanExecutor(context=context)
     ex.add_node(node)
     node.get_logger().set_level(LoggingSeverity.WARN)    # the recorder's per-topic INFO lines
     tap = TrajectoryTap(node)
@@ -275,9 +293,7 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
                 raise RuntimeError(f'{cfg.name}: run did not finish; logs in {group.log_dir}')
         wall = time.perf_counter() - t0
         moved = moving.result(tap.last_truth_s)
-        end = time.perf_counter() + 0.3
-        while time.perf_counter() < end:
-            spin(0.02)
+        tap.drain(spin, expect)
     finally:
         group.stop()
         counts = _stop_recorder(recorder, ex)
@@ -334,7 +350,6 @@ def _executor(kind: str, context):
     if kind == 'single':
         return SingleThreadedExecutor(context=context)
     if kind == 'lean':
-        from aerial_manipulator.nodes.executor import LeanExecutor
         return LeanExecutor(context=context)
     if kind == 'events':
         from rclpy.experimental import EventsExecutor

@@ -150,7 +150,6 @@ def soak(minutes: float, *, interval_s: float = 30.0, wall_limit_s: float = floa
     import rclpy
     from domain_coordinator import domain_id
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
 
     from aerial_manipulator.tools.procs import ProcessGroup
@@ -163,7 +162,8 @@ def soak(minutes: float, *, interval_s: float = 30.0, wall_limit_s: float = floa
         apply_dds_defaults()
         rclpy.init(context=ctx, domain_id=did)
         node = Node('soak_monitor', namespace=NS, context=ctx)
-        ex = SingleThreadedExecutor(context=ctx)
+        from aerial_manipulator.nodes.executor import LeanExecutor
+        ex = LeanExecutor(context=ctx)
         ex.add_node(node)
         monitor = Monitor(node)
         group = ProcessGroup(out_dir / 'logs')

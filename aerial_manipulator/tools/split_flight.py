@@ -32,6 +32,7 @@ import numpy as np
 import yaml
 
 from aerial_manipulator.dds import apply_dds_defaults
+from aerial_manipulator.nodes.executor import LeanExecutor
 from aerial_manipulator.nodes.mission import FLIGHT_TEST_PAYLOAD_KG, mission_scenario
 from aerial_manipulator.tools.graph_run import START_HOLD_S
 from aerial_manipulator.tools.procs import NodeProcess, ProcessGroup, find_executable, ros_args
@@ -186,7 +187,6 @@ def ground_worker(out_dir: Path) -> int:
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import WrenchStamped
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.parameter import Parameter
 
@@ -199,7 +199,7 @@ def ground_worker(out_dir: Path) -> int:
     rclpy.init()
     node = Node('flight_recorder', namespace=f.namespace,
                 parameter_overrides=[Parameter('use_sim_time', value=True)])
-    ex = SingleThreadedExecutor()
+    ex = LeanExecutor()
     ex.add_node(node)
     tap = TrajectoryTap(node)
     sigma: dict[int, float] = {}
@@ -228,9 +228,7 @@ def ground_worker(out_dir: Path) -> int:
             group.check_alive()
             spin(0.05)
         wall = time.perf_counter() - t0
-        end = time.perf_counter() + 1.0
-        while time.perf_counter() < end:
-            spin(0.02)
+        tap.drain(spin, ['control/feedforward'] + (['control/l1'] if f.l1 else []), min_s=1.0)
     finally:
         group.stop()
         ex.shutdown()
