@@ -1,6 +1,5 @@
 """Typed node parameters: an integer for a double is that double; other mismatches refused."""
 import pytest
-import rclpy
 from rclpy.parameter import Parameter
 
 from aerial_manipulator.errors import ConfigError

@@ -17,7 +17,6 @@ geometric full compensation 0.37 m.
 """
 import dataclasses
 
-import pytest
 
 from aerial_manipulator.sim import scenarios as sc
 from aerial_manipulator.sim.config import load_sim_config

@@ -12,7 +12,6 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from aerial_manipulator.errors import ConfigError
 # The vehicle loader's field-metadata helper, builder and merge are the package's one
 # implementation of "typed YAML with named errors"; sharing them keeps both files identical.
 from aerial_manipulator.vehicle_config import (Offset2D, _build, _c, _fail, config_dir, merge,
