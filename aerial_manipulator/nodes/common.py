@@ -2,8 +2,9 @@
 
 * QoS (DESIGN.md): sensor streams best-effort depth 10 (:data:`SENSOR_QOS`); commands and
   control outputs reliable depth 10 (:data:`COMMAND_QOS`); subscribers that must accept both
-  a best-effort and a reliable publisher subscribe best-effort (:data:`SUBSCRIBE_ANY_QOS`) —
-  a reliable subscriber on a best-effort publisher receives nothing.
+  a best-effort and a reliable publisher subscribe best-effort (:data:`SUBSCRIBE_ANY_QOS`,
+  with a 50-sample queue of their own) — a reliable subscriber on a best-effort publisher
+  receives nothing.
 * :class:`GraphNode`: declares its typed, ranged parameters (:mod:`.params`), refuses to
   start on an unknown key, loads the vehicle build, publishes ``/diagnostics``
   (:mod:`.diagnostics`), and wraps every subscription callback so that a
@@ -41,7 +42,14 @@ SENSOR_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=Histo
                         depth=10, durability=DurabilityPolicy.VOLATILE)
 COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                          depth=10, durability=DurabilityPolicy.VOLATILE)
-SUBSCRIBE_ANY_QOS = SENSOR_QOS
+#: Subscribers keep 50 samples (100 ms at 500 Hz): the offered QoS of the streams stays
+#: depth 10 (DESIGN.md), but a subscriber's queue is its own, and on a busy 2-core machine a
+#: process descheduled for more than 20 ms lost the oldest of a depth-10 queue — 295 of
+#: 30 000 feedforward answers in a 60 s 500 Hz run (``bench_graph --seconds 60``), 71 of
+#: 14 000 ``angular_acceleration`` samples at a probe; none with 50.
+SUBSCRIBE_ANY_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
+                               history=HistoryPolicy.KEEP_LAST, depth=50,
+                               durability=DurabilityPolicy.VOLATILE)
 EXIT_REFUSED = 2
 STARTUP_ERRORS = (AerialManipulatorError, ParameterException, InvalidParameterTypeException,
                   InvalidParameterValueException)

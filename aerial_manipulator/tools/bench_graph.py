@@ -10,7 +10,8 @@ Measured in one run, on this machine, and printed (nothing asserted):
    ``imu`` of tick k to each answer stamped t_k arriving back (``control/feedforward`` via
    ``accel_estimator_node`` → ``feedforward_node``: three hops; ``control/l1``: two), and counts
    ticks published and answers received — a missing answer is a dropped message somewhere on
-   its path. Figures are read from its ``/diagnostics``. Reported: median, p99, and the median
+   its path — between its status after :data:`WARMUP_S` of sim time (discovery) and its last.
+   Figures are read from its ``/diagnostics``; the latency percentiles cover the whole run. Reported: median, p99, and the median
    as a ratio to the ping-pong round trip's median.
 3. **Lockstep speed** — the same graph and hover at
    ``real_time_factor`` 0, across processes and composed: sim time / wall time.
@@ -49,43 +50,51 @@ NS = '/cf1'
 #: Every node of the graph on its full message path (imu -> accel estimate -> feedforward,
 #: imu + integrators -> L1), in a hover: the benchmark measures the transport, not the
 #: control (static feedforward keeps the flight steady whatever the estimator does).
+#: Sim seconds before ticks and answers are counted: sim_node starts ticking at once, and
+#: the ticks it publishes before DDS has matched it with the ground nodes (≈ 1–2 s here)
+#: have no answer; counting them made discovery look like ~25 % dropped messages.
+WARMUP_S = 2.0
 BENCH_CONFIG = Configuration('static feedforward + L1', 'static', True)
 ANSWERS = (f'{NS}/control/feedforward', f'{NS}/control/l1')
 
 
-def _sim_diag(ctx, group: ProcessGroup, *, seconds: float,
-              others: dict | None = None) -> dict[str, str]:
-    """Spin a listener on /diagnostics until sim_node reports ``seconds`` of sim time;
-    ``others`` (if given) collects every other node's latest status (name → key → value)."""
+def _sim_diag(ctx, group: ProcessGroup, *, seconds: float, warmup_s: float = 0.0,
+              others: dict | None = None) -> tuple[dict[str, str], dict[str, str]]:
+    """Spin a listener on /diagnostics until sim_node reports ``warmup_s + seconds`` of sim
+    time; return its first status at or after ``warmup_s`` and its last. ``others`` (if
+    given) collects every other node's latest status (name → key → value)."""
     node = Node('bench_diag', context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     latest: dict[str, str] = {}
+    first: dict[str, str] = {}
 
     def on_diag(msg: DiagnosticArray) -> None:
         for st in msg.status:
             if st.name.endswith('/sim_node'):
                 latest.clear()
                 latest.update({kv.key: kv.value for kv in st.values})
+                if not first and float(latest.get('value.sim_time_s', 0.0)) >= warmup_s:
+                    first.update(latest)
             elif others is not None:
                 others[st.name] = {kv.key: kv.value for kv in st.values}
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag,
                              QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
     try:
-        wait_until(lambda: float(latest.get('value.sim_time_s', 0.0)) >= seconds,
+        wait_until(lambda: float(latest.get('value.sim_time_s', 0.0)) >= warmup_s + seconds,
                    spin=lambda dt: ex.spin_once(timeout_sec=dt), timeout_s=3 * seconds + 60,
                    what='sim_node diagnostics', group=group)
     finally:
         ex.shutdown()
         node.destroy_node()
-    return latest
+    return first, latest
 
 
 def graph_at_rate(ctx, *, composed: bool, seconds: float, log_dir: Path) -> dict:
     """500 Hz through the graph at real time (see module doc); figures from sim_node."""
     params = node_params(BENCH_CONFIG, lockstep_timeout_s=None)   # the nodes' own timeouts
     sim = {'real_time_factor': 1.0, 'mission': 'hover', 'start_airborne': True,
-           'mission_duration_s': max(4.0, seconds)}
+           'mission_duration_s': WARMUP_S + seconds + 2.0}
     probe = Node('bench_probe', namespace=NS, context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(probe)
@@ -105,15 +114,17 @@ def graph_at_rate(ctx, *, composed: bool, seconds: float, log_dir: Path) -> dict
         ex.shutdown()
         probe.destroy_node()
         others: dict = {}
-        d = _sim_diag(ctx, group, seconds=seconds, others=others)
+        d0, d = _sim_diag(ctx, group, seconds=seconds, warmup_s=WARMUP_S, others=others)
     finally:
         group.stop()
-    ticks = int(d.get('value.ticks_published', 0))
-    out = {'ticks': ticks, 'events': _match_events(others)}
+
+    def delta(key: str) -> int:
+        return int(d.get(key, 0)) - int(d0.get(key, 0))
+    out = {'ticks': delta('value.ticks_published'), 'events': _match_events(others)}
     for t in ANSWERS:
         out[t] = {'median_ms': float(d.get(f'value.latency_ms.{t}.median', 'nan')),
                   'p99_ms': float(d.get(f'value.latency_ms.{t}.p99', 'nan')),
-                  'answers': int(d.get(f'value.answers.{t}', 0))}
+                  'answers': delta(f'value.answers.{t}')}
     return out
 
 
@@ -171,7 +182,7 @@ def _print_rate(label: str, r: dict, rtt_ms: float) -> None:
     print(f'  {label}: {r["ticks"]} ticks published')
     for t in ANSWERS:
         a = r[t]
-        drops = max(0, r['ticks'] - a['answers'] - 2)   # up to 2 answers still in flight
+        drops = max(0, r['ticks'] - a['answers'])
         print(f'    {t:<24} median {a["median_ms"]:.3f} ms  p99 {a["p99_ms"]:.3f} ms  '
               f'ratio to ping-pong {a["median_ms"] / rtt_ms:.2f}  answers {a["answers"]}  '
               f'dropped {drops}')
