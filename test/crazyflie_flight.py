@@ -35,6 +35,11 @@ from aerial_manipulator.sim.scenarios import Trajectory
 from aerial_manipulator.tools.procs import ProcessError, ProcessGroup, graph_ready, wait_until
 
 
+#: The latest /diagnostics status of each node during the last :func:`fly_bridge` (node →
+#: "message {key: value}"), for a failing check's message.
+LAST_DIAGNOSTICS: dict[str, str] = {}
+
+
 class _Recorder:
     """Truth and firmware state at every ground-truth sample (sim thread → list)."""
 
@@ -109,7 +114,8 @@ def fly_bridge(*, context, out_dir: Path, feedforward: str, l1: bool, duration_s
         ex.add_node(n)
     spin = lambda dt: ex.spin_once(timeout_sec=dt)  # noqa: E731
     sim_t = vcf.backend.time_s
-    diags: dict[str, str] = {}
+    diags = LAST_DIAGNOSTICS
+    diags.clear()
     probe.create_subscription(DiagnosticArray, '/diagnostics', lambda m: diags.update(
         {st.name: st.message + ' ' + str({kv.key: kv.value for kv in st.values})
          for st in m.status}), COMMAND_QOS)

@@ -6,6 +6,15 @@ graph_run.fly`) and twice through ``bridge_node`` + the virtual Crazyflie in rea
 (:func:`crazyflie_flight.fly_bridge`): without augmentation and with feedforward + L1. The
 benefit — baseline RMS pitch error over the compensated one — must agree within 20 %.
 
+At the same augmentation rate: the bridge feeds the ground graph from the Crazyflie's log
+blocks, at most 100 Hz of vehicle time (cflib's 10 ms floor), so the graph answers 100 times
+a second; sim_node feeds it 500 times. The sim_node flights therefore run at
+``control_rate_hz`` 100 (:data:`LOG_RATE_HZ`), and what is compared is the transport — CRTP
+over UDP through cflib, the bridge, the vehicle app — not the rate. Measured (``-s`` prints
+it): sim_node at 100 Hz 5.44–5.65 (23.1–23.4° / 4.1–4.3°, two runs), the bridge 5.05–5.54
+(five runs). At sim_node's 500 Hz the benefit is 6.6, which the 100 Hz link does not reach
+(the bridge's 5.1 was then 22 % short of it).
+
 The bridge path needs what a ground station does and what sim_node gives the estimator:
 the vehicle armed through the bridge's ``arm`` service, no thrust-lock zero setpoint to the
 (airborne) vehicle, and ``control/feedforward_applied`` (the feedforward inside each logged
@@ -26,6 +35,8 @@ from crazyflie_flight import fly_bridge
 
 BASELINE, COMPENSATED = CONFIGURATIONS[0], CONFIGURATIONS[2]
 DURATION_S = 6.0
+#: The rate the bridge path's graph runs at: the log blocks' 10 ms period (vehicle time).
+LOG_RATE_HZ = 100.0
 
 
 def _benefit(baseline: dict, compensated: dict) -> float:
@@ -35,7 +46,8 @@ def _benefit(baseline: dict, compensated: dict) -> float:
 
 def test_compensation_benefit_through_the_bridge_matches_sim_node(ros_context, tmp_path):
     via_sim = {c.name: metrics(fly(c, context=ros_context, out_dir=tmp_path / f'sim{i}',
-                                   duration_s=DURATION_S).trajectory)
+                                   duration_s=DURATION_S, control_rate_hz=LOG_RATE_HZ)
+                               .trajectory)
                for i, c in enumerate((BASELINE, COMPENSATED))}
     via_bridge = {c.name: metrics(fly_bridge(context=ros_context, out_dir=tmp_path / f'cf{i}',
                                              feedforward=c.feedforward, l1=c.l1,
@@ -43,7 +55,8 @@ def test_compensation_benefit_through_the_bridge_matches_sim_node(ros_context, t
                   for i, c in enumerate((BASELINE, COMPENSATED))}
     sim_benefit = _benefit(via_sim[BASELINE.name], via_sim[COMPENSATED.name])
     bridge_benefit = _benefit(via_bridge[BASELINE.name], via_bridge[COMPENSATED.name])
-    print(f'benefit (baseline / ff+L1 RMS pitch error): sim_node {sim_benefit:.2f} '
+    print(f'benefit (baseline / ff+L1 RMS pitch error): sim_node at {LOG_RATE_HZ:.0f} Hz '
+          f'{sim_benefit:.2f} '
           f'({via_sim[BASELINE.name]["rms_pitch_error_deg"]:.2f} / '
           f'{via_sim[COMPENSATED.name]["rms_pitch_error_deg"]:.2f} deg), bridge '
           f'{bridge_benefit:.2f} ({via_bridge[BASELINE.name]["rms_pitch_error_deg"]:.2f} / '

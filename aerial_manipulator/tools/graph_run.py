@@ -246,8 +246,12 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         seed: int = 0, payload_kg: float = FLIGHT_TEST_PAYLOAD_KG, namespace: str = '/cf1',
         composed: bool = False, bag: bool = False, lockstep_timeout_s: float = 1.0,
         progress: Callable[[str], None] | None = None, start_timeout_s: float = 60.0,
-        mission: str = 'flight_test', stop_s: float | None = None) -> RunResult:
+        mission: str = 'flight_test', stop_s: float | None = None,
+        control_rate_hz: float | None = None) -> RunResult:
     """Fly ``mission`` (a sim_node mission) with ``cfg`` (see the module doc); return its result.
+
+    ``control_rate_hz`` sets sim_node's rate of the vehicle topics and lockstep ticks (default
+    its own, 500 Hz): 100 Hz is what a Crazyflie's log blocks deliver to the ground.
 
     ``context`` is an initialised rclpy Context on the domain the children inherit (from
     ``ROS_DOMAIN_ID`` in the environment). Logs go to ``out_dir/logs``, the bag (``bag``) to
@@ -273,6 +277,8 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         sp = sim_params(duration_s=duration_s, seed=seed, payload_kg=payload_kg,
                         expect=expect, lockstep_timeout_s=lockstep_timeout_s, mission=mission,
                         start_hold_s=START_HOLD_S)
+        if control_rate_hz is not None:
+            sp['control_rate_hz'] = float(control_rate_hz)
         _start_graph(group, params, sp, namespace=namespace, composed=composed, node=node,
                      spin=spin, timeout_s=start_timeout_s)
         t0 = time.perf_counter()
