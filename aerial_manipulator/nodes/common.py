@@ -50,6 +50,11 @@ COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=History
 SUBSCRIBE_ANY_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
                                history=HistoryPolicy.KEEP_LAST, depth=50,
                                durability=DurabilityPolicy.VOLATILE)
+#: The same queue for a reliable 500 Hz stream a node must not miss (sim_node's answers):
+#: KEEP_LAST overwrites the oldest unread sample whatever the reliability.
+SUBSCRIBE_RELIABLE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
+                                    history=HistoryPolicy.KEEP_LAST, depth=50,
+                                    durability=DurabilityPolicy.VOLATILE)
 EXIT_REFUSED = 2
 STARTUP_ERRORS = (AerialManipulatorError, ParameterException, InvalidParameterTypeException,
                   InvalidParameterValueException)

@@ -65,7 +65,7 @@ from aerial_manipulator.errors import ConfigError
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.nodes import convert as cv
 from aerial_manipulator.nodes.common import (COMMAND_QOS, SENSOR_QOS, SUBSCRIBE_ANY_QOS,
-                                             GraphNode, main_for)
+                                             SUBSCRIBE_RELIABLE_QOS, GraphNode, main_for)
 from aerial_manipulator.nodes.lockstep import LockstepGate
 from aerial_manipulator.nodes.mission import MISSIONS, mission_scenario
 from aerial_manipulator.nodes.params import NodeParams, param
@@ -213,7 +213,8 @@ class SimNode(GraphNode):
         for rel, source in ANSWERS.items():
             topic = self.resolve_topic_name(rel)
             self.answer_subs[topic] = self.subscribe(
-                WrenchStamped, rel, self._answer_handler(topic, source), qos=COMMAND_QOS,
+                WrenchStamped, rel, self._answer_handler(topic, source),
+                qos=SUBSCRIBE_RELIABLE_QOS,
                 raw=True)
         if self.scenario is None:   # a mission owns (and publishes) the commands itself
             self.subscribe(PoseStamped, 'cmd/pose', self._on_cmd_pose, qos=COMMAND_QOS)
