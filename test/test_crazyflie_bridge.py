@@ -309,12 +309,16 @@ def test_lost_odom_holds_then_lands_under_control_and_disarms(flight):
                timeout_s=5.0, what='diagnostics saying landed', group=group)
     backend._on_mocap = publish_mocap                  # poses are back, an operator target:
     cmd = probe.node.create_publisher(PoseStamped, 'cmd/pose', COMMAND_QOS)
+    wait_until(lambda: cmd.get_subscription_count() > 0, spin=probe.spin, timeout_s=10.0,
+               what='the bridge subscribing cmd/pose', group=group)
     sent = counts['setpoint_position']
     for _ in range(5):
         cmd.publish(convert.pose_msg(vcf.now_ns(), (0.0, 0.0, 0.5), (0.0, 0.0, 0.0, 1.0)))
         probe.spin_for(0.2)
+    # the refusals show in the bridge's next diagnostics (1 Hz)
+    wait_until(lambda: int(diag().get('event.cmd_pose_refused', 0)) >= 1, spin=probe.spin,
+               timeout_s=5.0, what='the bridge counting the refused targets', group=group)
     assert counts['setpoint_position'] == sent         # latched until re-armed
-    assert int(diag().get('event.cmd_pose_refused', 0)) >= 1
     assert fw.state == 'disarmed'
     print(f'failsafe: max |v_z| {np.max(np.abs(rows[:, 2])):.2f} m/s, '
           f'landing {t_landing - t_dark:.2f} s after dark')
