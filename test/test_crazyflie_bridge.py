@@ -20,8 +20,8 @@ from sensor_msgs.msg import BatteryState, Imu
 from std_srvs.srv import SetBool
 
 from aerial_manipulator.crazyflie import appchannel_packet as ap
-from aerial_manipulator.crazyflie.bridge_logic import (AugmentationMixer, SetpointGuard,
-                                                       VehicleClock)
+from aerial_manipulator.crazyflie.bridge_logic import (AugmentationMixer, SentFeedforward,
+                                                       SetpointGuard, VehicleClock)
 from aerial_manipulator.errors import ConfigError
 from aerial_manipulator.nodes import convert
 from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS
@@ -103,6 +103,19 @@ def test_mixer_drops_a_stale_torque_and_the_guard_a_lost_pose_feed():
     assert guard.state(2.6) == 'idle' and guard.set_target((0.0, 0.0, 0.5), 0.0, 2.6)
     with pytest.raises(ConfigError, match='hold_s'):
         SetpointGuard(odom_timeout_s=0.3, failsafe=FailsafeParams(hold_s=0.2))
+
+
+def test_sent_feedforward_by_seq_wraps_and_forgets_old_packets():
+    sent = SentFeedforward(keep=4)
+    for seq in (0xFFFE, 0xFFFF, 0, 1):                  # the 16-bit seq wraps
+        sent.sent(seq, (0.0, seq * 1e-6, 0.0))
+    assert sent.applied(0xFFFF)[1] == pytest.approx(0xFFFF * 1e-6)
+    assert sent.applied(1)[1] == pytest.approx(1e-6)
+    sent.sent(2, (0.0, 0.5, 0.0))                       # keep = 4: 0xFFFE is forgotten
+    assert not sent.applied(0xFFFE).any() and sent.applied(2)[1] == 0.5
+    assert not sent.applied(77).any()                    # never sent: zero
+    with pytest.raises(ConfigError, match='keep'):
+        SentFeedforward(keep=0)
 
 
 def test_vehicle_clock_gives_one_stamp_per_vehicle_tick():

@@ -3,6 +3,8 @@
 * :class:`AugmentationMixer` — the latest feedforward and L1 torques (each dropped to zero
   once older than its timeout) and the latest servo command, into one
   :class:`~aerial_manipulator.crazyflie.appchannel_packet.AugmentationCommand` per tick.
+* :class:`SentFeedforward` — the feedforward part of each app packet sent, by sequence
+  number, so the logged ``amctl.seq`` says which feedforward is inside a logged moment.
 * :class:`RateGate` — decimation: at most one event per period.
 * :class:`SetpointGuard` — position setpoints from ``cmd/pose``, taken only while the pose
   feed (``odom``) is fresh; a lost feed → hold, then a controlled landing from the vehicle's
@@ -74,6 +76,27 @@ class AugmentationMixer:
         return AugmentationCommand(self._seq, tuple(float(v) for v in self.torque(t_s)), servo,
                                    torque_valid=True, servos_valid=self._servo is not None,
                                    ack_requested=ack)
+
+
+class SentFeedforward:
+    """The feedforward torque (N·m) of the last ``keep`` app packets, by their 16-bit seq.
+
+    The vehicle logs the seq of the packet whose torque is in force (``amctl.seq``); the
+    feedforward inside that tick's moment is the one sent with it. A seq not remembered
+    (before the first packet, or older than ``keep`` packets) reads as zero."""
+
+    def __init__(self, keep: int = 512) -> None:
+        if not 1 <= int(keep) < 0x8000:
+            raise ConfigError(f'keep = {keep}: expected 1 .. 32767 packets')
+        self.keep = int(keep)
+        self._by_seq: dict[int, np.ndarray] = {}
+
+    def sent(self, seq: int, feedforward_nm) -> None:
+        self._by_seq[seq & 0xFFFF] = finite_array('feedforward', feedforward_nm, (3,))
+        self._by_seq.pop((seq - self.keep) & 0xFFFF, None)
+
+    def applied(self, seq: int) -> np.ndarray:
+        return self._by_seq.get(int(seq) & 0xFFFF, np.zeros(3))
 
 
 class RateGate:

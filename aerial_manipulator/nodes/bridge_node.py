@@ -44,8 +44,6 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-import numpy as np
-
 from geometry_msgs.msg import PoseStamped, Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import BatteryState, Imu, JointState
@@ -53,8 +51,8 @@ from std_srvs.srv import SetBool, Trigger
 
 from aerial_manipulator.crazyflie import appchannel_packet as ap
 from aerial_manipulator.crazyflie.bridge_logic import (AugmentationMixer, RateGate,
-                                                       SetpointGuard, VehicleClock,
-                                                       vehicle_values)
+                                                       SentFeedforward, SetpointGuard,
+                                                       VehicleClock, vehicle_values)
 from aerial_manipulator.crazyflie.link import CrazyflieLink
 from aerial_manipulator.crazyflie.log_plan import bridge_plan
 from aerial_manipulator.errors import InputError
@@ -64,7 +62,6 @@ from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS, GraphNode, 
 from aerial_manipulator.nodes.params import NodeParams, param
 from aerial_manipulator.sim.failsafe import FailsafeParams
 
-_FF_KEPT = 512                                  # packets remembered for feedforward_applied
 _VECTOR_TOPICS = {'attitude_ref': 'control/attitude_reference',
                   'rate_integral': 'control/rate_integral',
                   'attitude_integral': 'control/attitude_integral'}
@@ -138,7 +135,7 @@ class BridgeNode(GraphNode):
         self.clock = VehicleClock(period_ms=round(1000.0 / prm.log_rate_hz))
         self._sent_at: dict[int, float] = {}
         self._rtt_ms: list[float] = []
-        self._ff_sent: dict[int, np.ndarray] = {}   # app packet seq → its feedforward part
+        self._ff_sent = SentFeedforward()
         self._services: list = []
         self._make_publishers()
         self._make_subscriptions()
@@ -243,8 +240,7 @@ class BridgeNode(GraphNode):
         n = self.params.ack_every
         t = self.now_ns() * 1e-9
         cmd = self.mixer.command(t, ack=False)
-        self._ff_sent[cmd.seq] = self.mixer.part('feedforward', t)
-        self._ff_sent.pop((cmd.seq - _FF_KEPT) & 0xFFFF, None)
+        self._ff_sent.sent(cmd.seq, self.mixer.part('feedforward', t))
         if n and cmd.seq % n == 0:
             cmd = ap.AugmentationCommand(cmd.seq, cmd.torque_nm, cmd.servo_rad,
                                          cmd.torque_valid, cmd.servos_valid, True)
@@ -277,8 +273,8 @@ class BridgeNode(GraphNode):
             self.pub_imu.publish(convert.imu_msg(now, self._latest['quat'], v,
                                                  self._latest['acc']))
         elif group == 'app_seq':                    # the feedforward inside this tick's moment
-            ff = self._ff_sent.get(int(v[0]), np.zeros(3))
-            self.pub_ff_applied.publish(convert.wrench_msg(now, (0.0, 0.0, 0.0), ff))
+            self.pub_ff_applied.publish(convert.wrench_msg(now, (0.0, 0.0, 0.0),
+                                                           self._ff_sent.applied(v[0])))
         elif group == 'moment':
             self.pub_moment.publish(convert.wrench_msg(now, (0.0, 0.0, v[0]), v[1:4]))
         elif group in self.pub_vec:

@@ -44,14 +44,16 @@ COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=History
                          depth=10, durability=DurabilityPolicy.VOLATILE)
 #: Subscribers keep 50 samples (100 ms at 500 Hz): the offered QoS of the streams stays
 #: depth 10 (DESIGN.md), but a subscriber's queue is its own, and on a busy 2-core machine a
-#: process descheduled for more than 20 ms lost the oldest of a depth-10 queue — 295 of
-#: 30 000 feedforward answers in a 60 s 500 Hz run (``bench_graph --seconds 60``), 71 of
-#: 14 000 ``angular_acceleration`` samples at a probe; none with 50.
+#: process descheduled for more than 20 ms lost the oldest of a depth-10 queue: a probe on
+#: the processes graph missed 71 of 14 000 ``angular_acceleration`` samples in 30 s at 500 Hz,
+#: none with 50.
 SUBSCRIBE_ANY_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
                                history=HistoryPolicy.KEEP_LAST, depth=50,
                                durability=DurabilityPolicy.VOLATILE)
 #: The same queue for a reliable 500 Hz stream a node must not miss (sim_node's answers):
-#: KEEP_LAST overwrites the oldest unread sample whatever the reliability.
+#: KEEP_LAST overwrites the oldest unread sample whatever the reliability. With both at 50,
+#: ``bench_graph --seconds 60`` left 1 of 30 000 ticks unanswered across processes (73–422
+#: with depth 10, in runs on the same shared host).
 SUBSCRIBE_RELIABLE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE,
                                     history=HistoryPolicy.KEEP_LAST, depth=50,
                                     durability=DurabilityPolicy.VOLATILE)

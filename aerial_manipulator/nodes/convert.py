@@ -357,16 +357,20 @@ def _wrench(frame_id, stamp_ns, force, torque, frame, limits) -> Wrench:
 def vector3_from_msg(msg: Vector3Stamped, *, limit: float, frame: str = FRAME_BODY,
                      name: str = 'vector') -> Stamped3:
     """``Vector3Stamped`` → :class:`Stamped3`, each |component| ≤ ``limit``."""
-    check_frame(msg.header.frame_id, frame)
-    return Stamped3(stamp_to_ns(msg.header.stamp), bounded(name, _xyz(msg.vector), limit))
+    return _vector3(msg.header.frame_id, stamp_to_ns(msg.header.stamp), _xyz(msg.vector), limit,
+                    frame, name)
 
 
 def vector3_from_cdr(data: bytes, *, limit: float, frame: str = FRAME_BODY,
                      name: str = 'vector') -> Stamped3:
     """The CDR of a ``Vector3Stamped`` → :class:`Stamped3` (as :func:`vector3_from_msg`)."""
     stamp, frame_id, v = _decode(cdr.VECTOR3_STAMPED, data)
+    return _vector3(frame_id, stamp, v, limit, frame, name)
+
+
+def _vector3(frame_id, stamp_ns, vector, limit, frame, name) -> Stamped3:
     check_frame(frame_id, frame)
-    return Stamped3(stamp, bounded(name, v, limit))
+    return Stamped3(stamp_ns, bounded(name, vector, limit))
 
 
 def angular_accel_from_msg(msg: AccelStamped, *, frame: str = FRAME_BODY,

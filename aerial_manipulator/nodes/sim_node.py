@@ -76,8 +76,8 @@ from aerial_manipulator.vehicle_config import merge as _merge
 ANSWERS = {'control/feedforward': 'ff', 'control/l1': 'l1'}
 TRUTH_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                        depth=100)
-#: Latency samples kept per answer topic: 60 s at 500 Hz (~1 MB each). 200 000 grew
-#: sim_node's RSS by 13 MB over its first 400 s in the soak before levelling off.
+#: Latency samples kept per answer topic: 60 s at 500 Hz (~1 MB each). With 200 000 the
+#: soak saw sim_node's RSS grow 169.7 → 185.7 MB over its first ~600 s, then level off.
 LATENCY_KEEP = 30_000
 MAX_CATCH_UP = 2
 

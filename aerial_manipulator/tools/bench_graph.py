@@ -171,7 +171,7 @@ def profile_composed(*, seconds: float, top: int = 14) -> None:
     wall = time.perf_counter() - t0
     print(f'\nprofile: composed lockstep in one process, {seconds:.1f} s sim in {wall:.2f} s '
           f'wall (real-time factor {seconds / wall:.2f} under the profiler)')
-    pstats.Stats(prof).sort_stats(os.environ.get("BENCH_SORT", "tottime")).print_stats(top)
+    pstats.Stats(prof).sort_stats('tottime').print_stats(top)
     ex.shutdown()
     for n in nodes:
         n.destroy_node()

@@ -225,8 +225,8 @@ def fly_fleet(vehicles: list[Vehicle], *, context, out_dir: Path, duration_s: fl
             if time.perf_counter() - t0 > 60.0 * stop_s + 60.0:
                 raise RuntimeError(f'fleet run did not finish; logs in {group.log_dir}')
         wall = time.perf_counter() - t0
-        for v in vehicles:
-            taps[v.namespace].drain(spin, ['control/feedforward'], min_s=0.5)
+        for i, v in enumerate(vehicles):     # the first waits its 0.5 s, the rest catch up
+            taps[v.namespace].drain(spin, ['control/feedforward'], min_s=0.5 if i == 0 else 0.0)
         clock_pubs = sorted(f'{i.node_namespace.rstrip("/")}/{i.node_name}'
                             for i in nodes[0].get_publishers_info_by_topic('/clock'))
     finally:

@@ -29,13 +29,13 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
+from aerial_manipulator.nodes.common import make_executor
 from aerial_manipulator.nodes.convert import stamp_to_ns
 from aerial_manipulator.nodes.executor import LeanExecutor
 from aerial_manipulator.nodes.mission import FLIGHT_TEST_PAYLOAD_KG, mission_scenario
@@ -319,10 +319,13 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
     """The same run with every node built in this process on one executor (``context``
     private, e.g. a test's): what ``composed`` does, without a child process. Names are in
     the context's namespace (``rclpy.init(args=[..., '-r', '__ns:=/cf1'])`` sets one);
-    ``stop_s`` ends the run early (sim s). ``executor``: ``'single'`` (SingleThreadedExecutor)
-    or ``'events'`` (rclpy's experimental C++ EventsExecutor: ~2.5× faster here, every
-    callback on this one thread so its known hang cannot occur; but a probe publishing from
-    a loop saw 49 of 200 reliable messages reach their callback with it, so it is opt-in)."""
+    ``stop_s`` ends the run early (sim s). ``executor``: ``'single'`` (rclpy's
+    SingleThreadedExecutor), ``'lean'`` (:class:`~aerial_manipulator.nodes.executor.
+    LeanExecutor`, what the executables spin) or ``'events'`` (rclpy's experimental C++
+    EventsExecutor, every callback on this one thread so its known hang cannot occur; a probe
+    publishing from a loop saw 49 of 200 reliable messages reach their callback with it, so it
+    is opt-in). Real-time factors of the hover in ``bench_graph``'s quietest 60 s run: 0.82,
+    1.51, 1.50."""
     from aerial_manipulator.nodes import registry
     stop_s = duration_s if stop_s is None else stop_s
     params = node_params(cfg, lockstep_timeout_s=lockstep_timeout_s)
@@ -353,10 +356,8 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
 
 
 def _executor(kind: str, context):
-    if kind == 'single':
-        return SingleThreadedExecutor(context=context)
-    if kind == 'lean':
-        return LeanExecutor(context=context)
+    if kind in ('single', 'lean'):
+        return make_executor(kind, context=context)
     if kind == 'events':
         from rclpy.experimental import EventsExecutor
         return EventsExecutor(context=context)
