@@ -127,7 +127,11 @@ class Relay:
             return self.delay_s
         return max(0.0, self.delay_s + self.rng.uniform(-self.jitter_s, self.jitter_s))
 
-    def _read(self, sock: socket.socket, now: float) -> None:
+    def _read(self, sock: socket.socket) -> None:
+        """Drain ``sock``; each frame's delay counts from when it was read, never earlier: a
+        frame that arrived while this loop ran (or while the process was descheduled after
+        ``select``) would otherwise be due up to that long too soon — a CI run measured a
+        3.8 ms one-way delay through an 8 ± 3 ms relay."""
         d = self.dirs[sock]
         for _ in range(256):
             try:
@@ -136,8 +140,8 @@ class Relay:
                 return
             if addr[2] == PACKET_OUTGOING:   # our own sends, seen on the way out
                 continue
-            d.push(now, fix_udp_checksum(frame), delay_s=self._delay(), loss=self.loss,
-                   rng=self.rng)
+            d.push(time.monotonic(), fix_udp_checksum(frame), delay_s=self._delay(),
+                   loss=self.loss, rng=self.rng)
 
     def run(self, stats_path: Path) -> None:
         """Relay until SIGTERM/SIGINT; stats to ``stats_path``."""
@@ -154,7 +158,7 @@ class Relay:
                 continue
             now = time.monotonic()
             for s in ready:
-                self._read(s, now)
+                self._read(s)
             for d in self.dirs.values():
                 d.flush(now)
             if now >= next_stats:
