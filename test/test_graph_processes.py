@@ -29,9 +29,19 @@ def test_processes_give_the_in_process_ground_truth(ros_context, tmp_path):
     assert len(common) >= 60
     assert np.array_equal(a.position[ia], b.position[ib])
     assert np.array_equal(a.rpy[ia], b.rpy[ib])
-    ia, ib = ia[:-1], ib[:-1]    # the last tick's answers may still be in flight at the stop
-    assert np.array_equal(a.u_ff[ia], b.u_ff[ib]) and np.array_equal(a.u_l1[ia], b.u_l1[ib])
-    assert np.any(a.u_l1[ia] != 0.0)
+    # Every answer both recorders received is the same number. A recorder is outside the
+    # lockstep (the graph does not wait for it), so on a loaded host it can miss a few of the
+    # 500 Hz answers (a reliable publisher keeps 10); those are counted, not compared (a
+    # graph that answered differently would have moved the vehicle: the positions above).
+    span = a.t[ia[0]] * 1e9, a.t[ia[-1]] * 1e9
+    for topic in ('control/feedforward', 'control/l1'):
+        ra, rb = procs.answers[topic], inproc.answers[topic]
+        both = sorted(s for s in ra.keys() & rb.keys() if span[0] <= s <= span[1])
+        ticks = (span[1] - span[0]) * 500e-9
+        assert len(both) >= 0.9 * ticks, f'{topic}: {len(both)} common answers of {ticks:.0f}'
+        differ = [(s, ra[s], rb[s]) for s in both if ra[s] != rb[s]]
+        assert not differ, f'{topic}: {len(differ)} answers differ, first {differ[:3]}'
+    assert any(v != 0.0 for v in procs.answers['control/l1'].values())
     # Every node's log exists and the bag holds the namespaced vehicle topics.
     logs = {p.stem for p in procs.log_dir.glob('*.log')}
     assert logs == {'sim_node', 'mocap_node', 'accel_estimator_node', 'feedforward_node',

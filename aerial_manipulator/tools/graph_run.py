@@ -67,8 +67,10 @@ CONFIGURATIONS = (Configuration('baseline', 'off', False),
 @dataclass
 class RunResult:
     """One run: its trajectory (100 Hz), wall time s, sim time flown s, log directory, bag,
-    messages recorded per topic, whether it ended early in a crash, and the sim and wall
-    seconds of the run once it was moving (past the held first tick; None if not seen)."""
+    messages recorded per topic, whether it ended early in a crash, the sim and wall
+    seconds of the run once it was moving (past the held first tick; None if not seen), and
+    the answers the recorder received (``'control/feedforward'`` / ``'control/l1'`` →
+    {stamp ns: torque y}: the trajectory fills a sample it missed, these do not)."""
 
     config: Configuration
     trajectory: Trajectory
@@ -79,6 +81,7 @@ class RunResult:
     topic_counts: dict = field(default_factory=dict)
     crashed: bool = False
     moving: tuple[float, float] | None = None
+    answers: dict = field(default_factory=dict)
 
     @property
     def real_time_factor(self) -> float:
@@ -184,6 +187,10 @@ class TrajectoryTap:
             if (caught and waited >= min_s) or waited >= timeout_s:
                 return caught
             spin(0.02)
+
+    def answers(self) -> dict[str, dict[int, float]]:
+        """The ground-side answers received, by stamp (ns → torque y, N·m)."""
+        return {t: dict(self.data[t]) for t in ('control/feedforward', 'control/l1')}
 
     @property
     def last_truth_s(self) -> float:
@@ -308,7 +315,7 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
     traj = _trajectory(tap, cfg, mission, duration_s, payload_kg)
     return RunResult(cfg, traj, wall, tap.last_truth_s, group.log_dir,
                      out_dir / 'bag' if bag else None, counts, crashed=tap.crashed,
-                     moving=moved)
+                     moving=moved, answers=tap.answers())
 
 
 def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
@@ -352,7 +359,8 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
         for n in nodes:
             n.destroy_node()
     traj = _trajectory(tap, cfg, mission, duration_s, payload_kg)
-    return RunResult(cfg, traj, wall, tap.last_truth_s, Path('.'), crashed=tap.crashed)
+    return RunResult(cfg, traj, wall, tap.last_truth_s, Path('.'), crashed=tap.crashed,
+                     answers=tap.answers())
 
 
 def _executor(kind: str, context):
