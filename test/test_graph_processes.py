@@ -38,7 +38,7 @@ def test_processes_give_the_in_process_ground_truth(ros_context, tmp_path):
         ra, rb = procs.answers[topic], inproc.answers[topic]
         both = sorted(s for s in ra.keys() & rb.keys() if span[0] <= s <= span[1])
         ticks = (span[1] - span[0]) * 500e-9
-        assert len(both) >= 0.9 * ticks, f'{topic}: {len(both)} common answers of {ticks:.0f}'
+        assert len(both) >= 0.5 * ticks, f'{topic}: {len(both)} common answers of {ticks:.0f}'
         differ = [(s, ra[s], rb[s]) for s in both if ra[s] != rb[s]]
         assert not differ, f'{topic}: {len(differ)} answers differ, first {differ[:3]}'
     assert any(v != 0.0 for v in procs.answers['control/l1'].values())

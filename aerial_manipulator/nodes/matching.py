@@ -18,10 +18,15 @@ topic is not waited for (``accel_estimator_node`` reads ``control/feedforward`` 
 the vehicle does not publish ``control/feedforward_applied``; waiting for both would chain
 the estimate of tick k to the graph's own answer to tick k−1).
 
-It stops waiting for a topic without publishers (``count_publishers``, cached 0.2 s), and
-after ``timeout_s`` of wall-clock (steady) time, so that a dead node delays the graph but
-cannot stall it; a sample resolved without its auxiliary is passed on with that topic
-missing and counted. Samples leave in stamp order.
+It stops waiting for a topic without publishers, and after ``timeout_s`` of wall-clock
+(steady) time, so that a dead node delays the graph but cannot stall it; a sample resolved
+without its auxiliary is passed on with that topic missing and counted. Samples leave in
+stamp order. "Without publishers": ``count_publishers`` is 0 *and* the topic delivered
+nothing in the last :data:`PUBLISHER_CACHE_S`. The graph cache learns of a publisher from a
+discovery message of its own, which can come after the publisher's first samples: on a
+loaded host a matcher that trusted a 0 there (and cached it) released a lockstep run's
+early ticks without their inputs, and the run stopped repeating itself from its second tick. A positive count is cached for
+:data:`PUBLISHER_CACHE_S` (3.9 µs a query); a 0 is asked again each time.
 """
 from __future__ import annotations
 
@@ -105,7 +110,8 @@ class StampMatcher:
         self.timeout_ns = int(timeout_s * 1e9)
         self._pending: deque[tuple[int, Any, int]] = deque()   # (stamp, value, arrival)
         self._prev_stamp: int | None = None
-        self._pub_cache: dict[str, tuple[int, int]] = {}
+        self._pub_cache: dict[str, tuple[int, int]] = {}     # topic: (when, count > 0)
+        self._delivered: dict[str, int] = {}                  # topic: steady ns of its last
         self._timer = node.steady_timer(max(timeout_s / 2.0, 1e-3), self._poll, autostart=False)
 
     def set_timeout(self, timeout_s: float) -> None:
@@ -114,6 +120,7 @@ class StampMatcher:
 
     def add_aux(self, topic: str, stamp_ns: int, value) -> None:
         self.buffers[topic].add(stamp_ns, value)
+        self._delivered[topic] = self.node.steady_ns()
         self._drain()
 
     def add_primary(self, stamp_ns: int, value) -> None:
@@ -124,12 +131,18 @@ class StampMatcher:
         self._drain()
 
     def _publishers(self, topic: str) -> int:
+        """Publishers of ``topic`` as far as waiting goes (module doc): ≥ 1 while it delivers."""
         now = self.node.steady_ns()
+        window = PUBLISHER_CACHE_S * 1e9
         cached = self._pub_cache.get(topic)
-        if cached is None or now - cached[0] > PUBLISHER_CACHE_S * 1e9:
-            cached = (now, self.node.count_publishers(topic))
-            self._pub_cache[topic] = cached
-        return cached[1]
+        if cached is not None and now - cached[0] <= window:
+            return cached[1]
+        count = self.node.count_publishers(topic)
+        if count > 0:
+            self._pub_cache[topic] = (now, count)
+            return count
+        delivered = self._delivered.get(topic)
+        return 1 if delivered is not None and now - delivered <= window else 0
 
     def _waiting_for(self, stamp_ns: int, topic: str) -> bool:
         """True while ``topic`` may still deliver what sample ``stamp_ns`` needs."""

@@ -1,0 +1,148 @@
+"""StampMatcher without ROS: a node stand-in whose clock, publisher counts and timer the
+test sets, so each waiting rule is shown in isolation (the nodes' tests show it in a graph)."""
+from __future__ import annotations
+
+import pytest
+
+from aerial_manipulator.nodes.matching import PUBLISHER_CACHE_S, Need, StampMatcher
+
+MS = 1_000_000
+
+
+class _Timer:
+    def __init__(self) -> None:
+        self.canceled = True
+        self.timer_period_ns = 0
+
+    def is_canceled(self) -> bool:
+        return self.canceled
+
+    def reset(self) -> None:
+        self.canceled = False
+
+    def cancel(self) -> None:
+        self.canceled = True
+
+
+class _Diag:
+    def __init__(self) -> None:
+        self.events: list[str] = []
+
+    def event(self, name: str) -> None:
+        self.events.append(name)
+
+
+class _Node:
+    """What StampMatcher uses of a GraphNode: steady clock, publisher counts, timer, diag."""
+
+    def __init__(self) -> None:
+        self.now = 0
+        self.publishers: dict[str, int] = {}
+        self.queries: list[str] = []
+        self.diag = _Diag()
+        self.timer = _Timer()
+
+    def steady_ns(self) -> int:
+        return self.now
+
+    def count_publishers(self, topic: str) -> int:
+        self.queries.append(topic)
+        return self.publishers.get(topic, 0)
+
+    def steady_timer(self, period_s, callback, *, autostart=True):
+        self.poll = callback
+        return self.timer
+
+    def rejected(self, topic, reason, text) -> None:
+        self.diag.event(f'rejected.{topic}.{reason}')
+
+
+def _matcher(node, needs, **kw):
+    out = []
+    m = StampMatcher(node, needs, lambda s, v, matched, missing: out.append(
+        (s, v, dict(matched), list(missing))), timeout_s=kw.pop('timeout_s', 1.0), **kw)
+    return m, out
+
+
+def test_same_waits_for_the_sample_stamped_t_and_before_for_the_latest_before_t():
+    node = _Node()
+    node.publishers = {'a': 1, 'b': 1}
+    m, out = _matcher(node, {'a': Need.SAME, 'b': Need.BEFORE})
+    m.add_primary(2 * MS, 'imu2')
+    assert out == []                               # a(2) not in
+    m.add_aux('a', 2 * MS, 'a2')
+    assert [o[0] for o in out] == [2 * MS]         # b: no previous primary, nothing to wait for
+    assert out[0][2]['a'] == (2 * MS, 'a2') and out[0][3] == ['b']
+    m.add_aux('b', 1 * MS, 'b1')
+    m.add_primary(4 * MS, 'imu4')
+    m.add_aux('a', 4 * MS, 'a4')
+    assert len(out) == 1                           # b must reach the previous stamp (2 ms)
+    m.add_aux('b', 3 * MS, 'b3')
+    assert out[1][2] == {'a': (4 * MS, 'a4'), 'b': (3 * MS, 'b3')} and out[1][3] == []
+
+
+def test_a_topic_without_publishers_is_not_waited_for():
+    node = _Node()
+    m, out = _matcher(node, {'a': Need.SAME})
+    m.add_primary(2 * MS, 'imu')
+    assert out[0][3] == ['a'] and 'timeout.a' not in node.diag.events
+
+
+def test_the_timeout_releases_a_sample_and_counts_it():
+    node = _Node()
+    node.publishers = {'a': 1}
+    m, out = _matcher(node, {'a': Need.SAME}, timeout_s=0.02)
+    m.add_primary(2 * MS, 'imu')
+    assert out == [] and not node.timer.is_canceled()
+    node.now += 20 * MS
+    node.poll()
+    assert out[0][3] == ['a'] and node.diag.events == ['timeout.a']
+    assert node.timer.is_canceled()
+
+
+def test_a_topic_that_delivers_counts_as_published_before_the_graph_says_so():
+    """The graph cache can report 0 publishers after the first samples arrived; the second
+    sample must still wait for its auxiliary (a lockstep run repeats itself)."""
+    node = _Node()
+    m, out = _matcher(node, {'a': Need.SAME})
+    m.add_primary(2 * MS, 'imu2')                  # no publisher known, nothing delivered
+    assert out[0][3] == ['a']
+    m.add_aux('a', 2 * MS, 'a2')
+    node.now += 1 * MS
+    m.add_primary(4 * MS, 'imu4')
+    assert len(out) == 1                           # waits: a just delivered
+    m.add_aux('a', 4 * MS, 'a4')
+    assert out[1][2]['a'] == (4 * MS, 'a4')
+    # a topic silent for longer than the window, with no publisher, is not waited for
+    node.now += int(PUBLISHER_CACHE_S * 1e9) + 1
+    m.add_primary(6 * MS, 'imu6')
+    assert out[2][3] == ['a']
+
+
+def test_a_zero_count_is_asked_again_and_a_positive_one_cached():
+    node = _Node()
+    m, out = _matcher(node, {'a': Need.SAME})
+    m.add_primary(2 * MS, 'imu2')
+    m.add_primary(4 * MS, 'imu4')
+    assert node.queries == ['a', 'a']              # 0 is not cached
+    node.publishers['a'] = 1                       # the graph learns of the publisher
+    m.add_primary(6 * MS, 'imu6')
+    assert len(out) == 2                           # ... and the next sample waits for it
+    node.publishers['a'] = 0
+    node.now += int(PUBLISHER_CACHE_S * 1e9) // 2
+    m.add_aux('a', 6 * MS, 'a6')
+    assert node.queries.count('a') == 3 and out[2][2]['a'] == (6 * MS, 'a6')
+
+
+def test_a_substitute_with_publishers_stops_the_wait_for_its_topic():
+    node = _Node()
+    node.publishers = {'ff': 1, 'applied': 1}
+    m, out = _matcher(node, {'ff': Need.BEFORE, 'applied': Need.SAME},
+                      substitutes={'ff': 'applied'})
+    m.add_primary(2 * MS, 'imu2')
+    m.add_aux('applied', 2 * MS, 'x')
+    m.add_primary(4 * MS, 'imu4')
+    m.add_aux('applied', 4 * MS, 'y')
+    assert [o[0] for o in out] == [2 * MS, 4 * MS]   # never waited for ff
+    with pytest.raises(ValueError, match='substitute'):
+        _matcher(node, {'ff': Need.BEFORE}, substitutes={'ff': 'applied'})
