@@ -110,16 +110,21 @@ baseline_pi:
 position_pi:
   # 100 Hz position loop above the PI baseline: world-frame PID on position -> desired
   # acceleration -> tilt (yaw-rotated, limited) + collective thrust / cos(tilt).
-  # ASSUMPTION: omega_n ~ 1.7-2 rad/s, damping ~0.9-1, about 4x below the
-  # attitude loop (7.7 rad/s) so the cascade separates. The integrand is the error clipped to
-  # +-0.1 m (no wind-up on steps); the clamp gives z an authority of k_i*limit = 1.5 m/s^2,
-  # enough to carry an unknown payload up to ~15 % of the vehicle's weight (~40 g).
+  # ASSUMPTION: x/y omega_n ~ 1.7-2 rad/s, damping ~0.9-1, about 4x below the
+  # attitude loop (7.7 rad/s) so the cascade separates. z is not behind the attitude loop
+  # (thrust through the 25 ms motor lag only): omega_n 4 rad/s, damping 0.9 (k_p 16, k_d 7.2),
+  # k_i 4 (integrator pole 0.29 1/s); crossover 7.3 rad/s, PM 56 deg, delay margin 134 ms
+  # with 15 ms of mocap + loop delay (control.sizing). An unmodelled 25 g then sags it
+  # dm g / (m k_p) = 5.8 cm before the integrator acts (k_p 4 gave 23 cm: the thesis'
+  # pick-up left the 0.15 m bound). The integrand is the error clipped to +-0.1 m (no wind-up
+  # on steps); the clamp gives z an authority of k_i*limit = 1.5 m/s^2, enough to carry an
+  # unknown payload up to ~15 % of the vehicle's weight (~40 g).
   rate_hz: 100.0
-  k_p_1_s2: [3.0, 3.0, 4.0]
-  k_i_1_s3: [0.3, 0.3, 0.6]
-  k_d_1_s: [3.0, 3.0, 4.0]
+  k_p_1_s2: [3.0, 3.0, 16.0]
+  k_i_1_s3: [0.3, 0.3, 4.0]
+  k_d_1_s: [3.0, 3.0, 7.2]
   tilt_limit_rad: 0.5
-  integral_limit_m_s: [0.5, 0.5, 2.5]
+  integral_limit_m_s: [0.5, 0.5, 0.375]
 
 geometric:
   # Lee et al. SE(3) controller (thesis 3.2.2) as the Crazyflie's controller_lee.

@@ -79,3 +79,34 @@ def test_position_z_integral_holds_the_design_payload_with_margin(cfg):
     what lets an unmodelled payload sag (its integration band is, see the report)."""
     from aerial_manipulator.control.sizing import DESIGN_PAYLOAD_KG, position_integral_authority_n
     assert position_integral_authority_n(cfg) >= CLAMP_MARGIN * DESIGN_PAYLOAD_KG * 9.80665
+
+
+def test_height_margins_match_the_closed_form_of_a_pd_loop():
+    """With k_I = 0, no lag and no delay, L = (k_D s + k_P)/s²: |L(jω)| = 1 at
+    ω_c² = (k_D² + √(k_D⁴ + 4 k_P²))/2 and PM = atan(k_D ω_c / k_P)."""
+    from aerial_manipulator.control.sizing import height_margins
+    kp, kd = 16.0, 7.2
+    wc = math.sqrt((kd ** 2 + math.sqrt(kd ** 4 + 4.0 * kp ** 2)) / 2.0)
+    m = height_margins(kp, 0.0, kd, tau_s=0.0, delay_s=0.0)
+    assert m['crossover_rad_s'] == pytest.approx(wc, rel=1e-3)
+    assert m['phase_margin_deg'] == pytest.approx(math.degrees(math.atan(kd * wc / kp)),
+                                                  abs=0.05)
+    # a delay costs ω_c d of phase at the same crossover
+    d = height_margins(kp, 0.0, kd, tau_s=0.0, delay_s=0.01)
+    assert d['phase_margin_deg'] == pytest.approx(m['phase_margin_deg']
+                                                  - math.degrees(wc * 0.01), abs=0.05)
+
+
+def test_height_loop_of_the_committed_tune(cfg):
+    """z: crossover 7.3 rad/s, PM 56°, delay margin 134 ms with the 25 ms motor lag and
+    15 ms of mocap + loop delay; an unmodelled 25 g sags it 5.8 cm (k_P,z = 4 gave 23 cm,
+    and the thesis' pick-up then left the fault case's 0.15 m bound). Kept: PM ≥ 45°, delay
+    margin ≥ 5× the delay, sag ≤ 0.1 m."""
+    from aerial_manipulator.control.sizing import HEIGHT_DELAY_S, height_margins, height_sag_m
+    p = cfg.position_pi
+    m = height_margins(p.k_p_1_s2[2], p.k_i_1_s3[2], p.k_d_1_s[2],
+                       tau_s=cfg.quadrotor.motor_time_constant_s)
+    assert m['phase_margin_deg'] >= 45.0
+    assert m['delay_margin_s'] >= 5.0 * HEIGHT_DELAY_S
+    assert height_sag_m(cfg) <= 0.1
+    assert height_sag_m(cfg, 0.0) == 0.0

@@ -3,9 +3,7 @@
 The cases, their criteria and the reasoning behind them are in
 :mod:`aerial_manipulator.sim.faults` (and the mocap-loss policy in
 :mod:`aerial_manipulator.sim.failsafe`); each test runs one case (deterministic, seed 0) and
-asserts every one of its checks, naming the measured value on failure. One case is known
-to miss its criterion with the committed tune (``xfail(strict=True)``: a retune that fixes
-it makes the suite say so).
+asserts every one of its checks, naming the measured value on failure.
 """
 
 import pytest
@@ -54,8 +52,6 @@ def test_payload_pick_up_and_release(cfgs):
     _assert_passes(faults.case_payload(*cfgs))
 
 
-@pytest.mark.xfail(strict=True, reason='25 g at -45 deg: attitude and L1 pass, but the position '
-                   'excursion (0.21 m) exceeds the 0.15 m bound with the committed tune')
 def test_thesis_payload_pick_up(cfgs):
     _assert_passes(faults.case_thesis_payload(*cfgs))
 

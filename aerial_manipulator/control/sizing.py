@@ -26,6 +26,20 @@ The geometric controller's attitude loop, linearised (e_R ≈ the angle error), 
 L(s) = (K_R + K_Ω s) e^{−s d} / (J s² (τ s + 1)); :func:`geometric_margins` gives the same
 three numbers for it.
 
+Height loop
+-----------
+z is not behind the attitude loop: :class:`~aerial_manipulator.control.position.PositionPI`
+commands a_d,z and the thrust m a_d,z / (cos φ cos θ) delivers it through the motor lag
+alone. Broken at the plant input (acceleration), with the velocity fed back directly,
+
+.. math:: L(s) = \\frac{k_D s^2 + k_P s + k_I}{s^3}\\,\\frac{e^{-s d}}{τ s + 1}
+
+(:func:`height_margins`; d = :data:`HEIGHT_DELAY_S`), closed loop s³ + k_D s² + k_P s + k_I
+without lag and delay. An unmodelled payload Δm adds weight the controller's mass m does not
+know: before the integrator acts, m (g + k_P e) = (m + Δm) g, so the vehicle sags by
+e = Δm g / (m k_P) (:func:`height_sag_m`). The integrand is clipped to ±0.1 m, so a sag
+beyond that is removed only at 0.1 k_I m/s³: k_P, not k_I, is what bounds a pick-up.
+
 Anti-windup clamps
 ------------------
 The steady moment the clamped integrators can hold is k_I1 L_1 + k_P1 k_I2 L_2
@@ -49,6 +63,9 @@ CLAMP_MARGIN = 1.5
 RATE_CROSSOVER_RAD_S = 20.0
 #: Delay in the onboard loop: one 500 Hz sample of ZOH (half a period) plus computation.
 ONBOARD_DELAY_S = 0.002
+#: Delay in the height loop: the Vicon's 8 ms (config/sim.yaml), half a period of the
+#: 100 Hz position loop, and the onboard loop's 2 ms.
+HEIGHT_DELAY_S = 0.015
 
 
 def design_inertia(cfg) -> np.ndarray:
@@ -100,6 +117,24 @@ def rate_integral_limit(cfg, axis: int = 1, *, payload_kg: float = DESIGN_PAYLOA
     return (margin * worst_static_moment_nm(cfg, payload_kg) - held_by_attitude) / b.k_i1[axis]
 
 
+def height_margins(k_p, k_i, k_d, *, tau_s, delay_s=HEIGHT_DELAY_S) -> dict:
+    """Crossover (rad/s), phase margin (deg), delay margin (s) of the height loop (module doc)."""
+    w = np.logspace(-2, 3, 50000)
+    s = 1j * w
+    l = (k_d * s * s + k_p * s + k_i) * np.exp(-s * delay_s) / (s ** 3 * (tau_s * s + 1.0))
+    i = np.nonzero(np.abs(l) >= 1.0)[0][-1]
+    pm = 180.0 + math.degrees(float(np.angle(l[i])))
+    pm = (pm + 180.0) % 360.0 - 180.0
+    return {'crossover_rad_s': float(w[i]), 'phase_margin_deg': pm,
+            'delay_margin_s': math.radians(pm) / float(w[i])}
+
+
+def height_sag_m(cfg, payload_kg: float = DESIGN_PAYLOAD_KG) -> float:
+    """Δm g / (m k_P,z): how far an unmodelled payload pulls the vehicle down before the
+    position integrator acts, m (module doc)."""
+    return payload_kg * 9.80665 / (cfg.total_mass_kg * cfg.position_pi.k_p_1_s2[2])
+
+
 def position_integral_authority_n(cfg) -> float:
     """The z force the position loop's clamped integral can hold, N: m k_I,z L_z."""
     p = cfg.position_pi
@@ -138,6 +173,12 @@ def report(cfg) -> str:
     lines.append(f'worst static moment {worst_static_moment_nm(cfg):.4f} N m; x {CLAMP_MARGIN}'
                  f' needs L1 = {rate_integral_limit(cfg):.3f} rad (configured '
                  f'{b.rate_integral_limit[1]}), authority {integrator_authority_nm(cfg):.4f} N m')
+    p = cfg.position_pi
+    h = height_margins(p.k_p_1_s2[2], p.k_i_1_s3[2], p.k_d_1_s[2], tau_s=tau)
+    lines.append(f'height loop: crossover {h["crossover_rad_s"]:.1f} rad/s, PM '
+                 f'{h["phase_margin_deg"]:.1f} deg, delay margin {h["delay_margin_s"] * 1e3:.0f}'
+                 f' ms; an unmodelled {DESIGN_PAYLOAD_KG * 1e3:.0f} g sags it '
+                 f'{height_sag_m(cfg) * 100:.1f} cm before the integrator acts')
     w = DESIGN_PAYLOAD_KG * 9.80665
     lines.append(f'position z integral authority {position_integral_authority_n(cfg):.3f} N '
                  f'= {position_integral_authority_n(cfg) / w:.2f}x the design payload weight')

@@ -372,7 +372,7 @@ def case_payload(vcfg, scfg, *, kg: float = 0.010, angle_rad: float = 0.0) -> Fa
         f'{kg * 1e3:.0f} g at the tip at 2 s, dropped at 5 s (unmodelled), ff + L1',
         f'peak pitch {peak:.1f}°, L1 σ̂ back to {sigma * 1e3:.2f} mN·m, position error '
         f'{err:.3f} m', checks, 'test_faults_sim.py::test_payload_pick_up_and_release'
-        if kg <= 0.010 else 'test_faults_sim.py::test_thesis_payload_pick_up (xfail)')
+        if kg <= 0.010 else 'test_faults_sim.py::test_thesis_payload_pick_up')
 
 
 def _source_loss(vcfg, scfg, source: str, t_kill: float) -> FaultResult:
@@ -426,9 +426,10 @@ def case_ff_loss_arm_extended(vcfg, scfg) -> FaultResult:
 
 
 def case_thesis_payload(vcfg, scfg) -> FaultResult:
-    """The thesis' 25 g picked up with the links at −45° (5.3a): misses the position bound
-    today (the unmodelled weight pulls the vehicle down before the position loop's
-    integrator catches it)."""
+    """The thesis' 25 g picked up with the links at −45° (5.3a). The unmodelled weight pulls
+    the vehicle down by Δm g / (m k_P,z) before the position integrator acts
+    (:func:`~aerial_manipulator.control.sizing.height_sag_m`): 5.8 cm with the committed
+    k_P,z = 16; the earlier 4 gave 23 cm and missed the 0.15 m bound (0.21 m measured)."""
     return case_payload(vcfg, scfg, kg=0.025, angle_rad=-math.pi / 4)
 
 
