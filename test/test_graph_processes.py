@@ -27,6 +27,8 @@ def test_processes_give_the_in_process_ground_truth(ros_context, tmp_path):
     common, ia, ib = np.intersect1d(np.round(a.t * 100), np.round(b.t * 100),
                                     return_indices=True)
     assert len(common) >= 60
+    # The trajectories end at the stop, whatever the recorder drained after it.
+    assert a.t[-1] <= STOP_S + 1e-9 and b.t[-1] <= STOP_S + 1e-9
     assert np.array_equal(a.position[ia], b.position[ib])
     assert np.array_equal(a.rpy[ia], b.rpy[ib])
     # Every answer both recorders received is the same number. A recorder is outside the

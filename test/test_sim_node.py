@@ -165,3 +165,19 @@ def test_lockstep_steps_on_each_answer(rig):
     _spin_until(ex, lambda: sim.tick >= n0 + 100)
     assert sim.gate.stats.timeouts == 0
     assert len(answered) >= 99      # every tick but the first (published before matching)
+
+
+def test_lockstep_holds_the_first_tick_until_the_recorders_subscribe(rig):
+    """start_hold_subscribers: the run does not leave its first tick until sim/ground_truth
+    has that many subscribers (a recorder then sees the run from its start), and the held
+    tick is published again for them."""
+    ex, build = rig
+    sim, probe = build(real_time_factor=0.0, start_hold_subscribers=1)
+    t_end = time.monotonic() + 1.0
+    while time.monotonic() < t_end:
+        ex.spin_once(timeout_sec=0.01)
+    assert sim.tick <= 1 and not sim._started          # no subscriber yet: held at tick 1
+    truth = []
+    probe.create_subscription(Odometry, 'sim/ground_truth', truth.append, 10)
+    _spin_until(ex, lambda: sim.tick >= 100)
+    assert truth and truth[0].header.stamp.sec == 0 and truth[0].header.stamp.nanosec <= 10_000_000

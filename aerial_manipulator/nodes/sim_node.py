@@ -112,6 +112,10 @@ class SimNodeParams(NodeParams):
     start_hold_s: float = param(0.0, 'Lockstep: hold the first tick at least this long (wall s) '
                                 'so late subscribers (recorders) join before the run.',
                                 lo=0.0, hi=60.0, read_only=True)
+    start_hold_subscribers: int = param(
+        0, 'Lockstep: hold the first tick until sim/ground_truth has this many subscribers '
+        '(the recorders that must see the run from its start; a wall-clock hold is a guess).',
+        lo=0, hi=64, read_only=True)
     start_airborne: bool = param(False, 'Start hovering at the mission\'s hold point (else '
                                  'landed, disarmed).', read_only=True)
     mission: str = param('none', 'Scripted ground-station mission flown tick-exact.',
@@ -150,7 +154,8 @@ class SimNode(GraphNode):
         self._make_io()
         self._expect = [self.resolve_topic_name(t.strip())
                         for t in p.lockstep_expect.split(',') if t.strip()]
-        self._started = not (self.lockstep and (self._expect or p.start_hold_s > 0.0))
+        self._started = not (self.lockstep and (self._expect or p.start_hold_s > 0.0
+                                                or p.start_hold_subscribers > 0))
         self._wall0 = self._wall_start = time.perf_counter()   # pacing reference; start
         # "Step again as soon as the executor is free": a steady timer armed per use (works
         # with every executor; rclpy's EventsExecutor has no guard conditions).
@@ -293,7 +298,9 @@ class SimNode(GraphNode):
         """Lockstep: start once the first tick is answered; give up on a tick after the timeout."""
         if not self._started:
             first = self.period_ns
-            held = time.perf_counter() - self._wall0 >= self.params.start_hold_s
+            held = (time.perf_counter() - self._wall0 >= self.params.start_hold_s
+                    and self.pub_truth.get_subscription_count()
+                    >= self.params.start_hold_subscribers)
             if held and all(self.gate.arrived(t, first) > 0 for t in self._expect):
                 self._started = True
                 if self.gate.complete():

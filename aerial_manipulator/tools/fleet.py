@@ -114,7 +114,8 @@ def sim_params(v: Vehicle, *, duration_s: float, lockstep_timeout_s: float) -> d
     return {'real_time_factor': 0.0, 'mission': v.mission, 'start_airborne': True,
             'mission_duration_s': float(duration_s), 'seed': int(v.seed),
             'payload_mass': float(v.payload_kg), 'lockstep_expect': ','.join(v.answer_topics),
-            'lockstep_timeout_s': float(lockstep_timeout_s)}
+            'lockstep_timeout_s': float(lockstep_timeout_s),
+            'start_hold_subscribers': 1}   # this vehicle's TrajectoryTap sees the start
 
 
 def fleet_sim_main(spec_path: Path) -> int:
@@ -238,7 +239,7 @@ def fly_fleet(vehicles: list[Vehicle], *, context, out_dir: Path, duration_s: fl
     for v in vehicles:
         sc = mission_scenario(v.mission, duration_s=duration_s, payload_kg=v.payload_kg)
         trajs[v.namespace] = taps[v.namespace].trajectory(v.namespace, sc.hold,
-                                                          sc.metric_window_s)
+                                                          sc.metric_window_s, until_s=stop_s)
     return FleetResult(trajs, wall, clock_pubs, group.log_dir,
                        {ns: t.crashed for ns, t in taps.items()})
 

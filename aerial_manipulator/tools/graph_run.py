@@ -203,10 +203,15 @@ class TrajectoryTap:
         truth = self.data['sim/ground_truth']
         return bool(truth) and truth[self._last_truth_ns][0][2] < CRASH_HEIGHT_M
 
-    def trajectory(self, name: str, hold, window=(0.0, math.inf)) -> Trajectory:
-        """The joined samples at the ground truth's stamps (absent answers count as 0)."""
+    def trajectory(self, name: str, hold, window=(0.0, math.inf), *,
+                   until_s: float = math.inf) -> Trajectory:
+        """The joined samples at the ground truth's stamps up to ``until_s`` (absent answers
+        count as 0). Pass the run's stop: the graph flies on while the recorder drains, and
+        how far depends on the host (two main-job runs: to 4.20 s and 4.28 s of a 4 s
+        mission, 5.219° vs 5.171° RMS over a window open at the end)."""
         d = self.data
-        stamps = sorted(d['sim/ground_truth'])
+        until_ns = until_s * 1e9 + 1.0
+        stamps = sorted(s for s in d['sim/ground_truth'] if s <= until_ns)
         rows = []
         last = {'ref': (0.0, 0.0, 0.0), 'moment': (math.nan, math.nan),
                 'cmd': (0.0, 0.0), 'joints': (0.0, 0.0)}
@@ -284,6 +289,8 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         sp = sim_params(duration_s=duration_s, seed=seed, payload_kg=payload_kg,
                         expect=expect, lockstep_timeout_s=lockstep_timeout_s, mission=mission,
                         start_hold_s=START_HOLD_S)
+        # ... and until this process' tap (and the bag recorder) subscribe sim/ground_truth
+        sp['start_hold_subscribers'] = 1 + (recorder is not None)
         if control_rate_hz is not None:
             sp['control_rate_hz'] = float(control_rate_hz)
         _start_graph(group, params, sp, namespace=namespace, composed=composed, node=node,
@@ -312,7 +319,7 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         counts = _stop_recorder(recorder, ex)
         ex.shutdown()
         node.destroy_node()
-    traj = _trajectory(tap, cfg, mission, duration_s, payload_kg)
+    traj = _trajectory(tap, cfg, mission, duration_s, payload_kg, stop_s)
     return RunResult(cfg, traj, wall, tap.last_truth_s, group.log_dir,
                      out_dir / 'bag' if bag else None, counts, crashed=tap.crashed,
                      moving=moved, answers=tap.answers())
@@ -358,7 +365,7 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
         ex.shutdown()
         for n in nodes:
             n.destroy_node()
-    traj = _trajectory(tap, cfg, mission, duration_s, payload_kg)
+    traj = _trajectory(tap, cfg, mission, duration_s, payload_kg, stop_s)
     return RunResult(cfg, traj, wall, tap.last_truth_s, Path('.'), crashed=tap.crashed,
                      answers=tap.answers())
 
@@ -373,9 +380,9 @@ def _executor(kind: str, context):
 
 
 def _trajectory(tap: TrajectoryTap, cfg: Configuration, mission: str, duration_s: float,
-                payload_kg: float) -> Trajectory:
+                payload_kg: float, stop_s: float) -> Trajectory:
     sc = mission_scenario(mission, duration_s=duration_s, payload_kg=payload_kg)
-    return tap.trajectory(cfg.name, sc.hold, sc.metric_window_s)
+    return tap.trajectory(cfg.name, sc.hold, sc.metric_window_s, until_s=stop_s)
 
 
 def _start_graph(group: ProcessGroup, params: dict, sp: dict, *, namespace: str,

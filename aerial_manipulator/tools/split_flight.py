@@ -105,7 +105,8 @@ def sim_node_params(f: SplitFlight) -> dict:
             'lockstep_timeout_s': float(f.lockstep_timeout_s),
             # the recorder on host b discovers sim_node across the link on its own: hold the
             # first tick (re-published) until it has joined, as graph_run does
-            'start_hold_s': START_HOLD_S if f.lockstep else 0.0}
+            'start_hold_s': START_HOLD_S if f.lockstep else 0.0,
+            'start_hold_subscribers': 1 if f.lockstep else 0}
 
 
 def ground_node_params(f: SplitFlight) -> dict[str, dict]:
@@ -242,7 +243,7 @@ def _write_result(out_dir: Path, f: SplitFlight, tap, sigma: dict, diag: dict,
                   wall_s: float) -> None:
     from aerial_manipulator.sim.scenarios import metrics
     sc = mission_scenario(f.mission, duration_s=f.duration_s, payload_kg=f.payload_kg)
-    traj = tap.trajectory(f.name, sc.hold, sc.metric_window_s)
+    traj = tap.trajectory(f.name, sc.hold, sc.metric_window_s, until_s=f.end_s)
     sig = np.array([sigma.get(int(round(t * 1e9)), math.nan) for t in traj.t])
     np.savez(out_dir / 'trajectory.npz', t=traj.t, rpy=traj.rpy, rpy_ref=traj.rpy_ref,
              u_ff=traj.u_ff, u_l1=traj.u_l1, sigma_hat=sig, position=traj.position)
