@@ -36,9 +36,9 @@ def _metrics(name: str, **changes) -> dict:
 
 
 def test_feedforward_cuts_swing_peak_pitch_error():
-    """Target ≥ 10×: met. Measured 15.78° → 1.332° (11.8×; 1.428°, 11.05× with the thesis'
-    world gravity form). Asserted: the target itself (the measured ratio is 18 % above it)
-    and ff peak ≤ 1.5° (13 % over the measured level)."""
+    """Target ≥ 10×: met. Measured 15.86° → 1.359° (11.7×; 1.409°, 11.3× with the thesis'
+    world gravity form). Asserted: the target itself (the measured ratio is 17 % above it)
+    and ff peak ≤ 1.5° (10 % over the measured level)."""
     base = _metrics('5.2 swing, baseline')
     ff = _metrics('5.2 swing, + feedforward')
     assert not base['lost'] and not ff['lost']
@@ -50,8 +50,8 @@ def test_feedforward_cuts_swing_peak_pitch_error():
 def test_unmodelled_payload_pickup_l1_cuts_rms_and_steady_error():
     """Target: with the 25 g unmodelled payload (picked up at 4 s, links at −45°), ff + L1
     cuts the RMS pitch error ≥ 3× against ff alone and the steady error to < 0.1°: met.
-    Measured RMS 6.247° → 1.916° (3.26×, 9 % above the target), steady 0.017° (6× below the
-    bound). (World gravity form: 7.711° → 1.964°, 3.9×.) Asserted: the targets themselves."""
+    Measured RMS 6.619° → 1.978° (3.35×, 12 % above the target), steady 0.017° (6× below the
+    bound). (World gravity form: 8.715° → 2.056°, 4.2×.) Asserted: the targets themselves."""
     ff = _metrics('5.3a pick-up, + ff')
     l1 = _metrics('5.3a pick-up, + ff + L1')
     assert not ff['lost'] and not l1['lost']
@@ -60,8 +60,8 @@ def test_unmodelled_payload_pickup_l1_cuts_rms_and_steady_error():
 
 
 def test_l1_with_payload_through_the_swing():
-    """5.3b (payload carried through the 1 s swing), not a target: RMS 15.78° → 2.89°
-    (5.5×); its steady error 0.38° is still settling 2 s after the swing (the 3 s window
+    """5.3b (payload carried through the 1 s swing), not a target: RMS 16.02° → 3.00°
+    (5.3×); its steady error 0.41° is still settling 2 s after the swing (the 3 s window
     ends then). Kept: ≥ 4.5× and steady < 0.5°."""
     ff = _metrics('5.3b swing + payload, + ff')
     l1 = _metrics('5.3b swing + payload, + ff + L1')
@@ -71,8 +71,8 @@ def test_l1_with_payload_through_the_swing():
 
 
 def test_l1_cuts_rms_pitch_error_of_the_swing_without_payload():
-    """With no payload L1 still takes out what the feedforward leaves: RMS 0.550° → 0.175°
-    (3.1×), steady 0.005°. Kept: ≥ 2.7× and steady < 0.1° (the target's bound)."""
+    """With no payload L1 still takes out what the feedforward leaves: RMS 0.551° → 0.177°
+    (3.1×), steady 0.004°. Kept: ≥ 2.7× and steady < 0.1° (the target's bound)."""
     ff = _metrics('5.2 swing, + feedforward')
     l1 = _metrics('5.2 swing, + feedforward', l1=True)
     assert not l1['lost']
