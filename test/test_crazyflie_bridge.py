@@ -215,8 +215,16 @@ def _take_off(probe, vcf, group) -> None:
             cmd.publish(convert.pose_msg(vcf.now_ns(), (0.0, 0.0, 0.5), (0.0, 0.0, 0.0, 1.0)))
         return truth().position[2] > 0.4
 
+    def hovering() -> bool:                 # settled at the target: the tests start from a
+        g = truth()                         # hover (gone dark mid-climb at 0.4 m/s, the
+        return abs(g.position[2] - 0.5) < 0.03 and abs(g.velocity[2]) < 0.05   # vehicle
+        # overshot to 0.7 m on dead reckoning and the failsafe's floor timer disarmed it
+        # 0.1-0.2 m up in 2 of 6 runs)
+
     try:
         wait_until(climbing, spin=probe.spin, timeout_s=20.0, what='take-off', group=group)
+        wait_until(hovering, spin=probe.spin, timeout_s=20.0, what='a settled hover',
+                   group=group)
     except ProcessError as exc:
         raise ProcessError(f'{exc}: vehicle {vcf.backend.sim.firmware.state} at '
                            f'{truth().position}, {vcf.vcf.services.counts}; bridge '
@@ -298,14 +306,21 @@ def test_lost_odom_holds_then_lands_under_control_and_disarms(flight):
     publish_truth = backend._on_truth
     backend._on_truth = lambda g: (down.append((g.stamp, g.position[2], g.velocity[2])),
                                    publish_truth(g))
+    setpoints: list[tuple[float, float]] = []         # (wall s, z) as the vehicle takes them
+    take_setpoint = backend.setpoint
+
+    def record_setpoint(sp) -> None:
+        if sp.kind == 'position':
+            setpoints.append((time.monotonic(), sp.values[2]))
+        take_setpoint(sp)
+    backend.setpoint = record_setpoint
     publish_mocap = backend._on_mocap
     backend._on_mocap = None                           # the room's Vicon goes dark
-    t_dark = backend.time_s()
+    t_dark = time.monotonic()
     counts = vcf.vcf.services.counts
     diag = lambda: probe.diagnostics('bridge_node')  # noqa: E731
     wait_until(lambda: diag().get('event.failsafe_landing') == '1', spin=probe.spin,
                timeout_s=15.0, what='the failsafe landing', group=group)
-    t_landing = backend.time_s()
     sent = counts['setpoint_position']
     try:
         wait_until(lambda: fw.state == 'disarmed', spin=probe.spin, timeout_s=30.0,
@@ -314,9 +329,12 @@ def test_lost_odom_holds_then_lands_under_control_and_disarms(flight):
         raise ProcessError(f'{exc}: {fw.state}, z {backend.sim.ground_truth().position}, '
                            f'{diag()}') from None
     assert counts['setpoint_position'] > sent          # the descent was flown on setpoints
-    assert t_landing - t_dark > 0.7                    # held (≈ 1 s minus odom's own lag)
+    # held: the first setpoint below the target left ≈ 1 s after the last odom (wall time,
+    # the bridge's clock; the vehicle's sim runs at half speed, so its time would say 0.5 s)
+    descent = [t for t, z in setpoints if t > t_dark and z < 0.5 - 0.01]
+    assert descent and descent[0] - t_dark > 0.7, (descent[:1], t_dark)
     rows = np.array(down)
-    assert rows[-1, 1] < 0.1                           # on the floor (gear 0.05 m)
+    assert rows[-1, 1] < 0.1, rows[-5:]                # on the floor (gear 0.05 m)
     assert np.max(np.abs(rows[:, 2])) < 1.0            # no free fall at any time
     wait_until(lambda: diag().get('value.failsafe.state') == 'landed', spin=probe.spin,
                timeout_s=5.0, what='diagnostics saying landed', group=group)
@@ -334,4 +352,4 @@ def test_lost_odom_holds_then_lands_under_control_and_disarms(flight):
     assert counts['setpoint_position'] == sent         # latched until re-armed
     assert fw.state == 'disarmed'
     print(f'failsafe: max |v_z| {np.max(np.abs(rows[:, 2])):.2f} m/s, '
-          f'landing {t_landing - t_dark:.2f} s after dark')
+          f'descent {descent[0] - t_dark:.2f} s (wall) after dark')
