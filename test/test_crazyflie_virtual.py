@@ -86,10 +86,17 @@ def test_a_100_hz_log_block_delivers_gyro_data(vehicle, tmp_path):
         scf.cf.log.add_config(conf)
         conf.start()
         assert _wait(lambda: len(samples) >= 120)
-        conf.stop()
+        conf.stop()                     # cflib sends the stop and returns; on a loaded host
+        quiet = [len(samples), time.monotonic()]   # the vehicle took 140 ms to act on it
+
+        def quiet_for(s: float) -> bool:
+            if len(samples) != quiet[0]:
+                quiet[:] = [len(samples), time.monotonic()]
+            return time.monotonic() - quiet[1] >= s
+        assert _wait(lambda: quiet_for(0.3), timeout_s=3.0), 'the block never stopped'
         n_stopped = len(samples)
-        time.sleep(0.1)
-        assert len(samples) <= n_stopped + 1               # stopped (one may be in flight)
+        time.sleep(0.5)
+        assert len(samples) == n_stopped                   # stopped: nothing for 0.5 s more
         # a block too long for one create packet (13 values as FP16: create + append),
         # then stop and delete: the vehicle's block table follows
         wide, got = LogConfig('wide', 50), []

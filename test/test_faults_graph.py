@@ -193,7 +193,9 @@ def test_restarted_l1_node_rejoins_and_its_torque_resumes(flight):
     assert len(after) >= 50                                     # answers again, every tick
     # The new process needs wall seconds to start and discover the vehicle topics while the
     # lockstep sim goes on without it, so its torque may resume after the later kills.
-    assert any(r[1] != 0.0 for r in _ticks(flight, t0, END))
+    applied = [r[0] for r in _ticks(flight, t0, END) if r[1] != 0.0]
+    assert applied, (f'no L1 torque applied after the restart at {t0:.3f} s: answers stamped '
+                     f'{after[0]:.3f}-{after[-1]:.3f} s ({len(after)})')
 
 
 def test_accel_estimator_killed_feedforward_falls_back_and_keeps_answering(flight):

@@ -20,6 +20,7 @@ from std_srvs.srv import SetBool, Trigger
 
 from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS
 from aerial_manipulator.nodes.convert import ns_to_stamp
+from aerial_manipulator.errors import ConfigError
 from aerial_manipulator.nodes.sim_node import SimNode
 
 G = 9.80665
@@ -168,11 +169,16 @@ def test_lockstep_steps_on_each_answer(rig):
 
 
 def test_lockstep_holds_the_first_tick_until_the_recorders_subscribe(rig):
-    """start_hold_subscribers: the run does not leave its first tick until sim/ground_truth
-    has that many subscribers (a recorder then sees the run from its start), and the held
-    tick is published again for them."""
+    """start_hold_matched: the run does not leave its first tick until the named publishers
+    have that many matched subscriptions (a recorder then sees the run from its start), and
+    the held tick is published again for them; a topic sim_node does not publish, or a
+    malformed list, refuses to start."""
     ex, build = rig
-    sim, probe = build(real_time_factor=0.0, start_hold_subscribers=1)
+    for bad, why in (('sim/nothing=1', 'publishes no'), ('imu', 'not topic=count'),
+                     ('imu=0', 'not topic=count')):
+        with pytest.raises(ConfigError, match=why):
+            build(real_time_factor=0.0, start_hold_matched=bad)
+    sim, probe = build(real_time_factor=0.0, start_hold_matched='sim/ground_truth=1')
     t_end = time.monotonic() + 1.0
     while time.monotonic() < t_end:
         ex.spin_once(timeout_sec=0.01)

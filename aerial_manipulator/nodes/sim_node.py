@@ -112,10 +112,11 @@ class SimNodeParams(NodeParams):
     start_hold_s: float = param(0.0, 'Lockstep: hold the first tick at least this long (wall s) '
                                 'so late subscribers (recorders) join before the run.',
                                 lo=0.0, hi=60.0, read_only=True)
-    start_hold_subscribers: int = param(
-        0, 'Lockstep: hold the first tick until sim/ground_truth has this many subscribers '
-        '(the recorders that must see the run from its start; a wall-clock hold is a guess).',
-        lo=0, hi=64, read_only=True)
+    start_hold_matched: str = param(
+        '', 'Lockstep: hold the first tick until these publishers have matched this many '
+        'subscriptions, "topic=n,..." (names as the node publishes them, e.g. imu=4,'
+        'sim/ground_truth=2): a subscriber matched after tick 1 misses the ticks before it.',
+        read_only=True)
     start_airborne: bool = param(False, 'Start hovering at the mission\'s hold point (else '
                                  'landed, disarmed).', read_only=True)
     mission: str = param('none', 'Scripted ground-station mission flown tick-exact.',
@@ -130,7 +131,24 @@ class SimNodeParams(NodeParams):
                 return f'{name}: must divide control_rate_hz'
         if self.start_airborne and self.mission == 'none':
             return 'start_airborne: needs a mission (it gives the hold point)'
+        try:
+            parse_hold_matched(self.start_hold_matched)
+        except ValueError as exc:
+            return f'start_hold_matched: {exc}'
         return None
+
+
+def parse_hold_matched(text: str) -> dict[str, int]:
+    """``'imu=4, sim/ground_truth=2'`` → {topic: count}; ValueError naming a bad item."""
+    out: dict[str, int] = {}
+    for item in (i.strip() for i in text.split(',')):
+        if not item:
+            continue
+        topic, sep, n = item.partition('=')
+        if not sep or not topic.strip() or not n.strip().isdigit() or int(n) < 1:
+            raise ValueError(f'{item!r} is not topic=count (count >= 1)')
+        out[topic.strip()] = int(n)
+    return out
 
 
 class SimNode(GraphNode):
@@ -154,8 +172,15 @@ class SimNode(GraphNode):
         self._make_io()
         self._expect = [self.resolve_topic_name(t.strip())
                         for t in p.lockstep_expect.split(',') if t.strip()]
+        self._hold_matched = {self.resolve_topic_name(t): n
+                              for t, n in parse_hold_matched(p.start_hold_matched).items()}
+        self._hold_pubs = {pub.topic_name: pub for pub in self.publishers
+                           if pub.topic_name in self._hold_matched}
+        unknown = sorted(set(self._hold_matched) - set(self._hold_pubs))
+        if unknown:
+            raise ConfigError(f'start_hold_matched: sim_node publishes no {", ".join(unknown)}')
         self._started = not (self.lockstep and (self._expect or p.start_hold_s > 0.0
-                                                or p.start_hold_subscribers > 0))
+                                                or self._hold_matched))
         self._wall0 = self._wall_start = time.perf_counter()   # pacing reference; start
         # "Step again as soon as the executor is free": a steady timer armed per use (works
         # with every executor; rclpy's EventsExecutor has no guard conditions).
@@ -294,13 +319,17 @@ class SimNode(GraphNode):
             if self._started and self.gate.complete():
                 self._kick.reset()
 
+    def _subscribers_matched(self) -> bool:
+        """Every publisher named in ``start_hold_matched`` has its subscriptions matched."""
+        return all(self._hold_pubs[t].get_subscription_count() >= n
+                   for t, n in self._hold_matched.items())
+
     def _watchdog(self) -> None:
         """Lockstep: start once the first tick is answered; give up on a tick after the timeout."""
         if not self._started:
             first = self.period_ns
             held = (time.perf_counter() - self._wall0 >= self.params.start_hold_s
-                    and self.pub_truth.get_subscription_count()
-                    >= self.params.start_hold_subscribers)
+                    and self._subscribers_matched())
             if held and all(self.gate.arrived(t, first) > 0 for t in self._expect):
                 self._started = True
                 if self.gate.complete():

@@ -115,7 +115,7 @@ def sim_params(v: Vehicle, *, duration_s: float, lockstep_timeout_s: float) -> d
             'mission_duration_s': float(duration_s), 'seed': int(v.seed),
             'payload_mass': float(v.payload_kg), 'lockstep_expect': ','.join(v.answer_topics),
             'lockstep_timeout_s': float(lockstep_timeout_s),
-            'start_hold_subscribers': 1}   # this vehicle's TrajectoryTap sees the start
+            'start_hold_matched': 'sim/ground_truth=1'}   # its TrajectoryTap sees the start
 
 
 def fleet_sim_main(spec_path: Path) -> int:

@@ -289,8 +289,6 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         sp = sim_params(duration_s=duration_s, seed=seed, payload_kg=payload_kg,
                         expect=expect, lockstep_timeout_s=lockstep_timeout_s, mission=mission,
                         start_hold_s=START_HOLD_S)
-        # ... and until this process' tap (and the bag recorder) subscribe sim/ground_truth
-        sp['start_hold_subscribers'] = 1 + (recorder is not None)
         if control_rate_hz is not None:
             sp['control_rate_hz'] = float(control_rate_hz)
         _start_graph(group, params, sp, namespace=namespace, composed=composed, node=node,
@@ -390,7 +388,8 @@ def _start_graph(group: ProcessGroup, params: dict, sp: dict, *, namespace: str,
     pubs = {'angular_acceleration': 1, 'control/feedforward': 1, 'odom': 1}
     if 'l1_node' in params:
         pubs['control/l1'] = 1
-    if composed:
+    if composed:      # the graph's own subscriptions are in the process: this one's tap
+        sp = {**sp, 'start_hold_matched': hold_matched(node, spin)}
         merged = {k: v for p in params.values() for k, v in p.items()} | sp
         names = ','.join([*params, 'sim_node'])
         group.start('composed', name='composed', args=['--nodes', names],
@@ -403,7 +402,35 @@ def _start_graph(group: ProcessGroup, params: dict, sp: dict, *, namespace: str,
     wait_until(lambda: graph_ready(node, publishers=pubs, subscribers=subs), spin=spin,
                timeout_s=timeout_s, what=f'the graph ({sorted(pubs)})', group=group)
     if not composed:
+        sp = {**sp, 'start_hold_matched': hold_matched(node, spin)}
         group.start('sim_node', namespace=namespace, params=sp)
+
+
+#: What sim_node publishes to the graph and the recorders (its namespace).
+SIM_TOPICS = ('imu', 'control/moment', 'control/feedforward_applied',
+              'control/attitude_reference', 'control/rate_integral', 'control/attitude_integral',
+              'arm/joint_states', 'mocap/pose', 'sim/ground_truth', 'sim/arm_joint_states')
+
+
+def hold_matched(node: Node, spin, *, settle_s: float = 0.3, timeout_s: float = 5.0) -> str:
+    """sim_node's ``start_hold_matched`` for the graph ``node`` sees before sim_node starts:
+    each of :data:`SIM_TOPICS` with the subscribers it has (this process' tap and recorder
+    included), once the counts stayed the same for ``settle_s``. In lockstep a subscriber
+    matched after the first tick misses the ticks before it, and the run is not the one the
+    in-process graph flies: sim_node then holds its first tick until every one has matched.
+    Discovery on a loaded host took longer than the 1.5 s wall hold (a processes run that
+    diverged from its second tick in one of three CI runs)."""
+    ns = node.get_namespace().rstrip('/')
+    counts, since = None, time.perf_counter()
+    start = since
+    while True:
+        now = {t: node.count_subscribers(f'{ns}/{t}') for t in SIM_TOPICS}
+        if now != counts:
+            counts, since = now, time.perf_counter()
+        elif time.perf_counter() - since >= settle_s or time.perf_counter() - start > timeout_s:
+            break
+        spin(0.02)
+    return ','.join(f'{t}={n}' for t, n in counts.items() if n > 0)
 
 
 def _start_recorder(node: Node, bag_dir: Path):

@@ -106,7 +106,7 @@ def sim_node_params(f: SplitFlight) -> dict:
             # the recorder on host b discovers sim_node across the link on its own: hold the
             # first tick (re-published) until it has joined, as graph_run does
             'start_hold_s': START_HOLD_S if f.lockstep else 0.0,
-            'start_hold_subscribers': 1 if f.lockstep else 0}
+            'start_hold_matched': 'sim/ground_truth=1' if f.lockstep else ''}
 
 
 def ground_node_params(f: SplitFlight) -> dict[str, dict]:
