@@ -41,6 +41,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from aerial_manipulator.dds import apply_dds_defaults
+from aerial_manipulator.nodes.common import make_executor
 from aerial_manipulator.tools import bench_pingpong
 from aerial_manipulator.tools.graph_run import Configuration, fly, fly_in_process, node_params
 from aerial_manipulator.tools.procs import (ProcessGroup, graph_ready, reserved_domain,
@@ -146,7 +147,8 @@ def lockstep_rtf(ctx, *, composed: bool, seconds: float, out_dir: Path) -> float
 
 
 def profile_composed(*, seconds: float, top: int = 14) -> None:
-    """The composed lockstep loop in this process under cProfile; prints the top functions."""
+    """The composed lockstep loop in this process under cProfile, on the LeanExecutor the
+    executables spin; prints the top functions."""
     from aerial_manipulator.nodes import registry
     ctx = Context()
     apply_dds_defaults()
@@ -154,7 +156,7 @@ def profile_composed(*, seconds: float, top: int = 14) -> None:
     params = node_params(BENCH_CONFIG, lockstep_timeout_s=1.0)
     params['sim_node'] = {'real_time_factor': 0.0, 'mission': 'hover',
                           'start_airborne': True, 'mission_duration_s': max(4.0, seconds)}
-    ex = SingleThreadedExecutor(context=ctx)
+    ex = make_executor('lean', context=ctx)
     nodes = []
     for name, p in params.items():
         over = [Parameter(k, value=v) for k, v in p.items()]
