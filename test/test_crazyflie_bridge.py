@@ -215,11 +215,12 @@ def _take_off(probe, vcf, group) -> None:
             cmd.publish(convert.pose_msg(vcf.now_ns(), (0.0, 0.0, 0.5), (0.0, 0.0, 0.0, 1.0)))
         return truth().position[2] > 0.4
 
-    def hovering() -> bool:                 # settled at the target: the tests start from a
-        g = truth()                         # hover (gone dark mid-climb at 0.4 m/s, the
-        return abs(g.position[2] - 0.5) < 0.03 and abs(g.velocity[2]) < 0.05   # vehicle
-        # overshot to 0.7 m on dead reckoning and the failsafe's floor timer disarmed it
-        # 0.1-0.2 m up in 2 of 6 runs)
+    # The tests start from a settled hover: gone dark mid-climb (0.4 m/s at 0.4 m), the
+    # vehicle overshot to 0.7 m on dead reckoning and the failsafe's floor timer disarmed it
+    # 0.1-0.2 m up in 2 of 6 runs.
+    def hovering() -> bool:
+        g = truth()
+        return abs(g.position[2] - 0.5) < 0.03 and abs(g.velocity[2]) < 0.05
 
     try:
         wait_until(climbing, spin=probe.spin, timeout_s=20.0, what='take-off', group=group)

@@ -414,12 +414,13 @@ SIM_TOPICS = ('imu', 'control/moment', 'control/feedforward_applied',
 
 def hold_matched(node: Node, spin, *, settle_s: float = 0.3, timeout_s: float = 5.0) -> str:
     """sim_node's ``start_hold_matched`` for the graph ``node`` sees before sim_node starts:
-    each of :data:`SIM_TOPICS` with the subscribers it has (this process' tap and recorder
-    included), once the counts stayed the same for ``settle_s``. In lockstep a subscriber
-    matched after the first tick misses the ticks before it, and the run is not the one the
-    in-process graph flies: sim_node then holds its first tick until every one has matched.
-    Discovery on a loaded host took longer than the 1.5 s wall hold (a processes run that
-    diverged from its second tick in one of three CI runs)."""
+    each of :data:`SIM_TOPICS` with the subscribers it has (this process' tap included; the
+    bag recorder subscribes a topic once it has seen it published, so later), once the counts
+    stayed the same for ``settle_s``. In lockstep a subscriber matched after the first tick
+    misses the ticks before it, and the run is not the one the in-process graph flies:
+    sim_node then holds its first tick until every one has matched. With the 1.5 s wall hold
+    alone, one of three CI runs of the processes graph left the in-process one within its
+    first 10 ms."""
     ns = node.get_namespace().rstrip('/')
     counts, since = None, time.perf_counter()
     start = since
