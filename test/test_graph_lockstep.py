@@ -91,3 +91,19 @@ def test_feedforward_l1_beats_baseline_by_the_headless_ratio(ros_context):
     ratio_head = metrics(head_b, win_b)[key] / metrics(head_f)[key]
     assert ratio_ros > 1.0
     assert ratio_ros == pytest.approx(ratio_head, rel=0.10)
+
+
+def test_the_hold_names_only_what_sim_node_publishes(ros_context):
+    """graph_run.SIM_TOPICS (what hold_matched counts) are sim_node's own publishers when it
+    flies a mission: a name it does not publish would make it refuse to start."""
+    from rclpy.parameter import Parameter
+
+    from aerial_manipulator.nodes.sim_node import SimNode
+    from aerial_manipulator.tools.graph_run import SIM_TOPICS
+    sim = SimNode(context=ros_context, parameter_overrides=[
+        Parameter('mission', value='hover'), Parameter('start_airborne', value=True)])
+    try:
+        published = {p.topic_name for p in sim.publishers}
+        assert {sim.resolve_topic_name(t) for t in SIM_TOPICS} <= published
+    finally:
+        sim.destroy_node()

@@ -121,17 +121,20 @@ def test_a_topic_that_delivers_counts_as_published_before_the_graph_says_so():
 
 def test_a_zero_count_is_asked_again_and_a_positive_one_cached():
     node = _Node()
-    m, out = _matcher(node, {'a': Need.SAME})
+    m, out = _matcher(node, {'a': Need.SAME}, timeout_s=1.0)
     m.add_primary(2 * MS, 'imu2')
     m.add_primary(4 * MS, 'imu4')
     assert node.queries == ['a', 'a']              # 0 is not cached
     node.publishers['a'] = 1                       # the graph learns of the publisher
     m.add_primary(6 * MS, 'imu6')
-    assert len(out) == 2                           # ... and the next sample waits for it
-    node.publishers['a'] = 0
+    assert len(out) == 2 and node.queries == ['a'] * 3   # ... and the next sample waits
+    node.publishers['a'] = 0                       # the publisher goes, nothing delivered:
     node.now += int(PUBLISHER_CACHE_S * 1e9) // 2
-    m.add_aux('a', 6 * MS, 'a6')
-    assert node.queries.count('a') == 3 and out[2][2]['a'] == (6 * MS, 'a6')
+    node.poll()                                    # within the cache: still waiting,
+    assert len(out) == 2 and node.queries == ['a'] * 3   # not asked again
+    node.now += int(PUBLISHER_CACHE_S * 1e9)
+    node.poll()                                    # past it: asked, 0, released
+    assert node.queries == ['a'] * 4 and out[2][0] == 6 * MS and out[2][3] == ['a']
 
 
 def test_a_substitute_with_publishers_stops_the_wait_for_its_topic():

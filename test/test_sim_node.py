@@ -175,7 +175,7 @@ def test_lockstep_holds_the_first_tick_until_the_recorders_subscribe(rig):
     malformed list, refuses to start."""
     ex, build = rig
     for bad, why in (('sim/nothing=1', 'publishes no'), ('imu', 'not topic=count'),
-                     ('imu=0', 'not topic=count')):
+                     ('imu=0', 'not topic=count'), ('imu=1, imu=2', 'given twice')):
         with pytest.raises(ConfigError, match=why):
             build(real_time_factor=0.0, start_hold_matched=bad)
     sim, probe = build(real_time_factor=0.0, start_hold_matched='sim/ground_truth=1')
@@ -183,6 +183,7 @@ def test_lockstep_holds_the_first_tick_until_the_recorders_subscribe(rig):
     while time.monotonic() < t_end:
         ex.spin_once(timeout_sec=0.01)
     assert sim.tick <= 1 and not sim._started          # no subscriber yet: held at tick 1
+    assert sim.diag.values['hold.waiting'].endswith('sim/ground_truth 0/1')   # and says why
     truth = []
     probe.create_subscription(Odometry, 'sim/ground_truth', truth.append, 10)
     _spin_until(ex, lambda: sim.tick >= 100)

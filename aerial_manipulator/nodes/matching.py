@@ -25,8 +25,9 @@ stamp order. "Without publishers": ``count_publishers`` is 0 *and* the topic del
 nothing in the last :data:`PUBLISHER_CACHE_S`. The graph cache learns of a publisher from a
 discovery message of its own, which can come after the publisher's first samples: on a
 loaded host a matcher that trusted a 0 there (and cached it) released a lockstep run's
-early ticks without their inputs, and the run stopped repeating itself from its second tick. A positive count is cached for
-:data:`PUBLISHER_CACHE_S` (3.9 µs a query); a 0 is asked again each time.
+early ticks without their inputs, and the run stopped repeating itself from its second
+tick. A positive count is cached for :data:`PUBLISHER_CACHE_S` (3.9 µs a query); a 0 is
+asked again each time.
 """
 from __future__ import annotations
 

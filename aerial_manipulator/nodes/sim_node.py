@@ -32,9 +32,14 @@ time; augmentation is used as it arrives. ``real_time_factor`` 0: lockstep
 its executor — until every matched publisher of ``control/feedforward`` and ``control/l1``
 has answered with stamp t_k (``lockstep_timeout_s`` of wall time at most), then steps on.
 Nothing in the simulation depends on the wall clock (it only paces and measures latency),
-so lockstep runs are deterministic across processes. The first tick (t_1) is held, its samples republished
-every ``lockstep_timeout_s``, until each topic in ``lockstep_expect`` has answered it, so a
-graph started alongside the simulator sees the run from its first sample.
+so lockstep runs are deterministic across processes. The first tick (t_1) is held, its
+samples republished every min(``lockstep_timeout_s``, 0.2 s), until each topic in
+``lockstep_expect`` has answered it, ``start_hold_s`` of wall time has passed and every
+publisher named in ``start_hold_matched`` has matched that many subscriptions (a subscriber
+matched later misses the ticks before it), so a graph started alongside the simulator sees
+the run from its first sample. While the matching holds it, a warning names each topic with
+the subscriptions it has and wants (every ``lockstep_timeout_s``; ``value.hold.waiting`` in
+``/diagnostics``).
 
 Missions (``mission``): :mod:`aerial_manipulator.nodes.mission`. A mission owns the commands:
 sim_node then publishes ``cmd/pose`` / ``arm/command`` itself and does not subscribe to them.
@@ -147,6 +152,8 @@ def parse_hold_matched(text: str) -> dict[str, int]:
         topic, sep, n = item.partition('=')
         if not sep or not topic.strip() or not n.strip().isdigit() or int(n) < 1:
             raise ValueError(f'{item!r} is not topic=count (count >= 1)')
+        if topic.strip() in out:
+            raise ValueError(f'{topic.strip()!r} given twice')
         out[topic.strip()] = int(n)
     return out
 
@@ -178,7 +185,9 @@ class SimNode(GraphNode):
                            if pub.topic_name in self._hold_matched}
         unknown = sorted(set(self._hold_matched) - set(self._hold_pubs))
         if unknown:
+            self.destroy_node()
             raise ConfigError(f'start_hold_matched: sim_node publishes no {", ".join(unknown)}')
+        self._hold_warned = time.perf_counter()
         self._started = not (self.lockstep and (self._expect or p.start_hold_s > 0.0
                                                 or self._hold_matched))
         self._wall0 = self._wall_start = time.perf_counter()   # pacing reference; start
@@ -321,8 +330,16 @@ class SimNode(GraphNode):
 
     def _subscribers_matched(self) -> bool:
         """Every publisher named in ``start_hold_matched`` has its subscriptions matched."""
-        return all(self._hold_pubs[t].get_subscription_count() >= n
-                   for t, n in self._hold_matched.items())
+        short = {t: (self._hold_pubs[t].get_subscription_count(), n)
+                 for t, n in self._hold_matched.items()}
+        short = {t: c for t, c in short.items() if c[0] < c[1]}
+        waiting = ', '.join(f'{t} {have}/{want}' for t, (have, want) in short.items())
+        self.diag.values['hold.waiting'] = waiting or 'none'
+        now = time.perf_counter()
+        if short and now - self._hold_warned >= self.params.lockstep_timeout_s:
+            self._hold_warned = now
+            self.warn(f'first tick held: subscriptions matched / wanted: {waiting}')
+        return not short
 
     def _watchdog(self) -> None:
         """Lockstep: start once the first tick is answered; give up on a tick after the timeout."""

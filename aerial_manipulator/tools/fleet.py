@@ -109,13 +109,15 @@ class FleetSimNode(SimNode, _InNamespace):
         SimNode._advance(self)
 
 
-def sim_params(v: Vehicle, *, duration_s: float, lockstep_timeout_s: float) -> dict:
-    """The fleet vehicle's sim_node parameters (lockstep, from a hover)."""
+def sim_params(v: Vehicle, *, duration_s: float, lockstep_timeout_s: float,
+               hold_matched: str = 'sim/ground_truth=1') -> dict:
+    """The fleet vehicle's sim_node parameters (lockstep, from a hover); ``hold_matched``
+    its ``start_hold_matched`` (:func:`~aerial_manipulator.tools.graph_run.hold_matched`)."""
     return {'real_time_factor': 0.0, 'mission': v.mission, 'start_airborne': True,
             'mission_duration_s': float(duration_s), 'seed': int(v.seed),
             'payload_mass': float(v.payload_kg), 'lockstep_expect': ','.join(v.answer_topics),
             'lockstep_timeout_s': float(lockstep_timeout_s),
-            'start_hold_matched': 'sim/ground_truth=1'}   # its TrajectoryTap sees the start
+            'start_hold_matched': hold_matched}
 
 
 def fleet_sim_main(spec_path: Path) -> int:
@@ -191,7 +193,7 @@ def fly_fleet(vehicles: list[Vehicle], *, context, out_dir: Path, duration_s: fl
     from rclpy.parameter import Parameter
 
     from aerial_manipulator.nodes.mission import mission_scenario
-    from aerial_manipulator.tools.graph_run import TrajectoryTap
+    from aerial_manipulator.tools.graph_run import TrajectoryTap, hold_matched
     out_dir = Path(out_dir)
     ex = LeanExecutor(context=context)
     taps, nodes = {}, []
@@ -213,8 +215,9 @@ def fly_fleet(vehicles: list[Vehicle], *, context, out_dir: Path, duration_s: fl
                        timeout_s=start_timeout_s, what=f'{v.namespace} ground', group=group)
         spec = [{'namespace': v.namespace,
                  'params': sim_params(v, duration_s=duration_s,
-                                      lockstep_timeout_s=lockstep_timeout_s)}
-                for v in vehicles]
+                                      lockstep_timeout_s=lockstep_timeout_s,
+                                      hold_matched=hold_matched(n, spin))}
+                for v, n in zip(vehicles, nodes)]
         (out_dir / 'fleet.json').write_text(json.dumps(spec))
         start_argv(group, 'fleet_sim', [sys.executable, '-m', 'aerial_manipulator.tools.fleet',
                                         'sim', str(out_dir / 'fleet.json')])

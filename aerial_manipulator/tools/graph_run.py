@@ -32,7 +32,7 @@ import numpy as np
 from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.nodes.common import make_executor
@@ -406,10 +406,11 @@ def _start_graph(group: ProcessGroup, params: dict, sp: dict, *, namespace: str,
         group.start('sim_node', namespace=namespace, params=sp)
 
 
-#: What sim_node publishes to the graph and the recorders (its namespace).
+#: What sim_node, flying a mission, publishes to the graph and the recorders (its namespace;
+#: ``test_graph_lockstep.py`` checks each against the node).
 SIM_TOPICS = ('imu', 'control/moment', 'control/feedforward_applied',
               'control/attitude_reference', 'control/rate_integral', 'control/attitude_integral',
-              'arm/joint_states', 'mocap/pose', 'sim/ground_truth', 'sim/arm_joint_states')
+              'arm/command', 'cmd/pose', 'mocap/pose', 'sim/ground_truth', 'sim/arm_joint_states')
 
 
 def hold_matched(node: Node, spin, *, settle_s: float = 0.3, timeout_s: float = 5.0) -> str:
@@ -425,13 +426,29 @@ def hold_matched(node: Node, spin, *, settle_s: float = 0.3, timeout_s: float = 
     counts, since = None, time.perf_counter()
     start = since
     while True:
-        now = {t: node.count_subscribers(f'{ns}/{t}') for t in SIM_TOPICS}
+        now = {t: _compatible_subscribers(node, f'{ns}/{t}') for t in SIM_TOPICS}
         if now != counts:
             counts, since = now, time.perf_counter()
         elif time.perf_counter() - since >= settle_s or time.perf_counter() - start > timeout_s:
             break
         spin(0.02)
     return ','.join(f'{t}={n}' for t, n in counts.items() if n > 0)
+
+
+def _compatible_subscribers(node: Node, topic: str) -> int:
+    """Subscriptions of ``topic`` that sim_node's publisher can match: its streams are
+    volatile, and ``imu`` and ``mocap/pose`` best-effort (a reader asking for more never
+    matches, and a hold waiting for it would never release)."""
+    best_effort = topic.rsplit('/', 1)[-1] == 'imu' or topic.endswith('/mocap/pose')
+    n = 0
+    for info in node.get_subscriptions_info_by_topic(topic):
+        q = info.qos_profile
+        if q.durability == DurabilityPolicy.TRANSIENT_LOCAL:
+            continue
+        if best_effort and q.reliability == ReliabilityPolicy.RELIABLE:
+            continue
+        n += 1
+    return n
 
 
 def _start_recorder(node: Node, bag_dir: Path):

@@ -104,7 +104,8 @@ def sim_node_params(f: SplitFlight) -> dict:
             'lockstep_expect': ','.join(expect) if f.lockstep else '',
             'lockstep_timeout_s': float(f.lockstep_timeout_s),
             # the recorder on host b discovers sim_node across the link on its own: hold the
-            # first tick (re-published) until it has joined, as graph_run does
+            # first tick (re-published) until it has joined. Only its ground-truth
+            # subscription is named: this host cannot count the other host's subscribers.
             'start_hold_s': START_HOLD_S if f.lockstep else 0.0,
             'start_hold_matched': 'sim/ground_truth=1' if f.lockstep else ''}
 
