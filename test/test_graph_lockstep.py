@@ -99,11 +99,16 @@ def test_the_hold_names_only_what_sim_node_publishes(ros_context):
     from rclpy.parameter import Parameter
 
     from aerial_manipulator.nodes.sim_node import SimNode
-    from aerial_manipulator.tools.graph_run import SIM_TOPICS
+    from rclpy.qos import ReliabilityPolicy
+
+    from aerial_manipulator.tools.graph_run import BEST_EFFORT_SIM_TOPICS, SIM_TOPICS
     sim = SimNode(context=ros_context, parameter_overrides=[
         Parameter('mission', value='hover'), Parameter('start_airborne', value=True)])
     try:
-        published = {p.topic_name for p in sim.publishers}
-        assert {sim.resolve_topic_name(t) for t in SIM_TOPICS} <= published
+        published = {p.topic_name: p for p in sim.publishers}
+        assert {sim.resolve_topic_name(t) for t in SIM_TOPICS} <= set(published)
+        best_effort = {t for t in SIM_TOPICS if published[sim.resolve_topic_name(t)]
+                       .qos_profile.reliability == ReliabilityPolicy.BEST_EFFORT}
+        assert best_effort == set(BEST_EFFORT_SIM_TOPICS)
     finally:
         sim.destroy_node()

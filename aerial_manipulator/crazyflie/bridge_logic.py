@@ -53,7 +53,7 @@ class AugmentationMixer:
         """Sum of the sources no older than the timeout at ``t_s``."""
         total = np.zeros(3)
         for source, (t_rx, tau) in list(self._torques.items()):
-            if t_s - t_rx <= self.torque_timeout_s:
+            if self._fresh(t_s, t_rx):
                 total += tau
             else:
                 del self._torques[source]
@@ -63,11 +63,13 @@ class AugmentationMixer:
     def part(self, source: str, t_s: float) -> np.ndarray:
         """The torque of one source in the sum at ``t_s`` (zero if absent or stale), N·m."""
         t_rx, tau = self._torques.get(source, (-math.inf, np.zeros(3)))
-        return tau.copy() if t_s - t_rx <= self.torque_timeout_s else np.zeros(3)
+        return tau.copy() if self._fresh(t_s, t_rx) else np.zeros(3)
 
     def fresh_sources(self, t_s: float) -> list[str]:
-        return sorted(s for s, (t, _) in self._torques.items()
-                      if t_s - t <= self.torque_timeout_s)
+        return sorted(s for s, (t, _) in self._torques.items() if self._fresh(t_s, t))
+
+    def _fresh(self, t_s: float, t_rx: float) -> bool:
+        return t_s - t_rx <= self.torque_timeout_s
 
     def command(self, t_s: float, *, ack: bool = False) -> AugmentationCommand:
         """The next packet: torque valid always (zero once stale), servos once commanded."""

@@ -372,8 +372,6 @@ class CrazyflieLink:
 
     def request_arming(self, arm: bool, *, timeout_s: float = 1.0) -> tuple[bool, bool] | None:
         """Arm/disarm through the supervisor; (accepted, armed) or None without an answer."""
-        self._arm_event.clear()
-        self._arm_reply = None
-        if not self._with_cf(lambda cf: cf.supervisor.send_arming_request(bool(arm))):
+        if not self.request_arming_nowait(arm):
             return None
         return self._arm_reply if self._arm_event.wait(timeout_s) else None

@@ -13,7 +13,8 @@ the gyro's block triggers it, with the latest attitude and accelerometer),
 ``control/feedforward_applied`` (torque N·m: the feedforward part of the app packet in force
 in that tick's moment, from the logged ``amctl.seq``; see
 :mod:`~aerial_manipulator.crazyflie.log_plan`), ``control/attitude_reference``,
-``control/rate_integral`` (x_I1), ``control/attitude_integral`` (x_I2), ``battery``; ``/diagnostics`` (link state, reconnects, log rates, app-channel RTT).
+``control/rate_integral`` (x_I1), ``control/attitude_integral`` (x_I2), ``battery``;
+``/diagnostics`` (link state, reconnects, log rates, app-channel RTT).
 
 Sends: ``odom`` → extpose, at most ``extpose_rate_hz``; the latest ``cmd/pose`` → position
 setpoint at ``setpoint_rate_hz``; ``control/feedforward`` + ``control/l1`` (torque) and

@@ -1,6 +1,7 @@
 """The graph's hot message types straight from and to their CDR bytes.
 
-Why: at 500 Hz each control tick moves ~20 messages through the graph, and rclpy turns every
+Why: at 500 Hz each control tick moves ~14 messages through the graph (``bench_graph
+--profile``: 14.3 taken per tick in one process), and rclpy turns every
 one into Python message objects (``Header``, ``Time``, ``Vector3``… — each a Python
 ``__init__`` with checked setters) on the way in and back into bytes on the way out: ~18 µs
 to deserialise a ``WrenchStamped`` and ~15 µs to build and serialise one, against ~0.4 µs

@@ -252,8 +252,9 @@ def build_nodes(factories: Sequence[NodeFactory], *, context=None) -> list[Node]
 
 def run(factories: Sequence[NodeFactory], args: Sequence[str] | None = None, *,
         prog: str = 'node') -> int:
-    """Init rclpy with ``args`` (the command line), build the nodes, spin one
-    SingleThreadedExecutor until SIGINT/SIGTERM; return the process exit code."""
+    """Init rclpy with ``args`` (the command line), build the nodes, spin them on one
+    single-threaded executor (:func:`make_executor`, :data:`EXECUTOR_ENV`) until
+    SIGINT/SIGTERM; return the process exit code."""
     args = list(sys.argv if args is None else args)
     apply_dds_defaults()
     try:

@@ -20,8 +20,8 @@ Reason codes
 ``non_finite``, ``out_of_range`` (beyond :data:`LIMITS`, physically impossible for this
 vehicle), ``quat_zero``, ``quat_not_unit``, ``no_orientation``, ``frame_id``,
 ``child_frame_id``, ``joint_names``, ``joint_lengths``, ``stamp_zero``, ``stamp_backwards``,
-``stamp_duplicate``, ``stamp_future``, ``malformed`` (bytes that are not the message's CDR);
-the mocap filter adds ``outlier_jump``.
+``stamp_duplicate``, ``stamp_future``, ``malformed`` (bytes that are not the message's CDR),
+``invalid`` (a value the core refuses); the mocap filter adds ``outlier_jump``.
 """
 from __future__ import annotations
 
@@ -42,7 +42,7 @@ from aerial_manipulator.nodes import cdr
 FRAME_WORLD = 'world'
 FRAME_BODY = 'base_link'
 JOINT_NAMES = ('joint1', 'joint2')
-NS_PER_S = 1_000_000_000
+NS_PER_S = cdr.NS_PER_S
 
 
 class RejectedMessage(InputError):
@@ -525,7 +525,8 @@ def angular_accel_msg(stamp_ns: int, angular, *, frame: str = FRAME_BODY) -> Acc
 
 
 _ZERO9 = (0.0,) * 9
-_ZERO3 = (0.0, 0.0, 0.0)
+#: A zero vector for the builders (a wrench's force, an accel's linear part).
+ZERO3 = (0.0, 0.0, 0.0)
 
 
 def imu_cdr(stamp_ns: int, quaternion_xyzw, gyro, accel, *, frame: str = FRAME_BODY) -> bytes:
@@ -547,7 +548,7 @@ def vector3_cdr(stamp_ns: int, vector, *, frame: str = FRAME_BODY) -> bytes:
 
 def angular_accel_cdr(stamp_ns: int, angular, *, frame: str = FRAME_BODY) -> bytes:
     """The CDR of :func:`angular_accel_msg`'s message (linear part zero)."""
-    return cdr.ACCEL_STAMPED.encode(stamp_ns, frame, (*_ZERO3, *map(float, angular)))
+    return cdr.ACCEL_STAMPED.encode(stamp_ns, frame, (*ZERO3, *map(float, angular)))
 
 
 def pose_cdr(stamp_ns: int, position, quaternion_xyzw, *, frame: str = FRAME_WORLD) -> bytes:

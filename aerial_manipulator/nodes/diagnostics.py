@@ -92,7 +92,7 @@ class Diagnostics:
         s = self._inputs[topic]
         s.received += 1
         s.window += 1
-        s.last_rx_ns = self._node.get_clock().handle.get_now().nanoseconds   # no Time object
+        s.last_rx_ns = self._node.now_ns()
 
     def reject(self, topic: str, reason: str, text: str) -> None:
         self.rejected[(topic, reason)] += 1

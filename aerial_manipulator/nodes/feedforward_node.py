@@ -49,7 +49,6 @@ from aerial_manipulator.nodes.matching import Need, StampMatcher
 from aerial_manipulator.nodes.params import NodeParams, param
 
 ACCEL = 'angular_acceleration'
-_ZERO3 = (0.0, 0.0, 0.0)
 
 
 @dataclass(frozen=True)
@@ -139,7 +138,7 @@ class FeedforwardNode(GraphNode):
         u_ff = min(max(out.torque_nm, -self._torque_bound), self._torque_bound)
         if u_ff != out.torque_nm:
             self.diag.event('torque_clamped')
-        self.pub_ff.publish(convert.wrench_cdr(stamp_ns, _ZERO3, (0.0, u_ff, 0.0)))
+        self.pub_ff.publish(convert.wrench_cdr(stamp_ns, convert.ZERO3, (0.0, u_ff, 0.0)))
         self.pub_js.publish(convert.joint_state_msg(stamp_ns, out.body_angles, out.body_rates,
                                                     out.joint_torques))
 

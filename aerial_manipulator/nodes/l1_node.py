@@ -38,7 +38,6 @@ RATE_INT = 'control/rate_integral'
 ATT_INT = 'control/attitude_integral'
 LIMIT = {REFERENCE: convert.LIMITS.angle_rad, RATE_INT: convert.LIMITS.integrator,
          ATT_INT: convert.LIMITS.integrator}
-_ZERO3 = (0.0, 0.0, 0.0)
 ABSENT = 'integrator topics absent (geometric baseline?): publishing zero augmentation'
 
 
@@ -112,8 +111,9 @@ class L1Node(GraphNode):
         angles = np.array(quat_to_euler_zyx(imu.quaternion))
         states = np.column_stack([angles, imu.gyro, values[RATE_INT], values[ATT_INT]])
         u_a = self.l1.update(states, values[REFERENCE], gap)
-        self.pub.publish(convert.wrench_cdr(stamp_ns, _ZERO3, u_a))
-        self.pub_sigma.publish(convert.wrench_cdr(stamp_ns, _ZERO3, self.l1.disturbance_torque_nm))
+        self.pub.publish(convert.wrench_cdr(stamp_ns, convert.ZERO3, u_a))
+        self.pub_sigma.publish(convert.wrench_cdr(stamp_ns, convert.ZERO3,
+                                                  self.l1.disturbance_torque_nm))
 
     def _publish_zero(self, stamp_ns: int, values: dict) -> None:
         absent = [t for t, v in values.items() if v is None]
@@ -126,8 +126,8 @@ class L1Node(GraphNode):
         self.diag.event('zero_output')
         self.warn(why)
         self._last_stamp = None
-        self.pub.publish(convert.wrench_cdr(stamp_ns, _ZERO3, _ZERO3))
-        self.pub_sigma.publish(convert.wrench_cdr(stamp_ns, _ZERO3, _ZERO3))
+        self.pub.publish(convert.wrench_cdr(stamp_ns, convert.ZERO3, convert.ZERO3))
+        self.pub_sigma.publish(convert.wrench_cdr(stamp_ns, convert.ZERO3, convert.ZERO3))
 
 
 main = main_for(L1Node, 'l1_node')

@@ -411,6 +411,8 @@ def _start_graph(group: ProcessGroup, params: dict, sp: dict, *, namespace: str,
 SIM_TOPICS = ('imu', 'control/moment', 'control/feedforward_applied',
               'control/attitude_reference', 'control/rate_integral', 'control/attitude_integral',
               'arm/command', 'cmd/pose', 'mocap/pose', 'sim/ground_truth', 'sim/arm_joint_states')
+#: Those it publishes best-effort (the rest reliable; the test checks this too).
+BEST_EFFORT_SIM_TOPICS = ('imu', 'mocap/pose')
 
 
 def hold_matched(node: Node, spin, *, settle_s: float = 0.3, timeout_s: float = 5.0) -> str:
@@ -437,9 +439,9 @@ def hold_matched(node: Node, spin, *, settle_s: float = 0.3, timeout_s: float = 
 
 def _compatible_subscribers(node: Node, topic: str) -> int:
     """Subscriptions of ``topic`` that sim_node's publisher can match: its streams are
-    volatile, and ``imu`` and ``mocap/pose`` best-effort (a reader asking for more never
+    volatile, and :data:`BEST_EFFORT_SIM_TOPICS` best-effort (a reader asking for more never
     matches, and a hold waiting for it would never release)."""
-    best_effort = topic.rsplit('/', 1)[-1] == 'imu' or topic.endswith('/mocap/pose')
+    best_effort = any(topic.endswith('/' + t) for t in BEST_EFFORT_SIM_TOPICS)
     n = 0
     for info in node.get_subscriptions_info_by_topic(topic):
         q = info.qos_profile
