@@ -60,6 +60,7 @@ class Flight:
     def __init__(self) -> None:
         # (t, L1 part, feedforward part, pitch moment, state, pitch, z): N·m, rad, m
         self.ticks: list[tuple] = []
+        self.after_end: list[tuple] = []     # the same, flown on until a restarted L1 shows
         self.stamps = {'control/l1': [], 'control/feedforward': []}
         self.diag: dict[str, dict[str, str]] = {}
         self.events: dict[str, float] = {}
@@ -84,10 +85,10 @@ def _probe(node: Node, flight: Flight) -> None:
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, COMMAND_QOS)
 
 
-def _record(sim: SimNode, flight: Flight) -> None:
+def _record(sim: SimNode, flight: Flight, into: list | None = None) -> None:
     s, g = sim.sim, sim.sim.ground_truth()
     fw = s.firmware
-    flight.ticks.append((sim.tick * sim.period_ns * 1e-9,
+    (flight.ticks if into is None else into).append((sim.tick * sim.period_ns * 1e-9,
                          fw.augmentation[1] - fw.feedforward[1], fw.feedforward[1], fw.moment[1],
                          fw.state, quat_to_euler_zyx(g.quaternion)[1], g.position[2]))
 
@@ -113,6 +114,17 @@ def _fly(ex, sim: SimNode, flight: Flight, group: ProcessGroup, procs: dict) -> 
                 procs[name] = group.start(name, name=f'{name}_2', namespace=NS,
                                           params={'use_sim_time': True, **NODE_PARAMS[name]})
             flight.events[f'{action} {name}'] = t
+    # The restarted l1_node needs wall seconds to start and discover the vehicle while the
+    # lockstep sim goes on without it (a CI run: its first answer at 3.2 s of sim time, past
+    # END): fly on, recorded apart, until its torque is applied (20 s at most).
+    t_restart = flight.events['start l1_node']
+    deadline = time.monotonic() + 20.0
+    while time.monotonic() < deadline and not any(
+            r[1] != 0.0 for r in flight.ticks + flight.after_end if r[0] > t_restart):
+        ex.spin_once(timeout_sec=0.05)
+        if sim.tick != last:
+            last = sim.tick
+            _record(sim, flight, flight.after_end)
     end = time.monotonic() + 3.0        # one more /diagnostics round from the survivors
     while time.monotonic() < end:
         ex.spin_once(timeout_sec=0.05)
@@ -192,8 +204,9 @@ def test_restarted_l1_node_rejoins_and_its_torque_resumes(flight):
     after = [s for s in flight.stamps['control/l1'] if s > t0]
     assert len(after) >= 50                                     # answers again, every tick
     # The new process needs wall seconds to start and discover the vehicle topics while the
-    # lockstep sim goes on without it, so its torque may resume after the later kills.
-    applied = [r[0] for r in _ticks(flight, t0, END) if r[1] != 0.0]
+    # lockstep sim goes on without it, so its torque may resume after the later kills, or
+    # after END (the flight goes on, recorded apart, until it does).
+    applied = [r[0] for r in _ticks(flight, t0) + flight.after_end if r[1] != 0.0]
     assert applied, (f'no L1 torque applied after the restart at {t0:.3f} s: answers stamped '
                      f'{after[0]:.3f}-{after[-1]:.3f} s ({len(after)})')
 

@@ -82,12 +82,26 @@ def test_every_node_runs_under_a_namespace_with_params(ros_context):
     assert codes == [0, 0, 0, 0]
 
 
+def _call(node, cli, request, *, attempts: int = 3, timeout_s: float = 5.0):
+    """The service's answer to ``request``, sent again if none comes within ``timeout_s``:
+    ``wait_for_service`` sees the server before its reply path has matched this client, and
+    a request sent in between is answered into the void (a CI run lost one for 10 s). The
+    requests here are idempotent."""
+    for _ in range(attempts):
+        fut = cli.call_async(request)
+        rclpy.spin_until_future_complete(node, fut, executor=_executor(node),
+                                         timeout_sec=timeout_s)
+        if fut.done():
+            return fut.result()
+        cli.remove_pending_request(fut)
+    raise AssertionError(f'{cli.srv_name}: no answer in {attempts} x {timeout_s} s')
+
+
 def _get_params(node, fqn, names):
     cli = node.create_client(GetParameters, f'{fqn}/get_parameters')
     assert cli.wait_for_service(timeout_sec=10.0)
-    fut = cli.call_async(GetParameters.Request(names=names))
-    rclpy.spin_until_future_complete(node, fut, executor=_executor(node), timeout_sec=10.0)
-    return [parameter_value_to_python(v) for v in fut.result().values]
+    return [parameter_value_to_python(v)
+            for v in _call(node, cli, GetParameters.Request(names=names)).values]
 
 
 BAD_FILES = {
@@ -173,11 +187,9 @@ def test_bad_runtime_set_parameters_refused_and_nothing_changes(ros_context):
         assert cli.wait_for_service(timeout_sec=20.0)
 
         def set_(*params):
-            fut = cli.call_async(SetParameters.Request(
-                parameters=[Parameter(n, value=v).to_parameter_msg() for n, v in params]))
-            rclpy.spin_until_future_complete(probe, fut, executor=_executor(probe),
-                                             timeout_sec=10.0)
-            return fut.result().results[0]
+            return _call(probe, cli, SetParameters.Request(
+                parameters=[Parameter(n, value=v).to_parameter_msg() for n, v in params])
+                ).results[0]
 
         cases = [(('max_speed_m_s', 1000.0),), (('max_speed_m_s', 'fast'),),
                  (('reset_after_s', 0.05),), (('vehicle_config', '/tmp/x.yaml'),),
