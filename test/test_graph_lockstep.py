@@ -67,13 +67,15 @@ def test_baseline_over_dds_reproduces_the_headless_run(ros_context):
 
 
 def test_same_run_twice_gives_the_same_ground_truth(ros_context):
-    """Twice, and on two executors that order callbacks differently: one ground truth."""
+    """Three times, on executors that order callbacks differently, over DDS and delivered
+    in-process (the lean executor, as ``composed`` runs): one ground truth."""
     a = _fly(ros_context, FF_L1, stop_s=1.0, executor='events').trajectory
-    b = _fly(ros_context, FF_L1, stop_s=1.0, executor='single').trajectory
-    assert len(a.t) >= 60 and np.array_equal(a.t, b.t)
-    assert np.array_equal(a.position, b.position)
-    assert np.array_equal(a.rpy, b.rpy)
-    assert np.array_equal(a.u_ff, b.u_ff) and np.array_equal(a.u_l1, b.u_l1)
+    for executor in ('single', 'lean'):
+        b = _fly(ros_context, FF_L1, stop_s=1.0, executor=executor).trajectory
+        assert len(a.t) >= 60 and np.array_equal(a.t, b.t), executor
+        assert np.array_equal(a.position, b.position), executor
+        assert np.array_equal(a.rpy, b.rpy), executor
+        assert np.array_equal(a.u_ff, b.u_ff) and np.array_equal(a.u_l1, b.u_l1), executor
     assert np.any(a.u_ff != 0.0) and np.any(a.u_l1 != 0.0)   # the augmentation did act
 
 

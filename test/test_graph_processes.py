@@ -3,7 +3,8 @@
 sim_node, mocap_node, accel_estimator_node, feedforward_node and l1_node each run as their
 own executable from ``lib/aerial_manipulator/`` under ``--ros-args -r __ns:=/cf1``, on this
 test's domain (inherited through the environment). The ground truth must be the one the
-same configuration gives with every node in one process — the lockstep makes the run
+same configuration gives with every node in one process, its messages delivered in-process
+(``nodes/intra.py``, as ``composed`` does) — the lockstep makes the run
 independent of how the processes are scheduled — and the namespace must hold every topic.
 """
 from __future__ import annotations
@@ -19,8 +20,9 @@ FF_L1 = CONFIGURATIONS[2]
 def test_processes_give_the_in_process_ground_truth(ros_context, tmp_path):
     procs = fly(FF_L1, context=ros_context, out_dir=tmp_path, duration_s=5.0, stop_s=STOP_S,
                 mission='payload_swing', namespace='/cf1', bag=True)
+    # in one process as ``composed`` runs it: lean executor, delivered in-process
     inproc = fly_in_process(FF_L1, context=ros_context, duration_s=5.0, stop_s=STOP_S,
-                            mission='payload_swing')
+                            mission='payload_swing', executor='lean')
     a, b = procs.trajectory, inproc.trajectory
     # The recorder of a fresh process graph may join a few samples late: compare the stamps
     # both runs have (a run ends at its duration or when the vehicle comes down).

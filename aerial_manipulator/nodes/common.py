@@ -35,6 +35,7 @@ from aerial_manipulator.errors import AerialManipulatorError, ConfigError
 from aerial_manipulator.nodes.convert import RejectedMessage, StampGuard
 from aerial_manipulator.nodes.diagnostics import Diagnostics
 from aerial_manipulator.nodes.executor import LeanExecutor
+from aerial_manipulator.nodes.intra import GraphPublisher, Input, IntraProcessBus
 from aerial_manipulator.nodes.params import NodeParams, ParameterSet, unknown_overrides
 from aerial_manipulator.vehicle_config import load_vehicle_config
 
@@ -76,12 +77,17 @@ class GraphNode(Node):
         executable turns it off per node and checks the union of all nodes instead.
     parameter_overrides : list of rclpy.parameter.Parameter, optional
         In-process overrides (tests), merged over the command line's.
+    intra_process : IntraProcessBus, optional
+        The bus of the process' nodes (:mod:`.intra`): this node's publishers and inputs
+        join it, and topics published in the process are delivered without DDS.
     """
 
     PARAMS: type[NodeParams] = NodeParams
 
     def __init__(self, name: str, *, context=None, check_unknown: bool = True,
-                 parameter_overrides=None) -> None:
+                 parameter_overrides=None, intra_process: IntraProcessBus | None = None) -> None:
+        self._bus = intra_process
+        self.inputs: list[Input] = []   # every subscription (rclpy's /clock one included)
         super().__init__(name, context=context, parameter_overrides=parameter_overrides)
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         try:
@@ -108,8 +114,12 @@ class GraphNode(Node):
         :meth:`create_subscription`)."""
         if event_callbacks is None:
             event_callbacks = PublisherEventCallbacks(use_default_callbacks=False)
-        return super().create_publisher(msg_type, topic, qos_profile,
-                                        event_callbacks=event_callbacks, **kw)
+        kw.setdefault('publisher_class', GraphPublisher)   # in-process delivery (.intra)
+        pub = super().create_publisher(msg_type, topic, qos_profile,
+                                       event_callbacks=event_callbacks, **kw)
+        if self._bus is not None and isinstance(pub, GraphPublisher):
+            self._bus.add_publisher(pub)
+        return pub
 
     def create_subscription(self, msg_type, topic, callback, qos_profile, *,
                             event_callbacks=None, **kw):
@@ -120,11 +130,30 @@ class GraphNode(Node):
         wait set on every wake-up, and at 500 Hz that rebuild is most of a node's time
         (``bench_graph --profile``: ~96 handlers per rebuild in the composed graph). The
         incompatible-QoS check is done instead by :class:`~.diagnostics.Diagnostics` from
-        the graph, once per diagnostics period."""
+        the graph, once per diagnostics period.
+
+        Every subscription is also kept as an :class:`~.intra.Input` (:attr:`inputs`) and, with
+        a bus, joins it: rclpy's own ``/clock`` subscription too, so that in a composed
+        process the clock reaches the nodes in order with the samples it times (over DDS it
+        came up to 0.5 s behind the in-process samples, which were then refused as from the
+        future)."""
+        raw = kw.pop('raw', False)
+        sub = self.dds_subscription(msg_type, topic, callback, qos_profile, raw=raw,
+                                    event_callbacks=event_callbacks, **kw)
+        inp = Input(self, msg_type, sub.topic_name, callback, qos_profile, raw, sub)
+        self.inputs.append(inp)
+        if self._bus is not None:
+            self._bus.add_input(inp)
+        return sub
+
+    def dds_subscription(self, msg_type, topic, callback, qos_profile, *, raw: bool = False,
+                         event_callbacks=None, **kw):
+        """rclpy's ``create_subscription`` without the default event handlers, and no
+        :class:`~.intra.Input` (the bus re-creates a DDS reader with it)."""
         if event_callbacks is None:
             event_callbacks = SubscriptionEventCallbacks(use_default_callbacks=False)
         return super().create_subscription(msg_type, topic, callback, qos_profile,
-                                           event_callbacks=event_callbacks, **kw)
+                                           event_callbacks=event_callbacks, raw=raw, **kw)
 
     # ------------------------------------------------------------------ parameters
     def _vehicle_config_override(self) -> str | None:
@@ -178,13 +207,20 @@ class GraphNode(Node):
                   raw: bool = False):
         """Subscribe with the guarded callback: received/rejected counted, errors contained.
         ``raw``: the handler gets the message's CDR bytes (decoded by a ``convert.*_from_cdr``;
-        the control path's hot topics, :mod:`.cdr` says why)."""
+        the control path's hot topics, :mod:`.cdr` says why). Returns the :class:`~.intra.Input`
+        (in a composed process it may be served without DDS, :mod:`.intra`)."""
         self.diag.add_input(topic, nominal_rate_hz=nominal_rate_hz, stale_after_s=stale_after_s)
         self._stamp_guards[topic] = StampGuard(max_future_s=self.params.max_future_stamp_s)
-        sub = self.create_subscription(msg_type, topic, self.guarded(topic, handler), qos,
-                                       raw=raw)
-        self.diag.watch_qos(topic, sub)
-        return sub
+        self.create_subscription(msg_type, topic, self.guarded(topic, handler), qos, raw=raw)
+        inp = self.inputs[-1]
+        self.diag.watch_qos(topic, inp)
+        return inp
+
+    def destroy_node(self) -> None:
+        if self._bus is not None:
+            self._bus.remove_node(self)
+            self._bus = None
+        super().destroy_node()
 
     def guarded(self, topic: str, handler: Callable) -> Callable:
         """Wrap ``handler(msg)``: count, catch RejectedMessage / domain errors, drop, log."""
@@ -228,14 +264,18 @@ def _refuse(prog: str, why: str) -> int:
     return EXIT_REFUSED
 
 
-def build_nodes(factories: Sequence[NodeFactory], *, context=None) -> list[Node]:
+def build_nodes(factories: Sequence[NodeFactory], *, context=None,
+                intra_process: bool = False) -> list[Node]:
     """Construct several nodes; with more than one, an override is unknown only if no node
-    declares it. Raises ConfigError (named key) or the node's own start-up error."""
+    declares it, and ``intra_process`` connects an :class:`~.intra.IntraProcessBus` between
+    them. Raises ConfigError (named key) or the node's own start-up error."""
     composed = len(factories) > 1
+    bus = IntraProcessBus() if composed and intra_process else None
     nodes: list[Node] = []
     try:
         for f in factories:
-            nodes.append(f(context=context, check_unknown=not composed))
+            kw = {} if bus is None else {'intra_process': bus}
+            nodes.append(f(context=context, check_unknown=not composed, **kw))
         if composed:
             known = set().union(*(set(n._parameters) for n in nodes))
             for n in nodes:
@@ -243,6 +283,10 @@ def build_nodes(factories: Sequence[NodeFactory], *, context=None) -> list[Node]
                 if bad:
                     raise ConfigError(f'parameter {bad[0]}: unknown key (no node here '
                                       f'declares it)')
+            if bus is not None and bus.topics():
+                nodes[0].get_logger().info(
+                    'in-process delivery: ' + ', '.join(f'{t} (x{n})'
+                                                        for t, n in sorted(bus.topics().items())))
     except BaseException:
         for n in nodes:
             n.destroy_node()
@@ -251,10 +295,10 @@ def build_nodes(factories: Sequence[NodeFactory], *, context=None) -> list[Node]
 
 
 def run(factories: Sequence[NodeFactory], args: Sequence[str] | None = None, *,
-        prog: str = 'node') -> int:
-    """Init rclpy with ``args`` (the command line), build the nodes, spin them on one
-    single-threaded executor (:func:`make_executor`, :data:`EXECUTOR_ENV`) until
-    SIGINT/SIGTERM; return the process exit code."""
+        prog: str = 'node', intra_process: bool = False) -> int:
+    """Init rclpy with ``args`` (the command line), build the nodes (``intra_process``:
+    :func:`build_nodes`), spin them on one single-threaded executor (:func:`make_executor`,
+    :data:`EXECUTOR_ENV`) until SIGINT/SIGTERM; return the process exit code."""
     args = list(sys.argv if args is None else args)
     apply_dds_defaults()
     try:
@@ -263,7 +307,12 @@ def run(factories: Sequence[NodeFactory], args: Sequence[str] | None = None, *,
         return _refuse(prog, f'bad --ros-args: {exc}'.replace('\n', ' '))
     try:
         executor = make_executor(os.environ.get(EXECUTOR_ENV, 'lean'))
-        nodes = build_nodes(factories)
+        lean = isinstance(executor, LeanExecutor)
+        if intra_process and not lean:
+            print(f'{prog}: in-process delivery off: it needs the lean executor '
+                  f'({EXECUTOR_ENV}=lean), which takes a ready subscription until it is empty',
+                  file=sys.stderr, flush=True)
+        nodes = build_nodes(factories, intra_process=intra_process and lean)
     except STARTUP_ERRORS as exc:
         rclpy.try_shutdown()
         return _refuse(prog, str(exc).replace('\n', ' '))

@@ -11,6 +11,8 @@ One ``DiagnosticStatus`` per node, named by its fully qualified name. Key/values
   subscription, from the ROS graph once per period — this replaces rclpy's per-entity
   QoS-event handlers, which cost the executor a waitable each; see
   :meth:`~.common.GraphNode.create_subscription`), logged once per publisher,
+* ``intra_process.unheard.<topic>`` for an input served in-process (:mod:`.intra`):
+  publishers of the topic outside the process, which it does not hear; logged once,
 * any ``value.<key>`` a node sets, and ``last_error``.
 
 Level: ERROR after an internal error, WARN when something was rejected in the last period,
@@ -36,7 +38,7 @@ class _Input:
     window: int = 0
     last_rx_ns: int | None = None
     over_rate: int = 0
-    subscription: object = None     # rclpy Subscription (its topic name and QoS), if known
+    subscription: object = None     # the node's intra.Input (topic name, QoS), if known
 
 
 class Diagnostics:
@@ -55,6 +57,7 @@ class Diagnostics:
         self._rejected_in_window = 0
         self._window_start_ns = node.get_clock().now().nanoseconds
         self._incompatible_seen: set[tuple[str, str, str]] = set()
+        self._unheard_warned: set[str] = set()
         self._timer = node.create_timer(period_s, self.publish)
 
     def set_period(self, period_s: float) -> None:
@@ -72,7 +75,7 @@ class Diagnostics:
     def incompatible_publishers(self, topic: str) -> list[str]:
         """Publishers of ``topic`` (``node: reason``) that cannot reach our subscription."""
         sub = self._inputs[topic].subscription
-        if sub is None:
+        if sub is None or getattr(sub, 'in_process', False):
             return []
         out = []
         for info in self._node.get_publishers_info_by_topic(sub.topic_name):
@@ -87,6 +90,20 @@ class Diagnostics:
                         f'{sub.topic_name}: publisher {who} offers an incompatible QoS; no '
                         f'message of it will arrive ({reason})')
         return out
+
+    def unheard_publishers(self, topic: str) -> int | None:
+        """For an input served in-process: publishers of its topic outside the process
+        (None for a DDS input)."""
+        sub = self._inputs[topic].subscription
+        if sub is None or not getattr(sub, 'in_process', False):
+            return None
+        n = max(self._node.count_publishers(sub.topic_name) - len(sub.local_publishers), 0)
+        if n and sub.topic_name not in self._unheard_warned:
+            self._unheard_warned.add(sub.topic_name)
+            self._node.get_logger().warning(
+                f'{sub.topic_name}: {n} publisher(s) outside this process are not heard: the '
+                f'topic is delivered in-process from this process\' own publisher')
+        return n
 
     def received(self, topic: str) -> None:
         s = self._inputs[topic]
@@ -129,6 +146,12 @@ class Diagnostics:
             kv += [(f'{topic}.received', str(s.received)), (f'{topic}.rate_hz', f'{rate:.1f}'),
                    (f'{topic}.age_s', age), (f'over_rate.{topic}', str(s.over_rate)),
                    (f'qos_incompatible.{topic}', str(len(bad)))]
+            unheard = self.unheard_publishers(topic)
+            if unheard is not None:
+                kv.append((f'intra_process.unheard.{topic}', str(unheard)))
+                if unheard:
+                    warnings.append(f'{topic}: {unheard} publisher(s) outside the process '
+                                    f'unheard')
             s.window = 0
         for (topic, reason), n in sorted(self.rejected.items()):
             kv.append((f'rejected.{topic}.{reason}', str(n)))

@@ -16,6 +16,10 @@ timers, services (the parameter services), guard conditions, on one thread — a
   (compared by identity on each spin: a list comparison, not a rebuild);
 * after one wait it runs *every* ready callback directly, in rclpy's order (per node:
   timers, subscriptions, guard conditions, services), then waits again;
+* a ready subscription is taken until its queue is empty (:data:`MAX_TAKES` at most), where
+  rclpy takes one message per wake-up: a subscriber of a 500 Hz topic in a process whose
+  other callbacks run for milliseconds at a time (a composed graph delivering in-process,
+  :mod:`.intra`) would otherwise take one sample per wake-up and fall ever further behind;
 * waitables (rclpy's QoS-event handlers) are waited on and executed in the same pass;
 * anything it does not handle itself — a node with service clients, a pending task
   (``create_task``, a coroutine callback) — makes that spin fall back to rclpy's own
@@ -35,6 +39,11 @@ from contextlib import ExitStack
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.utilities import timeout_sec_to_nsec
+
+
+#: Messages taken from one ready subscription per wake-up (its queue's depth, 50, at most:
+#: the cap only keeps a callback that publishes to its own topic from looping here).
+MAX_TAKES = 50
 
 
 class _Unsupported(Exception):
@@ -176,13 +185,15 @@ class LeanExecutor(SingleThreadedExecutor):
                     self._run(tmr.callback)
             for ptr, sub in subs:
                 if ptr in subs_ready:
-                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
-                    if taken is None:
-                        continue
-                    if sub._callback_type is sub.CallbackType.MessageOnly:
-                        self._run(sub.callback, taken[0])
-                    else:
-                        self._run(sub.callback, *taken)
+                    message_only = sub._callback_type is sub.CallbackType.MessageOnly
+                    for _ in range(MAX_TAKES):
+                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                        if taken is None:
+                            break
+                        if message_only:
+                            self._run(sub.callback, taken[0])
+                        else:
+                            self._run(sub.callback, *taken)
             for ptr, gc in guards:
                 if ptr in guards_ready and gc.callback is not None:
                     self._run(gc.callback)

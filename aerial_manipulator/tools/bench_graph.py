@@ -42,6 +42,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from aerial_manipulator.dds import apply_dds_defaults
 from aerial_manipulator.nodes.common import make_executor
+from aerial_manipulator.nodes.intra import IntraProcessBus
 from aerial_manipulator.tools import bench_pingpong
 from aerial_manipulator.tools.graph_run import Configuration, fly, fly_in_process, node_params
 from aerial_manipulator.tools.procs import (ProcessGroup, graph_ready, reserved_domain,
@@ -146,9 +147,10 @@ def lockstep_rtf(ctx, *, composed: bool, seconds: float, out_dir: Path) -> float
     return r.real_time_factor
 
 
-def profile_composed(*, seconds: float, top: int = 14) -> None:
+def profile_composed(*, seconds: float, top: int = 14, intra_process: bool = True) -> None:
     """The composed lockstep loop in this process under cProfile, on the LeanExecutor the
-    executables spin; prints the top functions."""
+    executables spin (messages between the nodes in-process, as ``composed`` delivers them,
+    unless ``intra_process`` is off); prints the top functions."""
     from aerial_manipulator.nodes import registry
     ctx = Context()
     apply_dds_defaults()
@@ -157,11 +159,14 @@ def profile_composed(*, seconds: float, top: int = 14) -> None:
     params['sim_node'] = {'real_time_factor': 0.0, 'mission': 'hover',
                           'start_airborne': True, 'mission_duration_s': max(4.0, seconds)}
     ex = make_executor('lean', context=ctx)
+    bus = IntraProcessBus() if intra_process else None
     nodes = []
     for name, p in params.items():
         over = [Parameter(k, value=v) for k, v in p.items()]
-        n = registry.load(name)(context=ctx, check_unknown=True, parameter_overrides=over)
+        n = registry.load(name)(context=ctx, check_unknown=True, parameter_overrides=over,
+                                intra_process=bus)
         nodes.append(n)
+    for n in nodes:
         ex.add_node(n)
     sim = nodes[-1]
     prof = cProfile.Profile()
@@ -173,7 +178,7 @@ def profile_composed(*, seconds: float, top: int = 14) -> None:
     wall = time.perf_counter() - t0
     print(f'\nprofile: composed lockstep in one process, {seconds:.1f} s sim in {wall:.2f} s '
           f'wall (real-time factor {seconds / wall:.2f} under the profiler)')
-    pstats.Stats(prof).sort_stats('tottime').print_stats(top)
+    pstats.Stats(prof).sort_stats(os.environ.get('PROF_SORT', 'tottime')).print_stats(top)
     ex.shutdown()
     for n in nodes:
         n.destroy_node()

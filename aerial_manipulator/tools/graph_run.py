@@ -38,6 +38,7 @@ from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.nodes.common import make_executor
 from aerial_manipulator.nodes.convert import stamp_to_ns
 from aerial_manipulator.nodes.executor import LeanExecutor
+from aerial_manipulator.nodes.intra import IntraProcessBus
 from aerial_manipulator.nodes.mission import FLIGHT_TEST_PAYLOAD_KG, mission_scenario
 from aerial_manipulator.sim.scenarios import Trajectory
 from aerial_manipulator.tools.procs import ProcessGroup, graph_ready, wait_until
@@ -327,7 +328,7 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
                    stop_s: float | None = None, seed: int = 0,
                    payload_kg: float = FLIGHT_TEST_PAYLOAD_KG,
                    lockstep_timeout_s: float = 1.0, mission: str = 'flight_test',
-                   executor: str = 'single') -> RunResult:
+                   executor: str = 'single', intra_process: bool | None = None) -> RunResult:
     """The same run with every node built in this process on one executor (``context``
     private, e.g. a test's): what ``composed`` does, without a child process. Names are in
     the context's namespace (``rclpy.init(args=[..., '-r', '__ns:=/cf1'])`` sets one);
@@ -336,8 +337,10 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
     LeanExecutor`, what the executables spin) or ``'events'`` (rclpy's experimental C++
     EventsExecutor, every callback on this one thread so its known hang cannot occur; a probe
     publishing from a loop saw 49 of 200 reliable messages reach their callback with it, so it
-    is opt-in). Real-time factors of the hover in ``bench_graph``'s quietest 60 s run: 0.82,
-    1.51, 1.50."""
+    is opt-in). ``intra_process``: messages between the graph's nodes skip DDS, as in
+    ``composed`` (:mod:`aerial_manipulator.nodes.intra`; the tap still subscribes over DDS);
+    default on with the lean executor only, as ``composed`` does (rclpy's executors take one
+    message per subscription per wake-up, and the tap fell behind the in-process graph)."""
     from aerial_manipulator.nodes import registry
     stop_s = duration_s if stop_s is None else stop_s
     params = node_params(cfg, lockstep_timeout_s=lockstep_timeout_s)
@@ -346,19 +349,25 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
                                     expect=expect, lockstep_timeout_s=lockstep_timeout_s,
                                     mission=mission)
     ex = _executor(executor, context)
+    if intra_process is None:
+        intra_process = executor == 'lean'
+    bus = IntraProcessBus() if intra_process else None
     tap_node = Node('flight_recorder', context=context)
     tap = TrajectoryTap(tap_node)
     nodes = [tap_node]
     try:
         for name, p in params.items():
             over = [Parameter(k, value=v) for k, v in p.items()]
-            nodes.append(registry.load(name)(context=context, parameter_overrides=over))
+            nodes.append(registry.load(name)(context=context, parameter_overrides=over,
+                                             intra_process=bus))
         for n in nodes:
             ex.add_node(n)
         t0 = time.perf_counter()
         while tap.last_truth_s < stop_s - 1e-6 and not tap.crashed:
             ex.spin_once(timeout_sec=0.1)
         wall = time.perf_counter() - t0
+        # the answers to the last truth sample may still be queued (the graph flies on)
+        tap.drain(lambda dt: ex.spin_once(timeout_sec=dt), expect, min_s=0.0)
     finally:
         ex.shutdown()
         for n in nodes:

@@ -1,0 +1,235 @@
+"""In-process delivery between the nodes of one ``composed`` process (rclcpp's intra-process idea).
+
+Why: in a composed graph every message between two of its nodes still went through DDS —
+serialised by the publisher, handed to Fast DDS, woken for in the executor's wait set, taken
+by rclpy — though both ends share one Python interpreter. ``bench_graph --profile`` counted
+14.3 messages taken per 2 ms control tick, each a wait-set wake-up and a take; most of a
+composed tick was that, not the nodes' work.
+
+With an :class:`IntraProcessBus` connected (``composed``, on by default; ``--intra-process
+off`` for plain DDS) a subscription whose topic is published by a node of the same process
+is served by the bus instead of DDS:
+
+* the publisher (:class:`GraphPublisher`) appends what it publishes to the bus's queue for
+  each local subscription, and hands it to DDS only when a subscription outside the process
+  is matched (``get_subscription_count`` counts DDS readers, and the local ones no longer
+  have one) — recorders, test rigs and other processes see the topic as before;
+* the queue is drained on the process' one executor by a steady timer armed per use (as
+  sim_node's "step again" kick: it works with every executor, and rclpy's EventsExecutor has
+  no guard conditions), so the callbacks run on the executor thread in publication order,
+  one after another as if each had been taken from its own queue; a drain stops after
+  :data:`DRAIN_S` so timers, services and DDS traffic still get their turn, and re-arms
+  itself if work is left;
+* a local subscription receives exactly what was published: the same bytes for a ``raw``
+  subscription of a CDR publisher, the same message object for a message (callbacks must not
+  modify a message they are handed, as with rclcpp's shared intra-process messages); a raw
+  subscription of a message publisher, or the other way round, gets it (de)serialised.
+
+A topic is served in-process only where DDS would have matched: same type, and the
+subscription asks for no more reliability or durability than every local publisher offers.
+What a local subscription no longer hears is a publisher of the same topic *outside* the
+process (it has no DDS reader): such a publisher is counted on the node's ``/diagnostics``
+(``intra_process.unheard``) and warned about once — with two publishers of one topic the
+graph is miswired anyway. Publisher counts (``count_publishers``, ``sim_node``'s lockstep
+gate) still see the local publishers, which keep their DDS writers.
+"""
+from __future__ import annotations
+
+import time
+from collections import defaultdict, deque
+from typing import Callable
+
+from rclpy.clock import Clock, ClockType
+from rclpy.publisher import Publisher
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+
+#: Longest a drain runs before the executor waits again (timers, services, DDS), s.
+DRAIN_S = 0.002
+
+
+class GraphPublisher(Publisher):
+    """rclpy's publisher, which also delivers to the subscriptions of its own process."""
+
+    _bus: 'IntraProcessBus | None' = None
+    _local: tuple = ()
+
+    def publish(self, msg) -> None:
+        local = self._local
+        if local:
+            self._bus.post(local, msg)
+            if Publisher.get_subscription_count(self) == 0:   # nobody outside the process
+                return
+        Publisher.publish(self, msg)
+
+    def intra_process_subscription_count(self) -> int:
+        """Subscriptions of this process served without DDS (not in ``get_subscription_count``)."""
+        return len(self._local)
+
+
+class Input:
+    """One subscription of a graph node: over DDS, or served in-process.
+
+    What the node keeps of a subscription: the resolved topic, the type, the QoS, whether the
+    callback wants CDR bytes, the (guarded) callback, and the publisher count the lockstep
+    gate asks for.
+    """
+
+    def __init__(self, node, msg_type, topic_name: str, callback: Callable, qos_profile,
+                 raw: bool, subscription) -> None:
+        self.node = node
+        self.msg_type = msg_type
+        self.topic_name = topic_name
+        self.callback = callback
+        self.qos_profile = qos_profile
+        self.raw = raw
+        self.subscription = subscription   # None once served in-process
+        self.local_publishers: tuple[GraphPublisher, ...] = ()
+
+    @property
+    def in_process(self) -> bool:
+        return self.subscription is None
+
+    def get_publisher_count(self) -> int:
+        """Publishers this input hears: DDS-matched ones, or the local ones."""
+        if self.subscription is None:
+            return len(self.local_publishers)
+        return self.subscription.get_publisher_count()
+
+    def deliver(self, msg) -> None:
+        """Run the callback with ``msg`` in the form it asked for (bytes when ``raw``)."""
+        if isinstance(msg, bytes):
+            self.callback(msg if self.raw else deserialize_message(msg, self.msg_type))
+        else:
+            self.callback(serialize_message(msg) if self.raw else msg)
+
+
+def _matches(pub: Publisher, inp: Input) -> bool:
+    """Would DDS match ``pub`` to ``inp``? Same type; no more reliability or durability asked
+    than offered (the two policies the graph's profiles differ in)."""
+    if pub.msg_type is not inp.msg_type:
+        return False
+    p, s = pub.qos_profile, inp.qos_profile
+    if (s.reliability == ReliabilityPolicy.RELIABLE
+            and p.reliability != ReliabilityPolicy.RELIABLE):
+        return False
+    if (s.durability == DurabilityPolicy.TRANSIENT_LOCAL
+            and p.durability != DurabilityPolicy.TRANSIENT_LOCAL):
+        return False
+    return True
+
+
+class IntraProcessBus:
+    """The in-process delivery of one process' nodes (module doc).
+
+    Nodes built with ``intra_process=bus`` register each publisher and input as they make
+    them; a topic is re-examined whenever one is added or removed, so the order in which the
+    nodes are built does not matter and what a node publishes from its constructor (sim_node's
+    first tick) is already delivered in-process.
+    """
+
+    def __init__(self) -> None:
+        self._queue: deque = deque()
+        self._wake = self._wake_node = None
+        self._steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self._draining = False
+        self.delivered = 0
+        self._pubs: dict[str, list[GraphPublisher]] = defaultdict(list)
+        self._inputs: dict[str, list[Input]] = defaultdict(list)
+
+    # ---------------------------------------------------------------- wiring
+    def add_publisher(self, pub: GraphPublisher) -> None:
+        pub._bus = self
+        self._pubs[pub.topic_name].append(pub)
+        self._rewire(pub.topic_name)
+
+    def add_input(self, inp: Input) -> None:
+        self._inputs[inp.topic_name].append(inp)
+        if self._wake_node is None:   # the first node with an input drains the queue
+            self._wake_node = inp.node
+        self._rewire(inp.topic_name)
+
+    def remove_node(self, node) -> None:
+        """Forget ``node``'s publishers and inputs (it is being destroyed)."""
+        mine = list(node.publishers)
+        for topic in set(self._pubs) | set(self._inputs):
+            self._pubs[topic] = [p for p in self._pubs[topic] if p not in mine]
+            self._inputs[topic] = [i for i in self._inputs[topic] if i.node is not node]
+            self._rewire(topic)
+        if self._wake_node is node:
+            self._wake = self._wake_node = None
+            rest = [i for ins in self._inputs.values() for i in ins]
+            if rest:
+                self._wake_node = rest[0].node
+                if self._queue:
+                    self._arm()
+
+    def _arm(self) -> None:
+        """Have the executor drain the queue as soon as it is free."""
+        if self._wake is None:   # made on first use: the node may still be under construction
+            self._wake = self._wake_node.create_timer(1e-6, self.drain, clock=self._steady,
+                                                      autostart=False)
+        self._wake.reset()
+
+    def _rewire(self, topic: str) -> None:
+        pubs = self._pubs.get(topic, [])
+        served = []
+        for inp in self._inputs.get(topic, []):
+            local = bool(pubs) and all(_matches(p, inp) for p in pubs)
+            if local and not inp.in_process:
+                inp.node.destroy_subscription(inp.subscription)
+                inp.subscription = None
+            elif not local and inp.in_process and inp.node.context.ok():   # not at shutdown
+                inp.subscription = inp.node.dds_subscription(
+                    inp.msg_type, inp.topic_name, inp.callback, inp.qos_profile, raw=inp.raw)
+            inp.local_publishers = tuple(pubs) if local else ()
+            if local:
+                served.append(inp)
+        for pub in pubs:
+            pub._local = tuple(served)
+
+    def topics(self) -> dict[str, int]:
+        """Topic → number of inputs served in-process."""
+        out = {}
+        for topic, inputs in self._inputs.items():
+            n = sum(1 for i in inputs if i.in_process)
+            if n:
+                out[topic] = n
+        return out
+
+    # ---------------------------------------------------------------- delivery
+    def post(self, inputs: tuple, msg) -> None:
+        """Queue ``msg`` for each of ``inputs`` (a publisher's local subscriptions)."""
+        q = self._queue
+        idle = not q
+        for inp in inputs:
+            q.append((inp, msg))
+        if idle and not self._draining:
+            self._arm()
+
+    @property
+    def pending(self) -> int:
+        return len(self._queue)
+
+    def drain(self) -> None:
+        """Deliver what is queued, in order, for at most :data:`DRAIN_S` (what the callbacks
+        publish meanwhile is delivered in the same drain: a lockstep tick's chain runs
+        through without a wait-set round trip per hop)."""
+        q = self._queue
+        if self._wake is not None:
+            self._wake.cancel()
+        self._draining = True
+        deadline = time.perf_counter() + DRAIN_S
+        n = 0
+        try:
+            while q:
+                inp, msg = q.popleft()
+                inp.deliver(msg)
+                n += 1
+                if not n % 8 and time.perf_counter() > deadline:
+                    break
+        finally:
+            self.delivered += n
+            self._draining = False
+            if q and self._wake_node is not None:
+                self._arm()

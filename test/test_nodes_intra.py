@@ -1,0 +1,252 @@
+"""In-process delivery between the nodes of one process (``nodes/intra.py``).
+
+Real rclpy nodes on a private context: two stand-in graph nodes publish and subscribe one
+topic through an :class:`IntraProcessBus`; a plain rclpy node in the same process stands for
+everything outside it (it has no bus, so it is reached over DDS only).
+"""
+from __future__ import annotations
+
+import time
+
+import pytest
+import rclpy
+from geometry_msgs.msg import Vector3Stamped
+from rclpy.serialization import serialize_message
+
+from aerial_manipulator.nodes import convert
+from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS, GraphNode
+from aerial_manipulator.nodes.executor import LeanExecutor
+from aerial_manipulator.nodes.intra import DRAIN_S, IntraProcessBus
+
+TOPIC = '/intra_test/v'
+
+
+class Source(GraphNode):
+    def __init__(self, *, qos=COMMAND_QOS, **kw) -> None:
+        super().__init__('source', **kw)
+        self.pub = self.create_publisher(Vector3Stamped, TOPIC, qos)
+
+
+class Sink(GraphNode):
+    def __init__(self, name: str, *, raw: bool, qos=COMMAND_QOS, **kw) -> None:
+        super().__init__(name, **kw)
+        self.got = []
+        self.input = self.subscribe(Vector3Stamped, TOPIC, self.got.append, qos=qos, raw=raw)
+
+
+def _msg(stamp_ns: int, x: float) -> Vector3Stamped:
+    return convert.vector3_msg(stamp_ns, (x, 0.0, 0.0))
+
+
+def _spin_until(ex, cond, timeout_s: float = 5.0) -> bool:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end and not cond():
+        ex.spin_once(timeout_sec=0.01)
+    return cond()
+
+
+def _vector_x(item) -> float:
+    if isinstance(item, bytes):
+        return float(convert.vector3_from_cdr(item, limit=1e9).vector[0])
+    return item.vector.x
+
+
+@pytest.mark.parametrize('source_first', [True, False])
+def test_a_topic_published_in_the_process_is_delivered_without_dds(ros_context, source_first):
+    bus = IntraProcessBus()
+    make_src = lambda: Source(context=ros_context, intra_process=bus)  # noqa: E731
+    if source_first:
+        src = make_src()
+    raw = Sink('raw_sink', raw=True, context=ros_context, intra_process=bus)
+    obj = Sink('msg_sink', raw=False, context=ros_context, intra_process=bus)
+    if not source_first:
+        src = make_src()
+    ex = LeanExecutor(context=ros_context)
+    for n in (src, raw, obj):
+        ex.add_node(n)
+    try:
+        # Served by the bus: no DDS reader left, the publisher knows its two local readers.
+        for sink in (raw, obj):
+            assert sink.input.in_process and sink.input.subscription is None
+            assert all(s.topic_name != TOPIC for s in sink.subscriptions)
+            assert sink.input.get_publisher_count() == 1
+        assert src.pub.intra_process_subscription_count() == 2
+        assert bus.topics() == {TOPIC: 2}
+        # Bytes and message objects, alternately: each sink gets every one, in order, in the
+        # form it asked for (the same bytes object / the same message where the forms agree).
+        sent = []
+        for k in range(1, 21):
+            m = _msg(k * 2_000_000, float(k))
+            item = convert.vector3_cdr(k * 2_000_000, (float(k), 0.0, 0.0)) if k % 2 else m
+            sent.append(item)
+            src.pub.publish(item)
+        assert _spin_until(ex, lambda: len(raw.got) == 20 and len(obj.got) == 20)
+        assert all(isinstance(g, bytes) for g in raw.got)
+        assert all(isinstance(g, Vector3Stamped) for g in obj.got)
+        assert [_vector_x(g) for g in raw.got] == [float(k) for k in range(1, 21)]
+        assert [g.vector.x for g in obj.got] == [float(k) for k in range(1, 21)]
+        assert raw.got[0] is sent[0] and obj.got[1] is sent[1]
+        assert raw.got[1] == serialize_message(sent[1])
+        assert bus.delivered == 40
+    finally:
+        ex.shutdown()
+        for n in (src, raw, obj):
+            n.destroy_node()
+
+
+def test_subscribers_outside_the_process_still_receive_every_message(ros_context):
+    bus = IntraProcessBus()
+    src = Source(context=ros_context, intra_process=bus)
+    sink = Sink('sink', raw=True, context=ros_context, intra_process=bus)
+    outside = rclpy.create_node('outside', context=ros_context)
+    heard = []
+    outside.create_subscription(Vector3Stamped, TOPIC, heard.append, COMMAND_QOS)
+    ex = LeanExecutor(context=ros_context)
+    for n in (src, sink, outside):
+        ex.add_node(n)
+    try:
+        assert _spin_until(ex, lambda: src.pub.get_subscription_count() == 1)
+        for k in range(1, 11):
+            src.pub.publish(convert.vector3_cdr(k * 1_000_000, (float(k), 0.0, 0.0)))
+        assert _spin_until(ex, lambda: len(heard) == 10 and len(sink.got) == 10)
+        assert [m.vector.x for m in heard] == [float(k) for k in range(1, 11)]
+        # get_subscription_count stays rclpy's (DDS readers): the local one is not in it.
+        assert src.pub.get_subscription_count() == 1
+    finally:
+        ex.shutdown()
+        for n in (src, sink, outside):
+            n.destroy_node()
+
+
+def test_a_subscription_dds_would_not_match_stays_on_dds(ros_context):
+    """A reliable reader never matches a best-effort writer; in-process it must not either."""
+    bus = IntraProcessBus()
+    src = Source(qos=SENSOR_QOS, context=ros_context, intra_process=bus)
+    sink = Sink('sink', raw=False, qos=COMMAND_QOS, context=ros_context, intra_process=bus)
+    try:
+        assert not sink.input.in_process
+        assert src.pub.intra_process_subscription_count() == 0
+        assert bus.topics() == {}
+    finally:
+        src.destroy_node()
+        sink.destroy_node()
+
+
+def test_when_the_local_publisher_goes_the_subscription_returns_to_dds(ros_context):
+    bus = IntraProcessBus()
+    src = Source(context=ros_context, intra_process=bus)
+    sink = Sink('sink', raw=False, context=ros_context, intra_process=bus)
+    assert sink.input.in_process
+    src.destroy_node()
+    assert not sink.input.in_process and bus.topics() == {}
+    outside = rclpy.create_node('outside', context=ros_context)
+    pub = outside.create_publisher(Vector3Stamped, TOPIC, COMMAND_QOS)
+    ex = LeanExecutor(context=ros_context)
+    ex.add_node(sink)
+    ex.add_node(outside)
+    try:
+        assert _spin_until(ex, lambda: pub.get_subscription_count() == 1)
+        pub.publish(_msg(5_000_000, 7.0))
+        assert _spin_until(ex, lambda: len(sink.got) == 1)
+        assert sink.got[0].vector.x == 7.0
+    finally:
+        ex.shutdown()
+        sink.destroy_node()
+        outside.destroy_node()
+
+
+def test_a_publisher_outside_the_process_is_reported_unheard(ros_context):
+    bus = IntraProcessBus()
+    src = Source(context=ros_context, intra_process=bus)
+    sink = Sink('sink', raw=False, context=ros_context, intra_process=bus)
+    outside = rclpy.create_node('outside', context=ros_context)
+    outside.create_publisher(Vector3Stamped, TOPIC, COMMAND_QOS)
+    ex = LeanExecutor(context=ros_context)
+    for n in (src, sink, outside):
+        ex.add_node(n)
+    key = f'intra_process.unheard.{TOPIC}'
+    try:
+        assert _spin_until(ex, lambda: sink.count_publishers(TOPIC) == 2)
+        status = {kv.key: kv.value for kv in sink.diag.status().values}
+        assert status[key] == '1'
+        assert 'unheard' in sink.diag.status().message
+    finally:
+        ex.shutdown()
+        for n in (src, sink, outside):
+            n.destroy_node()
+
+
+class Echo(GraphNode):
+    """Answers every message on ``inp`` with one on ``out``: two of them chain forever."""
+
+    def __init__(self, name: str, inp: str, out: str, **kw) -> None:
+        super().__init__(name, **kw)
+        self.pub = self.create_publisher(Vector3Stamped, out, COMMAND_QOS)
+        self.n = 0
+        self.subscribe(Vector3Stamped, inp, self.on_msg, qos=COMMAND_QOS, raw=True)
+
+    def on_msg(self, data: bytes) -> None:
+        self.n += 1
+        self.pub.publish(convert.vector3_cdr(self.n, (0.0, 0.0, 0.0)))
+
+
+def test_an_endless_chain_of_local_messages_leaves_the_executor_its_timers(ros_context):
+    bus = IntraProcessBus()
+    a = Echo('echo_a', '/intra_test/a', '/intra_test/b', context=ros_context,
+             intra_process=bus)
+    b = Echo('echo_b', '/intra_test/b', '/intra_test/a', context=ros_context,
+             intra_process=bus)
+    fired = []
+    a.steady_timer(0.01, lambda: fired.append(time.monotonic()))
+    ex = LeanExecutor(context=ros_context)
+    ex.add_node(a)
+    ex.add_node(b)
+    try:
+        a.pub.publish(convert.vector3_cdr(1, (0.0, 0.0, 0.0)))
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 0.5:
+            ex.spin_once(timeout_sec=0.01)
+        assert a.n + b.n > 1000 and bus.pending > 0    # the chain never ran dry
+        assert len(fired) >= 5                         # and the 100 Hz timer still ran
+        assert DRAIN_S <= 0.01
+    finally:
+        ex.shutdown()
+        a.destroy_node()
+        b.destroy_node()
+
+
+def test_composed_delivers_in_process_unless_told_not_to(ros_context):
+    """``composed`` says what it delivers in-process; ``--intra-process off`` sends it through
+    DDS; a wrong value is refused, naming the flag."""
+    import signal
+    import subprocess
+
+    from conftest import child_env, executable
+    probe = rclpy.create_node('intra_probe', context=ros_context)
+    ex = LeanExecutor(context=ros_context)
+    ex.add_node(probe)
+
+    def run(*flags) -> str:
+        p = subprocess.Popen([executable('composed'), '--nodes',
+                              'accel_estimator_node,feedforward_node', *flags],
+                             env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True)
+        try:
+            assert _spin_until(ex, lambda: probe.count_publishers('/control/feedforward') > 0,
+                               30.0), 'composed did not start'
+        finally:
+            p.send_signal(signal.SIGINT)
+            _, err = p.communicate(timeout=30)
+        assert p.returncode == 0, err
+        _spin_until(ex, lambda: probe.count_publishers('/control/feedforward') == 0, 10.0)
+        return err
+
+    try:
+        assert 'in-process delivery: /angular_acceleration (x1)' in run()
+        assert 'in-process delivery' not in run('--intra-process', 'off')
+        bad = subprocess.run([executable('composed'), '--intra-process', 'maybe'],
+                             env=child_env(), capture_output=True, text=True, timeout=60)
+        assert bad.returncode == 2 and '--intra-process' in bad.stderr
+    finally:
+        ex.shutdown()
+        probe.destroy_node()
