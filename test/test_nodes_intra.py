@@ -250,3 +250,41 @@ def test_composed_delivers_in_process_unless_told_not_to(ros_context):
     finally:
         ex.shutdown()
         probe.destroy_node()
+
+
+class Relay(GraphNode):
+    """Logs each message on ``/intra_test/x`` and publishes one on ``/intra_test/y``."""
+
+    def __init__(self, log: list, **kw) -> None:
+        super().__init__('relay', **kw)
+        self.log = log
+        self.pub = self.create_publisher(Vector3Stamped, '/intra_test/y', COMMAND_QOS)
+        self.subscribe(Vector3Stamped, '/intra_test/x', self.on_x, qos=COMMAND_QOS)
+
+    def on_x(self, msg) -> None:
+        self.log.append(('relay', msg.vector.x))
+        self.pub.publish(msg)
+
+
+def test_what_a_callback_publishes_is_delivered_before_the_rest_of_the_queue(ros_context):
+    bus = IntraProcessBus()
+    log = []
+    src = Source(context=ros_context, intra_process=bus)   # publishes TOPIC; unused here
+    x_pub = src.create_publisher(Vector3Stamped, '/intra_test/x', COMMAND_QOS)
+    relay = Relay(log, context=ros_context, intra_process=bus)
+    sink = GraphNode('y_sink', context=ros_context, intra_process=bus)
+    sink.subscribe(Vector3Stamped, '/intra_test/y', lambda m: log.append(('sink', m.vector.x)),
+                   qos=COMMAND_QOS)
+    ex = LeanExecutor(context=ros_context)
+    for n in (src, relay, sink):
+        ex.add_node(n)
+    try:
+        x_pub.publish(_msg(1, 1.0))
+        x_pub.publish(_msg(2, 2.0))
+        assert _spin_until(ex, lambda: len(log) == 4)
+        # depth first; breadth first would give relay 1, relay 2, sink 1, sink 2
+        assert log == [('relay', 1.0), ('sink', 1.0), ('relay', 2.0), ('sink', 2.0)]
+    finally:
+        ex.shutdown()
+        for n in (src, relay, sink):
+            n.destroy_node()

@@ -139,8 +139,9 @@ class FeedforwardNode(GraphNode):
         if u_ff != out.torque_nm:
             self.diag.event('torque_clamped')
         self.pub_ff.publish(convert.wrench_cdr(stamp_ns, convert.ZERO3, (0.0, u_ff, 0.0)))
-        self.pub_js.publish(convert.joint_state_msg(stamp_ns, out.body_angles, out.body_rates,
-                                                    out.joint_torques))
+        if self.pub_js.has_subscribers():
+            self.pub_js.publish(convert.joint_state_msg(stamp_ns, out.body_angles,
+                                                        out.body_rates, out.joint_torques))
 
 
 main = main_for(FeedforwardNode, 'feedforward_node')

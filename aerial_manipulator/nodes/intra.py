@@ -16,10 +16,10 @@ is served by the bus instead of DDS:
   have one) — recorders, test rigs and other processes see the topic as before;
 * the queue is drained on the process' one executor by a steady timer armed per use (as
   sim_node's "step again" kick: it works with every executor, and rclpy's EventsExecutor has
-  no guard conditions), so the callbacks run on the executor thread in publication order,
-  one after another as if each had been taken from its own queue; a drain stops after
-  :data:`DRAIN_S` so timers, services and DDS traffic still get their turn, and re-arms
-  itself if work is left;
+  no guard conditions), so the callbacks run on the executor thread one after another,
+  depth first (what a callback publishes is delivered next: :meth:`IntraProcessBus.drain`);
+  a drain stops after :data:`DRAIN_S` so timers, services and DDS traffic still get their
+  turn, and re-arms itself if work is left;
 * a local subscription receives exactly what was published: the same bytes for a ``raw``
   subscription of a CDR publisher, the same message object for a message (callbacks must not
   modify a message they are handed, as with rclcpp's shared intra-process messages); a raw
@@ -61,6 +61,11 @@ class GraphPublisher(Publisher):
             if Publisher.get_subscription_count(self) == 0:   # nobody outside the process
                 return
         Publisher.publish(self, msg)
+
+    def has_subscribers(self) -> bool:
+        """Anyone to publish to, in the process or outside (a node skips building a message
+        nobody reads: a Python message costs tens of µs to build and serialise)."""
+        return bool(self._local) or Publisher.get_subscription_count(self) > 0
 
     def intra_process_subscription_count(self) -> int:
         """Subscriptions of this process served without DDS (not in ``get_subscription_count``)."""
@@ -130,6 +135,7 @@ class IntraProcessBus:
 
     def __init__(self) -> None:
         self._queue: deque = deque()
+        self._nested: list = []     # what the callback being delivered has published
         self._wake = self._wake_node = None
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._draining = False
@@ -199,12 +205,16 @@ class IntraProcessBus:
 
     # ---------------------------------------------------------------- delivery
     def post(self, inputs: tuple, msg) -> None:
-        """Queue ``msg`` for each of ``inputs`` (a publisher's local subscriptions)."""
+        """Queue ``msg`` for each of ``inputs`` (a publisher's local subscriptions): at the
+        back, or, published by a callback the drain is running, ahead of what was queued
+        before it (see :meth:`drain`)."""
+        if self._draining:
+            self._nested.extend((inp, msg) for inp in inputs)
+            return
         q = self._queue
         idle = not q
-        for inp in inputs:
-            q.append((inp, msg))
-        if idle and not self._draining:
+        q.extend((inp, msg) for inp in inputs)
+        if idle:
             self._arm()
 
     @property
@@ -212,10 +222,14 @@ class IntraProcessBus:
         return len(self._queue)
 
     def drain(self) -> None:
-        """Deliver what is queued, in order, for at most :data:`DRAIN_S` (what the callbacks
-        publish meanwhile is delivered in the same drain: a lockstep tick's chain runs
-        through without a wait-set round trip per hop)."""
-        q = self._queue
+        """Deliver what is queued, in order, for at most :data:`DRAIN_S`.
+
+        Depth first: what a callback publishes is delivered next, before the rest of the
+        queue (in the order it was published), as a chain of calls would run. In a lockstep
+        tick the answer chain ``imu`` → ``angular_acceleration`` → ``control/feedforward``
+        then completes without waiting behind the other nodes' inputs of the same tick. The
+        order is still fixed by what was published, so a run repeats itself."""
+        q, nested = self._queue, self._nested
         if self._wake is not None:
             self._wake.cancel()
         self._draining = True
@@ -224,7 +238,12 @@ class IntraProcessBus:
         try:
             while q:
                 inp, msg = q.popleft()
-                inp.deliver(msg)
+                try:
+                    inp.deliver(msg)
+                finally:
+                    if nested:
+                        q.extendleft(reversed(nested))
+                        nested.clear()
                 n += 1
                 if not n % 8 and time.perf_counter() > deadline:
                     break

@@ -123,6 +123,8 @@ class MocapNode(GraphNode):
             self.diag.event('odom_behind_held')
             return
         self._last_out_ns = stamp_ns
+        if not self.pub.has_subscribers():
+            return
         pose_cov = np.diag([est.position_var] * 3 + [est.orientation_var] * 3)
         # The velocity covariance is isotropic (one 2×2 P for all axes), hence the same in
         # the body frame.

@@ -427,6 +427,8 @@ class SimNode(GraphNode):
             self._diag_values()
 
     def _publish_truth(self, stamp_ns: int) -> None:
+        if not (self.pub_truth.has_subscribers() or self.pub_joints.has_subscribers()):
+            return
         g = self.sim.ground_truth()
         self.pub_truth.publish(cv.odometry_from_world(stamp_ns, g.position, g.quaternion,
                                                       g.velocity, g.body_rates))

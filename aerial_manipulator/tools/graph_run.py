@@ -407,7 +407,9 @@ def _start_graph(group: ProcessGroup, params: dict, sp: dict, *, namespace: str,
     else:
         for exe, p in params.items():
             group.start(exe, namespace=namespace, params=p)
-    subs = {'imu': 2 + ('l1_node' in params)}
+    # Across processes the nodes must have subscribed before sim_node starts; composed, they
+    # are served in-process (no DDS reader to count) and built before its first tick.
+    subs = {} if composed else {'imu': 2 + ('l1_node' in params)}
     wait_until(lambda: graph_ready(node, publishers=pubs, subscribers=subs), spin=spin,
                timeout_s=timeout_s, what=f'the graph ({sorted(pubs)})', group=group)
     if not composed:
