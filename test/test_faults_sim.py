@@ -97,6 +97,36 @@ def test_failsafe_disarms_at_the_floor_when_touchdown_is_not_seen():
     assert t == pytest.approx(0.2 + 1.5 + 0.5, abs=0.011)
 
 
+def test_failsafe_floor_fallback_waits_for_a_lagging_descent_to_come_down():
+    """The floor timer alone disarmed a vehicle whose descent lagged the ramp, in the air
+    (a CI run of the bridge failsafe test: 0.1-0.2 m up). It now waits for the estimate to be
+    low, and disarms regardless ``floor_backstop_s`` later."""
+    p = FailsafeParams(hold_s=0.1, land_rate_m_s=1.0, touchdown_confirm_s=0.5, floor_m=-0.5,
+                       floor_disarm_below_m=0.25, floor_backstop_s=2.0)
+    fs = MocapFailsafe(p)
+    fs.on_pose(0.0)
+    fs.target(0.2, (0, 0, 1), (0, 0, 1.0), (0, 0, 0))   # landing from z = 1 at t = 0.2
+    t = 0.2
+    # still descending (v_z -1 m/s: no touchdown seen), 0.6 m up, past the floor timer (2.2 s)
+    while t < 3.0:
+        assert fs.target(t, (0, 0, 1), (0, 0, 0.6), (0, 0, -1.0)) is not None, t
+        t = round(t + 0.01, 2)
+    # low from 3.0 s: disarmed touchdown_confirm_s later
+    while fs.target(t, (0, 0, 1), (0, 0, 0.1), (0, 0, -1.0)) is not None:
+        t = round(t + 0.01, 2)
+        assert t < 5.0
+    assert t == pytest.approx(3.5, abs=0.011)
+    # an estimate stuck high: the backstop, floor time (2.2 s) + 2 s
+    fs = MocapFailsafe(p)
+    fs.on_pose(0.0)
+    fs.target(0.2, (0, 0, 1), (0, 0, 1.0), (0, 0, 0))
+    t = 0.2
+    while fs.target(t, (0, 0, 1), (0, 0, 0.6), (0, 0, -1.0)) is not None:
+        t = round(t + 0.01, 2)
+        assert t < 6.0
+    assert t == pytest.approx(0.2 + 1.5 + 0.5 + 2.0, abs=0.011)
+
+
 def test_failsafe_refuses_a_non_positive_rate():
     with pytest.raises(ValueError, match='land_rate_m_s'):
         FailsafeParams(land_rate_m_s=0.0)

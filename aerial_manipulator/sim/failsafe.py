@@ -28,16 +28,24 @@ from aerial_manipulator.checks import positive_scalar
 class FailsafeParams:
     """Ground-station mocap-loss policy: hold s; landing descent m/s; touchdown = the
     estimated descent stalled (v_z above −½ the landing rate, after it was below) for
-    ``touchdown_confirm_s`` s; the landing target's floor, m (z, world), after which it
-    disarms ``touchdown_confirm_s`` s later whatever the estimate says."""
+    ``touchdown_confirm_s`` s; the landing target's floor, m (z, world).
+
+    When touchdown is not seen (a drifting estimate can keep v_z below the threshold), the
+    floor is the fallback: once the target has sat on it ``touchdown_confirm_s`` s, the
+    vehicle is disarmed as soon as its estimate has been below ``floor_disarm_below_m`` (m,
+    world z) for ``touchdown_confirm_s`` s — a descent that lags the ramp is still in the air,
+    and a timer alone disarmed it there — and in any case ``floor_backstop_s`` s later, so
+    that an estimate stuck high cannot leave the motors running on the floor for good."""
 
     hold_s: float = 1.0
     land_rate_m_s: float = 0.3
     touchdown_confirm_s: float = 0.5
     floor_m: float = -0.5
+    floor_disarm_below_m: float = 0.25
+    floor_backstop_s: float = 5.0
 
     def __post_init__(self) -> None:
-        for name in ('hold_s', 'land_rate_m_s', 'touchdown_confirm_s'):
+        for name in ('hold_s', 'land_rate_m_s', 'touchdown_confirm_s', 'floor_backstop_s'):
             positive_scalar(name, getattr(self, name))
 
 
@@ -55,6 +63,7 @@ class MocapFailsafe:
         self._last_pose = -math.inf
         self._land_from = None
         self._still_since = None
+        self._low_since = None
         self._descended = False
         self.landing_started_s = None
         self.landed_s = None
@@ -73,19 +82,24 @@ class MocapFailsafe:
             self.state, self.landing_started_s = 'landing', t_s
             self._land_from = (t_s, tuple(est_position))
         if self.state == 'landing':
-            return self._landing_target(t_s, est_velocity)
+            return self._landing_target(t_s, est_position, est_velocity)
         return None
 
-    def _landing_target(self, t_s: float, est_velocity):
+    def _landing_target(self, t_s: float, est_position, est_velocity):
+        p = self.p
         t0, (x, y, z) = self._land_from
-        stalled = est_velocity[2] > -0.5 * self.p.land_rate_m_s
+        stalled = est_velocity[2] > -0.5 * p.land_rate_m_s
         self._descended |= not stalled
         still = self._descended and stalled
         self._still_since = (self._still_since or t_s) if still else None
-        z_sp = max(z - self.p.land_rate_m_s * (t_s - t0), self.p.floor_m)
-        floor_held = z_sp <= self.p.floor_m and t_s - t0 > (z - self.p.floor_m) / \
-            self.p.land_rate_m_s + self.p.touchdown_confirm_s
-        if floor_held or (still and t_s - self._still_since >= self.p.touchdown_confirm_s):
+        low = est_position[2] <= p.floor_disarm_below_m
+        self._low_since = (self._low_since or t_s) if low else None
+        z_sp = max(z - p.land_rate_m_s * (t_s - t0), p.floor_m)
+        on_floor = t_s - t0 - (z - p.floor_m) / p.land_rate_m_s   # s the target sat there
+        floor_held = on_floor > p.touchdown_confirm_s and (
+            (low and t_s - self._low_since >= p.touchdown_confirm_s)
+            or on_floor > p.touchdown_confirm_s + p.floor_backstop_s)
+        if floor_held or (still and t_s - self._still_since >= p.touchdown_confirm_s):
             self.state, self.landed_s = 'landed', t_s
             return None
         return (x, y, z_sp)
