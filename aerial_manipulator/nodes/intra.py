@@ -44,8 +44,11 @@ from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 
-#: Longest a drain runs before the executor waits again (timers, services, DDS), s.
-DRAIN_S = 0.002
+#: Longest a drain runs before the executor waits again (timers, services, DDS), s. Well
+#: under the nodes' 20 ms matching timeouts; composed lockstep hover (fly_in_process, lean,
+#: 4 sim-s, two runs each): 1.93 / 2.07 x real time at 2 ms, 2.14 / 2.21 at 5 ms, 2.20 / 2.17
+#: at 20 ms.
+DRAIN_S = 0.005
 
 
 class GraphPublisher(Publisher):
