@@ -168,6 +168,38 @@ def test_lockstep_steps_on_each_answer(rig):
     assert len(answered) >= 99      # every tick but the first (published before matching)
 
 
+def test_a_tick_without_an_answer_in_the_window_counts_as_unanswered(rig):
+    """Every 10th tick left unanswered on control/l1 (the lockstep gives up on it after its
+    timeout): once out of the 64-tick window each counts, answered ones do not, and a topic
+    without a publisher (control/feedforward) counts nothing."""
+    from aerial_manipulator.nodes.sim_node import ANSWER_WINDOW
+    ex, build = rig
+    sim, probe = build(real_time_factor=0.0, lockstep_timeout_s=0.02)
+    pub = probe.create_publisher(WrenchStamped, 'control/l1', COMMAND_QOS)
+    skipped = set()
+
+    def answer(msg: Imu) -> None:
+        stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+        if (stamp // sim.period_ns) % 10 == 0:
+            skipped.add(stamp)
+            return
+        out = WrenchStamped()
+        out.header.stamp = msg.header.stamp
+        out.header.frame_id = 'base_link'
+        pub.publish(out)
+    probe.create_subscription(Imu, 'imu', answer, SENSOR_QOS)
+    _spin_until(ex, lambda: pub.get_subscription_count() >= 1)
+    n0 = sim.tick
+    _spin_until(ex, lambda: sim.tick >= n0 + ANSWER_WINDOW + 200)
+    expired = (sim.tick - ANSWER_WINDOW) * sim.period_ns
+    due = sum(1 for s in skipped if s <= expired)
+    l1, ff = sim.resolve_topic_name('control/l1'), sim.resolve_topic_name('control/feedforward')
+    assert due >= 15
+    # the first ticks, published before the probe matched, were not answered either
+    assert due <= sim.unanswered[l1] <= due + n0 + 2
+    assert sim.unanswered[ff] == 0
+
+
 def test_lockstep_holds_the_first_tick_until_the_recorders_subscribe(rig):
     """start_hold_matched: the run does not leave its first tick until the named publishers
     have that many matched subscriptions (a recorder then sees the run from its start), and

@@ -48,7 +48,10 @@ not by timers, and each ``/clock`` costs every ``use_sim_time`` node a callback)
 
 Latency: the steady time from publishing ``imu`` of tick k to each answer stamped t_k
 arriving here is kept per answer topic (``latency_s``, the last :data:`LATENCY_KEEP`: a
-60 s benchmark at 500 Hz) and summarised on ``/diagnostics``.
+60 s benchmark at 500 Hz) and summarised on ``/diagnostics``. A tick whose answer has not
+come :data:`ANSWER_WINDOW` ticks later (128 ms at 500 Hz, past the firmware's 0.1 s
+augmentation timeout: an answer that late is as good as lost) counts as unanswered on that
+topic (``value.unanswered.<topic>``), if the topic has a publisher.
 """
 from __future__ import annotations
 
@@ -84,6 +87,8 @@ TRUTH_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPo
 #: Latency samples kept per answer topic: 60 s at 500 Hz (~1 MB each). With 200 000 the
 #: soak saw sim_node's RSS grow 169.7 → 185.7 MB over its first ~600 s, then level off.
 LATENCY_KEEP = 30_000
+#: Ticks after which an unanswered tick counts as unanswered (and its send time is dropped).
+ANSWER_WINDOW = 64
 MAX_CATCH_UP = 2
 
 
@@ -174,6 +179,8 @@ class SimNode(GraphNode):
         self.gate = LockstepGate(self._answer_topics())
         self.latency_s = {t: deque(maxlen=LATENCY_KEEP) for t in self.gate.topics}
         self._sent_at: dict[int, float] = {}
+        self._answered: dict[str, set[int]] = {t: set() for t in self.gate.topics}
+        self.unanswered: dict[str, int] = {t: 0 for t in self.gate.topics}
         self._last_aug_ns = {'ff': -1, 'l1': -1}
         self._pending_mocap = ()
         self._make_io()
@@ -270,6 +277,7 @@ class SimNode(GraphNode):
             sent = self._sent_at.get(w.stamp_ns)
             if sent is not None:
                 self.latency_s[topic].append(time.perf_counter() - sent)
+                self._answered[topic].add(w.stamp_ns)
             if w.stamp_ns > self._last_aug_ns[source]:
                 self._last_aug_ns[source] = w.stamp_ns
                 self.sim.set_augmentation(w.torque, w.stamp_ns * 1e-9, source=source)
@@ -418,13 +426,23 @@ class SimNode(GraphNode):
         self.pub_xi1.publish(cv.vector3_cdr(stamp_ns, tel.rate_integral))
         self.pub_xi2.publish(cv.vector3_cdr(stamp_ns, tel.attitude_integral))
         self._sent_at[stamp_ns] = time.perf_counter()
-        self._sent_at.pop(stamp_ns - 64 * self.period_ns, None)
+        self._expire(stamp_ns - ANSWER_WINDOW * self.period_ns)
         self.pub_imu.publish(cv.imu_cdr(stamp_ns, tel.quaternion, tel.gyro, tel.accel))
         if self.tick % self._truth_every == 0:
             self._publish_truth(stamp_ns)
         if stamp_ns % 1_000_000_000 == 0:
             self._publish_battery(stamp_ns)
             self._diag_values()
+
+    def _expire(self, old_ns: int) -> None:
+        """Tick ``old_ns`` leaves the answer window: count the topics that did not answer."""
+        if self._sent_at.pop(old_ns, None) is None:
+            return
+        for topic, answered in self._answered.items():
+            if old_ns in answered:
+                answered.discard(old_ns)
+            elif self.answer_subs[topic].get_publisher_count() > 0:
+                self.unanswered[topic] += 1
 
     def _publish_truth(self, stamp_ns: int) -> None:
         if not (self.pub_truth.has_subscribers() or self.pub_joints.has_subscribers()):
@@ -452,6 +470,8 @@ class SimNode(GraphNode):
         v['ticks_published'] = str(self.tick + 1)
         for topic, n in s.answers.items():
             v[f'answers.{topic}'] = str(n)
+        for topic, n in self.unanswered.items():
+            v[f'unanswered.{topic}'] = str(n)
         for topic, lat in self.latency_s.items():
             if lat:
                 a = np.fromiter(lat, float)

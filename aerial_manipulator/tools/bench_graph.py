@@ -9,8 +9,11 @@ Measured in one run, on this machine, and printed (nothing asserted):
    ``composed`` process. ``sim_node`` times, on its own steady clock, the span from publishing
    ``imu`` of tick k to each answer stamped t_k arriving back (``control/feedforward`` via
    ``accel_estimator_node`` → ``feedforward_node``: three hops; ``control/l1``: two), and counts
-   ticks published and answers received — a missing answer is a dropped message somewhere on
-   its path — between its status after :data:`WARMUP_S` of sim time (discovery) and its last.
+   ticks published, answers received, and ticks *unanswered*: no answer within
+   ``ANSWER_WINDOW`` ticks (128 ms, past the firmware's 0.1 s augmentation timeout) — a
+   dropped message somewhere on its path. Ticks minus answers was the count before; it also
+   counted the answers still in flight at the last status — between its status after
+   :data:`WARMUP_S` of sim time (discovery) and its last.
    Figures are read from its ``/diagnostics``; the latency percentiles cover the whole run. Reported: median, p99, and the median
    as a ratio to the ping-pong round trip's median.
 3. **Lockstep speed** — the same graph and hover at
@@ -43,6 +46,7 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy
 from aerial_manipulator.dds import apply_dds_defaults
 from aerial_manipulator.nodes.common import make_executor
 from aerial_manipulator.nodes.intra import IntraProcessBus
+from aerial_manipulator.nodes.sim_node import ANSWER_WINDOW
 from aerial_manipulator.tools import bench_pingpong
 from aerial_manipulator.tools.graph_run import Configuration, fly, fly_in_process, node_params
 from aerial_manipulator.tools.procs import (ProcessGroup, graph_ready, reserved_domain,
@@ -126,7 +130,8 @@ def graph_at_rate(ctx, *, composed: bool, seconds: float, log_dir: Path) -> dict
     for t in ANSWERS:
         out[t] = {'median_ms': float(d.get(f'value.latency_ms.{t}.median', 'nan')),
                   'p99_ms': float(d.get(f'value.latency_ms.{t}.p99', 'nan')),
-                  'answers': delta(f'value.answers.{t}')}
+                  'answers': delta(f'value.answers.{t}'),
+                  'unanswered': delta(f'value.unanswered.{t}')}
     return out
 
 
@@ -189,10 +194,9 @@ def _print_rate(label: str, r: dict, rtt_ms: float) -> None:
     print(f'  {label}: {r["ticks"]} ticks published')
     for t in ANSWERS:
         a = r[t]
-        drops = max(0, r['ticks'] - a['answers'])
         print(f'    {t:<24} median {a["median_ms"]:.3f} ms  p99 {a["p99_ms"]:.3f} ms  '
               f'ratio to ping-pong {a["median_ms"] / rtt_ms:.2f}  answers {a["answers"]}  '
-              f'dropped {drops}')
+              f'unanswered {a["unanswered"]} (none within {ANSWER_WINDOW} ticks)')
     if r['events']:
         print('    matching: ' + ', '.join(f'{k} {v}' for k, v in r['events'].items()))
 
