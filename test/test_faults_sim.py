@@ -127,9 +127,23 @@ def test_failsafe_floor_fallback_waits_for_a_lagging_descent_to_come_down():
     assert t == pytest.approx(0.2 + 1.5 + 0.5 + 2.0, abs=0.011)
 
 
+def test_failsafe_without_an_estimate_lands_from_the_target_on_the_floor_timer():
+    p = FailsafeParams(hold_s=0.1, land_rate_m_s=1.0, touchdown_confirm_s=0.5, floor_m=-0.5)
+    fs = MocapFailsafe(p)
+    fs.on_pose(0.0)
+    assert fs.target(0.2, (0, 0, 1), None, None) == (0, 0, 1)   # landing from the target
+    t = 0.2
+    while fs.target(t, (0, 0, 1), None, None) is not None:
+        t = round(t + 0.01, 2)
+        assert t < 5.0
+    assert t == pytest.approx(0.2 + 1.5 + 0.5, abs=0.011)   # no backstop wait
+
+
 def test_failsafe_refuses_a_non_positive_rate():
     with pytest.raises(ValueError, match='land_rate_m_s'):
         FailsafeParams(land_rate_m_s=0.0)
+    with pytest.raises(ValueError, match='floor_disarm_below_m'):
+        FailsafeParams(floor_disarm_below_m=float('nan'))
 
 
 # ------------------------------------------------------------- the soak's accounting

@@ -73,21 +73,22 @@ def test_a_topic_published_in_the_process_is_delivered_without_dds(ros_context, 
         assert src.pub.intra_process_subscription_count() == 2
         assert bus.topics() == {TOPIC: 2}
         # Bytes and message objects, alternately: each sink gets every one, in order, in the
-        # form it asked for (the same bytes object / the same message where the forms agree).
+        # form it asked for (the same bytes object / the same message where the forms agree);
+        # 10 = the sinks' depth (COMMAND_QOS), all queued before the first drain.
         sent = []
-        for k in range(1, 21):
+        for k in range(1, 11):
             m = _msg(k * 2_000_000, float(k))
             item = convert.vector3_cdr(k * 2_000_000, (float(k), 0.0, 0.0)) if k % 2 else m
             sent.append(item)
             src.pub.publish(item)
-        assert _spin_until(ex, lambda: len(raw.got) == 20 and len(obj.got) == 20)
+        assert _spin_until(ex, lambda: len(raw.got) == 10 and len(obj.got) == 10)
         assert all(isinstance(g, bytes) for g in raw.got)
         assert all(isinstance(g, Vector3Stamped) for g in obj.got)
-        assert [_vector_x(g) for g in raw.got] == [float(k) for k in range(1, 21)]
-        assert [g.vector.x for g in obj.got] == [float(k) for k in range(1, 21)]
+        assert [_vector_x(g) for g in raw.got] == [float(k) for k in range(1, 11)]
+        assert [g.vector.x for g in obj.got] == [float(k) for k in range(1, 11)]
         assert raw.got[0] is sent[0] and obj.got[1] is sent[1]
         assert raw.got[1] == serialize_message(sent[1])
-        assert bus.delivered == 40
+        assert bus.delivered == 20
     finally:
         ex.shutdown()
         for n in (src, raw, obj):
@@ -288,3 +289,125 @@ def test_what_a_callback_publishes_is_delivered_before_the_rest_of_the_queue(ros
         ex.shutdown()
         for n in (src, relay, sink):
             n.destroy_node()
+
+
+def test_a_destroyed_node_gets_nothing_more_and_its_publisher_delivers_nothing(ros_context):
+    bus = IntraProcessBus()
+    src = Source(context=ros_context, intra_process=bus)
+    sink = Sink('sink', raw=False, context=ros_context, intra_process=bus)
+    other = Sink('other', raw=False, context=ros_context, intra_process=bus)
+    ex = LeanExecutor(context=ros_context)
+    for n in (src, sink, other):
+        ex.add_node(n)
+    try:
+        src.pub.publish(_msg(1, 1.0))          # queued for both sinks
+        sink.destroy_node()
+        assert _spin_until(ex, lambda: len(other.got) == 1)
+        ex.spin_once(timeout_sec=0.05)
+        assert sink.got == [] and bus.pending == 0
+        pub = src.pub
+        src.destroy_node()
+        assert pub._local == () and bus.topics() == {}
+    finally:
+        ex.shutdown()
+        other.destroy_node()
+
+
+def test_an_input_keeps_its_depth_as_keep_last_would(ros_context):
+    """More published than the input's depth before it is drained: the oldest go, counted."""
+    from rclpy.qos import QoSProfile
+    bus = IntraProcessBus()
+    src = Source(context=ros_context, intra_process=bus)
+    sink = Sink('sink', raw=False, qos=QoSProfile(depth=5), context=ros_context,
+                intra_process=bus)
+    ex = LeanExecutor(context=ros_context)
+    ex.add_node(src)
+    ex.add_node(sink)
+    try:
+        for k in range(1, 21):
+            src.pub.publish(_msg(k, float(k)))
+        assert _spin_until(ex, lambda: bus.pending == 0)
+        assert [m.vector.x for m in sink.got] == [16.0, 17.0, 18.0, 19.0, 20.0]
+        assert sink.input.dropped == 15
+        assert sink.diag.events[f'intra_process_dropped.{TOPIC}'] == 15
+    finally:
+        ex.shutdown()
+        src.destroy_node()
+        sink.destroy_node()
+
+
+def test_a_publish_from_another_thread_is_delivered_and_wakes_the_executor(ros_context):
+    import threading
+
+    from rclpy.qos import QoSProfile
+    bus = IntraProcessBus()
+    src = Source(context=ros_context, intra_process=bus)
+    sink = Sink('sink', raw=True, qos=QoSProfile(depth=1000), context=ros_context,
+                intra_process=bus)
+    ex = LeanExecutor(context=ros_context)
+    ex.add_node(src)
+    ex.add_node(sink)
+    try:
+        src.pub.publish(_msg(1, 0.0))         # a first drain on this (the executor) thread
+        assert _spin_until(ex, lambda: len(sink.got) == 1)
+
+        def burst():
+            for k in range(2, 202):
+                src.pub.publish(convert.vector3_cdr(k, (float(k), 0.0, 0.0)))
+        t = threading.Thread(target=burst)
+        t.start()
+        end = time.monotonic() + 10.0
+        while (t.is_alive() or len(sink.got) < 201) and time.monotonic() < end:
+            ex.spin_once(timeout_sec=1.0)     # a long wait: only the guard can end it early
+        t.join()
+        assert [_vector_x(g) for g in sink.got[1:]] == [float(k) for k in range(2, 202)]
+        assert bus._guard is not None          # the other thread's posts took the guard path
+    finally:
+        ex.shutdown()
+        src.destroy_node()
+        sink.destroy_node()
+
+
+def test_wrong_message_type_is_refused_as_by_rclpy(ros_context):
+    bus = IntraProcessBus()
+    src = Source(context=ros_context, intra_process=bus)
+    sink = Sink('sink', raw=False, context=ros_context, intra_process=bus)
+    try:
+        with pytest.raises(TypeError, match='Vector3Stamped'):
+            src.pub.publish('not a message')
+        assert bus.pending == 0
+    finally:
+        src.destroy_node()
+        sink.destroy_node()
+
+
+def test_use_sim_time_off_and_on_again_leaves_one_clock_input(ros_context):
+    """rclpy's TimeSource destroys and re-creates its /clock subscription when use_sim_time
+    changes; served in-process, the node must end with exactly one /clock input."""
+    from rosgraph_msgs.msg import Clock as ClockMsg
+    from rclpy.parameter import Parameter
+
+    from aerial_manipulator.nodes.common import COMMAND_QOS as QOS
+    bus = IntraProcessBus()
+    clock_src = GraphNode('clock_src', context=ros_context, intra_process=bus)
+    clock_pub = clock_src.create_publisher(ClockMsg, '/clock', QOS)
+    node = GraphNode('timed', context=ros_context, intra_process=bus,
+                     parameter_overrides=[Parameter('use_sim_time', value=True)])
+    ex = LeanExecutor(context=ros_context)
+    ex.add_node(clock_src)
+    ex.add_node(node)
+
+    def clocks():
+        return [i for i in node.inputs if i.topic_name == '/clock']
+    try:
+        assert len(clocks()) == 1 and clocks()[0].in_process
+        node.set_parameters([Parameter('use_sim_time', value=False)])
+        assert clocks() == [] and bus.topics().get('/clock') is None
+        node.set_parameters([Parameter('use_sim_time', value=True)])
+        assert len(clocks()) == 1 and clocks()[0].in_process
+        clock_pub.publish(ClockMsg(clock=convert.ns_to_stamp(7_000_000_000)))
+        assert _spin_until(ex, lambda: node.now_ns() == 7_000_000_000)
+    finally:
+        ex.shutdown()
+        clock_src.destroy_node()
+        node.destroy_node()

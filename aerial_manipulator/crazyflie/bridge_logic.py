@@ -180,13 +180,14 @@ class SetpointGuard:
         """The setpoint to send now, or None (no target, or landed: disarm).
 
         ``est_position`` (3,) m and ``est_velocity`` (3,) m/s are the vehicle's own estimate
-        (world); without one the landing starts from the target at rest.
+        (world); without one the landing starts from the target and the failsafe's floor
+        timer alone disarms (:meth:`~aerial_manipulator.sim.failsafe.MocapFailsafe.target`).
         """
         if self.target is None:
             return None
         x, y, z, yaw = self.target
-        pos = (x, y, z) if est_position is None else tuple(est_position)
-        vel = (0.0, 0.0, 0.0) if est_velocity is None else tuple(est_velocity)
+        pos = None if est_position is None else tuple(est_position)
+        vel = None if est_velocity is None else tuple(est_velocity)
         was_landing = self.failsafe.state == 'landing'
         xyz = self.failsafe.target(t_s, (x, y, z), pos, vel)
         self.landings += self.failsafe.state == 'landing' and not was_landing

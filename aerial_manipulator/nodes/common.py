@@ -142,9 +142,25 @@ class GraphNode(Node):
                                     event_callbacks=event_callbacks, **kw)
         inp = Input(self, msg_type, sub.topic_name, callback, qos_profile, raw, sub)
         self.inputs.append(inp)
-        if self._bus is not None:
+        # a callback that also takes the message info stays on DDS (the bus has none to give)
+        if self._bus is not None and sub._callback_type is sub.CallbackType.MessageOnly:
             self._bus.add_input(inp)
         return sub
+
+    def destroy_subscription(self, subscription) -> bool:
+        """rclpy's, and the :class:`~.intra.Input` made with it leaves :attr:`inputs` and the
+        bus — also when the bus already serves it in-process and its DDS reader is gone
+        (rclpy's TimeSource destroys its ``/clock`` subscription when ``use_sim_time`` is
+        turned off)."""
+        inp = next((i for i in self.inputs if i.created_with is subscription), None)
+        if inp is None:
+            return super().destroy_subscription(subscription)
+        self.inputs.remove(inp)
+        if self._bus is not None:
+            self._bus.remove_input(inp)
+        if inp.subscription is not None:
+            return super().destroy_subscription(inp.subscription)
+        return True
 
     def dds_subscription(self, msg_type, topic, callback, qos_profile, *, raw: bool = False,
                          event_callbacks=None, **kw):
@@ -357,6 +373,10 @@ def spin_nodes(nodes, *, executor=None) -> None:
             raise
     finally:
         executor.shutdown()
+        for n in nodes:
+            bus = getattr(n, '_bus', None)
+            if bus is not None:
+                bus.close()
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown()

@@ -35,11 +35,13 @@ gate) still see the local publishers, which keep their DDS writers.
 """
 from __future__ import annotations
 
+import threading
 import time
 from collections import defaultdict, deque
 from typing import Callable
 
 from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
@@ -60,6 +62,8 @@ class GraphPublisher(Publisher):
     def publish(self, msg) -> None:
         local = self._local
         if local:
+            if not isinstance(msg, (self.msg_type, bytes)):   # as rclpy's publish refuses it
+                raise TypeError(f'Expected {self.msg_type}, got {type(msg)}')
             self._bus.post(local, msg)
             if Publisher.get_subscription_count(self) == 0:   # nobody outside the process
                 return
@@ -92,7 +96,13 @@ class Input:
         self.qos_profile = qos_profile
         self.raw = raw
         self.subscription = subscription   # None once served in-process
+        self.created_with = subscription   # what the node's caller holds
         self.local_publishers: tuple[GraphPublisher, ...] = ()
+        # KEEP_LAST in-process: posts numbered; those more than ``depth`` behind are dropped
+        self.depth = max(int(qos_profile.depth), 1)
+        self.posted = 0
+        self.skip_to = 0
+        self.dropped = 0
 
     @property
     def in_process(self) -> bool:
@@ -134,14 +144,22 @@ class IntraProcessBus:
     them; a topic is re-examined whenever one is added or removed, so the order in which the
     nodes are built does not matter and what a node publishes from its constructor (sim_node's
     first tick) is already delivered in-process.
+
+    Each input keeps its QoS depth as DDS would (KEEP_LAST): a message more than ``depth``
+    posts behind the newest is dropped when its turn comes, counted on the node's
+    ``/diagnostics`` (``event.intra_process_dropped.<topic>``). A publish from a thread other
+    than the one draining is queued at the back and wakes the executor through a guard
+    condition (the drain's own timer is for the executor thread).
     """
 
     def __init__(self) -> None:
         self._queue: deque = deque()
         self._nested: list = []     # what the callback being delivered has published
-        self._wake = self._wake_node = None
+        self._wake = self._guard = self._wake_node = None
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._draining = False
+        self._drain_thread: int | None = None
+        self._closing = False
         self.delivered = 0
         self._pubs: dict[str, list[GraphPublisher]] = defaultdict(list)
         self._inputs: dict[str, list[Input]] = defaultdict(list)
@@ -158,27 +176,44 @@ class IntraProcessBus:
             self._wake_node = inp.node
         self._rewire(inp.topic_name)
 
+    def remove_input(self, inp: Input) -> None:
+        """Forget one input (its node destroys the subscription); its queued messages go."""
+        inputs = self._inputs.get(inp.topic_name, [])
+        if inp in inputs:
+            inputs.remove(inp)
+            self._purge(lambda i: i is inp)
+            self._rewire(inp.topic_name)
+
     def remove_node(self, node) -> None:
-        """Forget ``node``'s publishers and inputs (it is being destroyed)."""
+        """Forget ``node``'s publishers and inputs (it is being destroyed): what is queued for
+        it is dropped, and its publishers deliver nothing more."""
         mine = list(node.publishers)
+        for pub in mine:
+            if isinstance(pub, GraphPublisher):
+                pub._local, pub._bus = (), None
         for topic in set(self._pubs) | set(self._inputs):
             self._pubs[topic] = [p for p in self._pubs[topic] if p not in mine]
             self._inputs[topic] = [i for i in self._inputs[topic] if i.node is not node]
             self._rewire(topic)
+        self._purge(lambda i: i.node is node)
         if self._wake_node is node:
-            self._wake = self._wake_node = None
+            self._wake = self._guard = self._wake_node = None
             rest = [i for ins in self._inputs.values() for i in ins]
             if rest:
                 self._wake_node = rest[0].node
                 if self._queue:
                     self._arm()
 
-    def _arm(self) -> None:
-        """Have the executor drain the queue as soon as it is free."""
-        if self._wake is None:   # made on first use: the node may still be under construction
-            self._wake = self._wake_node.create_timer(1e-6, self.drain, clock=self._steady,
-                                                      autostart=False)
-        self._wake.reset()
+    def close(self) -> None:
+        """The process is shutting down: nodes about to be destroyed get no DDS readers back."""
+        self._closing = True
+
+    def _purge(self, gone) -> None:
+        for seq in (self._queue, self._nested):
+            kept = [e for e in seq if not gone(e[0])]
+            if len(kept) != len(seq):
+                seq.clear()
+                seq.extend(kept)
 
     def _rewire(self, topic: str) -> None:
         pubs = self._pubs.get(topic, [])
@@ -186,9 +221,10 @@ class IntraProcessBus:
         for inp in self._inputs.get(topic, []):
             local = bool(pubs) and all(_matches(p, inp) for p in pubs)
             if local and not inp.in_process:
-                inp.node.destroy_subscription(inp.subscription)
+                Node.destroy_subscription(inp.node, inp.subscription)
                 inp.subscription = None
-            elif not local and inp.in_process and inp.node.context.ok():   # not at shutdown
+            elif (not local and inp.in_process and not self._closing
+                  and inp.node.context.ok()):
                 inp.subscription = inp.node.dds_subscription(
                     inp.msg_type, inp.topic_name, inp.callback, inp.qos_profile, raw=inp.raw)
             inp.local_publishers = tuple(pubs) if local else ()
@@ -211,14 +247,36 @@ class IntraProcessBus:
         """Queue ``msg`` for each of ``inputs`` (a publisher's local subscriptions): at the
         back, or, published by a callback the drain is running, ahead of what was queued
         before it (see :meth:`drain`)."""
-        if self._draining:
-            self._nested.extend((inp, msg) for inp in inputs)
+        entries = []
+        for inp in inputs:
+            inp.posted += 1
+            if inp.posted - inp.skip_to > inp.depth:
+                inp.skip_to = inp.posted - inp.depth
+            entries.append((inp, msg, inp.posted))
+        if self._draining and threading.get_ident() == self._drain_thread:
+            self._nested.extend(entries)
             return
         q = self._queue
         idle = not q
-        q.extend((inp, msg) for inp in inputs)
-        if idle:
+        q.extend(entries)
+        if self._drain_thread is not None and threading.get_ident() != self._drain_thread:
+            self._wake_from_another_thread()
+        elif idle and not self._draining:
             self._arm()
+
+    def _arm(self) -> None:
+        """Have the executor drain the queue as soon as it is free."""
+        if self._wake is None:   # made on first use: the node may still be under construction
+            self._wake = self._wake_node.create_timer(1e-6, self.drain, clock=self._steady,
+                                                      autostart=False)
+        self._wake.reset()
+
+    def _wake_from_another_thread(self) -> None:
+        if self._wake_node is None:
+            return
+        if self._guard is None:
+            self._guard = self._wake_node.create_guard_condition(self.drain)
+        self._guard.trigger()
 
     @property
     def pending(self) -> int:
@@ -236,11 +294,18 @@ class IntraProcessBus:
         if self._wake is not None:
             self._wake.cancel()
         self._draining = True
+        self._drain_thread = threading.get_ident()
         deadline = time.perf_counter() + DRAIN_S
         n = 0
         try:
             while q:
-                inp, msg = q.popleft()
+                inp, msg, seq = q.popleft()
+                if seq <= inp.skip_to:   # overwritten, as in a KEEP_LAST queue of its depth
+                    inp.dropped += 1
+                    diag = getattr(inp.node, 'diag', None)
+                    if diag is not None:
+                        diag.event(f'intra_process_dropped.{inp.topic_name}')
+                    continue
                 try:
                     inp.deliver(msg)
                 finally:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from aerial_manipulator.checks import positive_scalar
+from aerial_manipulator.checks import finite_scalar, positive_scalar
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,8 @@ class FailsafeParams:
     def __post_init__(self) -> None:
         for name in ('hold_s', 'land_rate_m_s', 'touchdown_confirm_s', 'floor_backstop_s'):
             positive_scalar(name, getattr(self, name))
+        finite_scalar('floor_m', self.floor_m)
+        finite_scalar('floor_disarm_below_m', self.floor_disarm_below_m)
 
 
 class MocapFailsafe:
@@ -73,14 +75,19 @@ class MocapFailsafe:
         self._last_pose = t_s
 
     def target(self, t_s: float, operator_target, est_position, est_velocity):
-        """(x, y, z) to send now, or None to send nothing and disarm (landed)."""
+        """(x, y, z) to send now, or None to send nothing and disarm (landed).
+
+        ``est_position`` / ``est_velocity`` may be None (no estimate from the vehicle): the
+        landing then starts from the operator's target, touchdown cannot be seen, and the
+        floor timer alone disarms."""
         lost = t_s - self._last_pose
         if self.state in ('nominal', 'holding'):
             if lost <= self.p.hold_s:
                 self.state = 'nominal' if lost <= 0.05 else 'holding'
                 return tuple(operator_target)
             self.state, self.landing_started_s = 'landing', t_s
-            self._land_from = (t_s, tuple(est_position))
+            start = operator_target if est_position is None else est_position
+            self._land_from = (t_s, tuple(start))
         if self.state == 'landing':
             return self._landing_target(t_s, est_position, est_velocity)
         return None
@@ -88,16 +95,20 @@ class MocapFailsafe:
     def _landing_target(self, t_s: float, est_position, est_velocity):
         p = self.p
         t0, (x, y, z) = self._land_from
-        stalled = est_velocity[2] > -0.5 * p.land_rate_m_s
-        self._descended |= not stalled
+        stalled = est_velocity is not None and est_velocity[2] > -0.5 * p.land_rate_m_s
+        self._descended |= est_velocity is not None and not stalled
         still = self._descended and stalled
-        self._still_since = (self._still_since or t_s) if still else None
-        low = est_position[2] <= p.floor_disarm_below_m
-        self._low_since = (self._low_since or t_s) if low else None
+        self._still_since = (t_s if self._still_since is None else self._still_since) \
+            if still else None
+        known = est_position is not None
+        low = known and est_position[2] <= p.floor_disarm_below_m
+        self._low_since = (t_s if self._low_since is None else self._low_since) \
+            if low else None
         z_sp = max(z - p.land_rate_m_s * (t_s - t0), p.floor_m)
         on_floor = t_s - t0 - (z - p.floor_m) / p.land_rate_m_s   # s the target sat there
         floor_held = on_floor > p.touchdown_confirm_s and (
-            (low and t_s - self._low_since >= p.touchdown_confirm_s)
+            not known                                      # nothing better to go by
+            or (low and t_s - self._low_since >= p.touchdown_confirm_s)
             or on_floor > p.touchdown_confirm_s + p.floor_backstop_s)
         if floor_held or (still and t_s - self._still_since >= p.touchdown_confirm_s):
             self.state, self.landed_s = 'landed', t_s

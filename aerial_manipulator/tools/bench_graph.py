@@ -8,14 +8,14 @@ Measured in one run, on this machine, and printed (nothing asserted):
    ``--seconds``: ``sim_node`` and the ground nodes as separate processes, then all in one
    ``composed`` process. ``sim_node`` times, on its own steady clock, the span from publishing
    ``imu`` of tick k to each answer stamped t_k arriving back (``control/feedforward`` via
-   ``accel_estimator_node`` → ``feedforward_node``: three hops; ``control/l1``: two), and counts
+   ``accel_estimator_node`` → ``feedforward_node``: three hops; ``control/l1``: two), and
+   counts, between its status after :data:`WARMUP_S` of sim time (discovery) and its last,
    ticks published, answers received, and ticks *unanswered*: no answer within
-   ``ANSWER_WINDOW`` ticks (128 ms, past the firmware's 0.1 s augmentation timeout) — a
-   dropped message somewhere on its path. Ticks minus answers was the count before; it also
-   counted the answers still in flight at the last status — between its status after
-   :data:`WARMUP_S` of sim time (discovery) and its last.
-   Figures are read from its ``/diagnostics``; the latency percentiles cover the whole run. Reported: median, p99, and the median
-   as a ratio to the ping-pong round trip's median.
+   ``ANSWER_WINDOW`` ticks (128 ms, past the firmware's 0.1 s augmentation timeout), a
+   dropped message somewhere on its path (ticks minus answers, the count before, also
+   counted the answers still in flight at the last status). Figures are read from its
+   ``/diagnostics``; the latency percentiles cover the whole run. Reported: median, p99, and
+   the median as a ratio to the ping-pong round trip's median.
 3. **Lockstep speed** — the same graph and hover at
    ``real_time_factor`` 0, across processes and composed: sim time / wall time.
    Also the same graph composed in this process on rclpy's SingleThreadedExecutor and on
