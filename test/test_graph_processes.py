@@ -23,6 +23,22 @@ def test_processes_give_the_in_process_ground_truth(ros_context, tmp_path):
     # in one process as ``composed`` runs it: lean executor, delivered in-process
     inproc = fly_in_process(FF_L1, context=ros_context, duration_s=5.0, stop_s=STOP_S,
                             mission='payload_swing', executor='lean')
+    _assert_same_flight(procs, inproc)
+    assert any(v != 0.0 for v in procs.answers['control/l1'].values())
+    # Every node's log exists and the bag holds the namespaced vehicle topics.
+    logs = {p.stem for p in procs.log_dir.glob('*.log')}
+    assert logs == {'sim_node', 'mocap_node', 'accel_estimator_node', 'feedforward_node',
+                    'l1_node'}
+    counts = procs.topic_counts
+    for topic in ('/cf1/imu', '/cf1/control/feedforward', '/cf1/control/l1',
+                  '/cf1/sim/ground_truth', '/cf1/angular_acceleration', '/cf1/odom'):
+        assert counts.get(topic, 0) > 0, f'{topic} not recorded: {sorted(counts)}'
+    # 500 Hz answers (the recorder joins late)
+    assert counts['/cf1/control/l1'] >= 3 * len(procs.trajectory.t)
+
+
+def _assert_same_flight(procs, inproc):
+    """The same ground truth on the stamps both recorded, and the same answers."""
     a, b = procs.trajectory, inproc.trajectory
     # The recorder of a fresh process graph may join a few samples late: compare the stamps
     # both runs have (a run ends at its duration or when the vehicle comes down).
@@ -45,13 +61,16 @@ def test_processes_give_the_in_process_ground_truth(ros_context, tmp_path):
         assert len(both) >= 0.5 * ticks, f'{topic}: {len(both)} common answers of {ticks:.0f}'
         differ = [(s, ra[s], rb[s]) for s in both if ra[s] != rb[s]]
         assert not differ, f'{topic}: {len(differ)} answers differ, first {differ[:3]}'
-    assert any(v != 0.0 for v in procs.answers['control/l1'].values())
-    # Every node's log exists and the bag holds the namespaced vehicle topics.
-    logs = {p.stem for p in procs.log_dir.glob('*.log')}
-    assert logs == {'sim_node', 'mocap_node', 'accel_estimator_node', 'feedforward_node',
-                    'l1_node'}
-    counts = procs.topic_counts
-    for topic in ('/cf1/imu', '/cf1/control/feedforward', '/cf1/control/l1',
-                  '/cf1/sim/ground_truth', '/cf1/angular_acceleration', '/cf1/odom'):
-        assert counts.get(topic, 0) > 0, f'{topic} not recorded: {sorted(counts)}'
-    assert counts['/cf1/control/l1'] >= 3 * len(a.t)   # 500 Hz answers (recorder joins late)
+
+
+def test_composed_gives_the_in_process_ground_truth(ros_context, tmp_path):
+    """All five nodes in one ``composed`` process (messages in-process), each with its own
+    parameters (a per-node parameter file): the same flight. Its ``-p`` overrides reached
+    every node before — sim_node's true ``payload_mass`` became feedforward_node's known one,
+    and ``flight --composed`` flew another experiment (8.7° RMS pitch error with feedforward
+    against 26.9° across processes)."""
+    comp = fly(FF_L1, context=ros_context, out_dir=tmp_path, duration_s=5.0, stop_s=STOP_S,
+               mission='payload_swing', namespace='/cf1', composed=True)
+    inproc = fly_in_process(FF_L1, context=ros_context, duration_s=5.0, stop_s=STOP_S,
+                            mission='payload_swing', executor='lean')
+    _assert_same_flight(comp, inproc)

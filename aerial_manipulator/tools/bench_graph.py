@@ -49,7 +49,8 @@ from aerial_manipulator.nodes.intra import IntraProcessBus
 from aerial_manipulator.nodes.sim_node import ANSWER_WINDOW
 from aerial_manipulator.tools import bench_pingpong
 from aerial_manipulator.tools.graph_run import Configuration, fly, fly_in_process, node_params
-from aerial_manipulator.tools.procs import (ProcessGroup, graph_ready, reserved_domain,
+from aerial_manipulator.tools.procs import (ProcessGroup, graph_ready, node_sections_file,
+                                            reserved_domain,
                                             wait_until)
 
 NS = '/cf1'
@@ -107,9 +108,9 @@ def graph_at_rate(ctx, *, composed: bool, seconds: float, log_dir: Path) -> dict
     group = ProcessGroup(log_dir)
     try:
         if composed:
-            merged = {k: v for p in params.values() for k, v in p.items()} | sim
-            group.start('composed', args=['--nodes', ','.join([*params, 'sim_node'])],
-                        namespace=NS, params=merged)
+            sections = {**params, 'sim_node': sim}
+            group.start('composed', args=['--nodes', ','.join(sections)], namespace=NS,
+                        params_file=node_sections_file(log_dir / 'composed.yaml', sections))
         else:
             for exe, p in params.items():
                 group.start(exe, namespace=NS, params=p)

@@ -154,13 +154,9 @@ def _ground_params(v: Vehicle, *, lockstep_timeout_s: float) -> dict:
 def start_ground(group: ProcessGroup, v: Vehicle, out_dir: Path, *,
                  lockstep_timeout_s: float) -> None:
     """The vehicle's ground nodes in one ``composed`` process in its namespace."""
-    from aerial_manipulator.tools.procs import find_executable, ros_args
+    from aerial_manipulator.tools.procs import find_executable, node_sections_file, ros_args
     sections = _ground_params(v, lockstep_timeout_s=lockstep_timeout_s)
-    path = out_dir / f'ground{v.namespace.replace("/", "_")}.yaml'
-    path.parent.mkdir(parents=True, exist_ok=True)
-    import yaml
-    path.write_text(yaml.safe_dump({f'/**/{k}': {'ros__parameters': p}
-                                    for k, p in sections.items()}))
+    path = node_sections_file(out_dir / f'ground{v.namespace.replace("/", "_")}.yaml', sections)
     start_argv(group, f'ground{v.namespace.replace("/", "_")}',
                [find_executable('composed'), '--nodes', ','.join(sections),
                 *ros_args(namespace=v.namespace, params_file=path)])

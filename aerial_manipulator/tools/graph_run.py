@@ -41,7 +41,8 @@ from aerial_manipulator.nodes.executor import LeanExecutor
 from aerial_manipulator.nodes.intra import IntraProcessBus
 from aerial_manipulator.nodes.mission import FLIGHT_TEST_PAYLOAD_KG, mission_scenario
 from aerial_manipulator.sim.scenarios import Trajectory
-from aerial_manipulator.tools.procs import ProcessGroup, graph_ready, wait_until
+from aerial_manipulator.tools.procs import (ProcessGroup, graph_ready, node_sections_file,
+                                            wait_until)
 
 #: Wall seconds sim_node holds its first tick, so this process' tap and recorder join first.
 START_HOLD_S = 1.5
@@ -399,10 +400,10 @@ def _start_graph(group: ProcessGroup, params: dict, sp: dict, *, namespace: str,
         pubs['control/l1'] = 1
     if composed:      # the graph's own subscriptions are in the process: this one's tap
         sp = {**sp, 'start_hold_matched': hold_matched(node, spin)}
-        merged = {k: v for p in params.values() for k, v in p.items()} | sp
-        names = ','.join([*params, 'sim_node'])
-        group.start('composed', name='composed', args=['--nodes', names],
-                    namespace=namespace, params=merged)
+        sections = {**params, 'sim_node': sp}
+        path = node_sections_file(group.log_dir / 'composed.yaml', sections)
+        group.start('composed', name='composed', args=['--nodes', ','.join(sections)],
+                    namespace=namespace, params_file=path)
         pubs['imu'] = 1
     else:
         for exe, p in params.items():

@@ -119,13 +119,14 @@ def flight(args) -> int:
     t0 = time.perf_counter()
     args.out.mkdir(parents=True, exist_ok=True)
     _print(f'flight test: hover 1 m above the origin, arm swing, 25 g unmodelled payload, '
-           f'{args.duration:.1f} s of sim time per configuration, lockstep over DDS')
+           f'{args.duration:.1f} s of sim time per configuration, lockstep'
+           + (' (messages in-process)' if args.composed else ' over DDS'))
     results = run_flights(args)
     rows = [(r.config.name, metrics(r.trajectory)) for r in results]
     table = markdown_table(rows)
     reference = markdown_table(headless_rows(args.duration, args.seed))
-    _print('\nROS 2 graph (separate processes' + (', composed' if args.composed else '')
-           + '):\n' + table)
+    _print('\nROS 2 graph (' + ('one composed process' if args.composed
+                               else 'separate processes') + '):\n' + table)
     _print('headless reference (same scenario, in-process graph):\n' + reference)
     (args.out / 'table.md').write_text('## Flight test over ROS 2 (lockstep)\n\n' + table
                                        + '\n## Headless reference\n\n' + reference)

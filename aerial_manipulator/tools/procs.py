@@ -116,6 +116,19 @@ def ros_args(*, namespace: str | None = None, node_name: str | None = None,
     return out
 
 
+def node_sections_file(path: str | os.PathLike, sections: Mapping[str, Mapping]) -> Path:
+    """A ROS 2 parameter file with one section per node name (``/**/<node>``), for a
+    ``composed`` process: each node gets its own parameters only. (A ``-p`` override reaches
+    every node of the process; two nodes with one parameter name — sim_node's true
+    ``payload_mass`` and feedforward_node's known one — then got the same value.)"""
+    import yaml
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump({f'/**/{name}': {'ros__parameters': dict(p)}
+                                    for name, p in sections.items()}))
+    return path
+
+
 @dataclass
 class NodeProcess:
     """One started child: its name, command line, log file and Popen handle."""

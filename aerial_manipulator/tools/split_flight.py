@@ -35,7 +35,8 @@ from aerial_manipulator.dds import apply_dds_defaults
 from aerial_manipulator.nodes.executor import LeanExecutor
 from aerial_manipulator.nodes.mission import FLIGHT_TEST_PAYLOAD_KG, mission_scenario
 from aerial_manipulator.tools.graph_run import START_HOLD_S
-from aerial_manipulator.tools.procs import NodeProcess, ProcessGroup, find_executable, ros_args
+from aerial_manipulator.tools.procs import (NodeProcess, ProcessGroup, find_executable,
+                                            node_sections_file, ros_args)
 
 
 @dataclass(frozen=True)
@@ -172,9 +173,7 @@ def _start_ground(group: ProcessGroup, f: SplitFlight, out_dir: Path) -> None:
     separate = {}
     if f.latency_compensation_s > 0.0:
         separate['feedforward_node'] = params.pop('feedforward_node')
-    path = out_dir / 'ground.yaml'
-    path.write_text(yaml.safe_dump({f'/**/{k}': {'ros__parameters': p}
-                                    for k, p in params.items()}))
+    path = node_sections_file(out_dir / 'ground.yaml', params)
     start_argv(group, 'ground_composed', [find_executable('composed'), '--nodes',
                                           ','.join(params),
                                           *ros_args(namespace=f.namespace, params_file=path)])
