@@ -135,3 +135,54 @@ def test_malformed_bytes_raise_cdr_error_naming_what(mangle, what):
     assert cdr.WRENCH_STAMPED.decode(good)[1] == 'base_link'
     with pytest.raises(cdr.CdrError, match=what):
         cdr.WRENCH_STAMPED.decode(mangle(good))
+
+
+# ------------------------------------------------------------------- JointState (sequences)
+
+def _random_joint_state(rng):
+    from sensor_msgs.msg import JointState
+    msg = JointState()
+    msg.header.stamp.sec = int(rng.integers(0, 2**31 - 1))
+    msg.header.stamp.nanosec = int(rng.integers(0, 10**9))
+    msg.header.frame_id = str(rng.choice(FRAMES))
+    k = int(rng.integers(0, 5))
+    msg.name = [str(rng.choice(FRAMES)) for _ in range(k)]
+    for field in ('position', 'velocity', 'effort'):
+        setattr(msg, field, list(rng.normal(0.0, 3.0, int(rng.choice([0, k, 1])))))
+    return msg
+
+
+def _fields(m):
+    return (m.header.stamp.sec * 10**9 + m.header.stamp.nanosec, m.header.frame_id,
+            list(m.name), tuple(m.position), tuple(m.velocity), tuple(m.effort))
+
+
+def test_joint_state_round_trips_with_rclpy():
+    """Sequences of strings and doubles, empty ones included: what rclpy writes decodes to
+    its fields, and what the codec writes rclpy reads back (Fast CDR's buffer can end up to
+    12 bytes past the last field, and its pad bytes are not defined: compared by value)."""
+    from sensor_msgs.msg import JointState
+    rng = np.random.default_rng(7)
+    for _ in range(500):
+        msg = _random_joint_state(rng)
+        f = _fields(msg)
+        assert cdr.JOINT_STATE.decode(serialize_message(msg)) == f
+        mine = cdr.JOINT_STATE.encode(*f)
+        assert _fields(deserialize_message(mine, JointState)) == f
+        assert cdr.JOINT_STATE.decode(mine) == f
+        assert 0 <= len(serialize_message(msg)) - len(mine) <= cdr.JOINT_STATE_SLACK
+
+
+@pytest.mark.parametrize('mangle, what', [
+    (lambda b: b[:10], 'too short'),
+    (lambda b: b[:-3], 'truncated'),
+    (lambda b: b + b'\x00' * 20, 'after the message'),
+    (lambda b: b'\x00\x03' + b[2:], 'unknown encapsulation'),
+    (lambda b: b[:12] + (99).to_bytes(4, 'little') + b[16:], 'truncated'),
+    (lambda b: b[:20] + (10**6).to_bytes(4, 'little') + b[24:], 'sequence of'),
+])
+def test_malformed_joint_state_raises_cdr_error_naming_what(mangle, what):
+    good = cdr.JOINT_STATE.encode(10**9, '', ['joint1', 'joint2'], (0.1, 0.2))
+    assert cdr.JOINT_STATE.decode(good)[2] == ['joint1', 'joint2']
+    with pytest.raises(cdr.CdrError, match=what):
+        cdr.JOINT_STATE.decode(mangle(good))

@@ -42,6 +42,27 @@ def test_joint_state_any_order_and_optional_fields():
     assert j.velocity.tolist() == [1.0, 2.0] and j.effort.tolist() == [0.01, 0.02]
 
 
+def test_joint_state_from_cdr_is_joint_state_from_msg():
+    """The CDR path reads what the message path reads, and refuses what it refuses."""
+    from rclpy.serialization import serialize_message
+    for args, kw in [(((0.2, -0.4),), {'names': ('joint2', 'joint1')}),
+                     (((0.1, 0.2), (1.0, 2.0), (0.01, 0.02)), {})]:
+        a = cv.joint_state_from_msg(cv.joint_state_msg(5, *args, **kw))
+        for data in (cv.joint_state_cdr(5, *args, **kw),
+                     serialize_message(cv.joint_state_msg(5, *args, **kw))):
+            b = cv.joint_state_from_cdr(data)
+            assert b.stamp_ns == a.stamp_ns and b.position.tolist() == a.position.tolist()
+            for f in ('velocity', 'effort'):
+                x, y = getattr(a, f), getattr(b, f)
+                assert (x is None and y is None) or x.tolist() == y.tolist()
+    for data, reason in [(cv.joint_state_cdr(1, (0, 0), names=('j1', 'j2')), 'joint_names'),
+                         (cv.joint_state_cdr(1, (0, 0), (1.0,)), 'joint_lengths'),
+                         (cv.joint_state_cdr(1, (math.nan, 0)), 'non_finite'),
+                         (cv.joint_state_cdr(1, (0, 0))[:-2], 'malformed')]:
+        with pytest.raises(RejectedMessage, match=f'^{reason}: '):
+            cv.joint_state_from_cdr(data)
+
+
 def test_small_quaternion_error_normalised():
     p = cv.pose_from_msg(cv.pose_msg(1, (0, 0, 0), (0.0, 0.0, 0.0, 1.03)))
     assert np.linalg.norm(p.quaternion) == pytest.approx(1.0)

@@ -411,3 +411,30 @@ def test_use_sim_time_off_and_on_again_leaves_one_clock_input(ros_context):
         ex.shutdown()
         clock_src.destroy_node()
         node.destroy_node()
+
+
+def test_what_a_timer_publishes_is_delivered_in_the_same_executor_pass(ros_context):
+    """The lean executor drains what a callback posted right after it, not after another
+    wait (that round trip was ~0.1 ms a tick between sim_node's publishing and the graph)."""
+    bus = IntraProcessBus()
+    src = Source(context=ros_context, intra_process=bus)
+    sink = Sink('sink', raw=False, context=ros_context, intra_process=bus)
+    fired = []
+
+    def tick() -> None:
+        if not fired:
+            fired.append(True)
+            src.pub.publish(_msg(1, 3.0))
+    src.steady_timer(0.01, tick)
+    ex = LeanExecutor(context=ros_context)
+    ex.add_node(src)
+    ex.add_node(sink)
+    try:
+        end = time.monotonic() + 5.0
+        while not fired and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.5)
+        assert fired and [m.vector.x for m in sink.got] == [3.0]   # no second spin needed
+    finally:
+        ex.shutdown()
+        src.destroy_node()
+        sink.destroy_node()

@@ -103,3 +103,123 @@ POSE_STAMPED = StampedDoubles('PoseStamped', 7)
 IMU = StampedDoubles('Imu', 37)
 IMU_ORIENTATION, IMU_ORIENTATION_COV = slice(0, 4), slice(4, 13)
 IMU_GYRO, IMU_ACCEL = slice(13, 16), slice(25, 28)
+
+
+#: Bytes allowed after a JointState's last field: rmw_fastrtps' serialised JointState ends
+#: 0-12 bytes past it (unwritten bytes of its buffer, sized for the padding its sequences
+#: could have had), measured against ``serialize_message`` over 3000 random messages.
+JOINT_STATE_SLACK = 16
+
+
+class JointStateCdr:
+    """``sensor_msgs/JointState``: a Header, ``string[] name``, then three ``float64[]``
+    (position, velocity, effort) — sequences, unlike the fixed layouts above: each is a
+    uint32 count (aligned to 4) and its elements, a string as in the header, a double aligned
+    to 8 (no padding when the sequence is empty, as Fast CDR writes it)."""
+
+    name = 'JointState'
+
+    def decode(self, data: bytes):
+        """CDR bytes → (stamp ns, frame_id, names, position, velocity, effort)."""
+        size = len(data)
+        if size < 16:
+            raise CdrError(f'{self.name}: {size} bytes, too short')
+        enc = bytes(data[0:2])
+        if enc not in _HEAD:
+            raise CdrError(f'{self.name}: unknown encapsulation {enc.hex()}')
+        o = '<' if enc == _LE else '>'
+        u32, f64 = struct.Struct(o + 'I'), o + '{}d'
+        sec, nanosec = struct.unpack_from(o + 'iI', data, 4)
+        pos = 12
+
+        def need(n: int) -> None:
+            if pos + n > size:
+                raise CdrError(f'{self.name}: {size} bytes, truncated at {pos}')
+
+        def string() -> str:
+            nonlocal pos
+            pos += (-(pos - 4)) % 4
+            need(4)
+            (length,) = u32.unpack_from(data, pos)
+            pos += 4
+            need(length)
+            if length < 1 or data[pos + length - 1] != 0:
+                raise CdrError(f'{self.name}: a string of length {length} has no NUL')
+            try:
+                text = bytes(data[pos:pos + length - 1]).decode('utf-8')
+            except UnicodeDecodeError:
+                raise CdrError(f'{self.name}: a string is not UTF-8') from None
+            pos += length
+            return text
+
+        def count() -> int:
+            nonlocal pos
+            pos += (-(pos - 4)) % 4
+            need(4)
+            (n,) = u32.unpack_from(data, pos)
+            pos += 4
+            if n > size:
+                raise CdrError(f'{self.name}: a sequence of {n} in {size} bytes')
+            return n
+
+        def doubles() -> tuple[float, ...]:
+            nonlocal pos
+            n = count()
+            if n == 0:
+                return ()
+            pos += (-(pos - 4)) % 8
+            need(8 * n)
+            values = struct.unpack_from(f64.format(n), data, pos)
+            pos += 8 * n
+            return values
+
+        frame_id = string()
+        names = [string() for _ in range(count())]
+        position, velocity, effort = doubles(), doubles(), doubles()
+        if size - pos > JOINT_STATE_SLACK:
+            raise CdrError(f'{self.name}: {size - pos} bytes after the message')
+        return sec * NS_PER_S + nanosec, frame_id, names, position, velocity, effort
+
+    def encode(self, stamp_ns: int, frame_id: str, names, position, velocity=(),
+               effort=()) -> bytes:
+        """The fields → little-endian CDR bytes."""
+        sec, nanosec = divmod(int(stamp_ns), NS_PER_S)
+        out = [_LE, b'\x00\x00', struct.pack('<iI', sec, nanosec)]
+        pos = 12
+
+        def put(b: bytes) -> None:
+            nonlocal pos
+            out.append(b)
+            pos += len(b)
+
+        def pad(to: int) -> None:
+            n = (-(pos - 4)) % to
+            if n:
+                put(b'\x00' * n)
+
+        def string(text: str) -> None:
+            raw = text.encode('utf-8') + b'\x00'
+            pad(4)
+            put(struct.pack('<I', len(raw)) + raw)
+
+        def doubles(values) -> None:
+            values = tuple(float(v) for v in values)
+            pad(4)
+            put(struct.pack('<I', len(values)))
+            if values:
+                pad(8)
+                put(struct.pack(f'<{len(values)}d', *values))
+
+        string(frame_id)
+        pad(4)
+        put(struct.pack('<I', len(names)))
+        for n in names:
+            string(n)
+        doubles(position)
+        doubles(velocity)
+        doubles(effort)
+        return b''.join(out)
+
+
+#: sensor_msgs/JointState.
+JOINT_STATE = JointStateCdr()

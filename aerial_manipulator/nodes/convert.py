@@ -411,15 +411,26 @@ def joint_state_from_msg(msg: JointState, *, names: Sequence[str] = JOINT_NAMES,
     Positions are required; velocity / effort may be empty. ``frame_id`` is not checked
     (JointState leaves it empty by convention).
     """
-    got = list(msg.name)
+    return _joints(stamp_to_ns(msg.header.stamp), list(msg.name), msg.position, msg.velocity,
+                   msg.effort, names, limits)
+
+
+def joint_state_from_cdr(data: bytes, *, names: Sequence[str] = JOINT_NAMES,
+                         limits: Limits = LIMITS) -> Joints:
+    """The CDR of a ``JointState`` → :class:`Joints` (as :func:`joint_state_from_msg`)."""
+    stamp, _, got, position, velocity, effort = _decode(cdr.JOINT_STATE, data)
+    return _joints(stamp, got, position, velocity, effort, names, limits)
+
+
+def _joints(stamp_ns, got, position, velocity, effort, names, limits) -> Joints:
     if sorted(got) != sorted(names):
         raise RejectedMessage('joint_names', f'names {got}, expected {list(names)}')
     order = [got.index(n) for n in names]
     n = len(got)
-    pos = _joint_field('position', msg.position, order, n, limits.angle_rad, True)
-    vel = _joint_field('velocity', msg.velocity, order, n, limits.joint_rate_rad_s, False)
-    eff = _joint_field('effort', msg.effort, order, n, limits.joint_effort_nm, False)
-    return Joints(stamp_to_ns(msg.header.stamp), pos, vel, eff)
+    pos = _joint_field('position', position, order, n, limits.angle_rad, True)
+    vel = _joint_field('velocity', velocity, order, n, limits.joint_rate_rad_s, False)
+    eff = _joint_field('effort', effort, order, n, limits.joint_effort_nm, False)
+    return Joints(stamp_ns, pos, vel, eff)
 
 
 def battery_from_msg(msg: BatteryState) -> Battery:
@@ -567,6 +578,14 @@ def joint_state_msg(stamp_ns: int, position, velocity=None, effort=None, *,
     msg.velocity = [] if velocity is None else [float(v) for v in velocity]
     msg.effort = [] if effort is None else [float(v) for v in effort]
     return msg
+
+
+def joint_state_cdr(stamp_ns: int, position, velocity=None, effort=None, *,
+                    names: Sequence[str] = JOINT_NAMES) -> bytes:
+    """As :func:`joint_state_msg`, as CDR bytes (:data:`.cdr.JOINT_STATE`)."""
+    return cdr.JOINT_STATE.encode(stamp_ns, '', names, position,
+                                  () if velocity is None else velocity,
+                                  () if effort is None else effort)
 
 
 def battery_msg(stamp_ns: int, voltage_v: float, *, current_a: float = math.nan,

@@ -21,6 +21,10 @@ timers, services (the parameter services), guard conditions, on one thread — a
   other callbacks run for milliseconds at a time (a composed graph delivering in-process,
   :mod:`.intra`) would otherwise take one sample per wake-up and fall ever further behind;
 * waitables (rclpy's QoS-event handlers) are waited on and executed in the same pass;
+* what a callback published to the nodes' in-process bus (:mod:`.intra`) is delivered
+  right after it, in the same pass: waking through the bus's timer cost a wait-set round
+  trip (~0.1 ms a tick in a composed graph at 500 Hz, between sim_node's publishing and the
+  first delivery);
 * anything it does not handle itself — a node with service clients, a pending task
   (``create_task``, a coroutine callback) — makes that spin fall back to rclpy's own
   implementation, so behaviour is never silently different.
@@ -96,6 +100,12 @@ class _Plan:
             self.stack.close()
             raise
         self.own = own
+        # in-process buses of these nodes (nodes/intra.py): drained right after a callback
+        self.buses = []
+        for node in nodes:
+            bus = getattr(node, '_bus', None)
+            if bus is not None and all(bus is not b for b in self.buses):
+                self.buses.append(bus)
 
     def fill(self) -> None:
         ws = self.wait_set
@@ -209,6 +219,10 @@ class LeanExecutor(SingleThreadedExecutor):
         result = callback(*args)
         if inspect.iscoroutine(result):   # an async callback: rclpy's machinery runs it
             self.create_task(result)
+        plan = self._plan
+        if plan is not None:
+            for bus in plan.buses:
+                bus.after_callback(callback)
 
     def _run_waitable(self, waitable) -> None:
         """A waitable's ``execute`` is a coroutine; the QoS-event handlers' never awaits,

@@ -85,7 +85,7 @@ class FeedforwardNode(GraphNode):
         self.pub_js = self.create_publisher(JointState, 'arm/joint_states', COMMAND_QOS)
         self.matcher = StampMatcher(self, {ACCEL: Need.SAME}, self.on_matched,
                                     timeout_s=self.params.accel_timeout_s)
-        self.subscribe(JointState, 'arm/command', self.on_command)
+        self.subscribe(JointState, 'arm/command', self.on_command, raw=True)
         self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1,
                        raw=True)
         self.subscribe(AccelStamped, ACCEL, self.on_accel, raw=True)
@@ -99,8 +99,8 @@ class FeedforwardNode(GraphNode):
         self.ff.set_payload(new.payload_mass)
         self.matcher.set_timeout(new.accel_timeout_s)
 
-    def on_command(self, msg: JointState) -> None:
-        j = convert.joint_state_from_msg(msg)
+    def on_command(self, data: bytes) -> None:
+        j = convert.joint_state_from_cdr(data)
         self.check_stamp('arm/command', j.stamp_ns)
         clipped = np.clip(j.position, self._limits[:, 0], self._limits[:, 1])
         if np.any(clipped != j.position):

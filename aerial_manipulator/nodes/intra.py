@@ -158,6 +158,7 @@ class IntraProcessBus:
         self._wake = self._guard = self._wake_node = None
         self._steady = Clock(clock_type=ClockType.STEADY_TIME)
         self._draining = False
+        self._posted = False        # posted outside a drain since the last one began
         self._drain_thread: int | None = None
         self._closing = False
         self.delivered = 0
@@ -259,6 +260,7 @@ class IntraProcessBus:
         q = self._queue
         idle = not q
         q.extend(entries)
+        self._posted = True
         if self._drain_thread is not None and threading.get_ident() != self._drain_thread:
             self._wake_from_another_thread()
         elif idle and not self._draining:
@@ -282,6 +284,14 @@ class IntraProcessBus:
     def pending(self) -> int:
         return len(self._queue)
 
+    def after_callback(self, callback) -> None:
+        """The executor ran ``callback``: if it published to the bus, deliver that now (one
+        drain). What a drain left when it stopped at :data:`DRAIN_S` waits for its timer, at
+        the executor's next wait: draining it after any callback would starve DDS (a
+        recorder in the process then saw one sample per 5 ms drain and fell behind)."""
+        if self._posted and not self._draining:
+            self.drain()
+
     def drain(self) -> None:
         """Deliver what is queued, in order, for at most :data:`DRAIN_S`.
 
@@ -294,6 +304,7 @@ class IntraProcessBus:
         if self._wake is not None:
             self._wake.cancel()
         self._draining = True
+        self._posted = False
         self._drain_thread = threading.get_ident()
         deadline = time.perf_counter() + DRAIN_S
         n = 0

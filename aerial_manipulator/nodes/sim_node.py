@@ -403,7 +403,7 @@ class SimNode(GraphNode):
             else:   # zero attitude reference, altitude hold (the thesis' 5.1 simulations)
                 self.sim.set_attitude_setpoint((0.0, 0.0, 0.0), sc.hold[2], t)
         if stamp_ns > 0:   # a zero stamp is "unstamped" to the graph
-            self.pub_arm_cmd.publish(cv.joint_state_msg(stamp_ns, cmd))
+            self.pub_arm_cmd.publish(cv.joint_state_cdr(stamp_ns, cmd))
         if sc.payload_kg > 0.0 and abs(t - sc.payload_time_s) < 0.5 * self.period_ns * 1e-9:
             self.sim.set_payload(sc.payload_kg)
 
@@ -415,24 +415,27 @@ class SimNode(GraphNode):
         stamp = cv.ns_to_stamp(stamp_ns)
         if self.pub_clock is not None and (self.tick % self._clock_every == 0 or self.tick == 1):
             self.pub_clock.publish(Clock(clock=stamp))
-        for pose in self._pending_mocap:
-            self.pub_mocap.publish(cv.pose_cdr(cv.s_to_ns(pose.stamp), pose.position,
-                                               pose.quaternion))
-        self._pending_mocap = ()
         # the control path's samples as CDR bytes (nodes/cdr.py: no Python message objects)
         self.pub_moment.publish(cv.wrench_cdr(stamp_ns, (0.0, 0.0, tel.thrust_n), tel.moment))
         self.pub_ff_applied.publish(cv.wrench_cdr(stamp_ns, (0.0, 0.0, 0.0), tel.feedforward))
         self.pub_ref.publish(cv.vector3_cdr(stamp_ns, tel.attitude_ref))
         self.pub_xi1.publish(cv.vector3_cdr(stamp_ns, tel.rate_integral))
         self.pub_xi2.publish(cv.vector3_cdr(stamp_ns, tel.attitude_integral))
-        self._sent_at[stamp_ns] = time.perf_counter()
-        self._expire(stamp_ns - ANSWER_WINDOW * self.period_ns)
-        self.pub_imu.publish(cv.imu_cdr(stamp_ns, tel.quaternion, tel.gyro, tel.accel))
         if self.tick % self._truth_every == 0:
             self._publish_truth(stamp_ns)
         if stamp_ns % 1_000_000_000 == 0:
             self._publish_battery(stamp_ns)
             self._diag_values()
+        # imu last of what the graph answers (the latency runs from here), then the Vicon
+        # poses, which nothing in the answer path reads: in a composed process their
+        # mocap_node work then comes after the answers, not before them
+        self._sent_at[stamp_ns] = time.perf_counter()
+        self._expire(stamp_ns - ANSWER_WINDOW * self.period_ns)
+        self.pub_imu.publish(cv.imu_cdr(stamp_ns, tel.quaternion, tel.gyro, tel.accel))
+        for pose in self._pending_mocap:
+            self.pub_mocap.publish(cv.pose_cdr(cv.s_to_ns(pose.stamp), pose.position,
+                                               pose.quaternion))
+        self._pending_mocap = ()
 
     def _expire(self, old_ns: int) -> None:
         """Tick ``old_ns`` leaves the answer window: count the topics that did not answer."""
