@@ -17,8 +17,13 @@ come (no ``accel_estimator_node`` publishing, or ``accel_timeout_s`` passed): θ
 as ``event.accel_fallback``. Zero rather than a backward difference of the gyro: the
 difference amplifies gyro noise by 1/dt (thesis fig. 3.3) straight into the torque, while
 zero only drops the M·θ̈ coupling term, which is small and bounded. The arm command is the
-latest one received (a held set-point); the servo estimator is stepped by the imu stamps'
-dt. After a gap longer than ``max_gap_s`` the servo estimate restarts at the command
+latest one received (a held set-point) — or, with ``match_command`` (lockstep runs, where
+sim_node's mission publishes a command stamped t_k every tick), the latest stamped before t,
+waited for like θ̈ (:data:`~.matching.Need.BEFORE`): over DDS the command of t_k and the imu
+of t_{k+1} travel on different topics, and a command that came after its imu sample (a
+reliable retransmission on a loaded host) made the same run differ from the second arm swing
+on (u_ff by 1.7e-8 N·m at 0.56 s, growing; once in a CI run of the two-host test). The servo
+estimator is stepped by the imu stamps' dt. After a gap longer than ``max_gap_s`` the servo estimate restarts at the command
 (settled: the servo reaches a set-point within ~0.3 s).
 
 Gravity reference (parameter ``gravity_reference``): ``world`` (default, the thesis and
@@ -49,6 +54,7 @@ from aerial_manipulator.nodes.matching import Need, StampMatcher
 from aerial_manipulator.nodes.params import NodeParams, param
 
 ACCEL = 'angular_acceleration'
+COMMAND = 'arm/command'
 
 
 @dataclass(frozen=True)
@@ -64,6 +70,9 @@ class FeedforwardParams(NodeParams):
                                    'accelerometer).', choices=GRAVITY_REFERENCES)
     max_gap_s: float = param(0.5, 'A longer gap between imu samples restarts the servo '
                              'estimate at the command, s.', lo=0.001, hi=1.0)
+    match_command: bool = param(False, 'Use the arm command stamped before each imu sample, '
+                                'waited for (lockstep: a command every tick); off: the '
+                                'latest received.', read_only=True)
 
 
 class FeedforwardNode(GraphNode):
@@ -83,9 +92,12 @@ class FeedforwardNode(GraphNode):
         self._last_stamp: int | None = None
         self.pub_ff = self.create_publisher(WrenchStamped, 'control/feedforward', COMMAND_QOS)
         self.pub_js = self.create_publisher(JointState, 'arm/joint_states', COMMAND_QOS)
-        self.matcher = StampMatcher(self, {ACCEL: Need.SAME}, self.on_matched,
+        needs = {ACCEL: Need.SAME}
+        if self.params.match_command:
+            needs[COMMAND] = Need.BEFORE
+        self.matcher = StampMatcher(self, needs, self.on_matched,
                                     timeout_s=self.params.accel_timeout_s)
-        self.subscribe(JointState, 'arm/command', self.on_command, raw=True)
+        self.subscribe(JointState, COMMAND, self.on_command, raw=True)
         self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1,
                        raw=True)
         self.subscribe(AccelStamped, ACCEL, self.on_accel, raw=True)
@@ -101,11 +113,13 @@ class FeedforwardNode(GraphNode):
 
     def on_command(self, data: bytes) -> None:
         j = convert.joint_state_from_cdr(data)
-        self.check_stamp('arm/command', j.stamp_ns)
+        self.check_stamp(COMMAND, j.stamp_ns)
         clipped = np.clip(j.position, self._limits[:, 0], self._limits[:, 1])
         if np.any(clipped != j.position):
             self.diag.event('command_clipped')
         self.command = clipped
+        if COMMAND in self.matcher.needs:
+            self.matcher.add_aux(COMMAND, j.stamp_ns, clipped)
 
     def on_imu(self, data: bytes) -> None:
         s = convert.imu_from_cdr(data)
@@ -123,15 +137,18 @@ class FeedforwardNode(GraphNode):
             pitch_accel = 0.0
         else:
             pitch_accel = float(matched[ACCEL][1][1])
+        command = self.command
+        if matched.get(COMMAND) is not None:
+            command = matched[COMMAND][1]
         _, pitch, _ = quat_to_euler_zyx(imu.quaternion)
         gap = None if self._last_stamp is None else (stamp_ns - self._last_stamp) * 1e-9
         if gap is None or gap > self.params.max_gap_s:
             if gap is not None:
                 self.diag.event('reset_gap')
-            self.ff.reset(self.command)
+            self.ff.reset(command)
             gap = 1e-3   # a settled servo: the first update only evaluates the model
         self._last_stamp = stamp_ns
-        out = self.ff.update(self.command, pitch, float(imu.gyro[1]), pitch_accel, gap,
+        out = self.ff.update(command, pitch, float(imu.gyro[1]), pitch_accel, gap,
                              specific_force=imu.accel)
         if self.ff.gravity_reference != out.gravity_reference:
             self.diag.event('gravity_fallback')

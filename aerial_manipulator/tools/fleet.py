@@ -145,7 +145,7 @@ def _ground_params(v: Vehicle, *, lockstep_timeout_s: float) -> dict:
     sections = {'mocap_node': {'use_sim_time': True},
                 'accel_estimator_node': {'use_sim_time': True, 'match_timeout_s': t},
                 'feedforward_node': {'use_sim_time': True, 'mode': v.feedforward,
-                                     'accel_timeout_s': t}}
+                                     'accel_timeout_s': t, 'match_command': True}}
     if v.l1:
         sections['l1_node'] = {'use_sim_time': True, 'match_timeout_s': t}
     return sections

@@ -120,7 +120,9 @@ def node_params(cfg: Configuration, *, lockstep_timeout_s: float | None) -> dict
     common = {'use_sim_time': True}
     wait = {} if lockstep_timeout_s is None else {'match_timeout_s': min(lockstep_timeout_s,
                                                                          1.0)}
-    ff_wait = {'accel_timeout_s': wait['match_timeout_s']} if wait else {}
+    # lockstep: the arm command of the tick before each imu sample, waited for (determinism)
+    ff_wait = ({'accel_timeout_s': wait['match_timeout_s'], 'match_command': True}
+               if wait else {})
     out = {'mocap_node': dict(common),
            'accel_estimator_node': {**common, **wait},
            'feedforward_node': {**common, 'mode': cfg.feedforward, **ff_wait}}

@@ -117,7 +117,7 @@ def ground_node_params(f: SplitFlight) -> dict[str, dict]:
     out = {'mocap_node': {'use_sim_time': True},
            'accel_estimator_node': {'use_sim_time': True, 'match_timeout_s': t},
            'feedforward_node': {'use_sim_time': True, 'mode': f.feedforward,
-                                'accel_timeout_s': t}}
+                                'accel_timeout_s': t, 'match_command': f.lockstep}}
     if f.latency_compensation_s > 0.0:
         out['feedforward_node']['latency_compensation_s'] = float(f.latency_compensation_s)
     if f.l1:
