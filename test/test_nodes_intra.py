@@ -223,18 +223,23 @@ def test_composed_delivers_in_process_unless_told_not_to(ros_context):
     import subprocess
 
     from conftest import child_env, executable
+    from diagnostic_msgs.msg import DiagnosticArray
     probe = rclpy.create_node('intra_probe', context=ros_context)
+    seen = []
+    probe.create_subscription(DiagnosticArray, '/diagnostics',
+                              lambda m: seen.extend(s.name for s in m.status), COMMAND_QOS)
     ex = LeanExecutor(context=ros_context)
     ex.add_node(probe)
 
     def run(*flags) -> str:
+        seen.clear()
         p = subprocess.Popen([executable('composed'), '--nodes',
                               'accel_estimator_node,feedforward_node', *flags],
                              env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True)
-        try:
-            assert _spin_until(ex, lambda: probe.count_publishers('/control/feedforward') > 0,
-                               30.0), 'composed did not start'
+        try:   # spinning once its nodes publish /diagnostics (a SIGINT before is no clean stop)
+            assert _spin_until(ex, lambda: '/feedforward_node' in seen, 30.0), \
+                'composed did not start'
         finally:
             p.send_signal(signal.SIGINT)
             _, err = p.communicate(timeout=30)
