@@ -443,3 +443,36 @@ def test_what_a_timer_publishes_is_delivered_in_the_same_executor_pass(ros_conte
         ex.shutdown()
         src.destroy_node()
         sink.destroy_node()
+
+
+def test_composed_lockstep_delivers_every_vicon_pose(ros_context):
+    """sim_node steps the next lockstep tick after what is queued, not ahead of it: stepping
+    inside the answer's callback left the poses it publishes after the imu queued for good
+    (a review: 239 of 239 undelivered after 500 ticks)."""
+    from rclpy.parameter import Parameter
+
+    from aerial_manipulator.nodes import registry
+    from aerial_manipulator.tools.graph_run import CONFIGURATIONS, node_params
+    params = node_params(CONFIGURATIONS[2], lockstep_timeout_s=1.0)
+    params['sim_node'] = {'real_time_factor': 0.0, 'mission': 'hover',
+                          'start_airborne': True, 'mission_duration_s': 4.0}
+    bus = IntraProcessBus()
+    nodes = [registry.load(name)(context=ros_context, intra_process=bus,
+                                 parameter_overrides=[Parameter(k, value=v)
+                                                      for k, v in p.items()])
+             for name, p in params.items()]
+    mocap, sim = nodes[0], nodes[-1]
+    ex = LeanExecutor(context=ros_context)
+    for n in nodes:
+        ex.add_node(n)
+    try:
+        assert _spin_until(ex, lambda: sim.tick >= 500, 60.0)
+        got = mocap.diag._inputs['mocap/pose'].received
+        sent = sim.tick * sim.period_ns * 1e-9 * 240.0     # Vicon at 240 Hz
+        assert got >= sent - 5, (got, sent)
+        assert bus.pending < 20
+        assert sim.gate.stats.timeouts == 0
+    finally:
+        ex.shutdown()
+        for n in nodes:
+            n.destroy_node()

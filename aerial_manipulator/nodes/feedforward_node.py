@@ -20,9 +20,9 @@ zero only drops the M·θ̈ coupling term, which is small and bounded. The arm c
 latest one received (a held set-point) — or, with ``match_command`` (lockstep runs, where
 sim_node's mission publishes a command stamped t_k every tick), the latest stamped before t,
 waited for like θ̈ (:data:`~.matching.Need.BEFORE`): over DDS the command of t_k and the imu
-of t_{k+1} travel on different topics, and a command that came after its imu sample (a
-reliable retransmission on a loaded host) made the same run differ from the second arm swing
-on (u_ff by 1.7e-8 N·m at 0.56 s, growing; once in a CI run of the two-host test). The servo
+of t_{k+1} travel on different topics, and a command that came after its imu sample, or not
+at all (the subscription was best-effort; matched, it is reliable), made the same run differ
+(u_ff by 1.7e-8 N·m at 0.56 s, growing; once in a CI run of the two-host test). The servo
 estimator is stepped by the imu stamps' dt. After a gap longer than ``max_gap_s`` the servo estimate restarts at the command
 (settled: the servo reaches a set-point within ~0.3 s).
 
@@ -49,7 +49,8 @@ from aerial_manipulator.control.feedforward import (GRAVITY_REFERENCES, MODES,
                                                    TorqueFeedforward)
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.nodes import convert
-from aerial_manipulator.nodes.common import COMMAND_QOS, GraphNode, main_for
+from aerial_manipulator.nodes.common import (COMMAND_QOS, SUBSCRIBE_ANY_QOS,
+                                             SUBSCRIBE_RELIABLE_QOS, GraphNode, main_for)
 from aerial_manipulator.nodes.matching import Need, StampMatcher
 from aerial_manipulator.nodes.params import NodeParams, param
 
@@ -97,7 +98,10 @@ class FeedforwardNode(GraphNode):
             needs[COMMAND] = Need.BEFORE
         self.matcher = StampMatcher(self, needs, self.on_matched,
                                     timeout_s=self.params.accel_timeout_s)
-        self.subscribe(JointState, COMMAND, self.on_command, raw=True)
+        # matched commands are waited for: reliable, so a lost one is sent again (the
+        # lockstep's publishers are reliable); otherwise any publisher's
+        qos = SUBSCRIBE_RELIABLE_QOS if self.params.match_command else SUBSCRIBE_ANY_QOS
+        self.subscribe(JointState, COMMAND, self.on_command, raw=True, qos=qos)
         self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1,
                        raw=True)
         self.subscribe(AccelStamped, ACCEL, self.on_accel, raw=True)

@@ -211,7 +211,7 @@ class IntraProcessBus:
 
     def _purge(self, gone) -> None:
         for seq in (self._queue, self._nested):
-            kept = [e for e in seq if not gone(e[0])]
+            kept = [e for e in seq if e[0] is None or not gone(e[0])]
             if len(kept) != len(seq):
                 seq.clear()
                 seq.extend(kept)
@@ -284,11 +284,27 @@ class IntraProcessBus:
     def pending(self) -> int:
         return len(self._queue)
 
+    @property
+    def draining(self) -> bool:
+        """A drain is running on this thread (a callback is being delivered)."""
+        return self._draining and threading.get_ident() == self._drain_thread
+
+    def call_soon(self, fn: Callable[[], None]) -> None:
+        """From a callback the drain is running: call ``fn`` once everything queued before
+        has been delivered (in this drain), not ahead of it as what the callback publishes
+        would be. sim_node steps the next lockstep tick this way: stepping inside the
+        answer's callback put the next tick ahead of what was left of this one, every tick,
+        and the Vicon poses published after the imu were never delivered (a review found
+        239 of 239 still queued after 500 ticks)."""
+        self._queue.append((None, fn, 0))
+
     def after_callback(self, callback) -> None:
-        """The executor ran ``callback``: if it published to the bus, deliver that now (one
-        drain). What a drain left when it stopped at :data:`DRAIN_S` waits for its timer, at
-        the executor's next wait: draining it after any callback would starve DDS (a
-        recorder in the process then saw one sample per 5 ms drain and fell behind)."""
+        """The executor ran ``callback``: if it published to the bus, drain now (the queue
+        in order, so what an earlier drain left when it stopped at :data:`DRAIN_S` goes
+        first; at most one drain per callback that posted). A callback that posted nothing
+        does not drain: leftovers then wait for the timer, at the executor's next wait —
+        draining after every callback starved DDS (a recorder in the process saw one sample
+        per 5 ms drain and fell behind)."""
         if self._posted and not self._draining:
             self.drain()
 
@@ -311,6 +327,14 @@ class IntraProcessBus:
         try:
             while q:
                 inp, msg, seq = q.popleft()
+                if inp is None:          # call_soon
+                    try:
+                        msg()
+                    finally:
+                        if nested:
+                            q.extendleft(reversed(nested))
+                            nested.clear()
+                    continue
                 if seq <= inp.skip_to:   # overwritten, as in a KEEP_LAST queue of its depth
                     inp.dropped += 1
                     diag = getattr(inp.node, 'diag', None)

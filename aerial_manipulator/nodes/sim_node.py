@@ -183,6 +183,7 @@ class SimNode(GraphNode):
         self.unanswered: dict[str, int] = {t: 0 for t in self.gate.topics}
         self._last_aug_ns = {'ff': -1, 'l1': -1}
         self._pending_mocap = ()
+        self._advance_due = False   # a step queued behind the in-process deliveries
         self._make_io()
         self._expect = [self.resolve_topic_name(t.strip())
                         for t in p.lockstep_expect.split(',') if t.strip()]
@@ -282,8 +283,13 @@ class SimNode(GraphNode):
                 self._last_aug_ns[source] = w.stamp_ns
                 self.sim.set_augmentation(w.torque, w.stamp_ns * 1e-9, source=source)
             self.gate.note(topic, w.stamp_ns)
-            if self.lockstep and self.gate.complete():
-                self._advance()
+            if self.lockstep and self.gate.complete() and not self._advance_due:
+                bus = self._bus
+                if bus is not None and bus.draining:   # after what is queued (intra.call_soon)
+                    self._advance_due = True
+                    bus.call_soon(self._advance_if_due)
+                else:
+                    self._advance()
         return handler
 
     def _on_cmd_pose(self, msg: PoseStamped) -> None:
@@ -314,8 +320,13 @@ class SimNode(GraphNode):
     # ------------------------------------------------------------------ ticking
     def _advance(self) -> None:
         """Close the open tick: mission commands at t_k, physics to t_{k+1}, publish it."""
+        self._advance_due = False
         if self._started:
             self._step_and_publish()
+
+    def _advance_if_due(self) -> None:
+        if self._advance_due:   # not stepped meanwhile (the watchdog, a kick)
+            self._advance()
 
     def _kicked(self) -> None:
         self._kick.cancel()
