@@ -67,30 +67,42 @@ ANSWERS = (f'{NS}/control/feedforward', f'{NS}/control/l1')
 
 def _sim_diag(ctx, group: ProcessGroup, *, seconds: float, warmup_s: float = 0.0,
               others: dict | None = None) -> tuple[dict[str, str], dict[str, str]]:
-    """Spin a listener on /diagnostics until sim_node reports ``warmup_s + seconds`` of sim
-    time; return its first status at or after ``warmup_s`` and its last. ``others`` (if
-    given) collects every other node's latest status (name → key → value)."""
+    """Spin a listener on /diagnostics until sim_node reports ``seconds`` of sim time after
+    its first counted status; return that status and its last. The first counted status is
+    the first at or after ``warmup_s`` and at least 1 s after every answer topic had answered
+    (the answers a node gives while it is still discovering the graph are not the steady
+    state: counting from a fixed 2 s, a feedforward_node that first answered at 2.14 s on a
+    noisy host made 64 start-up ticks look unanswered). ``others`` (if given) collects
+    every other node's latest status (name → key → value)."""
     node = Node('bench_diag', context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     latest: dict[str, str] = {}
     first: dict[str, str] = {}
+    answering = []   # sim time of the first status in which every answer topic had answered
 
     def on_diag(msg: DiagnosticArray) -> None:
         for st in msg.status:
             if st.name.endswith('/sim_node'):
                 latest.clear()
                 latest.update({kv.key: kv.value for kv in st.values})
-                if not first and float(latest.get('value.sim_time_s', 0.0)) >= warmup_s:
+                t = float(latest.get('value.sim_time_s', 0.0))
+                if not answering and all(int(latest.get(f'value.answers.{a}', 0)) > 0
+                                         for a in ANSWERS):
+                    answering.append(t)
+                if not first and answering and t >= max(warmup_s, answering[0] + 1.0):
                     first.update(latest)
             elif others is not None:
                 others[st.name] = {kv.key: kv.value for kv in st.values}
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag,
                              QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+
+    def done() -> bool:
+        return bool(first) and (float(latest.get('value.sim_time_s', 0.0))
+                                >= float(first['value.sim_time_s']) + seconds)
     try:
-        wait_until(lambda: float(latest.get('value.sim_time_s', 0.0)) >= warmup_s + seconds,
-                   spin=lambda dt: ex.spin_once(timeout_sec=dt), timeout_s=3 * seconds + 60,
-                   what='sim_node diagnostics', group=group)
+        wait_until(done, spin=lambda dt: ex.spin_once(timeout_sec=dt),
+                   timeout_s=3 * seconds + 60, what='sim_node diagnostics', group=group)
     finally:
         ex.shutdown()
         node.destroy_node()
@@ -101,7 +113,7 @@ def graph_at_rate(ctx, *, composed: bool, seconds: float, log_dir: Path) -> dict
     """500 Hz through the graph at real time (see module doc); figures from sim_node."""
     params = node_params(BENCH_CONFIG, lockstep_timeout_s=None)   # the nodes' own timeouts
     sim = {'real_time_factor': 1.0, 'mission': 'hover', 'start_airborne': True,
-           'mission_duration_s': WARMUP_S + seconds + 2.0}
+           'mission_duration_s': WARMUP_S + seconds + 10.0}
     probe = Node('bench_probe', namespace=NS, context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(probe)
