@@ -7,6 +7,7 @@ everything outside it (it has no bus, so it is reached over DDS only).
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 
 import pytest
 import rclpy
@@ -45,6 +46,20 @@ def _spin_until(ex, cond, timeout_s: float = 5.0) -> bool:
     return cond()
 
 
+@contextmanager
+def _spinning(ctx, *nodes):
+    """A lean executor over ``nodes``; on leaving it is shut down and the nodes destroyed."""
+    ex = LeanExecutor(context=ctx)
+    for n in nodes:
+        ex.add_node(n)
+    try:
+        yield ex
+    finally:
+        ex.shutdown()
+        for n in nodes:
+            n.destroy_node()
+
+
 def _vector_x(item) -> float:
     if isinstance(item, bytes):
         return float(convert.vector3_from_cdr(item, limit=1e9).vector[0])
@@ -61,10 +76,7 @@ def test_a_topic_published_in_the_process_is_delivered_without_dds(ros_context, 
     obj = Sink('msg_sink', raw=False, context=ros_context, intra_process=bus)
     if not source_first:
         src = make_src()
-    ex = LeanExecutor(context=ros_context)
-    for n in (src, raw, obj):
-        ex.add_node(n)
-    try:
+    with _spinning(ros_context, src, raw, obj) as ex:
         # Served by the bus: no DDS reader left, the publisher knows its two local readers.
         for sink in (raw, obj):
             assert sink.input.in_process and sink.input.subscription is None
@@ -89,10 +101,6 @@ def test_a_topic_published_in_the_process_is_delivered_without_dds(ros_context, 
         assert raw.got[0] is sent[0] and obj.got[1] is sent[1]
         assert raw.got[1] == serialize_message(sent[1])
         assert bus.delivered == 20
-    finally:
-        ex.shutdown()
-        for n in (src, raw, obj):
-            n.destroy_node()
 
 
 def test_subscribers_outside_the_process_still_receive_every_message(ros_context):
@@ -102,10 +110,7 @@ def test_subscribers_outside_the_process_still_receive_every_message(ros_context
     outside = rclpy.create_node('outside', context=ros_context)
     heard = []
     outside.create_subscription(Vector3Stamped, TOPIC, heard.append, COMMAND_QOS)
-    ex = LeanExecutor(context=ros_context)
-    for n in (src, sink, outside):
-        ex.add_node(n)
-    try:
+    with _spinning(ros_context, src, sink, outside) as ex:
         assert _spin_until(ex, lambda: src.pub.get_subscription_count() == 1)
         for k in range(1, 11):
             src.pub.publish(convert.vector3_cdr(k * 1_000_000, (float(k), 0.0, 0.0)))
@@ -113,10 +118,6 @@ def test_subscribers_outside_the_process_still_receive_every_message(ros_context
         assert [m.vector.x for m in heard] == [float(k) for k in range(1, 11)]
         # get_subscription_count stays rclpy's (DDS readers): the local one is not in it.
         assert src.pub.get_subscription_count() == 1
-    finally:
-        ex.shutdown()
-        for n in (src, sink, outside):
-            n.destroy_node()
 
 
 def test_a_subscription_dds_would_not_match_stays_on_dds(ros_context):
@@ -162,19 +163,12 @@ def test_a_publisher_outside_the_process_is_reported_unheard(ros_context):
     sink = Sink('sink', raw=False, context=ros_context, intra_process=bus)
     outside = rclpy.create_node('outside', context=ros_context)
     outside.create_publisher(Vector3Stamped, TOPIC, COMMAND_QOS)
-    ex = LeanExecutor(context=ros_context)
-    for n in (src, sink, outside):
-        ex.add_node(n)
     key = f'intra_process.unheard.{TOPIC}'
-    try:
+    with _spinning(ros_context, src, sink, outside) as ex:
         assert _spin_until(ex, lambda: sink.count_publishers(TOPIC) == 2)
         status = {kv.key: kv.value for kv in sink.diag.status().values}
         assert status[key] == '1'
         assert 'unheard' in sink.diag.status().message
-    finally:
-        ex.shutdown()
-        for n in (src, sink, outside):
-            n.destroy_node()
 
 
 class Echo(GraphNode):
@@ -199,10 +193,7 @@ def test_an_endless_chain_of_local_messages_leaves_the_executor_its_timers(ros_c
              intra_process=bus)
     fired = []
     a.steady_timer(0.01, lambda: fired.append(time.monotonic()))
-    ex = LeanExecutor(context=ros_context)
-    ex.add_node(a)
-    ex.add_node(b)
-    try:
+    with _spinning(ros_context, a, b) as ex:
         a.pub.publish(convert.vector3_cdr(1, (0.0, 0.0, 0.0)))
         t0 = time.monotonic()
         while time.monotonic() - t0 < 0.5:
@@ -210,10 +201,6 @@ def test_an_endless_chain_of_local_messages_leaves_the_executor_its_timers(ros_c
         assert a.n + b.n > 1000 and bus.pending > 0    # the chain never ran dry
         assert len(fired) >= 5                         # and the 100 Hz timer still ran
         assert DRAIN_S <= 0.01
-    finally:
-        ex.shutdown()
-        a.destroy_node()
-        b.destroy_node()
 
 
 def test_composed_delivers_in_process_unless_told_not_to(ros_context):
@@ -281,19 +268,12 @@ def test_what_a_callback_publishes_is_delivered_before_the_rest_of_the_queue(ros
     sink = GraphNode('y_sink', context=ros_context, intra_process=bus)
     sink.subscribe(Vector3Stamped, '/intra_test/y', lambda m: log.append(('sink', m.vector.x)),
                    qos=COMMAND_QOS)
-    ex = LeanExecutor(context=ros_context)
-    for n in (src, relay, sink):
-        ex.add_node(n)
-    try:
+    with _spinning(ros_context, src, relay, sink) as ex:
         x_pub.publish(_msg(1, 1.0))
         x_pub.publish(_msg(2, 2.0))
         assert _spin_until(ex, lambda: len(log) == 4)
         # depth first; breadth first would give relay 1, relay 2, sink 1, sink 2
         assert log == [('relay', 1.0), ('sink', 1.0), ('relay', 2.0), ('sink', 2.0)]
-    finally:
-        ex.shutdown()
-        for n in (src, relay, sink):
-            n.destroy_node()
 
 
 def test_a_destroyed_node_gets_nothing_more_and_its_publisher_delivers_nothing(ros_context):
@@ -325,20 +305,13 @@ def test_an_input_keeps_its_depth_as_keep_last_would(ros_context):
     src = Source(context=ros_context, intra_process=bus)
     sink = Sink('sink', raw=False, qos=QoSProfile(depth=5), context=ros_context,
                 intra_process=bus)
-    ex = LeanExecutor(context=ros_context)
-    ex.add_node(src)
-    ex.add_node(sink)
-    try:
+    with _spinning(ros_context, src, sink) as ex:
         for k in range(1, 21):
             src.pub.publish(_msg(k, float(k)))
         assert _spin_until(ex, lambda: bus.pending == 0)
         assert [m.vector.x for m in sink.got] == [16.0, 17.0, 18.0, 19.0, 20.0]
         assert sink.input.dropped == 15
         assert sink.diag.events[f'intra_process_dropped.{TOPIC}'] == 15
-    finally:
-        ex.shutdown()
-        src.destroy_node()
-        sink.destroy_node()
 
 
 def test_a_publish_from_another_thread_is_delivered_and_wakes_the_executor(ros_context):
@@ -349,10 +322,7 @@ def test_a_publish_from_another_thread_is_delivered_and_wakes_the_executor(ros_c
     src = Source(context=ros_context, intra_process=bus)
     sink = Sink('sink', raw=True, qos=QoSProfile(depth=1000), context=ros_context,
                 intra_process=bus)
-    ex = LeanExecutor(context=ros_context)
-    ex.add_node(src)
-    ex.add_node(sink)
-    try:
+    with _spinning(ros_context, src, sink) as ex:
         src.pub.publish(_msg(1, 0.0))         # a first drain on this (the executor) thread
         assert _spin_until(ex, lambda: len(sink.got) == 1)
 
@@ -367,10 +337,6 @@ def test_a_publish_from_another_thread_is_delivered_and_wakes_the_executor(ros_c
         t.join()
         assert [_vector_x(g) for g in sink.got[1:]] == [float(k) for k in range(2, 202)]
         assert bus._guard is not None          # the other thread's posts took the guard path
-    finally:
-        ex.shutdown()
-        src.destroy_node()
-        sink.destroy_node()
 
 
 def test_wrong_message_type_is_refused_as_by_rclpy(ros_context):
@@ -398,13 +364,10 @@ def test_use_sim_time_off_and_on_again_leaves_one_clock_input(ros_context):
     clock_pub = clock_src.create_publisher(ClockMsg, '/clock', QOS)
     node = GraphNode('timed', context=ros_context, intra_process=bus,
                      parameter_overrides=[Parameter('use_sim_time', value=True)])
-    ex = LeanExecutor(context=ros_context)
-    ex.add_node(clock_src)
-    ex.add_node(node)
 
     def clocks():
         return [i for i in node.inputs if i.topic_name == '/clock']
-    try:
+    with _spinning(ros_context, clock_src, node) as ex:
         assert len(clocks()) == 1 and clocks()[0].in_process
         node.set_parameters([Parameter('use_sim_time', value=False)])
         assert clocks() == [] and bus.topics().get('/clock') is None
@@ -412,10 +375,6 @@ def test_use_sim_time_off_and_on_again_leaves_one_clock_input(ros_context):
         assert len(clocks()) == 1 and clocks()[0].in_process
         clock_pub.publish(ClockMsg(clock=convert.ns_to_stamp(7_000_000_000)))
         assert _spin_until(ex, lambda: node.now_ns() == 7_000_000_000)
-    finally:
-        ex.shutdown()
-        clock_src.destroy_node()
-        node.destroy_node()
 
 
 def test_what_a_timer_publishes_is_delivered_in_the_same_executor_pass(ros_context):
@@ -431,18 +390,11 @@ def test_what_a_timer_publishes_is_delivered_in_the_same_executor_pass(ros_conte
             fired.append(True)
             src.pub.publish(_msg(1, 3.0))
     src.steady_timer(0.01, tick)
-    ex = LeanExecutor(context=ros_context)
-    ex.add_node(src)
-    ex.add_node(sink)
-    try:
+    with _spinning(ros_context, src, sink) as ex:
         end = time.monotonic() + 5.0
         while not fired and time.monotonic() < end:
             ex.spin_once(timeout_sec=0.5)
         assert fired and [m.vector.x for m in sink.got] == [3.0]   # no second spin needed
-    finally:
-        ex.shutdown()
-        src.destroy_node()
-        sink.destroy_node()
 
 
 def test_composed_lockstep_delivers_every_vicon_pose(ros_context):
@@ -462,17 +414,10 @@ def test_composed_lockstep_delivers_every_vicon_pose(ros_context):
                                                       for k, v in p.items()])
              for name, p in params.items()]
     mocap, sim = nodes[0], nodes[-1]
-    ex = LeanExecutor(context=ros_context)
-    for n in nodes:
-        ex.add_node(n)
-    try:
+    with _spinning(ros_context, *nodes) as ex:
         assert _spin_until(ex, lambda: sim.tick >= 500, 60.0)
         got = mocap.diag._inputs['mocap/pose'].received
         sent = sim.tick * sim.period_ns * 1e-9 * 240.0     # Vicon at 240 Hz
         assert got >= sent - 5, (got, sent)
         assert bus.pending < 20
         assert sim.gate.stats.timeouts == 0
-    finally:
-        ex.shutdown()
-        for n in nodes:
-            n.destroy_node()

@@ -43,6 +43,16 @@ class CdrError(ValueError):
     """The bytes are not the CDR of the expected message."""
 
 
+def _encapsulation(name: str, data: bytes) -> bytes:
+    """The encapsulation bytes of a message at least a header long (else CdrError)."""
+    if len(data) < 16:
+        raise CdrError(f'{name}: {len(data)} bytes, too short')
+    enc = bytes(data[0:2])
+    if enc not in _HEAD:
+        raise CdrError(f'{name}: unknown encapsulation {enc.hex()}')
+    return enc
+
+
 class StampedDoubles:
     """A message made of a ``std_msgs/Header`` and ``n`` float64 fields (module doc)."""
 
@@ -56,13 +66,8 @@ class StampedDoubles:
     def decode(self, data: bytes) -> tuple[int, str, tuple[float, ...]]:
         """CDR bytes → (stamp ns, frame_id, the n doubles)."""
         size = len(data)
-        if size < 16:
-            raise CdrError(f'{self.name}: {size} bytes, too short')
-        enc = bytes(data[0:2])
-        head = _HEAD.get(enc)
-        if head is None:
-            raise CdrError(f'{self.name}: unknown encapsulation {enc.hex()}')
-        sec, nanosec, length = head.unpack_from(data, 4)
+        enc = _encapsulation(self.name, data)
+        sec, nanosec, length = _HEAD[enc].unpack_from(data, 4)
         end = 16 + length
         if length < 1 or end > size or data[end - 1] != 0:
             raise CdrError(f'{self.name}: frame_id length {length} does not fit {size} '
@@ -122,12 +127,7 @@ class JointStateCdr:
     def decode(self, data: bytes):
         """CDR bytes → (stamp ns, frame_id, names, position, velocity, effort)."""
         size = len(data)
-        if size < 16:
-            raise CdrError(f'{self.name}: {size} bytes, too short')
-        enc = bytes(data[0:2])
-        if enc not in _HEAD:
-            raise CdrError(f'{self.name}: unknown encapsulation {enc.hex()}')
-        o = '<' if enc == _LE else '>'
+        o = '<' if _encapsulation(self.name, data) == _LE else '>'
         u32, f64 = struct.Struct(o + 'I'), o + '{}d'
         sec, nanosec = struct.unpack_from(o + 'iI', data, 4)
         pos = 12
@@ -136,12 +136,27 @@ class JointStateCdr:
             if pos + n > size:
                 raise CdrError(f'{self.name}: {size} bytes, truncated at {pos}')
 
+        def align(to: int) -> None:   # relative to the end of the encapsulation
+            nonlocal pos
+            pos += (-(pos - 4)) % to
+
+        def uint32() -> int:          # a string's length, a sequence's size
+            nonlocal pos
+            align(4)
+            need(4)
+            (n,) = u32.unpack_from(data, pos)
+            pos += 4
+            return n
+
+        def count() -> int:
+            n = uint32()
+            if n > size:
+                raise CdrError(f'{self.name}: a sequence of {n} in {size} bytes')
+            return n
+
         def string() -> str:
             nonlocal pos
-            pos += (-(pos - 4)) % 4
-            need(4)
-            (length,) = u32.unpack_from(data, pos)
-            pos += 4
+            length = uint32()
             need(length)
             if length < 1 or data[pos + length - 1] != 0:
                 raise CdrError(f'{self.name}: a string of length {length} has no NUL')
@@ -152,22 +167,12 @@ class JointStateCdr:
             pos += length
             return text
 
-        def count() -> int:
-            nonlocal pos
-            pos += (-(pos - 4)) % 4
-            need(4)
-            (n,) = u32.unpack_from(data, pos)
-            pos += 4
-            if n > size:
-                raise CdrError(f'{self.name}: a sequence of {n} in {size} bytes')
-            return n
-
         def doubles() -> tuple[float, ...]:
             nonlocal pos
             n = count()
             if n == 0:
                 return ()
-            pos += (-(pos - 4)) % 8
+            align(8)
             need(8 * n)
             values = struct.unpack_from(f64.format(n), data, pos)
             pos += 8 * n
@@ -197,22 +202,24 @@ class JointStateCdr:
             if n:
                 put(b'\x00' * n)
 
+        def count(n: int) -> None:
+            pad(4)
+            put(struct.pack('<I', n))
+
         def string(text: str) -> None:
             raw = text.encode('utf-8') + b'\x00'
-            pad(4)
-            put(struct.pack('<I', len(raw)) + raw)
+            count(len(raw))
+            put(raw)
 
         def doubles(values) -> None:
             values = tuple(float(v) for v in values)
-            pad(4)
-            put(struct.pack('<I', len(values)))
+            count(len(values))
             if values:
                 pad(8)
                 put(struct.pack(f'<{len(values)}d', *values))
 
         string(frame_id)
-        pad(4)
-        put(struct.pack('<I', len(names)))
+        count(len(names))
         for n in names:
             string(n)
         doubles(position)

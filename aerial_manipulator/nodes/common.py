@@ -299,10 +299,10 @@ def build_nodes(factories: Sequence[NodeFactory], *, context=None,
                 if bad:
                     raise ConfigError(f'parameter {bad[0]}: unknown key (no node here '
                                       f'declares it)')
-            if bus is not None and bus.topics():
-                nodes[0].get_logger().info(
-                    'in-process delivery: ' + ', '.join(f'{t} (x{n})'
-                                                        for t, n in sorted(bus.topics().items())))
+            served = bus.topics() if bus is not None else {}
+            if served:
+                nodes[0].get_logger().info('in-process delivery: ' + ', '.join(
+                    f'{t} (x{n})' for t, n in sorted(served.items())))
     except BaseException:
         for n in nodes:
             n.destroy_node()

@@ -2,10 +2,11 @@
 
 Like rclcpp components: ``composed --nodes mocap_node,feedforward_node --ros-args …`` builds
 each chosen node (names from :mod:`.registry`; default all of them whose module exists) on
-one single-threaded executor (:class:`~.executor.LeanExecutor`), so messages between them skip
-a process hop and the graph is one PID. ``--ros-args`` (namespace, remaps, ``-p``, ``--params-file``) apply to every node; a
-per-node section of a parameter file (``/**/feedforward_node:``) reaches only that node, and
-an override is refused as unknown only if no node in the process declares it.
+one single-threaded executor (:class:`~.executor.LeanExecutor`), so messages between them
+skip a process hop and the graph is one PID. ``--ros-args`` (namespace, remaps, ``-p``,
+``--params-file``) apply to every node; a per-node section of a parameter file
+(``/**/feedforward_node:``) reaches only that node, and an override is refused as unknown
+only if no node in the process declares it.
 
 Messages between the process' own nodes are delivered in-process, without DDS
 (:mod:`.intra`; ``--intra-process off`` sends them through DDS as between processes).

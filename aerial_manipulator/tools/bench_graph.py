@@ -20,7 +20,8 @@ Measured in one run, on this machine, and printed (nothing asserted):
    ``real_time_factor`` 0, across processes and composed: sim time / wall time.
    Also the same graph composed in this process on rclpy's SingleThreadedExecutor and on
    its C++ EventsExecutor (all callbacks on one thread, so its known hang cannot occur).
-4. ``--profile``: the composed lockstep loop in this process under cProfile (top functions).
+4. ``--profile``: the composed lockstep loop in this process under cProfile (top functions),
+   then each node's callback time per tick, not profiled.
 
 Targets (issue 5): zero drops; latency median ≤ 1 ms and p99 ≤ 3 ms across processes,
 median ≤ 0.5 ms composed; lockstep real-time factor ≥ 2 across processes, ≥ 5 composed.
@@ -33,6 +34,7 @@ import os
 import pstats
 import tempfile
 import time
+from collections import defaultdict
 from pathlib import Path
 
 import rclpy
@@ -165,10 +167,38 @@ def lockstep_rtf(ctx, *, composed: bool, seconds: float, out_dir: Path) -> float
     return r.real_time_factor
 
 
+def _callback_times(ex, nodes, sim, seconds: float) -> None:
+    """``seconds`` more of the same loop, not profiled: wall time in each node's callbacks
+    per tick (each input's callback and sim_node's step timed with ``perf_counter``)."""
+    spent: dict[str, float] = defaultdict(float)
+
+    def timed(fn, key):
+        def call(*args):
+            t = time.perf_counter()
+            try:
+                return fn(*args)
+            finally:
+                spent[key] += time.perf_counter() - t
+        return call
+    for n in nodes:
+        for inp in n.inputs:
+            inp.callback = timed(inp.callback, n.get_name())
+    sim._advance_if_due = timed(sim._advance_if_due, 'sim_node step + publish')
+    tick0, t0 = sim.tick, time.perf_counter()
+    while (sim.tick - tick0) * sim.period_ns * 1e-9 < seconds:
+        ex.spin_once(timeout_sec=0.1)
+    ticks, wall = sim.tick - tick0, time.perf_counter() - t0
+    print(f'\nper tick, {ticks} ticks not profiled: {wall / ticks * 1e6:.0f} us wall')
+    for key, s in sorted(spent.items(), key=lambda kv: -kv[1]):
+        print(f'  {key:<26} {s / ticks * 1e6:7.1f} us')
+    print(f'  {"(all callbacks)":<26} {sum(spent.values()) / ticks * 1e6:7.1f} us')
+
+
 def profile_composed(*, seconds: float, top: int = 14, intra_process: bool = True) -> None:
     """The composed lockstep loop in this process under cProfile, on the LeanExecutor the
     executables spin (messages between the nodes in-process, as ``composed`` delivers them,
-    unless ``intra_process`` is off); prints the top functions."""
+    unless ``intra_process`` is off); prints the top functions, then the wall time per tick
+    in each node's callbacks over as long again, not profiled."""
     from aerial_manipulator.nodes import registry
     ctx = Context()
     apply_dds_defaults()
@@ -196,7 +226,8 @@ def profile_composed(*, seconds: float, top: int = 14, intra_process: bool = Tru
     wall = time.perf_counter() - t0
     print(f'\nprofile: composed lockstep in one process, {seconds:.1f} s sim in {wall:.2f} s '
           f'wall (real-time factor {seconds / wall:.2f} under the profiler)')
-    pstats.Stats(prof).sort_stats(os.environ.get('PROF_SORT', 'tottime')).print_stats(top)
+    pstats.Stats(prof).sort_stats('tottime').print_stats(top)
+    _callback_times(ex, nodes, sim, seconds)
     ex.shutdown()
     for n in nodes:
         n.destroy_node()
