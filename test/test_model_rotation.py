@@ -89,3 +89,20 @@ def test_bad_inputs():
         quat_to_matrix([0.0, math.nan, 0.0, 1.0])
     with pytest.raises(InputError, match='R'):
         matrix_to_euler_zyx(np.eye(2))
+
+
+def test_quat_to_euler_is_the_matrix_path_to_the_last_bit():
+    """quat_to_euler_zyx computes only the five matrix entries it needs: the same operations,
+    so the same doubles as going through the matrix (unnormalised and near-gimbal inputs
+    included), and the same errors for bad input."""
+    qs = [euler_zyx_to_quat(*a) * s for a, s in zip(ANGLES, rng.uniform(0.9, 1.1, len(ANGLES)))]
+    qs += [list(euler_zyx_to_quat(0.3, p, -2.0)) for p in (math.pi / 2, -math.pi / 2, 1.5707)]
+    qs += [rng.normal(size=4) for _ in range(50)]
+    for q in qs:
+        assert quat_to_euler_zyx(q) == matrix_to_euler_zyx(quat_to_matrix(q))
+    for bad in ([0.0, 0.0, 0.0, math.nan], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0], 'abcd',
+                [0.0, math.inf, 0.0, 1.0]):
+        with pytest.raises(InputError):
+            quat_to_matrix(bad)
+        with pytest.raises(InputError):
+            quat_to_euler_zyx(bad)

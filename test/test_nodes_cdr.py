@@ -186,3 +186,46 @@ def test_malformed_joint_state_raises_cdr_error_naming_what(mangle, what):
     assert cdr.JOINT_STATE.decode(good)[2] == ['joint1', 'joint2']
     with pytest.raises(cdr.CdrError, match=what):
         cdr.JOINT_STATE.decode(mangle(good))
+
+
+@pytest.mark.parametrize('msg_type', list(CODECS), ids=lambda t: t.__name__)
+def test_an_encoded_message_decodes_as_its_bytes(msg_type):
+    """What a graph node hands to a subscription of its own process (the fields) is what
+    that subscription would read from the bytes, and the bytes are the encoder's."""
+    rng = np.random.default_rng(3)
+    codec = CODECS[msg_type][1]
+    for frame in FRAMES:
+        msg, values = _random_msg(msg_type, rng, frame)
+        stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+        m = codec.message(stamp, frame, values)          # a numpy array: floats taken out
+        assert bytes(m) == codec.encode(stamp, frame, values.tolist())
+        assert bytes(m) is bytes(m)                      # encoded once
+        assert codec.decode(m) == codec.decode(bytes(m))
+        assert all(type(v) is float for v in codec.decode(m)[2])
+
+
+def test_an_encoded_joint_state_decodes_as_its_bytes():
+    rng = np.random.default_rng(8)
+    for _ in range(200):
+        f = _fields(_random_joint_state(rng))
+        m = cdr.JOINT_STATE.message(*f)
+        assert bytes(m) == cdr.JOINT_STATE.encode(*f)
+        assert cdr.JOINT_STATE.decode(m) == cdr.JOINT_STATE.decode(bytes(m)) == f
+    # another codec's Encoded is read from its bytes, and refused as they would be
+    w = cdr.WRENCH_STAMPED.message(1, 'base_link', (0.0,) * 6)
+    with pytest.raises(cdr.CdrError):
+        cdr.JOINT_STATE.decode(w)
+
+
+@pytest.mark.parametrize('make, what', [
+    (lambda: cdr.WRENCH_STAMPED.message(1, 'base_link', (0.0,) * 5), '5 values, expected 6'),
+    (lambda: cdr.VECTOR3_STAMPED.message(2**31 * 10**9, 'base_link', (0.0,) * 3),
+     'does not fit a Header'),
+    (lambda: cdr.VECTOR3_STAMPED.message(1, b'base_link', (0.0,) * 3), 'frame_id must be a str'),
+    (lambda: cdr.JOINT_STATE.message(1, '', ['joint1', 2], (0.0, 0.0)), 'names must be str'),
+])
+def test_fields_with_no_cdr_are_refused_when_made(make, what):
+    """An Encoded is checked as it is made, where encoding would have failed, not later
+    when (or if) it leaves the process."""
+    with pytest.raises(cdr.CdrError, match=what):
+        make()

@@ -48,7 +48,7 @@ def test_joint_state_from_cdr_is_joint_state_from_msg():
     for args, kw in [(((0.2, -0.4),), {'names': ('joint2', 'joint1')}),
                      (((0.1, 0.2), (1.0, 2.0), (0.01, 0.02)), {})]:
         a = cv.joint_state_from_msg(cv.joint_state_msg(5, *args, **kw))
-        for data in (cv.joint_state_cdr(5, *args, **kw),
+        for data in (cv.joint_state_cdr(5, *args, **kw), bytes(cv.joint_state_cdr(5, *args, **kw)),
                      serialize_message(cv.joint_state_msg(5, *args, **kw))):
             b = cv.joint_state_from_cdr(data)
             assert b.stamp_ns == a.stamp_ns and b.position.tolist() == a.position.tolist()
@@ -58,7 +58,7 @@ def test_joint_state_from_cdr_is_joint_state_from_msg():
     for data, reason in [(cv.joint_state_cdr(1, (0, 0), names=('j1', 'j2')), 'joint_names'),
                          (cv.joint_state_cdr(1, (0, 0), (1.0,)), 'joint_lengths'),
                          (cv.joint_state_cdr(1, (math.nan, 0)), 'non_finite'),
-                         (cv.joint_state_cdr(1, (0, 0))[:-2], 'malformed')]:
+                         (bytes(cv.joint_state_cdr(1, (0, 0)))[:-2], 'malformed')]:
         with pytest.raises(RejectedMessage, match=f'^{reason}: '):
             cv.joint_state_from_cdr(data)
 
@@ -200,7 +200,7 @@ def test_cdr_builders_write_what_the_msg_builders_serialise_to():
         (cv.pose_cdr(11, (1, 2, 3), (0, 0, 0, 1)), cv.pose_msg(11, (1, 2, 3), (0, 0, 0, 1))),
     ]
     for ours, msg in pairs:
-        assert ours == _pad_free(serialize_message(msg)), type(msg).__name__
+        assert bytes(ours) == _pad_free(serialize_message(msg)), type(msg).__name__
 
 
 def test_malformed_bytes_are_rejected_as_malformed():

@@ -12,9 +12,9 @@ from contextlib import contextmanager
 import pytest
 import rclpy
 from geometry_msgs.msg import Vector3Stamped
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 
-from aerial_manipulator.nodes import convert
+from aerial_manipulator.nodes import cdr, convert
 from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS, GraphNode
 from aerial_manipulator.nodes.executor import LeanExecutor
 from aerial_manipulator.nodes.intra import DRAIN_S, IntraProcessBus
@@ -61,7 +61,7 @@ def _spinning(ctx, *nodes):
 
 
 def _vector_x(item) -> float:
-    if isinstance(item, bytes):
+    if isinstance(item, (bytes, cdr.Encoded)):
         return float(convert.vector3_from_cdr(item, limit=1e9).vector[0])
     return item.vector.x
 
@@ -84,8 +84,9 @@ def test_a_topic_published_in_the_process_is_delivered_without_dds(ros_context, 
             assert sink.input.get_publisher_count() == 1
         assert src.pub.intra_process_subscription_count() == 2
         assert bus.topics() == {TOPIC: 2}
-        # Bytes and message objects, alternately: each sink gets every one, in order, in the
-        # form it asked for (the same bytes object / the same message where the forms agree);
+        # Encoded CDR and message objects, alternately: each sink gets every one, in order,
+        # in the form it asked for (the same Encoded / the same message where the forms
+        # agree: a graph node's raw subscription decodes an Encoded without its bytes);
         # 10 = the sinks' depth (COMMAND_QOS), all queued before the first drain.
         sent = []
         for k in range(1, 11):
@@ -94,13 +95,30 @@ def test_a_topic_published_in_the_process_is_delivered_without_dds(ros_context, 
             sent.append(item)
             src.pub.publish(item)
         assert _spin_until(ex, lambda: len(raw.got) == 10 and len(obj.got) == 10)
-        assert all(isinstance(g, bytes) for g in raw.got)
+        assert all(isinstance(g, cdr.Encoded) for g in raw.got[0::2])
+        assert all(isinstance(g, bytes) for g in raw.got[1::2])
         assert all(isinstance(g, Vector3Stamped) for g in obj.got)
         assert [_vector_x(g) for g in raw.got] == [float(k) for k in range(1, 11)]
         assert [g.vector.x for g in obj.got] == [float(k) for k in range(1, 11)]
         assert raw.got[0] is sent[0] and obj.got[1] is sent[1]
         assert raw.got[1] == serialize_message(sent[1])
+        assert obj.got[0] == deserialize_message(bytes(sent[0]), Vector3Stamped)
         assert bus.delivered == 20
+
+
+def test_a_raw_callback_that_is_not_a_graph_input_gets_bytes(ros_context):
+    """A raw subscription made with create_subscription (a recorder's, writing what it gets
+    to a bag) is handed the bytes of an Encoded, not the Encoded."""
+    bus = IntraProcessBus()
+    src = Source(context=ros_context, intra_process=bus)
+    node = GraphNode('plain_raw', context=ros_context, intra_process=bus)
+    got = []
+    node.create_subscription(Vector3Stamped, TOPIC, got.append, COMMAND_QOS, raw=True)
+    with _spinning(ros_context, src, node) as ex:
+        m = convert.vector3_cdr(3_000_000, (3.0, 0.0, 0.0))
+        src.pub.publish(m)
+        assert _spin_until(ex, lambda: len(got) == 1)
+        assert got == [bytes(m)] and type(got[0]) is bytes
 
 
 def test_subscribers_outside_the_process_still_receive_every_message(ros_context):
@@ -421,3 +439,38 @@ def test_composed_lockstep_delivers_every_vicon_pose(ros_context):
         assert got >= sent - 5, (got, sent)
         assert bus.pending < 20
         assert sim.gate.stats.timeouts == 0
+
+
+def test_a_volatile_publisher_with_no_subscriber_skips_dds(ros_context, monkeypatch):
+    """Nobody in the process or outside: a volatile publisher does not hand the message to
+    DDS (no reader to send it to, nor a history for a later one); a transient-local one
+    does (its late joiners get it); once a DDS reader matches, the volatile one publishes."""
+    from rclpy.publisher import Publisher
+    from rclpy.qos import DurabilityPolicy, QoSProfile
+    handed = []
+    real = Publisher.publish
+    ours = (TOPIC, '/intra_test/latched')
+    monkeypatch.setattr(Publisher, 'publish', lambda self, msg: (
+        handed.append(self.topic_name) if self.topic_name in ours else None, real(self, msg)))
+    node = GraphNode('lonely', context=ros_context)
+    volatile = node.create_publisher(Vector3Stamped, TOPIC, COMMAND_QOS)
+    latched = node.create_publisher(Vector3Stamped, '/intra_test/latched',
+                                     QoSProfile(depth=1,
+                                                durability=DurabilityPolicy.TRANSIENT_LOCAL))
+    outside = rclpy.create_node('outside', context=ros_context)
+    try:
+        volatile.publish(convert.vector3_cdr(1, (0.0, 0.0, 0.0)))
+        latched.publish(convert.vector3_cdr(1, (0.0, 0.0, 0.0)))
+        assert handed == ['/intra_test/latched']
+        with pytest.raises(TypeError):                 # the type is checked all the same
+            volatile.publish('not a message')
+        heard = []
+        outside.create_subscription(Vector3Stamped, TOPIC, heard.append, COMMAND_QOS)
+        end = time.monotonic() + 5.0
+        while volatile.get_subscription_count() == 0 and time.monotonic() < end:
+            time.sleep(0.01)
+        volatile.publish(convert.vector3_cdr(2, (2.0, 0.0, 0.0)))
+        assert handed == ['/intra_test/latched', TOPIC]
+    finally:
+        outside.destroy_node()
+        node.destroy_node()

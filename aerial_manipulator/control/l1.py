@@ -139,7 +139,9 @@ class L1Axis:
             c = self._s_ctl
             self._z_m = d.fm_a @ self._z_m + d.fm_b * c[0]
             self._z_u = d.fu_a @ self._z_u + d.fu_b @ c[1:]
-        self.sigma = np.clip(d.gain @ (self.x_hat - x), -self.sigma_limit, self.sigma_limit)
+        # np.clip's result, without its Python wrapper (NaN propagates through both alike)
+        self.sigma = np.minimum(np.maximum(d.gain @ (self.x_hat - x), -self.sigma_limit),
+                                self.sigma_limit)
         self._s_ctl = d.unbias @ self.sigma if self.bias_free_control else self.sigma
         u = -float(self._fm_c @ self._z_m)
         if not self.matched_only:

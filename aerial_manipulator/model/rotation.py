@@ -116,5 +116,24 @@ def euler_zyx_to_quat(roll: float, pitch: float, yaw: float) -> np.ndarray:
 
 
 def quat_to_euler_zyx(q_xyzw) -> tuple[float, float, float]:
-    """(roll, pitch, yaw), rad, of a quaternion in ROS order (x, y, z, w)."""
-    return matrix_to_euler_zyx(quat_to_matrix(q_xyzw))
+    """(roll, pitch, yaw), rad, of a quaternion in ROS order (x, y, z, w).
+
+    ``matrix_to_euler_zyx(quat_to_matrix(q))`` reads five entries of the matrix; this computes
+    just those five, with the same operations in the same order, so the result is the same
+    to the last bit (a test holds it to that) at a fifth of the cost — every node of the
+    control path converts each imu sample."""
+    try:
+        x, y, z, w = map(float, q_xyzw)
+        ok = math.isfinite(x + y + z + w) or all(map(math.isfinite, (x, y, z, w)))
+    except (TypeError, ValueError):
+        ok = False
+    if not ok:
+        finite_array('quaternion', q_xyzw, (4,))   # raises, naming what is wrong
+    n = x * x + y * y + z * z + w * w
+    if n < 1e-12:
+        raise InputError('quaternion has zero norm')
+    s = 2.0 / n
+    r20, r21, r22 = s * (x * z - y * w), s * (y * z + x * w), 1 - s * (x * x + y * y)
+    r10, r00 = s * (x * y + z * w), 1 - s * (y * y + z * z)
+    pitch = -math.asin(max(-1.0, min(1.0, r20)))
+    return math.atan2(r21, r22), pitch, math.atan2(r10, r00)

@@ -25,10 +25,19 @@ follows the message definition (the ``*_FIELDS`` constants). The tests compare e
 byte for byte with ``rclpy.serialization.serialize_message`` and every decoder with
 ``deserialize_message``, over random values and frame ids.
 
+In one process the bytes need not be made at all: a codec's ``message`` returns an
+:class:`Encoded`, the fields with their codec, which a ``GraphPublisher``
+(:mod:`.intra`) hands to the subscriptions of its own process as it is — their codec's
+``decode`` returns the fields it was made from — and to DDS as ``bytes(encoded)``, encoded
+once, when a subscriber outside the process is matched. The fields are normalised as
+``decode`` would return them (an ``int`` stamp, a ``str`` frame id, tuples of floats, a list
+of names), so a subscriber cannot tell which way its message came (the tests hold
+``decode`` of an :class:`Encoded` equal to ``decode`` of its bytes).
+
 Bad bytes (truncated, a length running past the end, a missing NUL, an unknown
 encapsulation, trailing bytes that are not padding) raise :class:`CdrError`, which
 :mod:`.convert` reports as a rejected message (reason ``malformed``); what the values mean
-is checked there too. This module knows bytes only.
+is checked there too. This module knows bytes (and fields about to be bytes) only.
 """
 from __future__ import annotations
 
@@ -40,7 +49,45 @@ _HEAD = {_LE: struct.Struct('<iII'), _BE: struct.Struct('>iII')}
 
 
 class CdrError(ValueError):
-    """The bytes are not the CDR of the expected message."""
+    """The bytes are not the CDR of the expected message (or fields that have none)."""
+
+
+#: int32 seconds: the stamps a Header can carry, ns.
+_STAMP_RANGE = range(-2**31 * NS_PER_S, 2**31 * NS_PER_S)
+
+
+class Encoded:
+    """A message as its codec's fields, to be CDR bytes when it leaves the process (module
+    doc). ``bytes(m)`` encodes it (once); ``m.fields`` is what the codec's ``decode`` of those
+    bytes returns. Publish it on a graph node's publisher (``GraphPublisher`` takes it), or
+    ``bytes(m)`` on any other."""
+
+    __slots__ = ('codec', 'fields', '_data')
+
+    def __init__(self, codec, fields: tuple) -> None:
+        self.codec = codec
+        self.fields = fields
+        self._data: bytes | None = None
+
+    def __bytes__(self) -> bytes:
+        if self._data is None:
+            self._data = self.codec.encode(*self.fields)
+        return self._data
+
+    def __len__(self) -> int:
+        return len(bytes(self))
+
+    def __repr__(self) -> str:
+        return f'Encoded({self.codec.name}, stamp {self.fields[0]} ns)'
+
+
+def _header_fields(name: str, stamp_ns, frame_id) -> tuple[int, str]:
+    stamp = int(stamp_ns)
+    if stamp not in _STAMP_RANGE:
+        raise CdrError(f'{name}: stamp {stamp} ns does not fit a Header (int32 seconds)')
+    if not isinstance(frame_id, str):
+        raise CdrError(f'{name}: frame_id must be a str, got {type(frame_id).__name__}')
+    return stamp, frame_id
 
 
 def _encapsulation(name: str, data: bytes) -> bytes:
@@ -63,8 +110,20 @@ class StampedDoubles:
         self._be = struct.Struct(f'>{self.n}d')
         self._tails: dict[str, bytes] = {}     # frame id → length + bytes + NUL + pad
 
+    def message(self, stamp_ns: int, frame_id: str, values) -> Encoded:
+        """(stamp ns, frame_id, n doubles) → an :class:`Encoded` of this type."""
+        stamp, frame_id = _header_fields(self.name, stamp_ns, frame_id)
+        values = tuple(map(float, values))
+        if len(values) != self.n:
+            raise CdrError(f'{self.name}: {len(values)} values, expected {self.n}')
+        return Encoded(self, (stamp, frame_id, values))
+
     def decode(self, data: bytes) -> tuple[int, str, tuple[float, ...]]:
-        """CDR bytes → (stamp ns, frame_id, the n doubles)."""
+        """CDR bytes (or an :class:`Encoded`) → (stamp ns, frame_id, the n doubles)."""
+        if data.__class__ is Encoded:
+            if data.codec is self:
+                return data.fields
+            data = bytes(data)
         size = len(data)
         enc = _encapsulation(self.name, data)
         sec, nanosec, length = _HEAD[enc].unpack_from(data, 4)
@@ -124,8 +183,23 @@ class JointStateCdr:
 
     name = 'JointState'
 
+    def message(self, stamp_ns: int, frame_id: str, names, position, velocity=(),
+                effort=()) -> Encoded:
+        """The fields → an :class:`Encoded` JointState."""
+        stamp, frame_id = _header_fields(self.name, stamp_ns, frame_id)
+        names = list(names)
+        if not all(isinstance(n, str) for n in names):
+            raise CdrError(f'{self.name}: names must be str, got {names!r}')
+        return Encoded(self, (stamp, frame_id, names, tuple(map(float, position)),
+                              tuple(map(float, velocity)), tuple(map(float, effort))))
+
     def decode(self, data: bytes):
-        """CDR bytes → (stamp ns, frame_id, names, position, velocity, effort)."""
+        """CDR bytes (or an :class:`Encoded`) → (stamp ns, frame_id, names, position,
+        velocity, effort)."""
+        if data.__class__ is Encoded:
+            if data.codec is self:
+                return data.fields
+            data = bytes(data)
         size = len(data)
         o = '<' if _encapsulation(self.name, data) == _LE else '>'
         u32, f64 = struct.Struct(o + 'I'), o + '{}d'

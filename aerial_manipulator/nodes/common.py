@@ -107,6 +107,7 @@ class GraphNode(Node):
                                   f'(known: {sorted(self.params_set.names)})')
         self.diag = Diagnostics(self, self.params.diagnostics_period_s)
         self._stamp_guards: dict[str, StampGuard] = {}
+        self._rx_ns: int | None = None   # node clock at the arrival of the message in hand
 
     # ------------------------------------------------------------------ entities
     def create_publisher(self, msg_type, topic, qos_profile, *, event_callbacks=None, **kw):
@@ -215,8 +216,11 @@ class GraphNode(Node):
 
     # ------------------------------------------------------------------ inputs
     def check_stamp(self, topic: str, stamp_ns: int) -> int:
-        """Per-topic stamp checks (zero, backwards, duplicate, future); returns the stamp."""
-        return self._stamp_guards[topic].check(stamp_ns, self.now_ns())
+        """Per-topic stamp checks (zero, backwards, duplicate, future) against the node clock
+        when the message being handled arrived (read once per message: :meth:`guarded`);
+        returns the stamp."""
+        now = self._rx_ns
+        return self._stamp_guards[topic].check(stamp_ns, self.now_ns() if now is None else now)
 
     def subscribe(self, msg_type, topic: str, handler: Callable, *, qos=SUBSCRIBE_ANY_QOS,
                   nominal_rate_hz: float | None = None, stale_after_s: float | None = None,
@@ -229,6 +233,7 @@ class GraphNode(Node):
         self._stamp_guards[topic] = StampGuard(max_future_s=self.params.max_future_stamp_s)
         self.create_subscription(msg_type, topic, self.guarded(topic, handler), qos, raw=raw)
         inp = self.inputs[-1]
+        inp.takes_encoded = raw   # the handlers decode with convert's *_from_cdr (.cdr codecs)
         self.diag.watch_qos(topic, inp)
         return inp
 
@@ -241,7 +246,8 @@ class GraphNode(Node):
     def guarded(self, topic: str, handler: Callable) -> Callable:
         """Wrap ``handler(msg)``: count, catch RejectedMessage / domain errors, drop, log."""
         def callback(msg) -> None:
-            self.diag.received(topic)
+            self._rx_ns = now = self.now_ns()
+            self.diag.received(topic, now)
             try:
                 handler(msg)
             except RejectedMessage as exc:
@@ -252,6 +258,8 @@ class GraphNode(Node):
                 self.diag.internal_error(f'{topic}: {type(exc).__name__}: {exc}')
                 self.get_logger().error(f'internal error on {topic}: {type(exc).__name__}: '
                                         f'{exc}', throttle_duration_sec=self._throttle())
+            finally:
+                self._rx_ns = None
         return callback
 
     def rejected(self, topic: str, reason: str, text: str) -> None:

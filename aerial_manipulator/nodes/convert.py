@@ -540,32 +540,33 @@ _ZERO9 = (0.0,) * 9
 ZERO3 = (0.0, 0.0, 0.0)
 
 
-def imu_cdr(stamp_ns: int, quaternion_xyzw, gyro, accel, *, frame: str = FRAME_BODY) -> bytes:
-    """The CDR of :func:`imu_msg`'s message (covariances zero), to publish as bytes."""
-    return cdr.IMU.encode(stamp_ns, frame, (*map(float, quaternion_xyzw), *_ZERO9,
-                                            *map(float, gyro), *_ZERO9, *map(float, accel),
-                                            *_ZERO9))
+def imu_cdr(stamp_ns: int, quaternion_xyzw, gyro, accel, *,
+            frame: str = FRAME_BODY) -> cdr.Encoded:
+    """The CDR of :func:`imu_msg`'s message (covariances zero), to publish as it is
+    (:class:`.cdr.Encoded`: bytes when it leaves the process)."""
+    return cdr.IMU.message(stamp_ns, frame, (*quaternion_xyzw, *_ZERO9, *gyro, *_ZERO9,
+                                             *accel, *_ZERO9))
 
 
-def wrench_cdr(stamp_ns: int, force, torque, *, frame: str = FRAME_BODY) -> bytes:
+def wrench_cdr(stamp_ns: int, force, torque, *, frame: str = FRAME_BODY) -> cdr.Encoded:
     """The CDR of :func:`wrench_msg`'s message."""
-    return cdr.WRENCH_STAMPED.encode(stamp_ns, frame, (*map(float, force), *map(float, torque)))
+    return cdr.WRENCH_STAMPED.message(stamp_ns, frame, (*force, *torque))
 
 
-def vector3_cdr(stamp_ns: int, vector, *, frame: str = FRAME_BODY) -> bytes:
+def vector3_cdr(stamp_ns: int, vector, *, frame: str = FRAME_BODY) -> cdr.Encoded:
     """The CDR of :func:`vector3_msg`'s message."""
-    return cdr.VECTOR3_STAMPED.encode(stamp_ns, frame, tuple(map(float, vector)))
+    return cdr.VECTOR3_STAMPED.message(stamp_ns, frame, vector)
 
 
-def angular_accel_cdr(stamp_ns: int, angular, *, frame: str = FRAME_BODY) -> bytes:
+def angular_accel_cdr(stamp_ns: int, angular, *, frame: str = FRAME_BODY) -> cdr.Encoded:
     """The CDR of :func:`angular_accel_msg`'s message (linear part zero)."""
-    return cdr.ACCEL_STAMPED.encode(stamp_ns, frame, (*ZERO3, *map(float, angular)))
+    return cdr.ACCEL_STAMPED.message(stamp_ns, frame, (*ZERO3, *angular))
 
 
-def pose_cdr(stamp_ns: int, position, quaternion_xyzw, *, frame: str = FRAME_WORLD) -> bytes:
+def pose_cdr(stamp_ns: int, position, quaternion_xyzw, *,
+             frame: str = FRAME_WORLD) -> cdr.Encoded:
     """The CDR of :func:`pose_msg`'s message."""
-    return cdr.POSE_STAMPED.encode(stamp_ns, frame, (*map(float, position),
-                                                     *map(float, quaternion_xyzw)))
+    return cdr.POSE_STAMPED.message(stamp_ns, frame, (*position, *quaternion_xyzw))
 
 
 def joint_state_msg(stamp_ns: int, position, velocity=None, effort=None, *,
@@ -581,11 +582,11 @@ def joint_state_msg(stamp_ns: int, position, velocity=None, effort=None, *,
 
 
 def joint_state_cdr(stamp_ns: int, position, velocity=None, effort=None, *,
-                    names: Sequence[str] = JOINT_NAMES) -> bytes:
-    """As :func:`joint_state_msg`, as CDR bytes (:data:`.cdr.JOINT_STATE`)."""
-    return cdr.JOINT_STATE.encode(stamp_ns, '', names, position,
-                                  () if velocity is None else velocity,
-                                  () if effort is None else effort)
+                    names: Sequence[str] = JOINT_NAMES) -> cdr.Encoded:
+    """As :func:`joint_state_msg`, as CDR (:data:`.cdr.JOINT_STATE`)."""
+    return cdr.JOINT_STATE.message(stamp_ns, '', names, position,
+                                   () if velocity is None else velocity,
+                                   () if effort is None else effort)
 
 
 def battery_msg(stamp_ns: int, voltage_v: float, *, current_a: float = math.nan,

@@ -105,11 +105,12 @@ class Diagnostics:
                 f'topic is delivered in-process from this process\' own publisher')
         return n
 
-    def received(self, topic: str) -> None:
+    def received(self, topic: str, now_ns: int | None = None) -> None:
+        """A message arrived on ``topic`` (at ``now_ns`` of the node clock, if read already)."""
         s = self._inputs[topic]
         s.received += 1
         s.window += 1
-        s.last_rx_ns = self._node.now_ns()
+        s.last_rx_ns = self._node.now_ns() if now_ns is None else now_ns
 
     def reject(self, topic: str, reason: str, text: str) -> None:
         self.rejected[(topic, reason)] += 1

@@ -118,8 +118,9 @@ class FeedforwardNode(GraphNode):
     def on_command(self, data: bytes) -> None:
         j = convert.joint_state_from_cdr(data)
         self.check_stamp(COMMAND, j.stamp_ns)
-        clipped = np.clip(j.position, self._limits[:, 0], self._limits[:, 1])
-        if np.any(clipped != j.position):
+        # np.clip's result (the angles are finite), without its Python wrapper
+        clipped = np.minimum(np.maximum(j.position, self._limits[:, 0]), self._limits[:, 1])
+        if (clipped != j.position).any():
             self.diag.event('command_clipped')
         self.command = clipped
         if COMMAND in self.matcher.needs:

@@ -21,9 +21,12 @@ is served by the bus instead of DDS:
   a drain stops after :data:`DRAIN_S` so timers, services and DDS traffic still get their
   turn, and re-arms itself if work is left;
 * a local subscription receives exactly what was published: the same bytes for a ``raw``
-  subscription of a CDR publisher, the same message object for a message (callbacks must not
-  modify a message they are handed, as with rclcpp's shared intra-process messages); a raw
-  subscription of a message publisher, or the other way round, gets it (de)serialised.
+  subscription of a CDR publisher, the same :class:`~.cdr.Encoded` for a graph node's raw
+  subscription of a node that publishes one (its codec decodes it without the bytes, which
+  are made only for DDS or a raw subscriber that wants bytes), the same message object for
+  a message (callbacks must not modify a message they are handed, as with rclcpp's shared
+  intra-process messages); a raw subscription of a message publisher, or the other way
+  round, gets it (de)serialised.
 
 A topic is served in-process only where DDS would have matched: same type, and the
 subscription asks for no more reliability or durability than every local publisher offers.
@@ -46,6 +49,8 @@ from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 
+from aerial_manipulator.nodes.cdr import Encoded
+
 #: Longest a drain runs before the executor waits again (timers, services, DDS), s. Well
 #: under the nodes' 20 ms matching timeouts; composed lockstep hover (fly_in_process, lean,
 #: 4 sim-s, two runs each): 1.93 / 2.07 x real time at 2 ms, 2.14 / 2.21 at 5 ms, 2.20 / 2.17
@@ -59,15 +64,25 @@ class GraphPublisher(Publisher):
     _bus: 'IntraProcessBus | None' = None
     _local: tuple = ()
 
+    _volatile: bool | None = None
+
     def publish(self, msg) -> None:
+        """Deliver ``msg`` (a message, CDR bytes or a :class:`~.cdr.Encoded`) to the local
+        subscriptions, and to DDS if a subscription outside the process is matched. With
+        none, a volatile publisher skips DDS (nobody there to hear it, nor later: no history
+        is kept for late joiners), which rclpy would still serialise and hand to Fast DDS
+        (~10 µs); a transient-local one publishes, for the late joiners."""
+        encoded = msg.__class__ is Encoded
+        if not (encoded or isinstance(msg, (self.msg_type, bytes))):   # as rclpy refuses it
+            raise TypeError(f'Expected {self.msg_type}, got {type(msg)}')
         local = self._local
         if local:
-            if not isinstance(msg, (self.msg_type, bytes)):   # as rclpy's publish refuses it
-                raise TypeError(f'Expected {self.msg_type}, got {type(msg)}')
             self._bus.post(local, msg)
-            if Publisher.get_subscription_count(self) == 0:   # nobody outside the process
-                return
-        Publisher.publish(self, msg)
+        if self._volatile is None:
+            self._volatile = self.qos_profile.durability != DurabilityPolicy.TRANSIENT_LOCAL
+        if self._volatile and Publisher.get_subscription_count(self) == 0:
+            return
+        Publisher.publish(self, bytes(msg) if encoded else msg)
 
     def has_subscribers(self) -> bool:
         """Anyone to publish to, in the process or outside (a node skips building a message
@@ -95,6 +110,9 @@ class Input:
         self.callback = callback
         self.qos_profile = qos_profile
         self.raw = raw
+        # the callback decodes with .cdr's codecs, which take an Encoded as it is (a graph
+        # node's subscribe sets it); any other raw callback is handed bytes
+        self.takes_encoded = False
         self.subscription = subscription   # None once served in-process
         self.created_with = subscription   # what the node's caller holds
         self.local_publishers: tuple[GraphPublisher, ...] = ()
@@ -115,8 +133,16 @@ class Input:
         return self.subscription.get_publisher_count()
 
     def deliver(self, msg) -> None:
-        """Run the callback with ``msg`` in the form it asked for (bytes when ``raw``)."""
-        if isinstance(msg, bytes):
+        """Run the callback with ``msg`` in the form it asked for (CDR when ``raw``: the
+        bytes, or the :class:`~.cdr.Encoded` as published, which the codecs decode without
+        the bytes)."""
+        if msg.__class__ is Encoded:
+            if self.raw and self.takes_encoded:
+                self.callback(msg)
+            else:
+                data = bytes(msg)
+                self.callback(data if self.raw else deserialize_message(data, self.msg_type))
+        elif isinstance(msg, bytes):
             self.callback(msg if self.raw else deserialize_message(msg, self.msg_type))
         else:
             self.callback(serialize_message(msg) if self.raw else msg)

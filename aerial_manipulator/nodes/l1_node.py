@@ -108,8 +108,10 @@ class L1Node(GraphNode):
             self.l1.reset()
             gap = self.vehicle.l1.adaptation_period_s
         self._last_stamp = stamp_ns
-        angles = np.array(quat_to_euler_zyx(imu.quaternion))
-        states = np.column_stack([angles, imu.gyro, values[RATE_INT], values[ATT_INT]])
+        # rows angle, rate, x_I1, x_I2; transposed: one row per axis (np.column_stack's
+        # result, without its per-array Python work)
+        states = np.array([quat_to_euler_zyx(imu.quaternion), imu.gyro, values[RATE_INT],
+                           values[ATT_INT]]).T
         u_a = self.l1.update(states, values[REFERENCE], gap)
         self.pub.publish(convert.wrench_cdr(stamp_ns, convert.ZERO3, u_a))
         self.pub_sigma.publish(convert.wrench_cdr(stamp_ns, convert.ZERO3,
