@@ -207,3 +207,22 @@ def test_malformed_bytes_are_rejected_as_malformed():
     with pytest.raises(cv.RejectedMessage) as exc:
         cv.wrench_from_cdr(b'\x00\x01\x00\x00' + b'\x00' * 8)
     assert exc.value.reason == 'malformed' and 'WrenchStamped' in str(exc.value)
+
+
+@pytest.mark.parametrize('values', [(1, 2, 3), (0.5, -2.0, 9.0), (1.0,) * 5, np.ones(3), ()])
+def test_bounded_returns_the_values_as_floats(values):
+    out = cv.bounded('v', values, 10.0)
+    assert out.dtype == float and out.tolist() == [float(v) for v in values]
+
+
+@pytest.mark.parametrize('values, reason', [
+    ((math.nan, 0.0, 0.0), 'non_finite'), ((0.0, -math.inf, 0.0), 'non_finite'),
+    ((0.0, 0.0, 10.5), 'out_of_range'), ((-10.5, 0.0, 0.0), 'out_of_range'),
+    ((math.nan,) * 4, 'non_finite'), ((0.0, 11.0, 0.0, 0.0), 'out_of_range'),
+    (np.array([0.0, math.nan, 0.0]), 'non_finite'), (np.array([0.0, 0.0, -20.0]), 'out_of_range'),
+])
+def test_bounded_refuses_what_cannot_be_real(values, reason):
+    """Three values take a shortcut (comparisons, which NaN fails); every length gives the
+    same reasons."""
+    with pytest.raises(RejectedMessage, match=f'^{reason}: '):
+        cv.bounded('v', values, 10.0)

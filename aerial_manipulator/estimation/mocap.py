@@ -118,7 +118,7 @@ class MocapFilter:
         t = finite_scalar('t', t)
         p = np.asarray(position, dtype=float).reshape(3)
         q = np.asarray(quaternion, dtype=float).reshape(4)
-        if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
+        if np.count_nonzero(np.isfinite(p)) + np.count_nonzero(np.isfinite(q)) != 7:
             return MocapRejection('non_finite', f'position {p.tolist()}, quaternion {q.tolist()}')
         n = float(np.linalg.norm(q))
         if n < 1e-9:

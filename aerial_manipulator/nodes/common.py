@@ -255,6 +255,8 @@ class GraphNode(Node):
             except AerialManipulatorError as exc:
                 self.rejected(topic, 'invalid', str(exc))
             except Exception as exc:  # a bug must not take the control path down with it
+                if not self.context.ok():   # shut down under the callback (SIGINT): no bug
+                    return
                 self.diag.internal_error(f'{topic}: {type(exc).__name__}: {exc}')
                 self.get_logger().error(f'internal error on {topic}: {type(exc).__name__}: '
                                         f'{exc}', throttle_duration_sec=self._throttle())

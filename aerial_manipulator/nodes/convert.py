@@ -152,9 +152,17 @@ def check_frame(frame_id: str, expected: str, *, field: str = 'header.frame_id')
 def bounded(name: str, values: Sequence[float], limit: float) -> np.ndarray:
     """Values as a float array; ``non_finite`` / ``out_of_range`` (|v| > limit) otherwise.
 
-    A few scalars (a message's x, y, z) are checked with ``math`` before the one array is
-    built — numpy's reductions cost more than the check on three floats, and every message
-    of the graph passes here; long arrays (covariances) take the numpy path."""
+    A few scalars (a message's x, y, z) are checked with comparisons and ``math`` before the
+    one array is built — numpy's reductions cost more than the check on three floats, and
+    every message of the graph passes here (~20 times a control tick); long arrays
+    (covariances) take the numpy path."""
+    if len(values) == 3 and not isinstance(values, np.ndarray):   # x, y, z: the usual case
+        try:
+            x, y, z = values
+            if -limit <= x <= limit and -limit <= y <= limit and -limit <= z <= limit:
+                return np.array(values, dtype=float)   # (NaN fails every comparison)
+        except TypeError:
+            pass                                       # not numbers: the checks below say so
     if isinstance(values, np.ndarray) or len(values) > 8:
         arr = np.array(values, dtype=float)
         if not np.all(np.isfinite(arr)):
@@ -163,6 +171,10 @@ def bounded(name: str, values: Sequence[float], limit: float) -> np.ndarray:
             raise RejectedMessage('out_of_range', f'|{name}| > {limit:g}: {arr.tolist()}')
         return arr
     vals = [float(v) for v in values]
+    # all within ±limit (min, max) and none NaN or inf (the sum would be): three C calls
+    if not vals or (-limit <= min(vals) and max(vals) <= limit
+                    and math.isfinite(sum(vals))):
+        return np.array(vals)
     if not all(map(math.isfinite, vals)):
         raise RejectedMessage('non_finite', f'{name} = {vals}')
     if any(abs(v) > limit for v in vals):

@@ -120,7 +120,7 @@ class FeedforwardNode(GraphNode):
         self.check_stamp(COMMAND, j.stamp_ns)
         # np.clip's result (the angles are finite), without its Python wrapper
         clipped = np.minimum(np.maximum(j.position, self._limits[:, 0]), self._limits[:, 1])
-        if (clipped != j.position).any():
+        if np.count_nonzero(clipped != j.position):
             self.diag.event('command_clipped')
         self.command = clipped
         if COMMAND in self.matcher.needs:

@@ -80,14 +80,30 @@ class GraphPublisher(Publisher):
             self._bus.post(local, msg)
         if self._volatile is None:
             self._volatile = self.qos_profile.durability != DurabilityPolicy.TRANSIENT_LOCAL
-        if self._volatile and Publisher.get_subscription_count(self) == 0:
+        if self._volatile and self._dds_readers() == 0:
             return
         Publisher.publish(self, bytes(msg) if encoded else msg)
+
+    _count_drain = -1
+    _count = 0
+
+    def _dds_readers(self) -> int:
+        """``get_subscription_count``, asked once per drain of the bus (~1 µs a call, and a
+        composed tick publishes ~14 times): a reader matched during a drain (≤ ``DRAIN_S``)
+        is published to from the next one. sim_node's start hold, which waits for its
+        readers to match, releases in a timer callback, outside any drain."""
+        bus = self._bus
+        if bus is None or not bus._draining:
+            return Publisher.get_subscription_count(self)
+        if self._count_drain != bus.drains:
+            self._count = Publisher.get_subscription_count(self)
+            self._count_drain = bus.drains
+        return self._count
 
     def has_subscribers(self) -> bool:
         """Anyone to publish to, in the process or outside (a node skips building a message
         nobody reads: a Python message costs tens of µs to build and serialise)."""
-        return bool(self._local) or Publisher.get_subscription_count(self) > 0
+        return bool(self._local) or self._dds_readers() > 0
 
     def intra_process_subscription_count(self) -> int:
         """Subscriptions of this process served without DDS (not in ``get_subscription_count``)."""
@@ -188,6 +204,7 @@ class IntraProcessBus:
         self._drain_thread: int | None = None
         self._closing = False
         self.delivered = 0
+        self.drains = 0
         self._pubs: dict[str, list[GraphPublisher]] = defaultdict(list)
         self._inputs: dict[str, list[Input]] = defaultdict(list)
 
@@ -293,7 +310,10 @@ class IntraProcessBus:
             self._arm()
 
     def _arm(self) -> None:
-        """Have the executor drain the queue as soon as it is free."""
+        """Have the executor drain the queue as soon as it is free (not once shut down: what
+        is left then goes with the process)."""
+        if self._closing or self._shut_down():
+            return
         if self._wake is None:   # made on first use: the node may still be under construction
             self._wake = self._wake_node.create_timer(1e-6, self.drain, clock=self._steady,
                                                       autostart=False)
@@ -305,6 +325,10 @@ class IntraProcessBus:
         if self._guard is None:
             self._guard = self._wake_node.create_guard_condition(self.drain)
         self._guard.trigger()
+
+    def _shut_down(self) -> bool:
+        node = self._wake_node
+        return node is not None and not node.context.ok()
 
     @property
     def pending(self) -> int:
@@ -346,6 +370,7 @@ class IntraProcessBus:
         if self._wake is not None:
             self._wake.cancel()
         self._draining = True
+        self.drains += 1
         self._posted = False
         self._drain_thread = threading.get_ident()
         deadline = time.perf_counter() + DRAIN_S
@@ -374,8 +399,9 @@ class IntraProcessBus:
                         q.extendleft(reversed(nested))
                         nested.clear()
                 n += 1
-                if not n % 8 and time.perf_counter() > deadline:
-                    break
+                if not n % 8 and (time.perf_counter() > deadline
+                                  or (not n % 64 and self._shut_down())):
+                    break   # the executor's turn (or shut down under the drain: SIGINT)
         finally:
             self.delivered += n
             self._draining = False

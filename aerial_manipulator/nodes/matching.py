@@ -114,6 +114,7 @@ class StampMatcher:
         self._pub_cache: dict[str, tuple[int, int]] = {}     # topic: (when, count > 0)
         self._delivered: dict[str, int] = {}                  # topic: steady ns of its last
         self._timer = node.steady_timer(max(timeout_s / 2.0, 1e-3), self._poll, autostart=False)
+        self._armed = False   # the timer's state, kept here (rclpy's is_canceled: ~1 µs a call)
 
     def set_timeout(self, timeout_s: float) -> None:
         self.timeout_ns = int(timeout_s * 1e9)
@@ -168,10 +169,12 @@ class StampMatcher:
             for t in waiting:
                 self.node.diag.event(f'timeout.{t}')
             self._release(force=False)
-        if self._pending and self._timer.is_canceled():
+        if self._pending and not self._armed:
             self._timer.reset()
-        elif not self._pending and not self._timer.is_canceled():
+            self._armed = True
+        elif not self._pending and self._armed:
             self._timer.cancel()
+            self._armed = False
 
     def _release(self, *, force: bool) -> None:
         stamp, value, _ = self._pending.popleft()

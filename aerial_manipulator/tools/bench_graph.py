@@ -17,8 +17,9 @@ Measured in one run, on this machine, and printed (nothing asserted):
    ``/diagnostics``; the latency percentiles cover the whole run. Reported: median, p99, and
    the median as a ratio to the ping-pong round trip's median.
 3. **Lockstep speed** — the same graph and hover at
-   ``real_time_factor`` 0, across processes and composed: sim time / wall time.
-   Also the same graph composed in this process on rclpy's SingleThreadedExecutor and on
+   ``real_time_factor`` 0, across processes and composed: sim time / wall time, of the graph
+   alone (a probe reads only ``/clock``) and with the flight recorder's tap (``fly``: five
+   500 Hz topics to another process over DDS). Also the same graph composed in this process on rclpy's SingleThreadedExecutor and on
    its C++ EventsExecutor (all callbacks on one thread, so its known hang cannot occur).
 4. ``--profile``: the composed lockstep loop in this process under cProfile (top functions),
    then each node's callback time per tick, not profiled.
@@ -50,7 +51,9 @@ from aerial_manipulator.nodes.common import make_executor
 from aerial_manipulator.nodes.intra import IntraProcessBus
 from aerial_manipulator.nodes.sim_node import ANSWER_WINDOW
 from aerial_manipulator.tools import bench_pingpong
-from aerial_manipulator.tools.graph_run import Configuration, fly, fly_in_process, node_params
+from aerial_manipulator.tools.graph_run import (START_HOLD_S, Configuration, Moving, fly,
+                                                fly_in_process, node_params, sim_params,
+                                                start_graph)
 from aerial_manipulator.tools.procs import (ProcessGroup, graph_ready, node_sections_file,
                                             reserved_domain,
                                             wait_until)
@@ -162,9 +165,45 @@ def _match_events(statuses: dict) -> dict[str, int]:
 
 
 def lockstep_rtf(ctx, *, composed: bool, seconds: float, out_dir: Path) -> float:
+    """With the flight recorder's tap (what ``flight`` flies): 500 Hz topics to it over DDS."""
     r = fly(BENCH_CONFIG, context=ctx, out_dir=out_dir, duration_s=max(4.0, seconds),
             stop_s=seconds, composed=composed, mission='hover', payload_kg=0.0)
     return r.real_time_factor
+
+
+def lockstep_rtf_alone(ctx, *, composed: bool, seconds: float, log_dir: Path) -> float:
+    """The graph with no one else subscribed: sim time / wall time once moving, read from
+    the node clock (``/clock``, 100 Hz) of a probe that subscribes nothing else. The flight
+    recorder's tap takes five 500 Hz topics over DDS, and in a composed process sending
+    them was a quarter of its time (py-spy of ``flight --composed``: rclpy's publish 26 %)."""
+    node = Node('bench_clock', namespace=NS, context=ctx,
+                parameter_overrides=[Parameter('use_sim_time', value=True)])
+    ex = make_executor('lean', context=ctx)
+    ex.add_node(node)
+    spin = lambda dt: ex.spin_once(timeout_sec=dt)  # noqa: E731
+    group = ProcessGroup(log_dir)
+    clock = node.get_clock()
+    try:
+        params = node_params(BENCH_CONFIG, lockstep_timeout_s=1.0)
+        sp = sim_params(duration_s=seconds + 30.0, seed=0, payload_kg=0.0,
+                        expect=['control/feedforward', 'control/l1'],
+                        lockstep_timeout_s=1.0, mission='hover', start_hold_s=START_HOLD_S)
+        start_graph(group, params, sp, namespace=NS, composed=composed, node=node, spin=spin,
+                    timeout_s=60.0)
+        moving = Moving()
+        start = time.perf_counter()
+        while moving.since is None or clock.now().nanoseconds * 1e-9 < moving.since[0] + seconds:
+            group.check_alive()
+            spin(0.02)
+            moving.see(clock.now().nanoseconds * 1e-9)
+            if time.perf_counter() - start > 60.0 * seconds + 60.0:
+                raise RuntimeError(f'lockstep run did not finish; logs in {group.log_dir}')
+        sim_s, wall_s = moving.result(clock.now().nanoseconds * 1e-9)
+    finally:
+        group.stop()
+        ex.shutdown()
+        node.destroy_node()
+    return sim_s / wall_s
 
 
 def _callback_times(ex, nodes, sim, seconds: float) -> None:
@@ -280,11 +319,14 @@ def _run(args, out: Path, did: int) -> None:
             _print_rate(label, r, rtt)
         print(f'lockstep, {BENCH_CONFIG.name}, {args.lockstep_seconds:.0f} s of sim time:')
         for composed in (False, True):
-            rtf = lockstep_rtf(ctx, composed=composed, seconds=args.lockstep_seconds,
-                               out_dir=out / f'lockstep_{int(composed)}')
+            label = 'composed' if composed else 'separate processes'
             target = 5.0 if composed else 2.0
-            print(f'  {"composed" if composed else "separate processes"}: real-time factor '
-                  f'{rtf:.2f} (target >= {target:.0f})')
+            alone = lockstep_rtf_alone(ctx, composed=composed, seconds=args.lockstep_seconds,
+                                       log_dir=out / f'lockstep_alone_{int(composed)}')
+            tapped = lockstep_rtf(ctx, composed=composed, seconds=args.lockstep_seconds,
+                                  out_dir=out / f'lockstep_{int(composed)}')
+            print(f'  {label}: real-time factor {alone:.2f} (target >= {target:.0f}); '
+                  f'{tapped:.2f} with the flight recorder\'s tap')
         for kind in ("single", "lean", "events"):
             r = fly_in_process(BENCH_CONFIG, context=ctx,
                                duration_s=max(4.0, args.lockstep_seconds),

@@ -94,7 +94,7 @@ class RunResult:
         return self.sim_s / self.wall_s
 
 
-class _Moving:
+class Moving:
     """When a run's sim time first advanced past its first sample (the held first tick)."""
 
     def __init__(self) -> None:
@@ -295,12 +295,12 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
                         start_hold_s=START_HOLD_S)
         if control_rate_hz is not None:
             sp['control_rate_hz'] = float(control_rate_hz)
-        _start_graph(group, params, sp, namespace=namespace, composed=composed, node=node,
+        start_graph(group, params, sp, namespace=namespace, composed=composed, node=node,
                      spin=spin, timeout_s=start_timeout_s)
         t0 = time.perf_counter()
         shown = 0.0
         polled = 0.0
-        moving = _Moving()
+        moving = Moving()
         while tap.last_truth_s < stop_s - 1e-6 and not tap.crashed:
             group.check_alive()
             spin(0.05)
@@ -395,8 +395,12 @@ def _trajectory(tap: TrajectoryTap, cfg: Configuration, mission: str, duration_s
     return tap.trajectory(cfg.name, sc.hold, sc.metric_window_s, until_s=stop_s)
 
 
-def _start_graph(group: ProcessGroup, params: dict, sp: dict, *, namespace: str,
-                 composed: bool, node: Node, spin, timeout_s: float) -> None:
+def start_graph(group: ProcessGroup, params: dict, sp: dict, *, namespace: str,
+                composed: bool, node: Node, spin, timeout_s: float) -> None:
+    """Start the ground nodes (``params``) and sim_node (``sp``) in ``group``: in one
+    ``composed`` process, or each in its own with sim_node last, once the others are up;
+    ``node`` (this process', spun by ``spin``) watches the graph come up, and sim_node holds
+    its first tick for the subscribers ``node`` sees (:func:`hold_matched`)."""
     pubs = {'angular_acceleration': 1, 'control/feedforward': 1, 'odom': 1}
     if 'l1_node' in params:
         pubs['control/l1'] = 1
