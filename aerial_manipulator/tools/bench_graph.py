@@ -18,7 +18,7 @@ Measured in one run, on this machine, and printed (nothing asserted):
    the median as a ratio to the ping-pong round trip's median.
 3. **Lockstep speed** — the same graph and hover at
    ``real_time_factor`` 0, across processes and composed: sim time / wall time, of the graph
-   alone (a probe reads only ``/clock``) and with the flight recorder's tap (``fly``: five
+   alone (a probe reads only ``/diagnostics``) and with the flight recorder's tap (``fly``: five
    500 Hz topics to another process over DDS). Also the same graph composed in this process on rclpy's SingleThreadedExecutor and on
    its C++ EventsExecutor (all callbacks on one thread, so its known hang cannot occur).
 4. ``--profile``: the composed lockstep loop in this process under cProfile (top functions),
@@ -51,7 +51,7 @@ from aerial_manipulator.nodes.common import make_executor
 from aerial_manipulator.nodes.intra import IntraProcessBus
 from aerial_manipulator.nodes.sim_node import ANSWER_WINDOW
 from aerial_manipulator.tools import bench_pingpong
-from aerial_manipulator.tools.graph_run import (START_HOLD_S, Configuration, Moving, fly,
+from aerial_manipulator.tools.graph_run import (START_HOLD_S, Configuration, fly,
                                                 fly_in_process, node_params, sim_params,
                                                 start_graph)
 from aerial_manipulator.tools.procs import (ProcessGroup, graph_ready, node_sections_file,
@@ -172,17 +172,33 @@ def lockstep_rtf(ctx, *, composed: bool, seconds: float, out_dir: Path) -> float
 
 
 def lockstep_rtf_alone(ctx, *, composed: bool, seconds: float, log_dir: Path) -> float:
-    """The graph with no one else subscribed: sim time / wall time once moving, read from
-    the node clock (``/clock``, 100 Hz) of a probe that subscribes nothing else. The flight
-    recorder's tap takes five 500 Hz topics over DDS, and in a composed process sending
-    them was a quarter of its time (py-spy of ``flight --composed``: rclpy's publish 26 %)."""
-    node = Node('bench_clock', namespace=NS, context=ctx,
-                parameter_overrides=[Parameter('use_sim_time', value=True)])
+    """The graph with no one else subscribed: sim time / wall time from the arrival of
+    sim_node's ``/diagnostics`` (one a sim second, ``value.sim_time_s``), from the first past
+    1 s to the first ``seconds`` later. Nothing but ``/diagnostics`` leaves the graph: the
+    flight recorder's tap takes five 500 Hz topics over DDS (in a composed process sending
+    them was a quarter of its time, py-spy of ``flight --composed``: rclpy's publish 26 %),
+    and even a ``/clock`` reader cost it ~30 µs a tick (cProfile: 158 µs a publish)."""
+    node = Node('bench_lockstep', namespace=NS, context=ctx)
     ex = make_executor('lean', context=ctx)
     ex.add_node(node)
     spin = lambda dt: ex.spin_once(timeout_sec=dt)  # noqa: E731
+    seen: list[tuple[float, float]] = []    # (wall s at arrival, sim s)
+
+    def on_diag(msg: DiagnosticArray) -> None:
+        for st in msg.status:
+            if st.name.endswith('/sim_node'):
+                kv = {v.key: v.value for v in st.values}
+                if 'value.sim_time_s' in kv:
+                    seen.append((time.perf_counter(), float(kv['value.sim_time_s'])))
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag,
+                             QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
     group = ProcessGroup(log_dir)
-    clock = node.get_clock()
+
+    def span() -> tuple[float, float] | None:
+        moving = [p for p in seen if p[1] >= 1.0]
+        if moving and moving[-1][1] >= moving[0][1] + seconds:
+            return moving[-1][1] - moving[0][1], moving[-1][0] - moving[0][0]
+        return None
     try:
         params = node_params(BENCH_CONFIG, lockstep_timeout_s=1.0)
         sp = sim_params(duration_s=seconds + 30.0, seed=0, payload_kg=0.0,
@@ -190,19 +206,13 @@ def lockstep_rtf_alone(ctx, *, composed: bool, seconds: float, log_dir: Path) ->
                         lockstep_timeout_s=1.0, mission='hover', start_hold_s=START_HOLD_S)
         start_graph(group, params, sp, namespace=NS, composed=composed, node=node, spin=spin,
                     timeout_s=60.0)
-        moving = Moving()
-        start = time.perf_counter()
-        while moving.since is None or clock.now().nanoseconds * 1e-9 < moving.since[0] + seconds:
-            group.check_alive()
-            spin(0.02)
-            moving.see(clock.now().nanoseconds * 1e-9)
-            if time.perf_counter() - start > 60.0 * seconds + 60.0:
-                raise RuntimeError(f'lockstep run did not finish; logs in {group.log_dir}')
-        sim_s, wall_s = moving.result(clock.now().nanoseconds * 1e-9)
+        wait_until(lambda: span() is not None, spin=spin, timeout_s=60.0 * seconds + 60.0,
+                   what=f'{seconds:g} s of lockstep sim time', group=group)
     finally:
         group.stop()
         ex.shutdown()
         node.destroy_node()
+    sim_s, wall_s = span()
     return sim_s / wall_s
 
 

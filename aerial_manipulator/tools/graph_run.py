@@ -94,7 +94,7 @@ class RunResult:
         return self.sim_s / self.wall_s
 
 
-class Moving:
+class _Moving:
     """When a run's sim time first advanced past its first sample (the held first tick)."""
 
     def __init__(self) -> None:
@@ -300,7 +300,7 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         t0 = time.perf_counter()
         shown = 0.0
         polled = 0.0
-        moving = Moving()
+        moving = _Moving()
         while tap.last_truth_s < stop_s - 1e-6 and not tap.crashed:
             group.check_alive()
             spin(0.05)
