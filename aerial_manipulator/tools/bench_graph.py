@@ -22,7 +22,7 @@ Measured in one run, on this machine, and printed (nothing asserted):
    500 Hz topics to another process over DDS). Also the same graph composed in this process on rclpy's SingleThreadedExecutor and on
    its C++ EventsExecutor (all callbacks on one thread, so its known hang cannot occur).
 4. ``--profile``: the composed lockstep loop in this process under cProfile (top functions),
-   then each node's callback time per tick, not profiled.
+   then each node's callback time per tick, not profiled (``--profile-only``: just that).
 
 Targets (issue 5): zero drops; latency median ≤ 1 ms and p99 ≤ 3 ms across processes,
 median ≤ 0.5 ms composed; lockstep real-time factor ≥ 2 across processes, ≥ 5 composed.
@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import cProfile
-import os
 import pstats
 import tempfile
 import time
@@ -243,7 +242,8 @@ def _callback_times(ex, nodes, sim, seconds: float) -> None:
     print(f'  {"(all callbacks)":<26} {sum(spent.values()) / ticks * 1e6:7.1f} us')
 
 
-def profile_composed(*, seconds: float, top: int = 14, intra_process: bool = True) -> None:
+def profile_composed(*, seconds: float, top: int = 14, intra_process: bool = True,
+                     domain_id: int = 0) -> None:
     """The composed lockstep loop in this process under cProfile, on the LeanExecutor the
     executables spin (messages between the nodes in-process, as ``composed`` delivers them,
     unless ``intra_process`` is off); prints the top functions, then the wall time per tick
@@ -251,7 +251,7 @@ def profile_composed(*, seconds: float, top: int = 14, intra_process: bool = Tru
     from aerial_manipulator.nodes import registry
     ctx = Context()
     apply_dds_defaults()
-    rclpy.init(context=ctx, domain_id=int(os.environ.get('ROS_DOMAIN_ID', '0')))
+    rclpy.init(context=ctx, domain_id=domain_id)
     params = node_params(BENCH_CONFIG, lockstep_timeout_s=1.0)
     params['sim_node'] = {'real_time_factor': 0.0, 'mission': 'hover',
                           'start_airborne': True, 'mission_duration_s': max(4.0, seconds)}
@@ -301,13 +301,16 @@ def main(argv=None) -> int:
     ap.add_argument('--lockstep-seconds', type=float, default=4.0,
                     help='sim seconds of each lockstep run')
     ap.add_argument('--profile', action='store_true', help='profile the composed lockstep loop')
+    ap.add_argument('--profile-only', action='store_true',
+                    help='only that profile (and the callback times per tick)')
     ap.add_argument('--out', default=None, help='log directory (default: a temporary one)')
     args = ap.parse_args(argv)
     out = Path(args.out or tempfile.mkdtemp(prefix='bench_graph_'))
     with reserved_domain() as did:
-        _run(args, out, did)
-        if args.profile:
-            profile_composed(seconds=args.lockstep_seconds)
+        if not args.profile_only:
+            _run(args, out, did)
+        if args.profile or args.profile_only:
+            profile_composed(seconds=args.lockstep_seconds, domain_id=did)
     print(f'logs: {out}')
     return 0
 
