@@ -114,8 +114,9 @@ class L1Node(GraphNode):
                            values[ATT_INT]]).T
         u_a = self.l1.update(states, values[REFERENCE], gap)
         self.pub.publish(convert.wrench_cdr(stamp_ns, convert.ZERO3, u_a))
-        self.pub_sigma.publish(convert.wrench_cdr(stamp_ns, convert.ZERO3,
-                                                  self.l1.disturbance_torque_nm))
+        if self.pub_sigma.has_subscribers():   # σ̂ is for plots and bags: often nobody
+            self.pub_sigma.publish(convert.wrench_cdr(stamp_ns, convert.ZERO3,
+                                                      self.l1.disturbance_torque_nm))
 
     def _publish_zero(self, stamp_ns: int, values: dict) -> None:
         absent = [t for t, v in values.items() if v is None]

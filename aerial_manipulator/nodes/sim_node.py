@@ -409,7 +409,7 @@ class SimNode(GraphNode):
             if sc.setpoint == 'position':
                 self.sim.set_position_setpoint(sc.hold, 0.0, t)
                 if stamp_ns > 0:
-                    self.pub_cmd_pose.publish(cv.pose_msg(stamp_ns, sc.hold,
+                    self.pub_cmd_pose.publish(cv.pose_cdr(stamp_ns, sc.hold,
                                                           (0.0, 0.0, 0.0, 1.0)))
             else:   # zero attitude reference, altitude hold (the thesis' 5.1 simulations)
                 self.sim.set_attitude_setpoint((0.0, 0.0, 0.0), sc.hold[2], t)
