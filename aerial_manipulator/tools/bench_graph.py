@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import os
 import pstats
 import tempfile
 import time
@@ -65,6 +66,8 @@ NS = '/cf1'
 #: the ticks it publishes before DDS has matched it with the ground nodes (≈ 1–2 s here)
 #: have no answer; counting them made discovery look like ~25 % dropped messages.
 WARMUP_S = 2.0
+#: sim_node's control ticks per sim second (its ``control_rate_hz``, left at the default).
+CONTROL_RATE_HZ = 500.0
 BENCH_CONFIG = Configuration('static feedforward + L1', 'static', True)
 ANSWERS = (f'{NS}/control/feedforward', f'{NS}/control/l1')
 
@@ -170,18 +173,37 @@ def lockstep_rtf(ctx, *, composed: bool, seconds: float, out_dir: Path) -> float
     return r.real_time_factor
 
 
-def lockstep_rtf_alone(ctx, *, composed: bool, seconds: float, log_dir: Path) -> float:
+def _cpu_s(group: ProcessGroup) -> dict[str, float]:
+    """CPU seconds (user + system, all threads) each live child has used, from
+    ``/proc/<pid>/stat`` (empty where there is no /proc)."""
+    tick = os.sysconf('SC_CLK_TCK')
+    out = {}
+    for p in group.procs:
+        try:
+            fields = Path(f'/proc/{p.popen.pid}/stat').read_text().rsplit(')', 1)[1].split()
+        except OSError:
+            continue
+        out[p.name] = (int(fields[11]) + int(fields[12])) / tick
+    return out
+
+
+def lockstep_rtf_alone(ctx, *, composed: bool, seconds: float,
+                       log_dir: Path) -> tuple[float, dict[str, float]]:
     """The graph with no one else subscribed: sim time / wall time from the arrival of
     sim_node's ``/diagnostics`` (one a sim second, ``value.sim_time_s``), from the first past
-    1 s to the first ``seconds`` later. Nothing but ``/diagnostics`` leaves the graph: the
-    flight recorder's tap takes five 500 Hz topics over DDS (in a composed process sending
-    them was a quarter of its time, py-spy of ``flight --composed``: rclpy's publish 26 %),
-    and even a ``/clock`` reader cost it ~30 µs a tick (cProfile: 158 µs a publish)."""
+    1 s to the first ``seconds`` later; and each process' CPU time per control tick over
+    that span, ms (where the time goes across processes). Nothing but ``/diagnostics``
+    leaves the graph: the flight recorder's tap takes five 500 Hz topics over DDS (in a
+    composed process sending them was a quarter of its time, py-spy of ``flight
+    --composed``: rclpy's publish 26 %), and even a ``/clock`` reader cost it ~30 µs a tick
+    (cProfile: 158 µs a publish)."""
     node = Node('bench_lockstep', namespace=NS, context=ctx)
     ex = make_executor('lean', context=ctx)
     ex.add_node(node)
     spin = lambda dt: ex.spin_once(timeout_sec=dt)  # noqa: E731
     seen: list[tuple[float, float]] = []    # (wall s at arrival, sim s)
+    group = ProcessGroup(log_dir)
+    cpu: list[dict[str, float]] = []         # at the first status past 1 s, and the last
 
     def on_diag(msg: DiagnosticArray) -> None:
         for st in msg.status:
@@ -189,9 +211,14 @@ def lockstep_rtf_alone(ctx, *, composed: bool, seconds: float, log_dir: Path) ->
                 kv = {v.key: v.value for v in st.values}
                 if 'value.sim_time_s' in kv:
                     seen.append((time.perf_counter(), float(kv['value.sim_time_s'])))
+                    if seen[-1][1] >= 1.0:   # the span's first status, then its latest
+                        snap = _cpu_s(group)
+                        if cpu:
+                            cpu[1:] = [snap]
+                        else:
+                            cpu.append(snap)
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag,
                              QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
-    group = ProcessGroup(log_dir)
 
     def span() -> tuple[float, float] | None:
         moving = [p for p in seen if p[1] >= 1.0]
@@ -212,7 +239,10 @@ def lockstep_rtf_alone(ctx, *, composed: bool, seconds: float, log_dir: Path) ->
         ex.shutdown()
         node.destroy_node()
     sim_s, wall_s = span()
-    return sim_s / wall_s
+    ticks = sim_s * CONTROL_RATE_HZ
+    used = {name: (cpu[-1][name] - s) / ticks * 1e3 for name, s in cpu[0].items()
+            if name in cpu[-1]} if len(cpu) == 2 else {}
+    return sim_s / wall_s, used
 
 
 def _callback_times(ex, nodes, sim, seconds: float) -> None:
@@ -334,12 +364,17 @@ def _run(args, out: Path, did: int) -> None:
         for composed in (False, True):
             label = 'composed' if composed else 'separate processes'
             target = 5.0 if composed else 2.0
-            alone = lockstep_rtf_alone(ctx, composed=composed, seconds=args.lockstep_seconds,
-                                       log_dir=out / f'lockstep_alone_{int(composed)}')
+            alone, cpu = lockstep_rtf_alone(ctx, composed=composed,
+                                            seconds=args.lockstep_seconds,
+                                            log_dir=out / f'lockstep_alone_{int(composed)}')
             tapped = lockstep_rtf(ctx, composed=composed, seconds=args.lockstep_seconds,
                                   out_dir=out / f'lockstep_{int(composed)}')
             print(f'  {label}: real-time factor {alone:.2f} (target >= {target:.0f}); '
                   f'{tapped:.2f} with the flight recorder\'s tap')
+            if cpu:
+                print('    CPU per tick, graph alone: ' + ', '.join(
+                    f'{n} {ms:.2f} ms' for n, ms in cpu.items())
+                      + f' (sum {sum(cpu.values()):.2f} ms; 2 ms a tick is real time)')
         for kind in ("single", "lean", "events"):
             r = fly_in_process(BENCH_CONFIG, context=ctx,
                                duration_s=max(4.0, args.lockstep_seconds),
