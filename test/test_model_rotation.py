@@ -101,7 +101,8 @@ def test_quat_to_euler_is_the_matrix_path_to_the_last_bit():
     for q in qs:
         assert quat_to_euler_zyx(q) == matrix_to_euler_zyx(quat_to_matrix(q))
     for bad in ([0.0, 0.0, 0.0, math.nan], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0, 0.0], 'abcd',
-                [0.0, math.inf, 0.0, 1.0]):
+                [0.0, math.inf, 0.0, 1.0], '1234', b'\0\0\0\1', {0.0, 1.0, 2.0, 3.0},
+                iter([0.0, 0.0, 0.0, 1.0]), np.ones((2, 2)), [[0.0], [0.0], [0.0], [1.0]]):
         with pytest.raises(InputError):
             quat_to_matrix(bad)
         with pytest.raises(InputError):

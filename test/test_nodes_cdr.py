@@ -211,6 +211,7 @@ def test_an_encoded_joint_state_decodes_as_its_bytes():
         m = cdr.JOINT_STATE.message(*f)
         assert bytes(m) == cdr.JOINT_STATE.encode(*f)
         assert cdr.JOINT_STATE.decode(m) == cdr.JOINT_STATE.decode(bytes(m)) == f
+        assert cdr.JOINT_STATE.decode(m)[2] is not cdr.JOINT_STATE.decode(m)[2]   # not shared
     # another codec's Encoded is read from its bytes, and refused as they would be
     w = cdr.WRENCH_STAMPED.message(1, 'base_link', (0.0,) * 6)
     with pytest.raises(cdr.CdrError):
@@ -222,7 +223,10 @@ def test_an_encoded_joint_state_decodes_as_its_bytes():
     (lambda: cdr.VECTOR3_STAMPED.message(2**31 * 10**9, 'base_link', (0.0,) * 3),
      'does not fit a Header'),
     (lambda: cdr.VECTOR3_STAMPED.message(1, b'base_link', (0.0,) * 3), 'frame_id must be a str'),
-    (lambda: cdr.JOINT_STATE.message(1, '', ['joint1', 2], (0.0, 0.0)), 'names must be str'),
+    (lambda: cdr.JOINT_STATE.message(1, '', ['joint1', 2], (0.0, 0.0)),
+     'a joint name must be a str'),
+    (lambda: cdr.VECTOR3_STAMPED.message(1, 'base\ud800', (0.0,) * 3), 'not encodable as UTF-8'),
+    (lambda: cdr.JOINT_STATE.message(1, '', ['joint\udfff'], (0.0,)), 'not encodable as UTF-8'),
 ])
 def test_fields_with_no_cdr_are_refused_when_made(make, what):
     """An Encoded is checked as it is made, where encoding would have failed, not later

@@ -115,6 +115,7 @@ def test_a_raw_callback_that_is_not_a_graph_input_gets_bytes(ros_context):
     got = []
     node.create_subscription(Vector3Stamped, TOPIC, got.append, COMMAND_QOS, raw=True)
     with _spinning(ros_context, src, node) as ex:
+        assert bus.topics() == {TOPIC: 1}              # served in-process, not over DDS
         m = convert.vector3_cdr(3_000_000, (3.0, 0.0, 0.0))
         src.pub.publish(m)
         assert _spin_until(ex, lambda: len(got) == 1)

@@ -122,13 +122,16 @@ def quat_to_euler_zyx(q_xyzw) -> tuple[float, float, float]:
     just those five, with the same operations in the same order, so the result is the same
     to the last bit (a test holds it to that) at a fifth of the cost — every node of the
     control path converts each imu sample."""
-    try:
-        x, y, z, w = map(float, q_xyzw)
-        ok = math.isfinite(x + y + z + w) or all(map(math.isfinite, (x, y, z, w)))
-    except (TypeError, ValueError):
-        ok = False
-    if not ok:
-        finite_array('quaternion', q_xyzw, (4,))   # raises, naming what is wrong
+    ok = False
+    if type(q_xyzw) in (tuple, list) or (isinstance(q_xyzw, np.ndarray)
+                                         and q_xyzw.shape == (4,)):
+        try:
+            x, y, z, w = map(float, q_xyzw)
+            ok = math.isfinite(x + y + z + w) or all(map(math.isfinite, (x, y, z, w)))
+        except (TypeError, ValueError):
+            pass
+    if not ok:   # anything else as quat_to_matrix takes it (or refuses it, naming why)
+        x, y, z, w = finite_array('quaternion', q_xyzw, (4,))
     n = x * x + y * y + z * z + w * w
     if n < 1e-12:
         raise InputError('quaternion has zero norm')

@@ -6,8 +6,8 @@ one into Python message objects (``Header``, ``Time``, ``Vector3``… — each a
 ``__init__`` with checked setters) on the way in and back into bytes on the way out: ~18 µs
 to deserialise a ``WrenchStamped`` and ~15 µs to build and serialise one, against ~0.4 µs
 and ~1 µs for the ``struct`` code here (measured with ``timeit`` on this machine). The nodes
-therefore subscribe these topics ``raw=True`` and publish bytes (rclpy's ``publish`` takes
-either); the wire format is the same, so any publisher or subscriber, typed or raw,
+therefore subscribe these topics ``raw=True`` and publish CDR (:class:`Encoded`, below:
+bytes at the edge of the process; rclpy's ``publish`` takes bytes); the wire format is the same, so any publisher or subscriber, typed or raw,
 interoperates.
 
 The layout (OMG XCDR1, what rmw_fastrtps writes for these plain types): a 4-byte
@@ -81,13 +81,33 @@ class Encoded:
         return f'Encoded({self.codec.name}, stamp {self.fields[0]} ns)'
 
 
+#: Strings already known to encode as UTF-8 (frame ids, joint names: a handful, so bounded).
+_UTF8_OK: set[str] = set()
+_UTF8_OK_MAX = 1024
+
+
+def _text(name: str, what: str, text) -> str:
+    """``text`` if it is a str that encodes as UTF-8 (as the encoder needs), else CdrError:
+    found when the message is made, in the publishing callback, not when (or if) it is
+    encoded at the edge of the process."""
+    if text in _UTF8_OK and isinstance(text, str):
+        return text
+    if not isinstance(text, str):
+        raise CdrError(f'{name}: {what} must be a str, got {type(text).__name__}')
+    try:
+        text.encode('utf-8')
+    except UnicodeEncodeError:
+        raise CdrError(f'{name}: {what} {text!r} is not encodable as UTF-8') from None
+    if len(_UTF8_OK) < _UTF8_OK_MAX:
+        _UTF8_OK.add(text)
+    return text
+
+
 def _header_fields(name: str, stamp_ns, frame_id) -> tuple[int, str]:
     stamp = int(stamp_ns)
     if stamp not in _STAMP_RANGE:
         raise CdrError(f'{name}: stamp {stamp} ns does not fit a Header (int32 seconds)')
-    if not isinstance(frame_id, str):
-        raise CdrError(f'{name}: frame_id must be a str, got {type(frame_id).__name__}')
-    return stamp, frame_id
+    return stamp, _text(name, 'frame_id', frame_id)
 
 
 def _encapsulation(name: str, data: bytes) -> bytes:
@@ -187,9 +207,7 @@ class JointStateCdr:
                 effort=()) -> Encoded:
         """The fields → an :class:`Encoded` JointState."""
         stamp, frame_id = _header_fields(self.name, stamp_ns, frame_id)
-        names = list(names)
-        if not all(isinstance(n, str) for n in names):
-            raise CdrError(f'{self.name}: names must be str, got {names!r}')
+        names = [_text(self.name, 'a joint name', n) for n in names]
         return Encoded(self, (stamp, frame_id, names, tuple(map(float, position)),
                               tuple(map(float, velocity)), tuple(map(float, effort))))
 
@@ -197,8 +215,9 @@ class JointStateCdr:
         """CDR bytes (or an :class:`Encoded`) → (stamp ns, frame_id, names, position,
         velocity, effort)."""
         if data.__class__ is Encoded:
-            if data.codec is self:
-                return data.fields
+            if data.codec is self:   # the names a fresh list, as from bytes (callers may edit)
+                stamp, frame_id, names, position, velocity, effort = data.fields
+                return stamp, frame_id, list(names), position, velocity, effort
             data = bytes(data)
         size = len(data)
         o = '<' if _encapsulation(self.name, data) == _LE else '>'

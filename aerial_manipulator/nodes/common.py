@@ -226,8 +226,9 @@ class GraphNode(Node):
                   nominal_rate_hz: float | None = None, stale_after_s: float | None = None,
                   raw: bool = False):
         """Subscribe with the guarded callback: received/rejected counted, errors contained.
-        ``raw``: the handler gets the message's CDR bytes (decoded by a ``convert.*_from_cdr``;
-        the control path's hot topics, :mod:`.cdr` says why). Returns the :class:`~.intra.Input`
+        ``raw``: the handler gets the message's CDR — bytes, or in a composed process the
+        :class:`~.cdr.Encoded` a node there published — to decode with a ``convert.*_from_cdr``
+        (the control path's hot topics, :mod:`.cdr` says why). Returns the :class:`~.intra.Input`
         (in a composed process it may be served without DDS, :mod:`.intra`)."""
         self.diag.add_input(topic, nominal_rate_hz=nominal_rate_hz, stale_after_s=stale_after_s)
         self._stamp_guards[topic] = StampGuard(max_future_s=self.params.max_future_stamp_s)

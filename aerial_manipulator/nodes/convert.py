@@ -6,7 +6,9 @@ human-readable text naming the field. Every ``*_msg`` builder takes arrays and a
 integer nanoseconds and returns a filled message. The math never sees a message.
 
 The hot types of the control path also come as ``*_from_cdr`` (the bytes of a ``raw=True``
-subscription) and ``*_cdr`` (bytes to publish), through :mod:`.cdr`; each applies the same
+subscription, or the :class:`.cdr.Encoded` a node of the same process published) and
+``*_cdr`` (an :class:`.cdr.Encoded` to publish: bytes when it leaves the process), through
+:mod:`.cdr`; each applies the same
 checks as its ``*_from_msg`` twin (one private function does both), so the two paths accept
 and reject exactly the same messages (``test_nodes_convert.py`` asserts it).
 

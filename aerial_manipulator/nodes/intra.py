@@ -13,7 +13,8 @@ is served by the bus instead of DDS:
 * the publisher (:class:`GraphPublisher`) appends what it publishes to the bus's queue for
   each local subscription, and hands it to DDS only when a subscription outside the process
   is matched (``get_subscription_count`` counts DDS readers, and the local ones no longer
-  have one) — recorders, test rigs and other processes see the topic as before;
+  have one; a transient-local publisher always does, for its late joiners) — recorders,
+  test rigs and other processes see the topic as before;
 * the queue is drained on the process' one executor by a steady timer armed per use (as
   sim_node's "step again" kick: it works with every executor, and rclpy's EventsExecutor has
   no guard conditions), so the callbacks run on the executor thread one after another,
@@ -79,7 +80,7 @@ class GraphPublisher(Publisher):
         if local:
             self._bus.post(local, msg)
         if self._volatile is None:
-            self._volatile = self.qos_profile.durability != DurabilityPolicy.TRANSIENT_LOCAL
+            self._volatile = self.qos_profile.durability == DurabilityPolicy.VOLATILE
         if self._volatile and self._dds_readers() == 0:
             return
         Publisher.publish(self, bytes(msg) if encoded else msg)

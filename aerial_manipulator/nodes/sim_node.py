@@ -476,6 +476,7 @@ class SimNode(GraphNode):
         v = self.diag.values
         wall = time.perf_counter() - self._wall_start
         v['sim_time_s'] = f'{self.tick * self.period_ns * 1e-9:.3f}'
+        v['wall_time_s'] = f'{wall:.6f}'   # steady s since start, read with sim_time_s
         v['real_time_factor_achieved'] = f'{self.tick * self.period_ns * 1e-9 / wall:.2f}'
         v['vehicle_state'] = self.sim.firmware.state
         s = self.gate.stats

@@ -189,42 +189,35 @@ def _cpu_s(group: ProcessGroup) -> dict[str, float]:
 
 def lockstep_rtf_alone(ctx, *, composed: bool, seconds: float,
                        log_dir: Path) -> tuple[float, dict[str, float]]:
-    """The graph with no one else subscribed: sim time / wall time from the arrival of
-    sim_node's ``/diagnostics`` (one a sim second, ``value.sim_time_s``), from the first past
-    1 s to the first ``seconds`` later; and each process' CPU time per control tick over
-    that span, ms (where the time goes across processes). Nothing but ``/diagnostics``
-    leaves the graph: the flight recorder's tap takes five 500 Hz topics over DDS (in a
-    composed process sending them was a quarter of its time, py-spy of ``flight
-    --composed``: rclpy's publish 26 %), and even a ``/clock`` reader cost it ~30 µs a tick
-    (cProfile: 158 µs a publish)."""
+    """The graph with no one else subscribed: its lockstep real-time factor over ``seconds``
+    of sim time from 1 s on, and each process' CPU time per control tick, ms (where the
+    time goes across processes).
+
+    Read from sim_node's ``/diagnostics`` (published once a wall second): at each whole sim
+    second sim_node sets ``sim_time_s`` and, with it, ``wall_time_s`` from its own steady
+    clock, so each pair is exact whenever it arrives (pairing sim time with the arrival
+    quantised the factor to ratios of whole seconds). The CPU times (``/proc/<pid>/stat``)
+    are read at the arrivals of the first and last status: CPU per wall second there, times
+    the wall time a tick takes. Nothing but ``/diagnostics`` leaves the graph: the flight
+    recorder's tap takes five 500 Hz topics over DDS (in a composed process sending them was
+    a quarter of its time, py-spy of ``flight --composed``: rclpy's publish 26 %), and even a
+    ``/clock`` reader cost it ~30 µs a tick (cProfile: 158 µs a publish)."""
     node = Node('bench_lockstep', namespace=NS, context=ctx)
     ex = make_executor('lean', context=ctx)
     ex.add_node(node)
     spin = lambda dt: ex.spin_once(timeout_sec=dt)  # noqa: E731
-    seen: list[tuple[float, float]] = []    # (wall s at arrival, sim s)
     group = ProcessGroup(log_dir)
-    cpu: list[dict[str, float]] = []         # at the first status past 1 s, and the last
+    seen: list[tuple[float, float, dict[str, float]]] = []   # (sim s, its wall s, CPU s)
 
     def on_diag(msg: DiagnosticArray) -> None:
         for st in msg.status:
             if st.name.endswith('/sim_node'):
                 kv = {v.key: v.value for v in st.values}
-                if 'value.sim_time_s' in kv:
-                    seen.append((time.perf_counter(), float(kv['value.sim_time_s'])))
-                    if seen[-1][1] >= 1.0:   # the span's first status, then its latest
-                        snap = _cpu_s(group)
-                        if cpu:
-                            cpu[1:] = [snap]
-                        else:
-                            cpu.append(snap)
+                if float(kv.get('value.sim_time_s', 0.0)) >= 1.0 and 'value.wall_time_s' in kv:
+                    seen.append((float(kv['value.sim_time_s']), float(kv['value.wall_time_s']),
+                                 {'wall': time.perf_counter(), **_cpu_s(group)}))
     node.create_subscription(DiagnosticArray, '/diagnostics', on_diag,
                              QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
-
-    def span() -> tuple[float, float] | None:
-        moving = [p for p in seen if p[1] >= 1.0]
-        if moving and moving[-1][1] >= moving[0][1] + seconds:
-            return moving[-1][1] - moving[0][1], moving[-1][0] - moving[0][0]
-        return None
     try:
         params = node_params(BENCH_CONFIG, lockstep_timeout_s=1.0)
         sp = sim_params(duration_s=seconds + 30.0, seed=0, payload_kg=0.0,
@@ -232,17 +225,20 @@ def lockstep_rtf_alone(ctx, *, composed: bool, seconds: float,
                         lockstep_timeout_s=1.0, mission='hover', start_hold_s=START_HOLD_S)
         start_graph(group, params, sp, namespace=NS, composed=composed, node=node, spin=spin,
                     timeout_s=60.0)
-        wait_until(lambda: span() is not None, spin=spin, timeout_s=60.0 * seconds + 60.0,
+        wait_until(lambda: bool(seen) and seen[-1][0] >= seen[0][0] + seconds, spin=spin,
+                   timeout_s=60.0 * seconds + 60.0,
                    what=f'{seconds:g} s of lockstep sim time', group=group)
     finally:
         group.stop()
         ex.shutdown()
         node.destroy_node()
-    sim_s, wall_s = span()
-    ticks = sim_s * CONTROL_RATE_HZ
-    used = {name: (cpu[-1][name] - s) / ticks * 1e3 for name, s in cpu[0].items()
-            if name in cpu[-1]} if len(cpu) == 2 else {}
-    return sim_s / wall_s, used
+    (sim0, wall0, cpu0), (sim1, wall1, cpu1) = seen[0], seen[-1]
+    rtf = (sim1 - sim0) / (wall1 - wall0)
+    tick_wall_s = 1.0 / (CONTROL_RATE_HZ * rtf)
+    probe_s = cpu1.pop('wall') - cpu0.pop('wall')
+    used = {name: (cpu1[name] - c) / probe_s * tick_wall_s * 1e3
+            for name, c in cpu0.items() if name in cpu1} if probe_s > 0 else {}
+    return rtf, used
 
 
 def _callback_times(ex, nodes, sim, seconds: float) -> None:
