@@ -7,8 +7,8 @@ one into Python message objects (``Header``, ``Time``, ``Vector3``… — each a
 to deserialise a ``WrenchStamped`` and ~15 µs to build and serialise one, against ~0.4 µs
 and ~1 µs for the ``struct`` code here (measured with ``timeit`` on this machine). The nodes
 therefore subscribe these topics ``raw=True`` and publish CDR (:class:`Encoded`, below:
-bytes at the edge of the process; rclpy's ``publish`` takes bytes); the wire format is the same, so any publisher or subscriber, typed or raw,
-interoperates.
+bytes at the edge of the process; rclpy's ``publish`` takes bytes); the wire format is the
+same, so any publisher or subscriber, typed or raw, interoperates.
 
 The layout (OMG XCDR1, what rmw_fastrtps writes for these plain types): a 4-byte
 encapsulation header (``00 01`` little-endian, ``00 00`` big-endian; two option bytes), then

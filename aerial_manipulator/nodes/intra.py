@@ -72,7 +72,7 @@ class GraphPublisher(Publisher):
         subscriptions, and to DDS if a subscription outside the process is matched. With
         none, a volatile publisher skips DDS (nobody there to hear it, nor later: no history
         is kept for late joiners), which rclpy would still serialise and hand to Fast DDS
-        (~10 µs); a transient-local one publishes, for the late joiners."""
+        (~10 µs); any other durability (transient-local, the system default) publishes."""
         encoded = msg.__class__ is Encoded
         if not (encoded or isinstance(msg, (self.msg_type, bytes))):   # as rclpy refuses it
             raise TypeError(f'Expected {self.msg_type}, got {type(msg)}')

@@ -18,9 +18,10 @@ Measured in one run, on this machine, and printed (nothing asserted):
    the median as a ratio to the ping-pong round trip's median.
 3. **Lockstep speed** — the same graph and hover at
    ``real_time_factor`` 0, across processes and composed: sim time / wall time, of the graph
-   alone (a probe reads only ``/diagnostics``) and with the flight recorder's tap (``fly``: five
-   500 Hz topics to another process over DDS). Also the same graph composed in this process on rclpy's SingleThreadedExecutor and on
-   its C++ EventsExecutor (all callbacks on one thread, so its known hang cannot occur).
+   alone (a probe reads only ``/diagnostics``; with each process' CPU time per tick) and with
+   the flight recorder's tap (``fly``: five 500 Hz topics to another process over DDS). Also
+   the same graph composed in this process on rclpy's SingleThreadedExecutor and on its C++
+   EventsExecutor (all callbacks on one thread, so its known hang cannot occur).
 4. ``--profile``: the composed lockstep loop in this process under cProfile (top functions),
    then each node's callback time per tick, not profiled (``--profile-only``: just that).
 
