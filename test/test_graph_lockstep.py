@@ -7,6 +7,9 @@ reproduction of the same scenario (:func:`aerial_manipulator.sim.scenarios.run_s
 """
 from __future__ import annotations
 
+import tempfile
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -114,3 +117,35 @@ def test_the_hold_names_only_what_sim_node_publishes(ros_context):
         assert best_effort == set(BEST_EFFORT_SIM_TOPICS)
     finally:
         sim.destroy_node()
+
+
+def test_the_hold_counts_a_recorder_that_subscribes_later(ros_context):
+    """A bag recorder subscribes a topic once it sees it published, after sim_node starts:
+    the hold wants one more subscription on each sim topic it records, so its subscription
+    cannot stand in for a graph node's that is still unmatched (a CI run flew apart from the
+    in-process one that way). Nothing subscribed here: the counts are the recorder's."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+
+    from aerial_manipulator.bag.record import Recorder
+    from aerial_manipulator.bag.storage import BagWriter
+    from aerial_manipulator.tools.graph_run import SIM_TOPICS, hold_matched, recorded_sim_topics
+    node = rclpy.create_node('hold_probe', namespace='/hold_test', context=ros_context)
+    ex = SingleThreadedExecutor(context=ros_context)
+    ex.add_node(node)
+    spin = lambda dt: ex.spin_once(timeout_sec=dt)  # noqa: E731
+    try:
+        assert hold_matched(node, spin, settle_s=0.05) == ''
+        assert hold_matched(node, spin, settle_s=0.05, later=['imu', 'sim/ground_truth']) \
+            == 'imu=1,sim/ground_truth=1'
+        with tempfile.TemporaryDirectory() as d:
+            writer = BagWriter(Path(d) / 'bag')
+            writer.open()
+            rec = Recorder(node, writer, topics=['imu', '/hold_test/control/moment', 'odom'])
+            assert recorded_sim_topics(rec, node) == ['imu', 'control/moment']
+            everything = Recorder(node, writer)
+            assert recorded_sim_topics(everything, node) == list(SIM_TOPICS)
+            writer.close()
+    finally:
+        ex.shutdown()
+        node.destroy_node()

@@ -26,7 +26,7 @@ import shutil
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterable
 
 import numpy as np
 from rclpy.logging import LoggingSeverity
@@ -296,7 +296,8 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         if control_rate_hz is not None:
             sp['control_rate_hz'] = float(control_rate_hz)
         start_graph(group, params, sp, namespace=namespace, composed=composed, node=node,
-                     spin=spin, timeout_s=start_timeout_s)
+                    spin=spin, timeout_s=start_timeout_s,
+                    later=() if recorder is None else recorded_sim_topics(recorder, node))
         t0 = time.perf_counter()
         shown = 0.0
         polled = 0.0
@@ -396,16 +397,18 @@ def _trajectory(tap: TrajectoryTap, cfg: Configuration, mission: str, duration_s
 
 
 def start_graph(group: ProcessGroup, params: dict, sp: dict, *, namespace: str,
-                composed: bool, node: Node, spin, timeout_s: float) -> None:
+                composed: bool, node: Node, spin, timeout_s: float,
+                later: Iterable[str] = ()) -> None:
     """Start the ground nodes (``params``) and sim_node (``sp``) in ``group``: in one
     ``composed`` process, or each in its own with sim_node last, once the others are up;
     ``node`` (this process', spun by ``spin``) watches the graph come up, and sim_node holds
-    its first tick for the subscribers ``node`` sees (:func:`hold_matched`)."""
+    its first tick for the subscribers ``node`` sees and one more on each topic of ``later``
+    (a recorder that subscribes once sim_node publishes: :func:`hold_matched`)."""
     pubs = {'angular_acceleration': 1, 'control/feedforward': 1, 'odom': 1}
     if 'l1_node' in params:
         pubs['control/l1'] = 1
     if composed:      # the graph's own subscriptions are in the process: this one's tap
-        sp = {**sp, 'start_hold_matched': hold_matched(node, spin)}
+        sp = {**sp, 'start_hold_matched': hold_matched(node, spin, later=later)}
         sections = {**params, 'sim_node': sp}
         path = node_sections_file(group.log_dir / 'composed.yaml', sections)
         group.start('composed', name='composed', args=['--nodes', ','.join(sections)],
@@ -420,7 +423,7 @@ def start_graph(group: ProcessGroup, params: dict, sp: dict, *, namespace: str,
     wait_until(lambda: graph_ready(node, publishers=pubs, subscribers=subs), spin=spin,
                timeout_s=timeout_s, what=f'the graph ({sorted(pubs)})', group=group)
     if not composed:
-        sp = {**sp, 'start_hold_matched': hold_matched(node, spin)}
+        sp = {**sp, 'start_hold_matched': hold_matched(node, spin, later=later)}
         group.start('sim_node', namespace=namespace, params=sp)
 
 
@@ -433,15 +436,19 @@ SIM_TOPICS = ('imu', 'control/moment', 'control/feedforward_applied',
 BEST_EFFORT_SIM_TOPICS = ('imu', 'mocap/pose')
 
 
-def hold_matched(node: Node, spin, *, settle_s: float = 0.3, timeout_s: float = 5.0) -> str:
+def hold_matched(node: Node, spin, *, settle_s: float = 0.3, timeout_s: float = 5.0,
+                 later: Iterable[str] = ()) -> str:
     """sim_node's ``start_hold_matched`` for the graph ``node`` sees before sim_node starts:
-    each of :data:`SIM_TOPICS` with the subscribers it has (this process' tap included; the
-    bag recorder subscribes a topic once it has seen it published, so later), once the counts
-    stayed the same for ``settle_s``. In lockstep a subscriber matched after the first tick
-    misses the ticks before it, and the run is not the one the in-process graph flies:
-    sim_node then holds its first tick until every one has matched. With the 1.5 s wall hold
-    alone, one of three CI runs of the processes graph left the in-process one within its
-    first 10 ms."""
+    each of :data:`SIM_TOPICS` with the subscribers it has (this process' tap included), once
+    the counts stayed the same for ``settle_s``, plus one for each topic in ``later`` (the
+    bag recorder's: it subscribes a topic once it has seen it published, so after sim_node
+    starts). In lockstep a subscriber matched after the first tick misses the ticks before
+    it, and the run is not the one the in-process graph flies: sim_node then holds its first
+    tick until every one has matched. With the 1.5 s wall hold alone, one of three CI runs
+    of the processes graph left the in-process one within its first 10 ms; without the
+    recorder's share, the recorder's subscription could make up a count while a graph
+    node's was still unmatched (a CI run: accel_estimator_node missed the held first tick,
+    the vehicle moved 5e-9 m apart from the in-process run at its second sample)."""
     ns = node.get_namespace().rstrip('/')
     counts, since = None, time.perf_counter()
     start = since
@@ -452,6 +459,8 @@ def hold_matched(node: Node, spin, *, settle_s: float = 0.3, timeout_s: float = 
         elif time.perf_counter() - since >= settle_s or time.perf_counter() - start > timeout_s:
             break
         spin(0.02)
+    later = set(later)
+    counts = {t: n + (t in later) for t, n in counts.items()}
     return ','.join(f'{t}={n}' for t, n in counts.items() if n > 0)
 
 
@@ -469,6 +478,12 @@ def _compatible_subscribers(node: Node, topic: str) -> int:
             continue
         n += 1
     return n
+
+
+def recorded_sim_topics(recorder, node: Node) -> list[str]:
+    """The :data:`SIM_TOPICS` ``recorder`` will subscribe once sim_node publishes them."""
+    ns, wanted = node.get_namespace().rstrip('/'), recorder.wanted   # None: every topic
+    return [t for t in SIM_TOPICS if wanted is None or f'{ns}/{t}' in wanted]
 
 
 def _start_recorder(node: Node, bag_dir: Path):
