@@ -8,9 +8,9 @@ integer nanoseconds and returns a filled message. The math never sees a message.
 The hot types of the control path also come as ``*_from_cdr`` (the bytes of a ``raw=True``
 subscription, or the :class:`.cdr.Encoded` a node of the same process published) and
 ``*_cdr`` (an :class:`.cdr.Encoded` to publish: bytes when it leaves the process), through
-:mod:`.cdr`; each applies the same
-checks as its ``*_from_msg`` twin (one private function does both), so the two paths accept
-and reject exactly the same messages (``test_nodes_convert.py`` asserts it).
+:mod:`.cdr`; each applies the same checks as its ``*_from_msg`` twin (one private function
+does both), so the two paths accept and reject exactly the same messages
+(``test_nodes_convert.py`` asserts it).
 
 Conventions: SI units; quaternions are ROS order **(x, y, z, w)**; ``world`` is the mocap /
 odometry frame (z up), ``base_link`` the body frame (x forward, y left, z up). A frame id
@@ -173,10 +173,6 @@ def bounded(name: str, values: Sequence[float], limit: float) -> np.ndarray:
             raise RejectedMessage('out_of_range', f'|{name}| > {limit:g}: {arr.tolist()}')
         return arr
     vals = [float(v) for v in values]
-    # all within ±limit (min, max) and none NaN or inf (the sum would be): three C calls
-    if not vals or (-limit <= min(vals) and max(vals) <= limit
-                    and math.isfinite(sum(vals))):
-        return np.array(vals)
     if not all(map(math.isfinite, vals)):
         raise RejectedMessage('non_finite', f'{name} = {vals}')
     if any(abs(v) > limit for v in vals):

@@ -379,23 +379,18 @@ class IntraProcessBus:
         try:
             while q:
                 inp, msg, seq = q.popleft()
-                if inp is None:          # call_soon
-                    try:
-                        msg()
-                    finally:
-                        if nested:
-                            q.extendleft(reversed(nested))
-                            nested.clear()
-                    continue
-                if seq <= inp.skip_to:   # overwritten, as in a KEEP_LAST queue of its depth
-                    inp.dropped += 1
-                    diag = getattr(inp.node, 'diag', None)
-                    if diag is not None:
-                        diag.event(f'intra_process_dropped.{inp.topic_name}')
-                    continue
                 try:
+                    if inp is None:          # call_soon
+                        msg()
+                        continue
+                    if seq <= inp.skip_to:   # overwritten, as in a KEEP_LAST queue of its depth
+                        inp.dropped += 1
+                        diag = getattr(inp.node, 'diag', None)
+                        if diag is not None:
+                            diag.event(f'intra_process_dropped.{inp.topic_name}')
+                        continue
                     inp.deliver(msg)
-                finally:
+                finally:   # what the callback published goes next, ahead of the queue
                     if nested:
                         q.extendleft(reversed(nested))
                         nested.clear()

@@ -56,8 +56,7 @@ from aerial_manipulator.tools.graph_run import (START_HOLD_S, Configuration, fly
                                                 fly_in_process, node_params, sim_params,
                                                 start_graph)
 from aerial_manipulator.tools.procs import (ProcessGroup, graph_ready, node_sections_file,
-                                            reserved_domain,
-                                            wait_until)
+                                            reserved_domain, wait_until)
 
 NS = '/cf1'
 #: Every node of the graph on its full message path (imu -> accel estimate -> feedforward,
@@ -371,7 +370,8 @@ def _run(args, out: Path, did: int) -> None:
             if cpu:
                 print('    CPU per tick, graph alone: ' + ', '.join(
                     f'{n} {ms:.2f} ms' for n, ms in cpu.items())
-                      + f' (sum {sum(cpu.values()):.2f} ms; 2 ms a tick is real time)')
+                      + f' (sum {sum(cpu.values()):.2f} ms; {1e3 / CONTROL_RATE_HZ:g} ms a tick '
+                        'is real time)')
         for kind in ("single", "lean", "events"):
             r = fly_in_process(BENCH_CONFIG, context=ctx,
                                duration_s=max(4.0, args.lockstep_seconds),
