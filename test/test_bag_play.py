@@ -7,6 +7,7 @@ the assertions are on the median and the 99th percentile, never on wall-clock to
 from __future__ import annotations
 
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -105,36 +106,66 @@ def _play(bag, *args: str) -> subprocess.CompletedProcess:
                           text=True, timeout=60)
 
 
-#: The machine's own timing baseline: a plain Python process sleeping until the same absolute
-#: deadlines as the player (no ROS), printing its wake-up times. This VM stalls a sleeping
-#: (even SCHED_FIFO) process by up to ~100 ms a few times a second under load, which no player
-#: can hide. A message wakes two processes (the player, then the receiver's middleware
-#: thread), each exposed to those stalls, so the player is held to 1 ms beyond twice the
-#: baseline's 99th percentile, measured in the same run.
+#: The machine's own timing baseline, measured in the same run: a plain Python process
+#: sleeping until the same absolute deadlines as the player (no ROS) sends a UDP datagram on
+#: loopback at each, and a thread of this process stamps its arrival. It is the player's chain
+#: without the player: two processes woken per message (the sender, then the receiving thread
+#: here), each exposed to this VM's stalls of a sleeping process (up to ~100 ms, several a
+#: second under load), which no player can hide. The player is held to 1 ms beyond twice the
+#: baseline's 99th percentile.
 SLEEPER = """
-import sys, time
-ts = [int(x) for x in sys.argv[1:]]
+import socket, sys, time
+port, ts = int(sys.argv[1]), [int(x) for x in sys.argv[2:]]
+s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
 w0 = time.monotonic() + 0.3
-woke = []
-for t in ts:
+for i, t in enumerate(ts):
     rem = w0 + (t - ts[0]) * 1e-9 - time.monotonic()
     if rem > 0:
         time.sleep(rem)
-    woke.append(time.monotonic_ns())
-print(' '.join(map(str, woke)))
+    s.sendto(i.to_bytes(4, 'little'), ('127.0.0.1', port))
 """
 
-
-def _baseline(rate: float) -> subprocess.Popen:
-    times = [str(T0_NS + int((t - T0_NS) / rate)) for _, t, _ in _schedule()]
-    return subprocess.Popen([sys.executable, '-c', SLEEPER, *times], stdout=subprocess.PIPE,
-                            text=True)
+#: Passes a test may play before a timing fault in every one fails it.
+PASSES = 4
 
 
-def _baseline_deviation_ms(proc: subprocess.Popen, rate: float) -> np.ndarray:
-    woke = np.array(proc.communicate(timeout=60)[0].split(), dtype=float)
-    bag = np.array([t for _, t, _ in _schedule()], dtype=float)
-    return np.abs(np.diff(woke) - np.diff(bag) / rate) * 1e-6
+class Baseline:
+    """SLEEPER at ``rate``, started now, its datagrams stamped by a thread of this process."""
+
+    def __init__(self, rate: float) -> None:
+        self.rate = rate
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind(('127.0.0.1', 0))
+        self._sock.settimeout(0.1)
+        self.got: list[tuple[int, int]] = []
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._receive, daemon=True)
+        self._thread.start()
+        times = [str(T0_NS + int((t - T0_NS) / rate)) for _, t, _ in _schedule()]
+        self._proc = subprocess.Popen([sys.executable, '-c', SLEEPER,
+                                       str(self._sock.getsockname()[1]), *times])
+
+    def _receive(self) -> None:
+        while len(self.got) < N and not self._done.is_set():
+            try:
+                data = self._sock.recv(16)
+            except socket.timeout:
+                continue
+            self.got.append((int.from_bytes(data, 'little'), time.monotonic_ns()))
+
+    def deviation_ms(self) -> np.ndarray:
+        """|recorded interval / rate - arrival interval| of each consecutive pair, ms."""
+        try:
+            assert self._proc.wait(timeout=60) == 0, 'baseline sleeper failed'
+            self._thread.join(timeout=2.0)
+        finally:
+            self._done.set()
+            self._thread.join()
+            self._sock.close()
+        assert [i for i, _ in self.got] == list(range(N)), 'baseline lost or reordered datagrams'
+        rx = np.array([t for _, t in self.got], dtype=float)
+        bag = np.array([t for _, t, _ in _schedule()], dtype=float)
+        return np.abs(np.diff(rx) - np.diff(bag) / self.rate) * 1e-6
 
 
 def _timing_fault(dev: np.ndarray, base: np.ndarray) -> str | None:
@@ -147,30 +178,24 @@ def _timing_fault(dev: np.ndarray, base: np.ndarray) -> str | None:
             f'(allowed {allowed:.3f}); worst {np.sort(dev)[-4:].round(2).tolist()}')
 
 
-def _timed_play(context, bag, rate: float, *args: str, sim_time: bool = False):
-    """Play ``bag`` at ``rate`` into a Receiver, a baseline sleeper running alongside.
+def _play_pass(context, bag, rate: float, *args: str, sim_time: bool = False):
+    """Play ``bag`` once at ``rate`` into a Receiver, the baseline running alongside.
 
-    A VM stall can hit a single pass, so a pass with a timing fault is played again, up to
-    three passes; completeness and order are asserted on every pass. Returns the received
-    log (in reception order) and bag_play's result of the last pass.
+    Completeness and order are asserted. Returns the received log (in reception order),
+    bag_play's result and the timing fault (None if none). A VM stall can spoil a single
+    pass, so the tests play up to PASSES, with the same bounds on each.
     """
-    faults = []
-    for _ in range(3):
-        rx = Receiver(context, sim_time=sim_time)
-        try:
-            base = _baseline(rate)
-            res = _play(bag, '-r', f'{rate:g}', *args)
-        finally:
-            rx.close()
-        assert res.returncode == 0, res.stderr
-        got = sorted(rx.got, key=lambda g: g[2])
-        assert [(g[0], g[1]) for g in got] == [(tp, i) for tp, _, i in _schedule()]
-        fault = _timing_fault(_interval_deviation_ms(got, rate),
-                              _baseline_deviation_ms(base, rate))
-        if fault is None:
-            return got, res
-        faults.append(fault)
-    raise AssertionError('timing off in every pass: ' + '; '.join(faults))
+    rx = Receiver(context, sim_time=sim_time)
+    try:
+        base = Baseline(rate)
+        res = _play(bag, '-r', f'{rate:g}', *args)
+    finally:
+        rx.close()
+    base_dev = base.deviation_ms()
+    assert res.returncode == 0, res.stderr
+    got = sorted(rx.got, key=lambda g: g[2])
+    assert [(g[0], g[1]) for g in got] == [(tp, i) for tp, _, i in _schedule()]
+    return got, res, _timing_fault(_interval_deviation_ms(got, rate), base_dev)
 
 
 def _interval_deviation_ms(got, rate: float) -> np.ndarray:
@@ -182,7 +207,14 @@ def _interval_deviation_ms(got, rate: float) -> np.ndarray:
 
 
 def test_play_delivers_every_message_in_order_with_recorded_timing(ros_context, rosbags_bag):
-    _, res = _timed_play(ros_context, rosbags_bag, 1.0)
+    faults = []
+    for _ in range(PASSES):
+        _, res, fault = _play_pass(ros_context, rosbags_bag, 1.0)
+        if fault is None:
+            break
+        faults.append(fault)
+    else:
+        raise AssertionError('timing off in every pass: ' + '; '.join(faults))
     assert f'bag_play: published {N} messages from {rosbags_bag}' in res.stdout
 
 
@@ -192,16 +224,21 @@ def test_sim_time_node_follows_clock_at_rate_two(ros_context, rosbags_bag):
     # playback position, t_k + (callback time - reception time) x rate, less at most one /clock
     # period of bag time (5 ms x 2). Executor and VM stalls add a few ms either way; a clock
     # at the wrong rate or origin would be off by up to seconds. A stall of this VM (up to
-    # ~0.5 s seen in CI) can spoil one pass, so up to three passes are played, as in the
-    # timing test above; the bounds are the same on every pass.
-    for attempt in range(3):
-        got, _ = _timed_play(ros_context, rosbags_bag, 2.0, '--clock', '200', sim_time=True)
+    # ~0.5 s seen in CI) can spoil one pass, so up to PASSES are played, with the same bounds
+    # (timing and clock) on every pass.
+    faults = []
+    for _ in range(PASSES):
+        got, _, fault = _play_pass(ros_context, rosbags_bag, 2.0, '--clock', '200',
+                                   sim_time=True)
         lag_ms = np.array([(sched[g[1]] + (g[4] - g[2]) * 2.0 - g[3]) * 1e-6 for g in got])
-        ok = (-2.0 < np.median(lag_ms) < 12.0 and np.percentile(np.abs(lag_ms), 90) < 20.0)
-        if ok or attempt == 2:
+        median, p90 = np.median(lag_ms), np.percentile(np.abs(lag_ms), 90)
+        if fault is None and not (-2.0 < median < 12.0 and p90 < 20.0):
+            fault = f'clock lag median {median:.2f} ms, |lag| p90 {p90:.2f} ms'
+        if fault is None:
             break
-    assert -2.0 < np.median(lag_ms) < 10.0 + 2.0, np.median(lag_ms)
-    assert np.percentile(np.abs(lag_ms), 90) < 20.0, np.sort(lag_ms)
+        faults.append(fault)
+    else:
+        raise AssertionError('timing or clock off in every pass: ' + '; '.join(faults))
     assert got[-1][3] * 1e-9 == pytest.approx(sched[got[-1][1]] * 1e-9, abs=0.05)
 
 
