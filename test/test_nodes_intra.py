@@ -475,3 +475,40 @@ def test_a_volatile_publisher_with_no_subscriber_skips_dds(ros_context, monkeypa
     finally:
         outside.destroy_node()
         node.destroy_node()
+
+
+def test_take_received_runs_the_callback_on_what_dds_already_holds(ros_context):
+    """Input.take_received, outside the executor: every received message in order, through the
+    node's guarded callback (counted), then nothing; an in-process input has nothing waiting."""
+    src = Source(context=ros_context)                  # no bus: over DDS
+    sink = Sink('sink', raw=True, context=ros_context)
+    with _spinning(ros_context, src, sink) as ex:
+        assert _spin_until(ex, lambda: src.pub.get_subscription_count() == 1
+                           and sink.input.get_publisher_count() == 1)
+        for k in range(1, 6):
+            src.pub.publish(convert.vector3_cdr(k * 1_000_000, (float(k), 0.0, 0.0)))
+        took, deadline = 0, time.monotonic() + 5.0
+        while took < 5 and time.monotonic() < deadline:   # not spun: taken here only
+            took += sink.input.take_received()
+            time.sleep(0.01)
+        assert took == 5
+        assert [_vector_x(g) for g in sink.got] == [1.0, 2.0, 3.0, 4.0, 5.0]
+        assert all(type(g) is bytes for g in sink.got)
+        assert sink.diag._inputs[TOPIC].received == 5
+        assert sink.input.take_received() == 0
+        ex.spin_once(timeout_sec=0.05)                 # the executor finds nothing left
+        assert len(sink.got) == 5
+        for k in range(6, 9):
+            src.pub.publish(convert.vector3_cdr(k * 1_000_000, (float(k), 0.0, 0.0)))
+        counts, deadline = [], time.monotonic() + 5.0
+        while sum(counts) < 3 and time.monotonic() < deadline:
+            counts.append(sink.input.take_received(limit=2))
+            time.sleep(0.01)
+        assert sum(counts) == 3 and max(counts) <= 2
+        assert [_vector_x(g) for g in sink.got][5:] == [6.0, 7.0, 8.0]
+    bus = IntraProcessBus()
+    src = Source(context=ros_context, intra_process=bus)
+    sink = Sink('sink2', raw=True, context=ros_context, intra_process=bus)
+    with _spinning(ros_context, src, sink):
+        src.pub.publish(convert.vector3_cdr(1_000_000, (1.0, 0.0, 0.0)))
+        assert sink.input.in_process and sink.input.take_received() == 0

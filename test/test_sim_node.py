@@ -135,6 +135,31 @@ def test_real_time_factor_one_follows_the_wall_clock(rig):
     assert 0.0 < sim_s <= wall + 2 * sim.period_ns * 1e-9
 
 
+def test_paced_step_takes_the_answers_that_came_before_it(rig):
+    """real_time_factor > 0: an answer DDS already holds goes into the next step — taken in
+    the pacing timer's callback, before it steps, not left for the executor's pass after it
+    (rclpy runs a ready timer before ready subscriptions). The executor is not spun here."""
+    ex, build = rig
+    sim, probe = build(real_time_factor=1.0, mission='hover', start_airborne=True)
+    pub = probe.create_publisher(WrenchStamped, 'control/l1', COMMAND_QOS)
+    topic = sim.resolve_topic_name('control/l1')
+    _spin_until(ex, lambda: sim.answer_subs[topic].get_publisher_count() >= 1
+                and pub.get_subscription_count() >= 1)
+    stamp_ns = sim.tick * sim.period_ns          # the open tick's: what the graph answers
+    out = WrenchStamped()
+    out.header.stamp = ns_to_stamp(stamp_ns)
+    out.header.frame_id = 'base_link'
+    out.wrench.torque.y = 1e-4
+    pub.publish(out)
+    time.sleep(0.05)                             # in DDS, not taken: nothing spins
+    tick0, n_lat = sim.tick, len(sim.latency_s[topic])
+    assert sim._last_aug_ns['l1'] < stamp_ns
+    sim._paced()                                 # the timer's callback, called as it would be
+    assert sim.tick > tick0                      # 50 ms due: it stepped
+    assert sim._last_aug_ns['l1'] == stamp_ns    # the answer went into the firmware
+    assert len(sim.latency_s[topic]) == n_lat + 1 and stamp_ns in sim._answered[topic]
+
+
 def test_lockstep_waits_for_a_present_publisher_until_timeout(rig):
     ex, build = rig
     sim, probe = build(real_time_factor=0.0, lockstep_timeout_s=0.2)

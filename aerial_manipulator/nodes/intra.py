@@ -149,6 +149,30 @@ class Input:
             return len(self.local_publishers)
         return self.subscription.get_publisher_count()
 
+    def take_received(self, limit: int = 50) -> int:
+        """Run the callback now on what DDS has already received for this input (at most
+        ``limit`` messages), as the executor would on its next pass; returns how many. For a
+        node that must act on what has arrived before it does something else in a callback
+        of its own (sim_node applies the answers that came before it steps). An input served
+        in-process has nothing waiting: the bus delivers right after the publishing callback.
+        """
+        sub = self.subscription
+        if sub is None:
+            return 0
+        message_only = sub._callback_type is sub.CallbackType.MessageOnly
+        n = 0
+        with sub.handle:
+            while n < limit:
+                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                if taken is None:
+                    break
+                n += 1
+                if message_only:
+                    sub.callback(taken[0])
+                else:
+                    sub.callback(*taken)
+        return n
+
     def deliver(self, msg) -> None:
         """Run the callback with ``msg`` in the form it asked for (CDR when ``raw``: the
         bytes, or the :class:`~.cdr.Encoded` as published, which the codecs decode without

@@ -27,7 +27,12 @@ physical tip payload — unknown to the controllers); services ``arm`` (SetBool)
 Time
 ----
 ``real_time_factor`` > 0: ticks are paced by a steady (wall) clock at that multiple of real
-time; augmentation is used as it arrives. ``real_time_factor`` 0: lockstep
+time; augmentation is used as it arrives: before each step the node takes the answers DDS
+has already received (:meth:`~.intra.Input.take_received`), which the executor would
+otherwise hand it only after the step — rclpy runs a ready timer before ready
+subscriptions, so an answer that came while the tick's timer was due went into the tick
+after (``bench_graph``: 68 % of feedforward answers were handled only after the next tick
+had been stepped and published). ``real_time_factor`` 0: lockstep
 (:mod:`aerial_manipulator.nodes.lockstep`): after publishing tick k the node waits — spinning
 its executor — until every matched publisher of ``control/feedforward`` and ``control/l1``
 has answered with stamp t_k (``lockstep_timeout_s`` of wall time at most), then steps on.
@@ -391,6 +396,8 @@ class SimNode(GraphNode):
             due = (time.perf_counter() - self._wall0) * rtf
             if (self.tick + 1) * self.period_ns * 1e-9 > due:
                 return
+            for inp in self.answer_subs.values():   # what came before the step goes into it
+                inp.take_received()
             self._advance()
         lag = (time.perf_counter() - self._wall0) * rtf - (self.tick + 1) * self.period_ns * 1e-9
         if lag > 0.0:
