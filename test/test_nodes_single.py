@@ -3,6 +3,7 @@ import math
 import time
 
 import numpy as np
+import rclpy
 import pytest
 import scipy.linalg
 from geometry_msgs.msg import AccelStamped, PoseStamped, Vector3Stamped, WrenchStamped
@@ -278,8 +279,8 @@ def test_accel_estimator_with_applied_feedforward_does_not_wait_for_the_graphs(r
         h.publisher(WrenchStamped, 'control/moment')
         h.publisher(WrenchStamped, 'control/feedforward_applied')
         h.publisher(WrenchStamped, 'control/feedforward')     # present, silent
-        h.connect(['imu', 'control/moment', 'control/feedforward_applied',
-                   'control/feedforward'], ['angular_acceleration'])
+        h.connect(['imu', 'control/moment', 'control/feedforward_applied'],
+                  ['angular_acceleration'])
         got, want = [], []
         t_start = time.monotonic()
         for k in range(40):
@@ -300,6 +301,74 @@ def test_accel_estimator_with_applied_feedforward_does_not_wait_for_the_graphs(r
         np.testing.assert_allclose(got, want, atol=1e-9)
         assert elapsed < 20.0, elapsed        # 40 samples; waiting would take ≥ 40 s
         assert 'event.timeout.control/feedforward' not in h.diagnostics()
+    finally:
+        h.close()
+
+
+def test_accel_estimator_reads_control_feedforward_only_without_an_applied_one(ros_context):
+    """It holds a control/feedforward subscription only while nothing publishes
+    control/feedforward_applied: dropped once a vehicle publishes the applied one, taken up
+    again when that publisher goes (followed every FOLLOW_PERIOD_S); /diagnostics says which."""
+    from aerial_manipulator.nodes.accel_estimator_node import FOLLOW_PERIOD_S
+    h = Harness(ros_context, AccelEstimatorNode, LOCKSTEP,
+                listen=[(AccelStamped, 'angular_acceleration')])
+    try:
+        ff = h.publisher(WrenchStamped, 'control/feedforward')
+        h.connect(['control/feedforward'], ['angular_acceleration'])   # no applied: subscribed
+        assert h.diagnostics()['value.feedforward_from'] == 'control/feedforward'
+        vehicle = rclpy.create_node('vehicle', context=ros_context)   # not spun: publishes
+        applied = vehicle.create_publisher(WrenchStamped, 'control/feedforward_applied',
+                                           COMMAND_QOS)
+        assert h.spin_until(lambda: ff.get_subscription_count() == 0,
+                            timeout_s=10 * FOLLOW_PERIOD_S + 5.0)
+        assert applied.get_subscription_count() == 1
+        assert h.diagnostics()['value.feedforward_from'] == 'control/feedforward_applied'
+        vehicle.destroy_node()
+        assert h.spin_until(lambda: ff.get_subscription_count() == 1,
+                            timeout_s=10 * FOLLOW_PERIOD_S + 5.0)
+        d = h.diagnostics()
+        assert d['value.feedforward_from'] == 'control/feedforward'
+        assert d['__level__'] == 0, d['__message__']
+    finally:
+        h.close()
+
+
+def test_accel_estimator_without_this_ticks_applied_feedforward_holds_the_last_one(ros_context,
+                                                                                  cfg):
+    """control/feedforward_applied(t) never comes (its wait times out) and no
+    control/feedforward is subscribed: the total moment is the moment less the latest applied
+    feedforward before t, not the moment alone (which counts the arm twice)."""
+    h = Harness(ros_context, AccelEstimatorNode, {**LOCKSTEP, 'match_timeout_s': 0.05},
+                listen=[(AccelStamped, 'angular_acceleration')])
+    core = AngularAccelerationFilter.from_config(cfg)
+    try:
+        h.publisher(Imu, 'imu', qos=SENSOR_QOS)
+        h.publisher(WrenchStamped, 'control/moment')
+        h.publisher(WrenchStamped, 'control/feedforward_applied')
+        h.connect(['imu', 'control/moment', 'control/feedforward_applied'],
+                  ['angular_acceleration'])
+        got, want = [], []
+        applied = np.array([0.0, 0.01, 0.0])
+        for k in range(6):
+            t = T0 + k * DT
+            gyro = (0.0, 0.1 * k, 0.0)
+            m = np.array([0.0, 0.02 + 0.001 * k, 0.0])
+            sends = [('control/moment', cv.wrench_msg(t, (0, 0, 3.0), m))]
+            if k < 3:                                   # from the fourth on: never applied
+                applied = np.array([0.0, 0.01 * (k + 1), 0.0])
+                sends.append(('control/feedforward_applied', cv.wrench_msg(t, (0, 0, 0),
+                                                                           applied)))
+            out = h.step(sends + [('imu', imu(t, gyro=gyro))], 'angular_acceleration')
+            got.append(out.accel.angular.y)
+            if k == 0:
+                core.reset(gyro)
+                want.append(0.0)
+            else:
+                want.append(float(core.update(gyro, m - applied, DT * 1e-9)[1]))
+        np.testing.assert_allclose(got, want, atol=1e-9)
+        d = h.diagnostics()
+        assert int(d['event.timeout.control/feedforward_applied']) == 3
+        assert 'event.no_feedforward' not in d
     finally:
         h.close()
 

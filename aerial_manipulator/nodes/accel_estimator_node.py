@@ -1,7 +1,7 @@
 """``accel_estimator_node``: body angular acceleration from the gyro and the moment (3.5.1).
 
-Subscribes ``imu`` (Imu), ``control/moment`` and ``control/feedforward`` (WrenchStamped,
-body frame); publishes ``angular_acceleration`` (AccelStamped, angular part, rad/s²,
+Subscribes ``imu`` (Imu), ``control/moment``, ``control/feedforward_applied`` and, while
+nothing publishes that, ``control/feedforward`` (WrenchStamped, body frame); publishes ``angular_acceleration`` (AccelStamped, angular part, rad/s²,
 ``base_link``, best-effort) once per imu sample, stamped with that sample's stamp, from
 :class:`~aerial_manipulator.estimation.angular_acceleration.AngularAccelerationFilter`.
 
@@ -38,7 +38,17 @@ tick. What is used is waited for (:mod:`.matching`) so lockstep runs stay determ
 publisher (it is not used then, and waiting would tie the estimate of tick k to the graph's
 answer to tick k−1: at 500 Hz on the wall clock one slow round trip then delays every tick
 after it — ``bench_graph`` measured 22 ms median imu→feedforward with the wait, most
-of it feedforward_node giving up on ``angular_acceleration``).
+of it feedforward_node giving up on ``angular_acceleration``), nor subscribed to: the node
+follows the publishers of ``control/feedforward_applied`` every :data:`FOLLOW_PERIOD_S` and
+holds a ``control/feedforward`` subscription only while there are none (``value.
+feedforward_from`` on ``/diagnostics`` says which it reads). Each of its samples woke this
+process for nothing and gave feedforward_node a second reader to publish its answer to;
+dropping it took imu → ``control/feedforward`` from 1.05 / 1.15 / 1.05 to 1.01 / 0.95 /
+0.93 ms median across processes (``bench_graph``'s 500 Hz run, 15 s, interleaved runs on
+a quiet host) and the lockstep factor from 1.37 / 1.39 / 1.48 to 1.51 / 1.50 / 1.48.
+Without a ``control/feedforward_applied`` sample stamped like the moment (its wait timed
+out) the latest ``control/feedforward`` before it is used where subscribed, else the latest
+applied one before it, else the moment alone (``event.no_feedforward``).
 """
 from __future__ import annotations
 
@@ -51,11 +61,13 @@ from sensor_msgs.msg import Imu
 from aerial_manipulator.estimation.angular_acceleration import AngularAccelerationFilter
 from aerial_manipulator.nodes import convert
 from aerial_manipulator.nodes.common import SENSOR_QOS, GraphNode, main_for
-from aerial_manipulator.nodes.matching import Need, StampMatcher
+from aerial_manipulator.nodes.matching import Need, StampBuffer, StampMatcher
 from aerial_manipulator.nodes.params import NodeParams, param
 
 MOMENT, FEEDFORWARD = 'control/moment', 'control/feedforward'
 APPLIED = 'control/feedforward_applied'
+#: How often the node checks whether ``control/feedforward_applied`` has a publisher, s.
+FOLLOW_PERIOD_S = 0.5
 
 
 @dataclass(frozen=True)
@@ -89,8 +101,27 @@ class AccelEstimatorNode(GraphNode):
                                     substitutes={FEEDFORWARD: APPLIED})
         self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1,
                        raw=True)
-        for topic in (MOMENT, FEEDFORWARD, APPLIED):
+        for topic in (MOMENT, APPLIED):
             self.subscribe(WrenchStamped, topic, self.on_aux(topic), raw=True)
+        self._ff_input = None
+        self._follow_applied()
+        self.steady_timer(FOLLOW_PERIOD_S, self._follow_applied)
+
+    def _follow_applied(self) -> None:
+        """Subscribe ``control/feedforward`` only while nothing publishes
+        ``control/feedforward_applied`` (checked every :data:`FOLLOW_PERIOD_S`): it is not
+        used then, and its every sample woke this process and cost the feedforward
+        node one more reader to publish to, on the graph's answer path (module doc)."""
+        applied = self.count_publishers(self.resolve_topic_name(APPLIED)) > 0
+        if applied and self._ff_input is not None:
+            self.destroy_subscription(self._ff_input.created_with)
+            self._ff_input = None
+            self.diag.watch_qos(FEEDFORWARD, None)
+            self.matcher.buffers[FEEDFORWARD] = StampBuffer()   # nothing stale to fall back on
+        elif not applied and self._ff_input is None:
+            self._ff_input = self.subscribe(WrenchStamped, FEEDFORWARD,
+                                            self.on_aux(FEEDFORWARD), raw=True)
+        self.diag.values['feedforward_from'] = APPLIED if applied else FEEDFORWARD
 
     def on_params_changed(self, new: AccelEstimatorParams) -> None:
         self.matcher.set_timeout(new.match_timeout_s)
@@ -119,7 +150,12 @@ class AccelEstimatorNode(GraphNode):
         if applied is not None:
             return m[1] - applied
         ff = self.matcher.buffers[FEEDFORWARD].last_before(m[0])
-        return m[1] if ff is None else m[1] - ff[1]
+        if ff is None:
+            ff = self.matcher.buffers[APPLIED].last_before(m[0])
+        if ff is None:
+            self.diag.event('no_feedforward')
+            return m[1]
+        return m[1] - ff[1]
 
     def on_matched(self, stamp_ns: int, gyro: np.ndarray, matched: dict, missing) -> None:
         moment = self.total_moment(matched)

@@ -231,7 +231,8 @@ class GraphNode(Node):
         (the control path's hot topics, :mod:`.cdr` says why). Returns the :class:`~.intra.Input`
         (in a composed process it may be served without DDS, :mod:`.intra`)."""
         self.diag.add_input(topic, nominal_rate_hz=nominal_rate_hz, stale_after_s=stale_after_s)
-        self._stamp_guards[topic] = StampGuard(max_future_s=self.params.max_future_stamp_s)
+        if topic not in self._stamp_guards:   # subscribed again: stamps still move forward
+            self._stamp_guards[topic] = StampGuard(max_future_s=self.params.max_future_stamp_s)
         self.create_subscription(msg_type, topic, self.guarded(topic, handler), qos, raw=raw)
         inp = self.inputs[-1]
         inp.takes_encoded = raw   # the handlers decode with convert's *_from_cdr (.cdr codecs)

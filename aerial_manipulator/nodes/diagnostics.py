@@ -66,10 +66,17 @@ class Diagnostics:
 
     def add_input(self, topic: str, *, nominal_rate_hz: float | None = None,
                   stale_after_s: float | None = None) -> None:
-        self._inputs[topic] = _Input(nominal_rate_hz, stale_after_s)
+        """Count ``topic``; subscribed again (a node following its publishers), it keeps
+        its counts."""
+        s = self._inputs.get(topic)
+        if s is None:
+            self._inputs[topic] = _Input(nominal_rate_hz, stale_after_s)
+        else:
+            s.nominal_rate_hz, s.stale_after_s = nominal_rate_hz, stale_after_s
 
     def watch_qos(self, topic: str, subscription) -> None:
-        """Check ``topic``'s publishers against ``subscription``'s QoS each period."""
+        """Check ``topic``'s publishers against ``subscription``'s QoS each period (None: not
+        subscribed now, nothing to check)."""
         self._inputs[topic].subscription = subscription
 
     def incompatible_publishers(self, topic: str) -> list[str]:
