@@ -22,6 +22,7 @@ Measured in one run, on this machine, and printed (nothing asserted):
    the flight recorder's tap (``fly``: five 500 Hz topics to another process over DDS). Also
    the same graph composed in this process on rclpy's SingleThreadedExecutor and on its C++
    EventsExecutor (all callbacks on one thread, so its known hang cannot occur).
+   ``--lockstep-only``: just these (``taskset -c 0`` in front shows what one core gives).
 4. ``--profile``: the composed lockstep loop in this process under cProfile (top functions),
    then each node's callback time per tick, not profiled (``--profile-only``: just that).
 
@@ -329,6 +330,9 @@ def main(argv=None) -> int:
     ap.add_argument('--profile', action='store_true', help='profile the composed lockstep loop')
     ap.add_argument('--profile-only', action='store_true',
                     help='only that profile (and the callback times per tick)')
+    ap.add_argument('--lockstep-only', action='store_true',
+                    help='only the lockstep runs (e.g. under taskset, to see what one core '
+                         'gives)')
     ap.add_argument('--out', default=None, help='log directory (default: a temporary one)')
     args = ap.parse_args(argv)
     out = Path(args.out or tempfile.mkdtemp(prefix='bench_graph_'))
@@ -341,21 +345,27 @@ def main(argv=None) -> int:
     return 0
 
 
+def _at_rate(ctx, args, out: Path) -> None:
+    """The ping-pong baseline, then the graph at 500 Hz, processes and composed."""
+    pp = bench_pingpong.measure(seconds=min(args.seconds, 10.0), context=ctx)
+    rtt = pp['median_s'] * 1e3
+    print(f'ping-pong (2 processes, 500 Hz): round trip median {rtt:.3f} ms, '
+          f'p99 {pp["p99_s"] * 1e3:.3f} ms, lost {pp["lost"]} of {pp["n"]}')
+    print(f'graph at 500 Hz, real time, {args.seconds:.0f} s each:')
+    for composed in (False, True):
+        label = 'composed (1 process)' if composed else 'separate processes'
+        r = graph_at_rate(ctx, composed=composed, seconds=args.seconds,
+                          log_dir=out / f'rate_{int(composed)}')
+        _print_rate(label, r, rtt)
+
+
 def _run(args, out: Path, did: int) -> None:
     ctx = Context()
     apply_dds_defaults()
     rclpy.init(context=ctx, domain_id=did)
     try:
-        pp = bench_pingpong.measure(seconds=min(args.seconds, 10.0), context=ctx)
-        rtt = pp['median_s'] * 1e3
-        print(f'ping-pong (2 processes, 500 Hz): round trip median {rtt:.3f} ms, '
-              f'p99 {pp["p99_s"] * 1e3:.3f} ms, lost {pp["lost"]} of {pp["n"]}')
-        print(f'graph at 500 Hz, real time, {args.seconds:.0f} s each:')
-        for composed in (False, True):
-            label = 'composed (1 process)' if composed else 'separate processes'
-            r = graph_at_rate(ctx, composed=composed, seconds=args.seconds,
-                              log_dir=out / f'rate_{int(composed)}')
-            _print_rate(label, r, rtt)
+        if not args.lockstep_only:
+            _at_rate(ctx, args, out)
         print(f'lockstep, {BENCH_CONFIG.name}, {args.lockstep_seconds:.0f} s of sim time:')
         for composed in (False, True):
             label = 'composed' if composed else 'separate processes'
