@@ -512,3 +512,36 @@ def test_take_received_runs_the_callback_on_what_dds_already_holds(ros_context):
     with _spinning(ros_context, src, sink):
         src.pub.publish(convert.vector3_cdr(1_000_000, (1.0, 0.0, 0.0)))
         assert sink.input.in_process and sink.input.take_received() == 0
+
+
+def test_accel_estimator_follows_an_applied_publisher_in_the_process(ros_context):
+    """Composed: the estimator drops its control/feedforward input (served in-process) once a
+    node of the process publishes control/feedforward_applied, and takes it up again, served
+    in-process, when that node goes."""
+    from geometry_msgs.msg import WrenchStamped
+    from aerial_manipulator.nodes.accel_estimator_node import (APPLIED, FEEDFORWARD,
+                                                               FOLLOW_PERIOD_S,
+                                                               AccelEstimatorNode)
+    bus = IntraProcessBus()
+    ff = GraphNode('ff_stand_in', context=ros_context, intra_process=bus)
+    ff.create_publisher(WrenchStamped, FEEDFORWARD, COMMAND_QOS)
+    acc = AccelEstimatorNode(context=ros_context, intra_process=bus)
+    vehicle = GraphNode('vehicle_stand_in', context=ros_context, intra_process=bus)
+    ex = LeanExecutor(context=ros_context)
+    for n in (ff, acc, vehicle):
+        ex.add_node(n)
+    try:
+        assert acc._ff_input is not None and acc._ff_input.in_process   # nobody applies yet
+        vehicle.create_publisher(WrenchStamped, APPLIED, COMMAND_QOS)
+        assert _spin_until(ex, lambda: acc._ff_input is None, 10 * FOLLOW_PERIOD_S + 5.0)
+        assert acc.diag.values['feedforward_from'] == APPLIED
+        assert bus.topics().get(acc.resolve_topic_name(FEEDFORWARD)) is None
+        ex.remove_node(vehicle)
+        vehicle.destroy_node()
+        assert _spin_until(ex, lambda: acc._ff_input is not None, 10 * FOLLOW_PERIOD_S + 5.0)
+        assert acc._ff_input.in_process
+        assert acc.diag.values['feedforward_from'] == FEEDFORWARD
+    finally:
+        ex.shutdown()
+        for n in (ff, acc):
+            n.destroy_node()
