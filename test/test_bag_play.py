@@ -111,8 +111,9 @@ def _play(bag, *args: str) -> subprocess.CompletedProcess:
 #: loopback at each, and a thread of this process stamps its arrival. It is the player's chain
 #: without the player: two processes woken per message (the sender, then the receiving thread
 #: here), each exposed to this VM's stalls of a sleeping process (up to ~100 ms, several a
-#: second under load), which no player can hide. The player is held to 1 ms beyond twice the
-#: baseline's 99th percentile.
+#: second under load), which no player can hide. It plays the schedule twice over, so that
+#: it spans the player's start-up and its playing. The player is held to 1 ms beyond 1.5
+#: times the baseline's 99th percentile.
 SLEEPER = """
 import socket, sys, time
 port, ts = int(sys.argv[1]), [int(x) for x in sys.argv[2:]]
@@ -124,6 +125,8 @@ for i, t in enumerate(ts):
         time.sleep(rem)
     s.sendto(i.to_bytes(4, 'little'), ('127.0.0.1', port))
 """
+#: Schedule repetitions the baseline plays back to back.
+BASELINE_REPEATS = 2
 
 #: Passes a test may play before a timing fault in every one fails it.
 PASSES = 4
@@ -138,40 +141,60 @@ class Baseline:
         self._sock.bind(('127.0.0.1', 0))
         self._sock.settimeout(0.1)
         self.got: list[tuple[int, int]] = []
+        self._bag = self._deadlines_ns()
         self._done = threading.Event()
         self._thread = threading.Thread(target=self._receive, daemon=True)
         self._thread.start()
-        times = [str(T0_NS + int((t - T0_NS) / rate)) for _, t, _ in _schedule()]
+        times = [str(T0_NS + int((t - T0_NS) / rate)) for t in self._bag]
         self._proc = subprocess.Popen([sys.executable, '-c', SLEEPER,
                                        str(self._sock.getsockname()[1]), *times])
 
+    @staticmethod
+    def _deadlines_ns() -> list[int]:
+        """The bag's times, the schedule repeated: each repetition one mean spacing on."""
+        bag = [t for _, t, _ in _schedule()]
+        span = bag[-1] - bag[0] + (bag[-1] - bag[0]) // (N - 1)
+        return [t + r * span for r in range(BASELINE_REPEATS) for t in bag]
+
     def _receive(self) -> None:
-        while len(self.got) < N and not self._done.is_set():
+        while len(self.got) < len(self._bag) and not self._done.is_set():
             try:
                 data = self._sock.recv(16)
             except socket.timeout:
                 continue
             self.got.append((int.from_bytes(data, 'little'), time.monotonic_ns()))
 
-    def deviation_ms(self) -> np.ndarray:
-        """|recorded interval / rate - arrival interval| of each consecutive pair, ms."""
+    def close(self) -> None:
+        """Stop the sleeper and the receiving thread (also when a pass failed early)."""
+        if self._proc.poll() is None:
+            self._proc.kill()
+            self._proc.wait()
+        self._done.set()
+        self._thread.join()
+        self._sock.close()
+
+    def deviation_ms(self) -> tuple[np.ndarray | None, str | None]:
+        """|recorded interval / rate - arrival interval| of each consecutive pair, ms; or
+        None and why (a datagram lost or reordered on loopback spoils the pass, as a stall
+        would)."""
         try:
-            assert self._proc.wait(timeout=60) == 0, 'baseline sleeper failed'
+            rc = self._proc.wait(timeout=60)
             self._thread.join(timeout=2.0)
         finally:
-            self._done.set()
-            self._thread.join()
-            self._sock.close()
-        assert [i for i, _ in self.got] == list(range(N)), 'baseline lost or reordered datagrams'
+            self.close()
+        if rc != 0:
+            return None, f'baseline sleeper exited with {rc}'
+        if [i for i, _ in self.got] != list(range(len(self._bag))):
+            return None, f'baseline datagrams lost or reordered ({len(self.got)} received)'
         rx = np.array([t for _, t in self.got], dtype=float)
-        bag = np.array([t for _, t, _ in _schedule()], dtype=float)
-        return np.abs(np.diff(rx) - np.diff(bag) / self.rate) * 1e-6
+        bag = np.array(self._bag, dtype=float)
+        return np.abs(np.diff(rx) - np.diff(bag) / self.rate) * 1e-6, None
 
 
 def _timing_fault(dev: np.ndarray, base: np.ndarray) -> str | None:
-    """None if the median is within 0.5 ms and the 99th percentile within 1 ms beyond twice
-    the machine's own; else what was wrong."""
-    allowed = 1.0 + 2.0 * np.percentile(base, 99)
+    """None if the median is within 0.5 ms and the 99th percentile within 1 ms beyond 1.5
+    times the machine's own; else what was wrong."""
+    allowed = 1.0 + 1.5 * np.percentile(base, 99)
     if np.median(dev) < 0.5 and np.percentile(dev, 99) < allowed:
         return None
     return (f'median {np.median(dev):.3f} ms, p99 {np.percentile(dev, 99):.3f} ms '
@@ -188,13 +211,19 @@ def _play_pass(context, bag, rate: float, *args: str, sim_time: bool = False):
     rx = Receiver(context, sim_time=sim_time)
     try:
         base = Baseline(rate)
-        res = _play(bag, '-r', f'{rate:g}', *args)
+        try:
+            res = _play(bag, '-r', f'{rate:g}', *args)
+        except BaseException:
+            base.close()
+            raise
     finally:
         rx.close()
-    base_dev = base.deviation_ms()
+    base_dev, why = base.deviation_ms()
     assert res.returncode == 0, res.stderr
     got = sorted(rx.got, key=lambda g: g[2])
     assert [(g[0], g[1]) for g in got] == [(tp, i) for tp, _, i in _schedule()]
+    if base_dev is None:
+        return got, res, why
     return got, res, _timing_fault(_interval_deviation_ms(got, rate), base_dev)
 
 

@@ -506,6 +506,9 @@ def test_take_received_runs_the_callback_on_what_dds_already_holds(ros_context):
             time.sleep(0.01)
         assert sum(counts) == 3 and max(counts) <= 2
         assert [_vector_x(g) for g in sink.got][5:] == [6.0, 7.0, 8.0]
+        inp = sink.input
+        sink.destroy_subscription(inp.created_with)      # destroyed: nothing to take
+        assert inp.take_received() == 0
     bus = IntraProcessBus()
     src = Source(context=ros_context, intra_process=bus)
     sink = Sink('sink2', raw=True, context=ros_context, intra_process=bus)
@@ -519,8 +522,8 @@ def test_accel_estimator_follows_an_applied_publisher_in_the_process(ros_context
     node of the process publishes control/feedforward_applied, and takes it up again, served
     in-process, when that node goes."""
     from geometry_msgs.msg import WrenchStamped
-    from aerial_manipulator.nodes.accel_estimator_node import (APPLIED, FEEDFORWARD,
-                                                               FOLLOW_PERIOD_S,
+    from aerial_manipulator.nodes.accel_estimator_node import (APPLIED, APPLIED_LIVE_S,
+                                                               FEEDFORWARD, FOLLOW_PERIOD_S,
                                                                AccelEstimatorNode)
     bus = IntraProcessBus()
     ff = GraphNode('ff_stand_in', context=ros_context, intra_process=bus)
@@ -532,13 +535,20 @@ def test_accel_estimator_follows_an_applied_publisher_in_the_process(ros_context
         ex.add_node(n)
     try:
         assert acc._ff_input is not None and acc._ff_input.in_process   # nobody applies yet
-        vehicle.create_publisher(WrenchStamped, APPLIED, COMMAND_QOS)
-        assert _spin_until(ex, lambda: acc._ff_input is None, 10 * FOLLOW_PERIOD_S + 5.0)
+        pub = vehicle.create_publisher(WrenchStamped, APPLIED, COMMAND_QOS)
+        k = [0]
+
+        def feed() -> bool:
+            k[0] += 1
+            pub.publish(convert.wrench_cdr(k[0] * 2_000_000, convert.ZERO3, convert.ZERO3))
+            return acc._ff_input is None
+        assert _spin_until(ex, feed, 10 * FOLLOW_PERIOD_S + 5.0)
         assert acc.diag.values['feedforward_from'] == APPLIED
         assert bus.topics().get(acc.resolve_topic_name(FEEDFORWARD)) is None
         ex.remove_node(vehicle)
         vehicle.destroy_node()
-        assert _spin_until(ex, lambda: acc._ff_input is not None, 10 * FOLLOW_PERIOD_S + 5.0)
+        assert _spin_until(ex, lambda: acc._ff_input is not None,
+                           APPLIED_LIVE_S + 10 * FOLLOW_PERIOD_S + 5.0)
         assert acc._ff_input.in_process
         assert acc.diag.values['feedforward_from'] == FEEDFORWARD
     finally:

@@ -306,38 +306,94 @@ def test_accel_estimator_with_applied_feedforward_does_not_wait_for_the_graphs(r
 
 
 def test_accel_estimator_reads_control_feedforward_only_without_an_applied_one(ros_context):
-    """It holds a control/feedforward subscription only while nothing publishes
-    control/feedforward_applied: dropped once a vehicle publishes the applied one, taken up
-    again when that publisher goes (followed every FOLLOW_PERIOD_S); /diagnostics says which."""
-    from aerial_manipulator.nodes.accel_estimator_node import FOLLOW_PERIOD_S
+    """It holds a control/feedforward subscription only while control/feedforward_applied is
+    not live: dropped once a vehicle delivers applied samples, taken up again when they stop
+    (the publisher still there) and when the publisher goes (followed every
+    FOLLOW_PERIOD_S); /diagnostics says which it reads."""
+    from aerial_manipulator.nodes.accel_estimator_node import APPLIED_LIVE_S, FOLLOW_PERIOD_S
+    wait_s = APPLIED_LIVE_S + 10 * FOLLOW_PERIOD_S + 5.0
     h = Harness(ros_context, AccelEstimatorNode, LOCKSTEP,
                 listen=[(AccelStamped, 'angular_acceleration')])
+    vehicle = rclpy.create_node('vehicle', context=ros_context)   # not spun: publishes
     try:
         ff = h.publisher(WrenchStamped, 'control/feedforward')
         h.connect(['control/feedforward'], ['angular_acceleration'])   # no applied: subscribed
         assert h.diagnostics()['value.feedforward_from'] == 'control/feedforward'
-        vehicle = rclpy.create_node('vehicle', context=ros_context)   # not spun: publishes
         applied = vehicle.create_publisher(WrenchStamped, 'control/feedforward_applied',
                                            COMMAND_QOS)
-        assert h.spin_until(lambda: ff.get_subscription_count() == 0,
-                            timeout_s=10 * FOLLOW_PERIOD_S + 5.0)
-        assert applied.get_subscription_count() == 1
+        assert h.spin_until(lambda: applied.get_subscription_count() == 1)
+        # a publisher alone is not live: still subscribed a follow period on
+        h.spin_until(lambda: False, timeout_s=2 * FOLLOW_PERIOD_S)
+        assert ff.get_subscription_count() == 1
+        k = [0]
+
+        def feed() -> bool:
+            k[0] += 1
+            applied.publish(cv.wrench_msg(T0 + k[0] * DT, (0, 0, 0), (0, 0, 0)))
+            return ff.get_subscription_count() == 0
+        assert h.spin_until(feed, timeout_s=wait_s)
         assert h.diagnostics()['value.feedforward_from'] == 'control/feedforward_applied'
-        vehicle.destroy_node()
-        assert h.spin_until(lambda: ff.get_subscription_count() == 1,
-                            timeout_s=10 * FOLLOW_PERIOD_S + 5.0)
+        assert h.spin_until(lambda: ff.get_subscription_count() == 1, timeout_s=wait_s)
+        assert applied.get_subscription_count() == 1       # quiet, not gone: taken up again
+        assert h.diagnostics()['value.feedforward_from'] == 'control/feedforward'
+        assert h.spin_until(feed, timeout_s=wait_s)        # live again: dropped again
+        vehicle.destroy_publisher(applied)
+        assert h.spin_until(lambda: ff.get_subscription_count() == 1, timeout_s=wait_s)
         d = h.diagnostics()
         assert d['value.feedforward_from'] == 'control/feedforward'
         assert d['__level__'] == 0, d['__message__']
     finally:
+        vehicle.destroy_node()
+        h.close()
+
+
+def test_accel_estimator_does_not_wait_for_a_feedforward_it_does_not_read(ros_context,
+                                                                          monkeypatch):
+    """Applied samples stopped and their publisher gone, before the node takes up
+    control/feedforward again (kept from happening here: a long liveness window): the
+    feedforward node's silent publisher is not waited for (a 1 s match timeout, the answer
+    comes within the step's 2 s and no timeout is counted)."""
+    from aerial_manipulator.nodes import accel_estimator_node as mod
+    monkeypatch.setattr(mod, 'APPLIED_LIVE_S', 3600.0)
+    h = Harness(ros_context, AccelEstimatorNode, LOCKSTEP,
+                listen=[(AccelStamped, 'angular_acceleration')])
+    vehicle = rclpy.create_node('vehicle', context=ros_context)
+    try:
+        ff = h.publisher(WrenchStamped, 'control/feedforward')    # present, silent
+        h.publisher(Imu, 'imu', qos=SENSOR_QOS)
+        h.publisher(WrenchStamped, 'control/moment')
+        h.connect(['imu', 'control/moment', 'control/feedforward'], ['angular_acceleration'])
+        applied = vehicle.create_publisher(WrenchStamped, 'control/feedforward_applied',
+                                           COMMAND_QOS)
+        assert h.spin_until(lambda: applied.get_subscription_count() == 1)
+        t = T0
+        applied.publish(cv.wrench_msg(t, (0, 0, 0), (0, 0.01, 0)))
+        out = h.step([('control/moment', cv.wrench_msg(t, (0, 0, 3.0), (0, 0.02, 0))),
+                      ('imu', imu(t))], 'angular_acceleration')
+        assert h.spin_until(lambda: ff.get_subscription_count() == 0, timeout_s=10.0)
+        vehicle.destroy_publisher(applied)
+        assert h.spin_until(lambda: h.probe.count_publishers('control/feedforward_applied')
+                            == 0, timeout_s=10.0)
+        h.spin_until(lambda: False, timeout_s=0.3)          # the matcher's publisher cache
+        for j in range(1, 4):
+            t = T0 + j * DT
+            out = h.step([('control/moment', cv.wrench_msg(t, (0, 0, 3.0), (0, 0.02, 0))),
+                          ('imu', imu(t))], 'angular_acceleration')
+            assert cv.stamp_to_ns(out.header.stamp) == t
+        d = h.diagnostics()
+        assert 'event.timeout.control/feedforward' not in d
+        assert d['value.feedforward_from'] == 'control/feedforward_applied'   # not taken up
+    finally:
+        vehicle.destroy_node()
         h.close()
 
 
 def test_accel_estimator_without_this_ticks_applied_feedforward_holds_the_last_one(ros_context,
                                                                                   cfg):
-    """control/feedforward_applied(t) never comes (its wait times out) and no
-    control/feedforward is subscribed: the total moment is the moment less the latest applied
-    feedforward before t, not the moment alone (which counts the arm twice)."""
+    """control/feedforward_applied(t) never comes (its wait times out) and nothing publishes
+    control/feedforward: the total moment is the moment less the latest applied feedforward
+    before t, not the moment alone (which counts the arm twice) — while that one is at most
+    HELD_APPLIED_S old."""
     h = Harness(ros_context, AccelEstimatorNode, {**LOCKSTEP, 'match_timeout_s': 0.05},
                 listen=[(AccelStamped, 'angular_acceleration')])
     core = AngularAccelerationFilter.from_config(cfg)
@@ -369,6 +425,14 @@ def test_accel_estimator_without_this_ticks_applied_feedforward_holds_the_last_o
         d = h.diagnostics()
         assert int(d['event.timeout.control/feedforward_applied']) == 3
         assert 'event.no_feedforward' not in d
+        # the last applied one 150 ms old: beyond HELD_APPLIED_S, the moment alone, counted
+        t_last, t = T0 + 5 * DT, T0 + 2 * DT + 150_000_000
+        m = np.array([0.0, 0.03, 0.0])
+        out = h.step([('control/moment', cv.wrench_msg(t, (0, 0, 3.0), m)),
+                      ('imu', imu(t, gyro=(0.0, 0.2, 0.0)))], 'angular_acceleration')
+        want_y = float(core.update((0.0, 0.2, 0.0), m, (t - t_last) * 1e-9)[1])
+        assert out.accel.angular.y == pytest.approx(want_y, abs=1e-9)
+        assert int(h.diagnostics()['event.no_feedforward']) == 1
     finally:
         h.close()
 

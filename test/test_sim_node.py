@@ -154,9 +154,13 @@ def test_paced_step_takes_the_answers_that_came_before_it(rig):
     time.sleep(0.05)                             # in DDS, not taken: nothing spins
     tick0, n_lat = sim.tick, len(sim.latency_s[topic])
     assert sim._last_aug_ns['l1'] < stamp_ns
+    at_step = []                                 # the answer the firmware had at each step
+    step = sim._advance
+    sim._advance = lambda: (at_step.append(sim._last_aug_ns['l1']), step())
     sim._paced()                                 # the timer's callback, called as it would be
+    del sim._advance
     assert sim.tick > tick0                      # 50 ms due: it stepped
-    assert sim._last_aug_ns['l1'] == stamp_ns    # the answer went into the firmware
+    assert at_step and at_step[0] == stamp_ns    # in the firmware before the first step
     assert len(sim.latency_s[topic]) == n_lat + 1 and stamp_ns in sim._answered[topic]
 
 

@@ -10,7 +10,8 @@ matching rules of ``accel_estimator_node``, ``feedforward_node`` and ``l1_node``
 - angular acceleration, per imu sample t (stamp order): the ``control/moment`` stamped t
   (``moment_match='same'``, the node's default; ``'before'``: the latest stamped before t),
   minus the feedforward inside it — ``control/feedforward_applied`` stamped like the moment
-  where the vehicle recorded it, else the latest ``control/feedforward`` stamped before that
+  where the vehicle recorded it (else the latest applied one at most ``HELD_APPLIED_S``
+  older), or, in a bag without it, the latest ``control/feedforward`` stamped before that
   moment (û_c = u_m − u_ff, see ``accel_estimator_node``); a gap > ``max_gap_s`` resets the filter at the gyro and
   outputs zero. The backward difference of the gyro is computed alongside
   (thesis figs. 3.3/3.4).
@@ -44,6 +45,7 @@ from aerial_manipulator.estimation.angular_acceleration import (
     AngularAccelerationFilter, BackwardDifference)
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.nodes import convert
+from aerial_manipulator.nodes.accel_estimator_node import HELD_APPLIED_S
 
 IMU, MOMENT, FEEDFORWARD = 'imu', 'control/moment', 'control/feedforward'
 APPLIED = 'control/feedforward_applied'
@@ -170,8 +172,13 @@ class Rerun:
         k = _last_before(applied, m_stamp, inclusive=True)
         if k is not None and applied[k] == m_stamp:
             return m.torque - inputs.samples[APPLIED][k][2].torque
-        j = _last_before(fs, m_stamp)
-        return m.torque if j is None else m.torque - inputs.samples[FEEDFORWARD][j][2].torque
+        if not applied:   # the node reads control/feedforward only without an applied one
+            j = _last_before(fs, m_stamp)
+            if j is not None:
+                return m.torque - inputs.samples[FEEDFORWARD][j][2].torque
+        if k is not None and m_stamp - applied[k] <= HELD_APPLIED_S * 1e9:
+            return m.torque - inputs.samples[APPLIED][k][2].torque
+        return m.torque
 
     def _accel(self, inputs: Inputs):
         est_out, bd_out, last = [], [], None

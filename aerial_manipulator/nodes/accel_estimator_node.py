@@ -39,16 +39,18 @@ publisher (it is not used then, and waiting would tie the estimate of tick k to 
 answer to tick k−1: at 500 Hz on the wall clock one slow round trip then delays every tick
 after it — ``bench_graph`` measured 22 ms median imu→feedforward with the wait, most
 of it feedforward_node giving up on ``angular_acceleration``), nor subscribed to: the node
-follows the publishers of ``control/feedforward_applied`` every :data:`FOLLOW_PERIOD_S` and
-holds a ``control/feedforward`` subscription only while there are none (``value.
-feedforward_from`` on ``/diagnostics`` says which it reads). Each of its samples woke this
+looks every :data:`FOLLOW_PERIOD_S` whether ``control/feedforward_applied`` is live (a
+publisher, and a sample within :data:`APPLIED_LIVE_S`) and holds a ``control/feedforward``
+subscription only while it is not (``value.feedforward_from`` on ``/diagnostics`` says
+which it reads). Each of its samples woke this
 process for nothing and gave feedforward_node a second reader to publish its answer to;
 dropping it took imu → ``control/feedforward`` from 1.05 / 1.15 / 1.05 to 1.01 / 0.95 /
 0.93 ms median across processes (``bench_graph``'s 500 Hz run, 15 s, interleaved runs on
 a quiet host) and the lockstep factor from 1.37 / 1.39 / 1.48 to 1.51 / 1.50 / 1.48.
 Without a ``control/feedforward_applied`` sample stamped like the moment (its wait timed
 out) the latest ``control/feedforward`` before it is used where subscribed, else the latest
-applied one before it, else the moment alone (``event.no_feedforward``).
+applied one at most :data:`HELD_APPLIED_S` older, else the moment alone
+(``event.no_feedforward``: the arm is then counted twice).
 """
 from __future__ import annotations
 
@@ -66,8 +68,14 @@ from aerial_manipulator.nodes.params import NodeParams, param
 
 MOMENT, FEEDFORWARD = 'control/moment', 'control/feedforward'
 APPLIED = 'control/feedforward_applied'
-#: How often the node checks whether ``control/feedforward_applied`` has a publisher, s.
+#: How often the node checks whether ``control/feedforward_applied`` is live, s.
 FOLLOW_PERIOD_S = 0.5
+#: ``control/feedforward_applied`` is live while it has a publisher and delivered a sample
+#: within this long, s.
+APPLIED_LIVE_S = 1.0
+#: The oldest applied feedforward held in for a tick whose own did not come, s: the
+#: firmware's augmentation timeout (an older answer is no longer in the moment either).
+HELD_APPLIED_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -108,20 +116,26 @@ class AccelEstimatorNode(GraphNode):
         self.steady_timer(FOLLOW_PERIOD_S, self._follow_applied)
 
     def _follow_applied(self) -> None:
-        """Subscribe ``control/feedforward`` only while nothing publishes
-        ``control/feedforward_applied`` (checked every :data:`FOLLOW_PERIOD_S`): it is not
-        used then, and its every sample woke this process and cost the feedforward
-        node one more reader to publish to, on the graph's answer path (module doc)."""
-        applied = self.count_publishers(self.resolve_topic_name(APPLIED)) > 0
-        if applied and self._ff_input is not None:
+        """Subscribe ``control/feedforward`` only while ``control/feedforward_applied`` is
+        not live (:data:`APPLIED_LIVE_S`; checked every :data:`FOLLOW_PERIOD_S`): it is not
+        used then, and its every sample woke this process and cost the feedforward node one
+        more reader to publish to, on the graph's answer path (module doc). Not subscribed,
+        it is not waited for either."""
+        last = self.matcher.last_delivered_ns(APPLIED)
+        live = (last is not None and self.steady_ns() - last <= APPLIED_LIVE_S * 1e9
+                and self.count_publishers(self.resolve_topic_name(APPLIED)) > 0)
+        if live and self._ff_input is not None:
             self.destroy_subscription(self._ff_input.created_with)
             self._ff_input = None
             self.diag.watch_qos(FEEDFORWARD, None)
-            self.matcher.buffers[FEEDFORWARD] = StampBuffer()   # nothing stale to fall back on
-        elif not applied and self._ff_input is None:
+            self.matcher.set_read(FEEDFORWARD, False)
+            # a sample taken in the executor pass that ran this may still land; unused
+            self.matcher.buffers[FEEDFORWARD] = StampBuffer()
+        elif not live and self._ff_input is None:
             self._ff_input = self.subscribe(WrenchStamped, FEEDFORWARD,
                                             self.on_aux(FEEDFORWARD), raw=True)
-        self.diag.values['feedforward_from'] = APPLIED if applied else FEEDFORWARD
+            self.matcher.set_read(FEEDFORWARD, True)
+        self.diag.values['feedforward_from'] = APPLIED if live else FEEDFORWARD
 
     def on_params_changed(self, new: AccelEstimatorParams) -> None:
         self.matcher.set_timeout(new.match_timeout_s)
@@ -149,13 +163,15 @@ class AccelEstimatorNode(GraphNode):
         applied = self.matcher.buffers[APPLIED].exact(m[0])
         if applied is not None:
             return m[1] - applied
-        ff = self.matcher.buffers[FEEDFORWARD].last_before(m[0])
-        if ff is None:
-            ff = self.matcher.buffers[APPLIED].last_before(m[0])
-        if ff is None:
-            self.diag.event('no_feedforward')
-            return m[1]
-        return m[1] - ff[1]
+        if self._ff_input is not None:
+            ff = self.matcher.buffers[FEEDFORWARD].last_before(m[0])
+            if ff is not None:
+                return m[1] - ff[1]
+        held = self.matcher.buffers[APPLIED].last_before(m[0])
+        if held is not None and m[0] - held[0] <= HELD_APPLIED_S * 1e9:
+            return m[1] - held[1]
+        self.diag.event('no_feedforward')
+        return m[1]
 
     def on_matched(self, stamp_ns: int, gyro: np.ndarray, matched: dict, missing) -> None:
         moment = self.total_moment(matched)

@@ -45,6 +45,7 @@ from collections import defaultdict, deque
 from typing import Callable
 
 from rclpy.clock import Clock, ClockType
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
@@ -154,16 +155,22 @@ class Input:
         ``limit`` messages), as the executor would on its next pass; returns how many. For a
         node that must act on what has arrived before it does something else in a callback
         of its own (sim_node applies the answers that came before it steps). An input served
-        in-process has nothing waiting: the bus delivers right after the publishing callback.
+        in-process has nothing waiting: the bus delivers right after the publishing callback;
+        nor has one whose subscription was destroyed (0, as rclpy's executor skips it).
         """
         sub = self.subscription
         if sub is None:
             return 0
         message_only = sub._callback_type is sub.CallbackType.MessageOnly
+        handle = sub.handle
+        try:
+            handle.__enter__()
+        except _rclpy.InvalidHandle:   # destroyed (the node's, or with it)
+            return 0
         n = 0
-        with sub.handle:
+        try:
             while n < limit:
-                taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                taken = handle.take_message(sub.msg_type, sub.raw)
                 if taken is None:
                     break
                 n += 1
@@ -171,6 +178,8 @@ class Input:
                     sub.callback(taken[0])
                 else:
                     sub.callback(*taken)
+        finally:
+            handle.__exit__(None, None, None)
         return n
 
     def deliver(self, msg) -> None:

@@ -115,6 +115,20 @@ class StampMatcher:
         self._delivered: dict[str, int] = {}                  # topic: steady ns of its last
         self._timer = node.steady_timer(max(timeout_s / 2.0, 1e-3), self._poll, autostart=False)
         self._armed = False   # the timer's state, kept here (rclpy's is_canceled: ~1 µs a call)
+        self._unread: set[str] = set()   # topics the node does not subscribe to now
+
+    def set_read(self, topic: str, read: bool) -> None:
+        """Whether the node reads ``topic`` now: one it does not subscribe to is not waited
+        for, whatever its publishers (still matched from what is buffered)."""
+        if read:
+            self._unread.discard(topic)
+        else:
+            self._unread.add(topic)
+        self._drain()
+
+    def last_delivered_ns(self, topic: str) -> int | None:
+        """Steady time (ns) ``topic`` last delivered a sample, or None."""
+        return self._delivered.get(topic)
 
     def set_timeout(self, timeout_s: float) -> None:
         self.timeout_ns = int(timeout_s * 1e9)
@@ -148,6 +162,8 @@ class StampMatcher:
 
     def _waiting_for(self, stamp_ns: int, topic: str) -> bool:
         """True while ``topic`` may still deliver what sample ``stamp_ns`` needs."""
+        if topic in self._unread:
+            return False
         sub = self.substitutes.get(topic)
         if sub is not None and self._publishers(sub) > 0:
             return False
