@@ -170,3 +170,24 @@ def test_bad_inputs(cfg):
     with pytest.raises(InputError, match='dt'):
         BackwardDifference().update((0.0, 0.0, 0.0), math.nan)
     assert np.all(np.isfinite(filt.update((1.0, 2.0, 3.0), (1e-3, 0.0, 0.0), 2e-3)))
+
+
+def test_total_moment_subtracts_the_feedforward_inside_the_moment():
+    """û_c = u_m − u_ff with the applied u_ff, else the graph's, else an applied one held at
+    most HELD_APPLIED_S, else none (the moment alone)."""
+    from aerial_manipulator.estimation.angular_acceleration import HELD_APPLIED_S, total_moment
+    m = np.array([0.001, 0.03, -0.002])
+    a, f, h = np.array([0.0, 0.01, 0.0]), np.array([0.0, 0.02, 0.0]), np.array([0.0, 0.04, 0.0])
+    got, which = total_moment(m, applied=a, feedforward=f, held_applied=(0.0, h))
+    np.testing.assert_array_equal(got, m - a)
+    assert which == 'applied'
+    got, which = total_moment(m, feedforward=f, held_applied=(0.0, h))
+    np.testing.assert_array_equal(got, m - f)
+    assert which == 'feedforward'
+    got, which = total_moment(m, held_applied=(HELD_APPLIED_S, h))
+    np.testing.assert_array_equal(got, m - h)
+    assert which == 'held'
+    got, which = total_moment(m, held_applied=(HELD_APPLIED_S + 1e-6, h))
+    np.testing.assert_array_equal(got, m)
+    assert which == 'none'
+    assert total_moment(m)[1] == 'none'

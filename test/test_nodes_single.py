@@ -225,19 +225,35 @@ def test_l1_node_without_integrators_publishes_zero_and_says_so(ros_context):
         h.close()
 
 
+def _accel_harness(ros_context, params: dict, inputs: list[str], *,
+                   connect: list[str] | None = None) -> Harness:
+    """accel_estimator_node in a Harness listening to angular_acceleration, with a probe
+    publisher on each of ``inputs`` (imu best-effort, the WrenchStamped topics reliable),
+    discovery done for ``connect`` (default: all of them)."""
+    h = Harness(ros_context, AccelEstimatorNode, params,
+                listen=[(AccelStamped, 'angular_acceleration')])
+    try:
+        for topic in inputs:
+            if topic == 'imu':
+                h.publisher(Imu, 'imu', qos=SENSOR_QOS)
+            else:
+                h.publisher(WrenchStamped, topic)
+        h.connect(inputs if connect is None else connect, ['angular_acceleration'])
+    except BaseException:
+        h.close()
+        raise
+    return h
+
+
 @pytest.mark.parametrize('match', ['same', 'before'])
 def test_accel_estimator_equals_core_filter(ros_context, cfg, match):
     """Per imu sample t the node uses control/moment stamped t (``same``) or before t
     (``before``) minus the feedforward stamped before that moment; its output equals
     AngularAccelerationFilter fed the same."""
-    h = Harness(ros_context, AccelEstimatorNode, {**LOCKSTEP, 'moment_match': match},
-                listen=[(AccelStamped, 'angular_acceleration')])
+    h = _accel_harness(ros_context, {**LOCKSTEP, 'moment_match': match},
+                       ['imu', 'control/moment', 'control/feedforward'])
     core = AngularAccelerationFilter.from_config(cfg)
     try:
-        h.publisher(Imu, 'imu', qos=SENSOR_QOS)
-        h.publisher(WrenchStamped, 'control/moment')
-        h.publisher(WrenchStamped, 'control/feedforward')
-        h.connect(['imu', 'control/moment', 'control/feedforward'], ['angular_acceleration'])
         got, want, m_prev, ff, ff_prev = [], [], None, np.zeros(3), np.zeros(3)
         for k in range(150):
             t = T0 + k * DT
@@ -271,16 +287,12 @@ def test_accel_estimator_with_applied_feedforward_does_not_wait_for_the_graphs(r
     answers imu(t) at once — no control/feedforward is ever sent, and the match timeout is
     long (1 s), so waiting for it would show as 1 s per sample and a timeout count — and
     the total moment is moment − applied."""
-    h = Harness(ros_context, AccelEstimatorNode, LOCKSTEP,
-                listen=[(AccelStamped, 'angular_acceleration')])
+    h = _accel_harness(ros_context, LOCKSTEP,   # control/feedforward: present, silent
+                       ['imu', 'control/moment', 'control/feedforward_applied',
+                        'control/feedforward'],
+                       connect=['imu', 'control/moment', 'control/feedforward_applied'])
     core = AngularAccelerationFilter.from_config(cfg)
     try:
-        h.publisher(Imu, 'imu', qos=SENSOR_QOS)
-        h.publisher(WrenchStamped, 'control/moment')
-        h.publisher(WrenchStamped, 'control/feedforward_applied')
-        h.publisher(WrenchStamped, 'control/feedforward')     # present, silent
-        h.connect(['imu', 'control/moment', 'control/feedforward_applied'],
-                  ['angular_acceleration'])
         got, want = [], []
         t_start = time.monotonic()
         for k in range(40):
@@ -312,12 +324,10 @@ def test_accel_estimator_reads_control_feedforward_only_without_an_applied_one(r
     FOLLOW_PERIOD_S); /diagnostics says which it reads."""
     from aerial_manipulator.nodes.accel_estimator_node import APPLIED_LIVE_S, FOLLOW_PERIOD_S
     wait_s = APPLIED_LIVE_S + 10 * FOLLOW_PERIOD_S + 5.0
-    h = Harness(ros_context, AccelEstimatorNode, LOCKSTEP,
-                listen=[(AccelStamped, 'angular_acceleration')])
+    h = _accel_harness(ros_context, LOCKSTEP, ['control/feedforward'])   # no applied yet
+    ff = h.publisher(WrenchStamped, 'control/feedforward')
     vehicle = rclpy.create_node('vehicle', context=ros_context)   # not spun: publishes
     try:
-        ff = h.publisher(WrenchStamped, 'control/feedforward')
-        h.connect(['control/feedforward'], ['angular_acceleration'])   # no applied: subscribed
         assert h.diagnostics()['value.feedforward_from'] == 'control/feedforward'
         applied = vehicle.create_publisher(WrenchStamped, 'control/feedforward_applied',
                                            COMMAND_QOS)
@@ -355,14 +365,10 @@ def test_accel_estimator_does_not_wait_for_a_feedforward_it_does_not_read(ros_co
     comes within the step's 2 s and no timeout is counted)."""
     from aerial_manipulator.nodes import accel_estimator_node as mod
     monkeypatch.setattr(mod, 'APPLIED_LIVE_S', 3600.0)
-    h = Harness(ros_context, AccelEstimatorNode, LOCKSTEP,
-                listen=[(AccelStamped, 'angular_acceleration')])
+    h = _accel_harness(ros_context, LOCKSTEP, ['imu', 'control/moment', 'control/feedforward'])
+    ff = h.publisher(WrenchStamped, 'control/feedforward')    # present, silent
     vehicle = rclpy.create_node('vehicle', context=ros_context)
     try:
-        ff = h.publisher(WrenchStamped, 'control/feedforward')    # present, silent
-        h.publisher(Imu, 'imu', qos=SENSOR_QOS)
-        h.publisher(WrenchStamped, 'control/moment')
-        h.connect(['imu', 'control/moment', 'control/feedforward'], ['angular_acceleration'])
         applied = vehicle.create_publisher(WrenchStamped, 'control/feedforward_applied',
                                            COMMAND_QOS)
         assert h.spin_until(lambda: applied.get_subscription_count() == 1)
@@ -394,15 +400,10 @@ def test_accel_estimator_without_this_ticks_applied_feedforward_holds_the_last_o
     control/feedforward: the total moment is the moment less the latest applied feedforward
     before t, not the moment alone (which counts the arm twice) — while that one is at most
     HELD_APPLIED_S old."""
-    h = Harness(ros_context, AccelEstimatorNode, {**LOCKSTEP, 'match_timeout_s': 0.05},
-                listen=[(AccelStamped, 'angular_acceleration')])
+    h = _accel_harness(ros_context, {**LOCKSTEP, 'match_timeout_s': 0.05},
+                       ['imu', 'control/moment', 'control/feedforward_applied'])
     core = AngularAccelerationFilter.from_config(cfg)
     try:
-        h.publisher(Imu, 'imu', qos=SENSOR_QOS)
-        h.publisher(WrenchStamped, 'control/moment')
-        h.publisher(WrenchStamped, 'control/feedforward_applied')
-        h.connect(['imu', 'control/moment', 'control/feedforward_applied'],
-                  ['angular_acceleration'])
         got, want = [], []
         applied = np.array([0.0, 0.01, 0.0])
         for k in range(6):

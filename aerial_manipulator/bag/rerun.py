@@ -11,8 +11,9 @@ matching rules of ``accel_estimator_node``, ``feedforward_node`` and ``l1_node``
   (``moment_match='same'``, the node's default; ``'before'``: the latest stamped before t),
   minus the feedforward inside it — ``control/feedforward_applied`` stamped like the moment
   where the vehicle recorded it (else the latest applied one at most ``HELD_APPLIED_S``
-  older), or, in a bag without it, the latest ``control/feedforward`` stamped before that
-  moment (û_c = u_m − u_ff, see ``accel_estimator_node``); a gap > ``max_gap_s`` resets the filter at the gyro and
+  older; ``estimation.angular_acceleration.total_moment``), or, in a bag without it, the
+  latest ``control/feedforward`` stamped before that moment (û_c = u_m − u_ff, see
+  ``accel_estimator_node``); a gap > ``max_gap_s`` resets the filter at the gyro and
   outputs zero. The backward difference of the gyro is computed alongside
   (thesis figs. 3.3/3.4).
 - feedforward, per imu sample t: the latest ``arm/command`` received before the sample (bag
@@ -42,10 +43,9 @@ from aerial_manipulator.control.feedforward import TorqueFeedforward
 from aerial_manipulator.control.l1 import L1Augmentation
 from aerial_manipulator.errors import AerialManipulatorError, ConfigError
 from aerial_manipulator.estimation.angular_acceleration import (
-    AngularAccelerationFilter, BackwardDifference)
+    AngularAccelerationFilter, BackwardDifference, total_moment)
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.nodes import convert
-from aerial_manipulator.nodes.accel_estimator_node import HELD_APPLIED_S
 
 IMU, MOMENT, FEEDFORWARD = 'imu', 'control/moment', 'control/feedforward'
 APPLIED = 'control/feedforward_applied'
@@ -171,14 +171,14 @@ class Rerun:
         applied = inputs.stamps(APPLIED)
         k = _last_before(applied, m_stamp, inclusive=True)
         if k is not None and applied[k] == m_stamp:
-            return m.torque - inputs.samples[APPLIED][k][2].torque
+            return total_moment(m.torque, applied=inputs.samples[APPLIED][k][2].torque)[0]
+        ff = held = None
         if not applied:   # the node reads control/feedforward only without an applied one
             j = _last_before(fs, m_stamp)
-            if j is not None:
-                return m.torque - inputs.samples[FEEDFORWARD][j][2].torque
-        if k is not None and m_stamp - applied[k] <= HELD_APPLIED_S * 1e9:
-            return m.torque - inputs.samples[APPLIED][k][2].torque
-        return m.torque
+            ff = None if j is None else inputs.samples[FEEDFORWARD][j][2].torque
+        elif k is not None:
+            held = ((m_stamp - applied[k]) * 1e-9, inputs.samples[APPLIED][k][2].torque)
+        return total_moment(m.torque, feedforward=ff, held_applied=held)[0]
 
     def _accel(self, inputs: Inputs):
         est_out, bd_out, last = [], [], None

@@ -53,6 +53,29 @@ from aerial_manipulator.checks import finite_array, positive_scalar
 from aerial_manipulator.errors import InputError
 
 MAX_DT_S = 1.0
+#: The oldest applied feedforward :func:`total_moment` holds in for a moment whose own is
+#: missing, s: the firmware's augmentation timeout (``firmware.augmentation_timeout_s`` in
+#: config/sim.yaml; an older answer is not in the moment).
+HELD_APPLIED_S = 0.1
+
+
+def total_moment(moment, *, applied=None, feedforward=None, held_applied=None):
+    """û_c = u_m − û_ff: the total moment Euler's equation needs, from the commanded one.
+
+    ``control/moment`` u_m contains the feedforward u_ff = −τ̂_m, so u_m − u_ff = u_m + τ̂_m
+    (derivation: ``accel_estimator_node``'s doc). Which u_ff: ``applied``, the one the
+    firmware applied with this moment (stamped like it); else ``feedforward``, the graph's
+    latest answer before it; else ``held_applied`` = (age_s, torque), an earlier applied one
+    at most :data:`HELD_APPLIED_S` old; else none — the moment alone, which counts the arm
+    twice. Returns (û_c, which): which is 'applied', 'feedforward', 'held' or 'none'.
+    """
+    if applied is not None:
+        return moment - applied, 'applied'
+    if feedforward is not None:
+        return moment - feedforward, 'feedforward'
+    if held_applied is not None and held_applied[0] <= HELD_APPLIED_S:
+        return moment - held_applied[1], 'held'
+    return moment, 'none'
 
 
 def _vec3(name: str, value) -> tuple[float, float, float]:

@@ -1,8 +1,9 @@
 """``accel_estimator_node``: body angular acceleration from the gyro and the moment (3.5.1).
 
 Subscribes ``imu`` (Imu), ``control/moment``, ``control/feedforward_applied`` and, while
-nothing publishes that, ``control/feedforward`` (WrenchStamped, body frame); publishes ``angular_acceleration`` (AccelStamped, angular part, rad/s²,
-``base_link``, best-effort) once per imu sample, stamped with that sample's stamp, from
+that is not live, ``control/feedforward`` (WrenchStamped, body frame); publishes
+``angular_acceleration`` (AccelStamped, angular part, rad/s², ``base_link``, best-effort)
+once per imu sample, stamped with that sample's stamp, from
 :class:`~aerial_manipulator.estimation.angular_acceleration.AngularAccelerationFilter`.
 
 Which moment the model prediction uses
@@ -42,15 +43,16 @@ of it feedforward_node giving up on ``angular_acceleration``), nor subscribed to
 looks every :data:`FOLLOW_PERIOD_S` whether ``control/feedforward_applied`` is live (a
 publisher, and a sample within :data:`APPLIED_LIVE_S`) and holds a ``control/feedforward``
 subscription only while it is not (``value.feedforward_from`` on ``/diagnostics`` says
-which it reads). Each of its samples woke this
-process for nothing and gave feedforward_node a second reader to publish its answer to;
-dropping it took imu → ``control/feedforward`` from 1.05 / 1.15 / 1.05 to 1.01 / 0.95 /
+which it reads). Each of its samples woke this process for nothing and gave
+feedforward_node a second reader to publish its answer to; dropping it took imu → ``control/feedforward`` from 1.05 / 1.15 / 1.05 to 1.01 / 0.95 /
 0.93 ms median across processes (``bench_graph``'s 500 Hz run, 15 s, interleaved runs on
 a quiet host) and the lockstep factor from 1.37 / 1.39 / 1.48 to 1.51 / 1.50 / 1.48.
 Without a ``control/feedforward_applied`` sample stamped like the moment (its wait timed
 out) the latest ``control/feedforward`` before it is used where subscribed, else the latest
-applied one at most :data:`HELD_APPLIED_S` older, else the moment alone
-(``event.no_feedforward``: the arm is then counted twice).
+applied one at most ``HELD_APPLIED_S`` older, else the moment alone
+(``event.no_feedforward``: the arm is then counted twice): the rule is
+:func:`~aerial_manipulator.estimation.angular_acceleration.total_moment`, which
+``bag rerun`` applies too.
 """
 from __future__ import annotations
 
@@ -60,7 +62,8 @@ import numpy as np
 from geometry_msgs.msg import AccelStamped, WrenchStamped
 from sensor_msgs.msg import Imu
 
-from aerial_manipulator.estimation.angular_acceleration import AngularAccelerationFilter
+from aerial_manipulator.estimation.angular_acceleration import (AngularAccelerationFilter,
+                                                                total_moment)
 from aerial_manipulator.nodes import convert
 from aerial_manipulator.nodes.common import SENSOR_QOS, GraphNode, main_for
 from aerial_manipulator.nodes.matching import Need, StampBuffer, StampMatcher
@@ -73,9 +76,6 @@ FOLLOW_PERIOD_S = 0.5
 #: ``control/feedforward_applied`` is live while it has a publisher and delivered a sample
 #: within this long, s.
 APPLIED_LIVE_S = 1.0
-#: The oldest applied feedforward held in for a tick whose own did not come, s: the
-#: firmware's augmentation timeout (an older answer is no longer in the moment either).
-HELD_APPLIED_S = 0.1
 
 
 @dataclass(frozen=True)
@@ -160,18 +160,20 @@ class AccelEstimatorNode(GraphNode):
             return np.zeros(3)
         if not self.params.moment_includes_augmentation:
             return m[1]
-        applied = self.matcher.buffers[APPLIED].exact(m[0])
-        if applied is not None:
-            return m[1] - applied
-        if self._ff_input is not None:
-            ff = self.matcher.buffers[FEEDFORWARD].last_before(m[0])
-            if ff is not None:
-                return m[1] - ff[1]
-        held = self.matcher.buffers[APPLIED].last_before(m[0])
-        if held is not None and m[0] - held[0] <= HELD_APPLIED_S * 1e9:
-            return m[1] - held[1]
-        self.diag.event('no_feedforward')
-        return m[1]
+        buffers = self.matcher.buffers
+        applied = buffers[APPLIED].exact(m[0])
+        ff = held = None
+        if applied is None:
+            if self._ff_input is not None:
+                ff = buffers[FEEDFORWARD].last_before(m[0])
+            held = buffers[APPLIED].last_before(m[0])
+        total, which = total_moment(m[1], applied=applied,
+                                    feedforward=None if ff is None else ff[1],
+                                    held_applied=None if held is None
+                                    else ((m[0] - held[0]) * 1e-9, held[1]))
+        if which == 'none':
+            self.diag.event('no_feedforward')
+        return total
 
     def on_matched(self, stamp_ns: int, gyro: np.ndarray, matched: dict, missing) -> None:
         moment = self.total_moment(matched)
