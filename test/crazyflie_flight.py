@@ -7,7 +7,7 @@ virtual Crazyflie (in this process, real time), and the ground side — ``mocap_
 runs as separate processes on sim time (``/clock`` from the virtual Crazyflie). A mission
 driver here does what a ground-station script would, on a vehicle that starts hovering at
 the hold point (as sim_node's mission does; held until the graph is up): hold it, then
-publish the arm command profile of :func:`~aerial_manipulator.nodes.mission.
+publish the arm command profile of :func:`~aerial_manipulator.sim.mission.
 flight_test_scenario` and add the payload. The trajectory is sampled from the simulator
 (truth and the onboard attitude reference) at 100 Hz of sim time, so the metrics are
 :func:`aerial_manipulator.sim.scenarios.metrics` on the same definitions as the sim_node run.
@@ -27,9 +27,9 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
-from aerial_manipulator.nodes import convert
-from aerial_manipulator.nodes.common import COMMAND_QOS
-from aerial_manipulator.nodes.mission import FLIGHT_TEST_PAYLOAD_KG, flight_test_scenario
+from aerial_manipulator.runtime import convert
+from aerial_manipulator.runtime.common import COMMAND_QOS
+from aerial_manipulator.sim.mission import FLIGHT_TEST_PAYLOAD_KG, flight_test_scenario
 from aerial_manipulator.nodes.virtual_crazyflie_node import VirtualCrazyflieNode
 from aerial_manipulator.sim.scenarios import Trajectory
 from aerial_manipulator.tools.procs import ProcessError, ProcessGroup, graph_ready, wait_until

@@ -12,8 +12,8 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.parameter import Parameter
 
-from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS
-from aerial_manipulator.nodes.executor import LeanExecutor
+from aerial_manipulator.runtime.common import COMMAND_QOS, SENSOR_QOS
+from aerial_manipulator.runtime.executor import LeanExecutor
 
 
 class Harness:

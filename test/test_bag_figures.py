@@ -10,7 +10,7 @@ from rclpy.serialization import serialize_message
 from aerial_manipulator.bag.errors import BagError
 from aerial_manipulator.bag.reader import cdr_trim
 from aerial_manipulator.bag.storage import BagWriter
-from aerial_manipulator.nodes import convert
+from aerial_manipulator.runtime import convert
 from aerial_manipulator.tools.bag_figures import PANELS, plot_runs
 from conftest import child_env, executable
 

@@ -25,7 +25,7 @@ from sensor_msgs.msg import Imu, JointState
 from aerial_manipulator.bag.reader import read_topics, stamps_ns, to_array
 from aerial_manipulator.bag.rerun import Rerun, load_inputs, write_csv
 from aerial_manipulator.bag.rerun_cli import overrides_from_sets
-from aerial_manipulator.nodes import convert
+from aerial_manipulator.runtime import convert
 from aerial_manipulator.nodes.accel_estimator_node import AccelEstimatorNode
 from aerial_manipulator.nodes.feedforward_node import FeedforwardNode
 from aerial_manipulator.nodes.l1_node import L1Node

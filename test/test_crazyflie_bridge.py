@@ -23,8 +23,8 @@ from aerial_manipulator.crazyflie import appchannel_packet as ap
 from aerial_manipulator.crazyflie.bridge_logic import (AugmentationMixer, SentFeedforward,
                                                        SetpointGuard, VehicleClock)
 from aerial_manipulator.errors import ConfigError
-from aerial_manipulator.nodes import convert
-from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS
+from aerial_manipulator.runtime import convert
+from aerial_manipulator.runtime.common import COMMAND_QOS, SENSOR_QOS
 from aerial_manipulator.nodes.mocap_node import MocapNode
 from aerial_manipulator.nodes.virtual_crazyflie_node import VirtualCrazyflieNode
 from aerial_manipulator.sim.failsafe import FailsafeParams

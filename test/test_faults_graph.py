@@ -32,7 +32,7 @@ from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool
 
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
-from aerial_manipulator.nodes.common import COMMAND_QOS
+from aerial_manipulator.runtime.common import COMMAND_QOS
 from aerial_manipulator.nodes.sim_node import SimNode
 from aerial_manipulator.tools.procs import ProcessGroup, graph_ready
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aerial_manipulator.nodes.lockstep import LockstepGate
-from aerial_manipulator.nodes.mission import payload_swing_scenario
+from aerial_manipulator.runtime.lockstep import LockstepGate
+from aerial_manipulator.sim.mission import payload_swing_scenario
 from aerial_manipulator.sim.config import load_sim_config
 from aerial_manipulator.sim.scenarios import metrics, run_scenario
 from aerial_manipulator.tools.graph_run import CONFIGURATIONS, fly_in_process

@@ -4,7 +4,7 @@ sim_node, mocap_node, accel_estimator_node, feedforward_node and l1_node each ru
 own executable from ``lib/aerial_manipulator/`` under ``--ros-args -r __ns:=/cf1``, on this
 test's domain (inherited through the environment). The ground truth must be the one the
 same configuration gives with every node in one process, its messages delivered in-process
-(``nodes/intra.py``, as ``composed`` does) — the lockstep makes the run
+(``runtime/intra.py``, as ``composed`` does) — the lockstep makes the run
 independent of how the processes are scheduled — and the namespace must hold every topic.
 """
 from __future__ import annotations

@@ -18,9 +18,9 @@ from rclpy.context import Context
 from sensor_msgs.msg import Imu, JointState
 
 from aerial_manipulator.model.rotation import euler_zyx_to_quat
-from aerial_manipulator.nodes import convert as cv
+from aerial_manipulator.runtime import convert as cv
 from aerial_manipulator.nodes.accel_estimator_node import AccelEstimatorNode
-from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS
+from aerial_manipulator.runtime.common import COMMAND_QOS, SENSOR_QOS
 from aerial_manipulator.nodes.feedforward_node import FeedforwardNode
 from aerial_manipulator.nodes.l1_node import L1Node
 from aerial_manipulator.nodes.mocap_node import MocapNode

@@ -10,7 +10,7 @@ from geometry_msgs.msg import AccelStamped, PoseStamped, Vector3Stamped, WrenchS
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu
 
-from aerial_manipulator.nodes import cdr
+from aerial_manipulator.runtime import cdr
 
 FRAMES = ('', 'w', 'world', 'base_link', 'cf1/base_link', 'a' * 13, 'ünïcode')
 

@@ -11,8 +11,8 @@ from rcl_interfaces.srv import GetParameters, SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter, parameter_value_to_python
 
-from aerial_manipulator.nodes import convert as cv
-from aerial_manipulator.nodes.common import EXIT_REFUSED, SENSOR_QOS
+from aerial_manipulator.runtime import convert as cv
+from aerial_manipulator.runtime.common import EXIT_REFUSED, SENSOR_QOS
 from conftest import REPO, child_env, executable
 
 NODES = ('mocap_node', 'accel_estimator_node', 'feedforward_node', 'l1_node')

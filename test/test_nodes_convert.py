@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from sensor_msgs.msg import Imu
 
-from aerial_manipulator.nodes import convert as cv
-from aerial_manipulator.nodes.convert import RejectedMessage, StampGuard
+from aerial_manipulator.runtime import convert as cv
+from aerial_manipulator.runtime.convert import RejectedMessage, StampGuard
 
 Q = np.array([0.1, -0.2, 0.3, 0.9]) / np.linalg.norm([0.1, -0.2, 0.3, 0.9])
 

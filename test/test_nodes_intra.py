@@ -1,4 +1,4 @@
-"""In-process delivery between the nodes of one process (``nodes/intra.py``).
+"""In-process delivery between the nodes of one process (``runtime/intra.py``).
 
 Real rclpy nodes on a private context: two stand-in graph nodes publish and subscribe one
 topic through an :class:`IntraProcessBus`; a plain rclpy node in the same process stands for
@@ -14,10 +14,10 @@ import rclpy
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.serialization import deserialize_message, serialize_message
 
-from aerial_manipulator.nodes import cdr, convert
-from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS, GraphNode
-from aerial_manipulator.nodes.executor import LeanExecutor
-from aerial_manipulator.nodes.intra import DRAIN_S, IntraProcessBus
+from aerial_manipulator.runtime import cdr, convert
+from aerial_manipulator.runtime.common import COMMAND_QOS, SENSOR_QOS, GraphNode
+from aerial_manipulator.runtime.executor import LeanExecutor
+from aerial_manipulator.runtime.intra import DRAIN_S, IntraProcessBus
 
 TOPIC = '/intra_test/v'
 
@@ -377,7 +377,7 @@ def test_use_sim_time_off_and_on_again_leaves_one_clock_input(ros_context):
     from rosgraph_msgs.msg import Clock as ClockMsg
     from rclpy.parameter import Parameter
 
-    from aerial_manipulator.nodes.common import COMMAND_QOS as QOS
+    from aerial_manipulator.runtime.common import COMMAND_QOS as QOS
     bus = IntraProcessBus()
     clock_src = GraphNode('clock_src', context=ros_context, intra_process=bus)
     clock_pub = clock_src.create_publisher(ClockMsg, '/clock', QOS)
@@ -422,7 +422,7 @@ def test_composed_lockstep_delivers_every_vicon_pose(ros_context):
     (a review: 239 of 239 undelivered after 500 ticks)."""
     from rclpy.parameter import Parameter
 
-    from aerial_manipulator.nodes import registry
+    from aerial_manipulator.runtime import registry
     from aerial_manipulator.tools.graph_run import CONFIGURATIONS, node_params
     params = node_params(CONFIGURATIONS[2], lockstep_timeout_s=1.0)
     params['sim_node'] = {'real_time_factor': 0.0, 'mission': 'hover',

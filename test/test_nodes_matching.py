@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from aerial_manipulator.nodes.matching import PUBLISHER_CACHE_S, Need, StampMatcher
+from aerial_manipulator.runtime.matching import PUBLISHER_CACHE_S, Need, StampMatcher
 
 MS = 1_000_000
 

@@ -4,7 +4,7 @@ from rclpy.parameter import Parameter
 
 from aerial_manipulator.errors import ConfigError
 from aerial_manipulator.nodes.mocap_node import MocapNode
-from aerial_manipulator.nodes.params import coerce
+from aerial_manipulator.runtime.params import coerce
 
 
 def _node(ctx, **overrides):

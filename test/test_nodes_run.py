@@ -1,4 +1,4 @@
-"""``nodes.common.run``: the exit code when the context goes down under a running callback.
+"""``runtime.common.run``: the exit code when the context goes down under a running callback.
 
 SIGTERM (and SIGINT when the parent ignores it) reaches rclpy's signal handler, which shuts
 the context down while the executor may be inside a callback; the callback's next publish
@@ -9,7 +9,7 @@ import pytest
 import rclpy
 from std_msgs.msg import Float64
 
-from aerial_manipulator.nodes.common import COMMAND_QOS, run
+from aerial_manipulator.runtime.common import COMMAND_QOS, run
 
 
 def _factory(action):

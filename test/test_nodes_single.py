@@ -16,9 +16,9 @@ from aerial_manipulator.control.l1 import L1Augmentation
 from aerial_manipulator.estimation.angular_acceleration import AngularAccelerationFilter
 from aerial_manipulator.model.manipulator import ArmModel, ArmParams
 from aerial_manipulator.model.rotation import euler_zyx_to_quat
-from aerial_manipulator.nodes import convert as cv
+from aerial_manipulator.runtime import convert as cv
 from aerial_manipulator.nodes.accel_estimator_node import AccelEstimatorNode
-from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS
+from aerial_manipulator.runtime.common import COMMAND_QOS, SENSOR_QOS
 from aerial_manipulator.nodes.feedforward_node import FeedforwardNode
 from aerial_manipulator.nodes.l1_node import L1Node
 from aerial_manipulator.nodes.mocap_node import MocapNode

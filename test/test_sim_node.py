@@ -18,8 +18,8 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
 from std_srvs.srv import SetBool, Trigger
 
-from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS
-from aerial_manipulator.nodes.convert import ns_to_stamp
+from aerial_manipulator.runtime.common import COMMAND_QOS, SENSOR_QOS
+from aerial_manipulator.runtime.convert import ns_to_stamp
 from aerial_manipulator.errors import ConfigError
 from aerial_manipulator.nodes.sim_node import SimNode
 

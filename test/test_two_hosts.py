@@ -102,7 +102,7 @@ def test_dds_latency_through_the_relay_is_the_added_delay(tmp_path, ros_domain):
 
 # ---------------------------------------------------------------------- the split closed loop
 def _headless(feedforward: str):
-    from aerial_manipulator.nodes.mission import flight_test_scenario
+    from aerial_manipulator.sim.mission import flight_test_scenario
     from aerial_manipulator.sim.config import default_sim_config_path, load_sim_config
     from aerial_manipulator.sim.scenarios import run_scenario
     from aerial_manipulator.vehicle_config import load_vehicle_config

@@ -18,7 +18,7 @@ from aerial_manipulator.dds import apply_dds_defaults
 from aerial_manipulator.bag.cli_args import check_topic_names
 from aerial_manipulator.bag.errors import BagError
 from aerial_manipulator.bag.storage import STORAGE_IDS, BagWriter, check_output_path
-from aerial_manipulator.nodes.executor import LeanExecutor
+from aerial_manipulator.runtime.executor import LeanExecutor
 
 PROG = 'bag_record'
 

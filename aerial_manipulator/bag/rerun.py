@@ -3,7 +3,7 @@
 The bag's vehicle topics (``imu``, ``control/moment``, ``control/feedforward``,
 ``arm/command``, ``control/attitude_reference``, ``control/rate_integral``,
 ``control/attitude_integral``, under an optional namespace) are deserialised with rclpy and
-converted by the very functions the live nodes use (:mod:`aerial_manipulator.nodes.convert`),
+converted by the very functions the live nodes use (:mod:`aerial_manipulator.runtime.convert`),
 then run, faster than real time, through the ROS-free cores in the order and with the
 matching rules of ``accel_estimator_node``, ``feedforward_node`` and ``l1_node``:
 
@@ -45,7 +45,7 @@ from aerial_manipulator.errors import AerialManipulatorError, ConfigError
 from aerial_manipulator.estimation.angular_acceleration import (
     AngularAccelerationFilter, BackwardDifference, total_moment)
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
-from aerial_manipulator.nodes import convert
+from aerial_manipulator.runtime import convert
 
 IMU, MOMENT, FEEDFORWARD = 'imu', 'control/moment', 'control/feedforward'
 APPLIED = 'control/feedforward_applied'

@@ -62,7 +62,7 @@ class MocapFilterParams:
 
 
 class MocapRejection(NamedTuple):
-    """Why a pose was refused: ``reason`` code (see :mod:`aerial_manipulator.nodes.convert`)
+    """Why a pose was refused: ``reason`` code (see :mod:`aerial_manipulator.runtime.convert`)
     and a text."""
 
     reason: str

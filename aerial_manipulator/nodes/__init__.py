@@ -1,1 +1,1 @@
-"""One thin rclpy node per executable; messages become arrays in ``nodes.convert``."""
+"""One thin rclpy node per executable; messages become arrays in ``runtime.convert``."""

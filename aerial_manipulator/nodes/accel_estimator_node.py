@@ -64,10 +64,10 @@ from sensor_msgs.msg import Imu
 
 from aerial_manipulator.estimation.angular_acceleration import (AngularAccelerationFilter,
                                                                 total_moment)
-from aerial_manipulator.nodes import convert
-from aerial_manipulator.nodes.common import SENSOR_QOS, GraphNode, main_for
-from aerial_manipulator.nodes.matching import Need, StampBuffer, StampMatcher
-from aerial_manipulator.nodes.params import NodeParams, param
+from aerial_manipulator.runtime import convert
+from aerial_manipulator.runtime.common import SENSOR_QOS, GraphNode, main_for
+from aerial_manipulator.runtime.matching import Need, StampBuffer, StampMatcher
+from aerial_manipulator.runtime.params import NodeParams, param
 
 MOMENT, FEEDFORWARD = 'control/moment', 'control/feedforward'
 APPLIED = 'control/feedforward_applied'

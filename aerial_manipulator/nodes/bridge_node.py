@@ -58,9 +58,9 @@ from aerial_manipulator.crazyflie.link import CrazyflieLink
 from aerial_manipulator.crazyflie.log_plan import bridge_plan
 from aerial_manipulator.errors import InputError
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
-from aerial_manipulator.nodes import convert
-from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS, GraphNode, main_for
-from aerial_manipulator.nodes.params import NodeParams, param
+from aerial_manipulator.runtime import convert
+from aerial_manipulator.runtime.common import COMMAND_QOS, SENSOR_QOS, GraphNode, main_for
+from aerial_manipulator.runtime.params import NodeParams, param
 from aerial_manipulator.sim.failsafe import FailsafeParams
 
 _VECTOR_TOPICS = {'attitude_ref': 'control/attitude_reference',

@@ -20,8 +20,8 @@ from typing import Sequence
 
 from rclpy.utilities import remove_ros_args
 
-from aerial_manipulator.nodes import registry
-from aerial_manipulator.nodes.common import EXIT_REFUSED, run
+from aerial_manipulator.runtime import registry
+from aerial_manipulator.runtime.common import EXIT_REFUSED, run
 
 
 def parse(argv: Sequence[str]) -> tuple[list[str], bool]:

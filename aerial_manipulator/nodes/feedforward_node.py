@@ -48,11 +48,11 @@ from sensor_msgs.msg import Imu, JointState
 from aerial_manipulator.control.feedforward import (GRAVITY_REFERENCES, MODES,
                                                    TorqueFeedforward)
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
-from aerial_manipulator.nodes import convert
-from aerial_manipulator.nodes.common import (COMMAND_QOS, SUBSCRIBE_ANY_QOS,
+from aerial_manipulator.runtime import convert
+from aerial_manipulator.runtime.common import (COMMAND_QOS, SUBSCRIBE_ANY_QOS,
                                              SUBSCRIBE_RELIABLE_QOS, GraphNode, main_for)
-from aerial_manipulator.nodes.matching import Need, StampMatcher
-from aerial_manipulator.nodes.params import NodeParams, param
+from aerial_manipulator.runtime.matching import Need, StampMatcher
+from aerial_manipulator.runtime.params import NodeParams, param
 
 ACCEL = 'angular_acceleration'
 COMMAND = 'arm/command'

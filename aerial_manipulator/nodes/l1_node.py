@@ -28,10 +28,10 @@ from sensor_msgs.msg import Imu
 
 from aerial_manipulator.control.l1 import L1Augmentation
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
-from aerial_manipulator.nodes import convert
-from aerial_manipulator.nodes.common import COMMAND_QOS, GraphNode, main_for
-from aerial_manipulator.nodes.matching import Need, StampMatcher
-from aerial_manipulator.nodes.params import NodeParams, param
+from aerial_manipulator.runtime import convert
+from aerial_manipulator.runtime.common import COMMAND_QOS, GraphNode, main_for
+from aerial_manipulator.runtime.matching import Need, StampMatcher
+from aerial_manipulator.runtime.params import NodeParams, param
 
 REFERENCE = 'control/attitude_reference'
 RATE_INT = 'control/rate_integral'

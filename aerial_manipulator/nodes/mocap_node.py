@@ -29,9 +29,9 @@ from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 
 from aerial_manipulator.estimation.mocap import MocapFilter, MocapFilterParams, MocapRejection
-from aerial_manipulator.nodes import convert
-from aerial_manipulator.nodes.common import SENSOR_QOS, GraphNode, main_for
-from aerial_manipulator.nodes.params import NodeParams, param
+from aerial_manipulator.runtime import convert
+from aerial_manipulator.runtime.common import SENSOR_QOS, GraphNode, main_for
+from aerial_manipulator.runtime.params import NodeParams, param
 
 UNKNOWN_VAR = 1.0e6
 NOMINAL_RATE_HZ = 240.0

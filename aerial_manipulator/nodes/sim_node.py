@@ -33,7 +33,7 @@ otherwise hand it only after the step — rclpy runs a ready timer before ready
 subscriptions, so an answer that came while the tick's timer was due went into the tick
 after (``bench_graph``: 68 % of feedforward answers were handled only after the next tick
 had been stepped and published). ``real_time_factor`` 0: lockstep
-(:mod:`aerial_manipulator.nodes.lockstep`): after publishing tick k the node waits — spinning
+(:mod:`aerial_manipulator.runtime.lockstep`): after publishing tick k the node waits — spinning
 its executor — until every matched publisher of ``control/feedforward`` and ``control/l1``
 has answered with stamp t_k (``lockstep_timeout_s`` of wall time at most), then steps on.
 Nothing in the simulation depends on the wall clock (it only paces and measures latency),
@@ -46,7 +46,7 @@ the run from its first sample. While the matching holds it, a warning names each
 the subscriptions it has and wants (every ``lockstep_timeout_s``; ``value.hold.waiting`` in
 ``/diagnostics``).
 
-Missions (``mission``): :mod:`aerial_manipulator.nodes.mission`. A mission owns the commands:
+Missions (``mission``): :mod:`aerial_manipulator.sim.mission`. A mission owns the commands:
 sim_node then publishes ``cmd/pose`` / ``arm/command`` itself and does not subscribe to them.
 ``/clock`` goes out at ``clock_rate_hz`` (100 Hz; the graph's nodes are driven by their inputs,
 not by timers, and each ``/clock`` costs every ``use_sim_time`` node a callback).
@@ -76,12 +76,12 @@ from std_srvs.srv import SetBool, Trigger
 
 from aerial_manipulator.errors import ConfigError
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
-from aerial_manipulator.nodes import convert as cv
-from aerial_manipulator.nodes.common import (COMMAND_QOS, SENSOR_QOS, SUBSCRIBE_ANY_QOS,
+from aerial_manipulator.runtime import convert as cv
+from aerial_manipulator.runtime.common import (COMMAND_QOS, SENSOR_QOS, SUBSCRIBE_ANY_QOS,
                                              SUBSCRIBE_RELIABLE_QOS, GraphNode, main_for)
-from aerial_manipulator.nodes.lockstep import LockstepGate
-from aerial_manipulator.nodes.mission import MISSIONS, mission_scenario
-from aerial_manipulator.nodes.params import NodeParams, param
+from aerial_manipulator.runtime.lockstep import LockstepGate
+from aerial_manipulator.sim.mission import MISSIONS, mission_scenario
+from aerial_manipulator.runtime.params import NodeParams, param
 from aerial_manipulator.sim.config import default_sim_config_path, load_sim_config
 from aerial_manipulator.sim.simulator import Simulator
 from aerial_manipulator.vehicle_config import merge as _merge
@@ -433,7 +433,7 @@ class SimNode(GraphNode):
         stamp = cv.ns_to_stamp(stamp_ns)
         if self.pub_clock is not None and (self.tick % self._clock_every == 0 or self.tick == 1):
             self.pub_clock.publish(Clock(clock=stamp))
-        # the control path's samples as CDR bytes (nodes/cdr.py: no Python message objects)
+        # the control path's samples as CDR bytes (runtime/cdr.py: no Python message objects)
         self.pub_moment.publish(cv.wrench_cdr(stamp_ns, (0.0, 0.0, tel.thrust_n), tel.moment))
         self.pub_ff_applied.publish(cv.wrench_cdr(stamp_ns, (0.0, 0.0, 0.0), tel.feedforward))
         self.pub_ref.publish(cv.vector3_cdr(stamp_ns, tel.attitude_ref))
@@ -502,7 +502,7 @@ class SimNode(GraphNode):
 
 
 def make(**kw) -> SimNode:
-    """Factory for :func:`aerial_manipulator.nodes.common.run` and the composed executable."""
+    """Factory for :func:`aerial_manipulator.runtime.common.run` and the composed executable."""
     return SimNode(**kw)
 
 

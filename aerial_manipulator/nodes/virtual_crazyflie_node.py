@@ -25,10 +25,10 @@ from std_msgs.msg import Float64
 
 from aerial_manipulator.crazyflie.sim_backend import SimBackend
 from aerial_manipulator.crazyflie.virtual import DEFAULT_PORT, VirtualCrazyflie
-from aerial_manipulator.nodes import convert
-from aerial_manipulator.nodes.common import (COMMAND_QOS, SENSOR_QOS, SUBSCRIBE_ANY_QOS,
+from aerial_manipulator.runtime import convert
+from aerial_manipulator.runtime.common import (COMMAND_QOS, SENSOR_QOS, SUBSCRIBE_ANY_QOS,
                                              GraphNode, main_for)
-from aerial_manipulator.nodes.params import NodeParams, param
+from aerial_manipulator.runtime.params import NodeParams, param
 from aerial_manipulator.sim.config import load_sim_config
 from aerial_manipulator.sim.simulator import Simulator
 

@@ -59,7 +59,7 @@ def _recorder(out: Path, *topics: str) -> subprocess.Popen:
 
 
 def _messages():
-    from aerial_manipulator.nodes import convert
+    from aerial_manipulator.runtime import convert
     imu = convert.imu_msg(1, (0.0, 0.0, 0.0, 1.0), (0.1, 0.2, 0.3), (0.0, 0.0, 9.81))
     wrench = convert.wrench_msg(1, (0.0, 0.0, 2.0), (0.0, 1e-3, 0.0))
     return {'imu': imu, 'wrench': wrench}

@@ -49,8 +49,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 
 from aerial_manipulator.dds import apply_dds_defaults
-from aerial_manipulator.nodes.common import make_executor
-from aerial_manipulator.nodes.intra import IntraProcessBus
+from aerial_manipulator.runtime.common import make_executor
+from aerial_manipulator.runtime.intra import IntraProcessBus
 from aerial_manipulator.nodes.sim_node import ANSWER_WINDOW
 from aerial_manipulator.tools import bench_pingpong
 from aerial_manipulator.tools.graph_run import (START_HOLD_S, Configuration, fly,
@@ -275,7 +275,7 @@ def profile_composed(*, seconds: float, top: int = 14, intra_process: bool = Tru
     executables spin (messages between the nodes in-process, as ``composed`` delivers them,
     unless ``intra_process`` is off); prints the top functions, then the wall time per tick
     in each node's callbacks over as long again, not profiled."""
-    from aerial_manipulator.nodes import registry
+    from aerial_manipulator.runtime import registry
     ctx = Context()
     apply_dds_defaults()
     rclpy.init(context=ctx, domain_id=domain_id)

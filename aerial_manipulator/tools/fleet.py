@@ -30,7 +30,7 @@ from pathlib import Path
 from rclpy.node import Node
 
 from aerial_manipulator.dds import apply_dds_defaults
-from aerial_manipulator.nodes.executor import LeanExecutor
+from aerial_manipulator.runtime.executor import LeanExecutor
 from aerial_manipulator.nodes.sim_node import SimNode
 from aerial_manipulator.tools.procs import ProcessGroup, graph_ready, wait_until
 from aerial_manipulator.tools.split_flight import start_argv
@@ -125,7 +125,7 @@ def fleet_sim_main(spec_path: Path) -> int:
     import rclpy
     from rclpy.parameter import Parameter
 
-    from aerial_manipulator.nodes.common import spin_nodes
+    from aerial_manipulator.runtime.common import spin_nodes
     spec = json.loads(Path(spec_path).read_text())
     apply_dds_defaults()
     rclpy.init()
@@ -188,7 +188,7 @@ def fly_fleet(vehicles: list[Vehicle], *, context, out_dir: Path, duration_s: fl
     stop_s = duration_s if stop_s is None else float(stop_s)
     from rclpy.parameter import Parameter
 
-    from aerial_manipulator.nodes.mission import mission_scenario
+    from aerial_manipulator.sim.mission import mission_scenario
     from aerial_manipulator.tools.graph_run import TrajectoryTap, hold_matched
     out_dir = Path(out_dir)
     ex = LeanExecutor(context=context)

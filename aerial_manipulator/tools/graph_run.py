@@ -35,11 +35,11 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
-from aerial_manipulator.nodes.common import make_executor
-from aerial_manipulator.nodes.convert import stamp_to_ns
-from aerial_manipulator.nodes.executor import LeanExecutor
-from aerial_manipulator.nodes.intra import IntraProcessBus
-from aerial_manipulator.nodes.mission import FLIGHT_TEST_PAYLOAD_KG, mission_scenario
+from aerial_manipulator.runtime.common import make_executor
+from aerial_manipulator.runtime.convert import stamp_to_ns
+from aerial_manipulator.runtime.executor import LeanExecutor
+from aerial_manipulator.runtime.intra import IntraProcessBus
+from aerial_manipulator.sim.mission import FLIGHT_TEST_PAYLOAD_KG, mission_scenario
 from aerial_manipulator.sim.scenarios import Trajectory
 from aerial_manipulator.tools.procs import (ProcessGroup, graph_ready, node_sections_file,
                                             wait_until)
@@ -337,15 +337,15 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
     private, e.g. a test's): what ``composed`` does, without a child process. Names are in
     the context's namespace (``rclpy.init(args=[..., '-r', '__ns:=/cf1'])`` sets one);
     ``stop_s`` ends the run early (sim s). ``executor``: ``'single'`` (rclpy's
-    SingleThreadedExecutor), ``'lean'`` (:class:`~aerial_manipulator.nodes.executor.
+    SingleThreadedExecutor), ``'lean'`` (:class:`~aerial_manipulator.runtime.executor.
     LeanExecutor`, what the executables spin) or ``'events'`` (rclpy's experimental C++
     EventsExecutor, every callback on this one thread so its known hang cannot occur; a probe
     publishing from a loop saw 49 of 200 reliable messages reach their callback with it, so it
     is opt-in). ``intra_process``: messages between the graph's nodes skip DDS, as in
-    ``composed`` (:mod:`aerial_manipulator.nodes.intra`; the tap still subscribes over DDS);
+    ``composed`` (:mod:`aerial_manipulator.runtime.intra`; the tap still subscribes over DDS);
     default on with the lean executor only, as ``composed`` does (rclpy's executors take one
     message per subscription per wake-up, and the tap fell behind the in-process graph)."""
-    from aerial_manipulator.nodes import registry
+    from aerial_manipulator.runtime import registry
     stop_s = duration_s if stop_s is None else stop_s
     params = node_params(cfg, lockstep_timeout_s=lockstep_timeout_s)
     expect = ['control/feedforward'] + (['control/l1'] if cfg.l1 else [])

@@ -17,9 +17,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from aerial_manipulator.control.latency import MAX_HORIZON_S, PredictedFeedforward
-from aerial_manipulator.nodes.common import main_for
+from aerial_manipulator.runtime.common import main_for
 from aerial_manipulator.nodes.feedforward_node import FeedforwardNode, FeedforwardParams
-from aerial_manipulator.nodes.params import param
+from aerial_manipulator.runtime.params import param
 
 
 @dataclass(frozen=True)

@@ -26,7 +26,7 @@ import time
 from pathlib import Path
 
 from aerial_manipulator.dds import apply_dds_defaults
-from aerial_manipulator.nodes.mission import flight_test_scenario
+from aerial_manipulator.sim.mission import flight_test_scenario
 from aerial_manipulator.sim.scenarios import markdown_table, metrics, run_scenario
 
 MISSION = 'flight_test'

@@ -162,7 +162,7 @@ def soak(minutes: float, *, interval_s: float = 30.0, wall_limit_s: float = floa
         apply_dds_defaults()
         rclpy.init(context=ctx, domain_id=did)
         node = Node('soak_monitor', namespace=NS, context=ctx)
-        from aerial_manipulator.nodes.executor import LeanExecutor
+        from aerial_manipulator.runtime.executor import LeanExecutor
         ex = LeanExecutor(context=ctx)
         ex.add_node(node)
         monitor = Monitor(node)

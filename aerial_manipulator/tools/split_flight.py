@@ -32,8 +32,8 @@ import numpy as np
 import yaml
 
 from aerial_manipulator.dds import apply_dds_defaults
-from aerial_manipulator.nodes.executor import LeanExecutor
-from aerial_manipulator.nodes.mission import FLIGHT_TEST_PAYLOAD_KG, mission_scenario
+from aerial_manipulator.runtime.executor import LeanExecutor
+from aerial_manipulator.sim.mission import FLIGHT_TEST_PAYLOAD_KG, mission_scenario
 from aerial_manipulator.tools.graph_run import START_HOLD_S
 from aerial_manipulator.tools.procs import (NodeProcess, ProcessGroup, find_executable,
                                             node_sections_file, ros_args)
@@ -191,7 +191,7 @@ def ground_worker(out_dir: Path) -> int:
     from rclpy.node import Node
     from rclpy.parameter import Parameter
 
-    from aerial_manipulator.nodes.convert import stamp_to_ns
+    from aerial_manipulator.runtime.convert import stamp_to_ns
     from aerial_manipulator.tools.graph_run import RECORD_QOS, TrajectoryTap
     from aerial_manipulator.tools.procs import graph_ready, wait_until
 

@@ -32,11 +32,11 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from aerial_manipulator.dds import apply_dds_defaults
 from aerial_manipulator.errors import AerialManipulatorError, ConfigError
-from aerial_manipulator.nodes.convert import RejectedMessage, StampGuard
-from aerial_manipulator.nodes.diagnostics import Diagnostics
-from aerial_manipulator.nodes.executor import LeanExecutor
-from aerial_manipulator.nodes.intra import GraphPublisher, Input, IntraProcessBus
-from aerial_manipulator.nodes.params import NodeParams, ParameterSet, unknown_overrides
+from aerial_manipulator.runtime.convert import RejectedMessage, StampGuard
+from aerial_manipulator.runtime.diagnostics import Diagnostics
+from aerial_manipulator.runtime.executor import LeanExecutor
+from aerial_manipulator.runtime.intra import GraphPublisher, Input, IntraProcessBus
+from aerial_manipulator.runtime.params import NodeParams, ParameterSet, unknown_overrides
 from aerial_manipulator.vehicle_config import load_vehicle_config
 
 SENSOR_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST,

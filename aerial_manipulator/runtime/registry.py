@@ -1,7 +1,7 @@
 """Which nodes the ``composed`` executable can run: name → ``'module:Class'``, imported lazily.
 
 Every class here is constructed as ``Class(context=..., check_unknown=...)`` and returns an
-``rclpy`` Node (the :class:`~aerial_manipulator.nodes.common.GraphNode` signature). Another
+``rclpy`` Node (the :class:`~aerial_manipulator.runtime.common.GraphNode` signature). Another
 module adds its node by adding one line here; nothing else needs to change.
 """
 from __future__ import annotations

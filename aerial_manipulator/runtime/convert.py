@@ -39,7 +39,7 @@ from sensor_msgs.msg import BatteryState, Imu, JointState
 
 from aerial_manipulator.errors import InputError
 from aerial_manipulator.model.rotation import quat_to_matrix
-from aerial_manipulator.nodes import cdr
+from aerial_manipulator.runtime import cdr
 
 FRAME_WORLD = 'world'
 FRAME_BODY = 'base_link'

@@ -51,7 +51,7 @@ from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 
-from aerial_manipulator.nodes.cdr import Encoded
+from aerial_manipulator.runtime.cdr import Encoded
 
 #: Longest a drain runs before the executor waits again (timers, services, DDS), s. Well
 #: under the nodes' 20 ms matching timeouts; composed lockstep hover (fly_in_process, lean,

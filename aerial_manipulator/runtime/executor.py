@@ -100,7 +100,7 @@ class _Plan:
             self.stack.close()
             raise
         self.own = own
-        # in-process buses of these nodes (nodes/intra.py): drained right after a callback
+        # in-process buses of these nodes (runtime/intra.py): drained right after a callback
         self.buses = []
         for node in nodes:
             bus = getattr(node, '_bus', None)
