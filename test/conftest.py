@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from aerial_manipulator.tools.procs import find_executable
+from aerial_manipulator.harness.procs import find_executable
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -1,6 +1,6 @@
 """The flight-test mission flown through cflib: ground graph + bridge_node + virtual Crazyflie.
 
-The counterpart of :func:`aerial_manipulator.tools.graph_run.fly` (which flies the same
+The counterpart of :func:`aerial_manipulator.harness.graph_run.fly` (which flies the same
 mission through ``sim_node`` in lockstep) for the hardware path: the simulator sits behind a
 virtual Crazyflie (in this process, real time), and the ground side — ``mocap_node``,
 ``accel_estimator_node``, ``feedforward_node``, optionally ``l1_node``, and ``bridge_node`` —
@@ -32,7 +32,7 @@ from aerial_manipulator.runtime.common import COMMAND_QOS
 from aerial_manipulator.sim.mission import FLIGHT_TEST_PAYLOAD_KG, flight_test_scenario
 from aerial_manipulator.nodes.virtual_crazyflie_node import VirtualCrazyflieNode
 from aerial_manipulator.sim.scenarios import Trajectory
-from aerial_manipulator.tools.procs import ProcessError, ProcessGroup, graph_ready, wait_until
+from aerial_manipulator.harness.procs import ProcessError, ProcessGroup, graph_ready, wait_until
 
 
 #: The latest /diagnostics status of each node during the last :func:`fly_bridge` (node →

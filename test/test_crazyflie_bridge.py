@@ -28,7 +28,7 @@ from aerial_manipulator.runtime.common import COMMAND_QOS, SENSOR_QOS
 from aerial_manipulator.nodes.mocap_node import MocapNode
 from aerial_manipulator.nodes.virtual_crazyflie_node import VirtualCrazyflieNode
 from aerial_manipulator.sim.failsafe import FailsafeParams
-from aerial_manipulator.tools.procs import ProcessError, ProcessGroup, wait_until
+from aerial_manipulator.harness.procs import ProcessError, ProcessGroup, wait_until
 
 
 def _free_udp_port() -> int:

@@ -32,7 +32,7 @@ from __future__ import annotations
 import pytest
 
 from aerial_manipulator.sim.scenarios import metrics
-from aerial_manipulator.tools.graph_run import CONFIGURATIONS, fly
+from aerial_manipulator.harness.graph_run import CONFIGURATIONS, fly
 from crazyflie_flight import fly_bridge
 
 BASELINE, COMPENSATED = CONFIGURATIONS[0], CONFIGURATIONS[2]

@@ -34,7 +34,7 @@ from std_srvs.srv import SetBool
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.runtime.common import COMMAND_QOS
 from aerial_manipulator.nodes.sim_node import SimNode
-from aerial_manipulator.tools.procs import ProcessGroup, graph_ready
+from aerial_manipulator.harness.procs import ProcessGroup, graph_ready
 
 NS = '/cf1'
 FF_MODE = 'full'

@@ -148,7 +148,7 @@ def test_failsafe_refuses_a_non_positive_rate():
 
 # ------------------------------------------------------------- the soak's accounting
 def test_soak_counts_published_against_received_and_flags_lost_waits():
-    from aerial_manipulator.tools import soak
+    from aerial_manipulator.bench import soak
     diag = {'sim_node': {'value.ticks_published': '100', 'value.lockstep.timeouts': '0',
                          'value.answers./cf1/control/feedforward': '99',
                          'value.answers./cf1/control/l1': '100'},

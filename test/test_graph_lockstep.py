@@ -17,7 +17,7 @@ from aerial_manipulator.runtime.lockstep import LockstepGate
 from aerial_manipulator.sim.mission import payload_swing_scenario
 from aerial_manipulator.sim.config import load_sim_config
 from aerial_manipulator.sim.scenarios import metrics, run_scenario
-from aerial_manipulator.tools.graph_run import CONFIGURATIONS, fly_in_process
+from aerial_manipulator.harness.graph_run import CONFIGURATIONS, fly_in_process
 from aerial_manipulator.vehicle_config import load_vehicle_config
 
 DURATION_S = 4.0
@@ -106,7 +106,7 @@ def test_the_hold_names_only_what_sim_node_publishes(ros_context):
     from aerial_manipulator.nodes.sim_node import SimNode
     from rclpy.qos import ReliabilityPolicy
 
-    from aerial_manipulator.tools.graph_run import BEST_EFFORT_SIM_TOPICS, SIM_TOPICS
+    from aerial_manipulator.harness.graph_run import BEST_EFFORT_SIM_TOPICS, SIM_TOPICS
     sim = SimNode(context=ros_context, parameter_overrides=[
         Parameter('mission', value='hover'), Parameter('start_airborne', value=True)])
     try:
@@ -129,7 +129,7 @@ def test_the_hold_counts_a_recorder_that_subscribes_later(ros_context):
 
     from aerial_manipulator.bag.record import Recorder
     from aerial_manipulator.bag.storage import BagWriter
-    from aerial_manipulator.tools.graph_run import SIM_TOPICS, hold_matched, recorded_sim_topics
+    from aerial_manipulator.harness.graph_run import SIM_TOPICS, hold_matched, recorded_sim_topics
     node = rclpy.create_node('hold_probe', namespace='/hold_test', context=ros_context)
     ex = SingleThreadedExecutor(context=ros_context)
     ex.add_node(node)

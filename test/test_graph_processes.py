@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from aerial_manipulator.tools.graph_run import CONFIGURATIONS, fly, fly_in_process
+from aerial_manipulator.harness.graph_run import CONFIGURATIONS, fly, fly_in_process
 
 STOP_S = 1.0
 FF_L1 = CONFIGURATIONS[2]

@@ -423,7 +423,7 @@ def test_composed_lockstep_delivers_every_vicon_pose(ros_context):
     from rclpy.parameter import Parameter
 
     from aerial_manipulator.runtime import registry
-    from aerial_manipulator.tools.graph_run import CONFIGURATIONS, node_params
+    from aerial_manipulator.harness.graph_run import CONFIGURATIONS, node_params
     params = node_params(CONFIGURATIONS[2], lockstep_timeout_s=1.0)
     params['sim_node'] = {'real_time_factor': 0.0, 'mission': 'hover',
                           'start_airborne': True, 'mission_duration_s': 4.0}

@@ -1,6 +1,6 @@
 """Two test hosts in network namespaces: DDS across the veth, the relay, the split closed loop.
 
-Every test makes its own namespaces (:class:`aerial_manipulator.tools.netns.TestHosts`, names
+Every test makes its own namespaces (:class:`aerial_manipulator.harness.netns.TestHosts`, names
 with this process' id), addresses only 10.231.N.1/.2 inside them, and deletes them afterwards.
 Skipped, with the reason, where the machine does not allow network namespaces.
 """
@@ -15,7 +15,7 @@ import time
 import numpy as np
 import pytest
 
-from aerial_manipulator.tools import netns
+from aerial_manipulator.harness import netns
 
 REASON = netns.unavailable_reason()
 pytestmark = pytest.mark.skipif(REASON is not None, reason=f'network namespaces: {REASON}')
@@ -24,9 +24,9 @@ MSG_BYTES = 20   # the probe's payload ("<seq> <time>") is at least this long
 
 
 def _talk_listen(hosts, env_a, env_b, *, count: int, timeout_s: float) -> dict:
-    hosts.popen('a', [PY, '-m', 'aerial_manipulator.tools.netns', 'talk', 'chatter', '50'],
+    hosts.popen('a', [PY, '-m', 'aerial_manipulator.harness.netns', 'talk', 'chatter', '50'],
                 env=env_a, stderr=subprocess.DEVNULL)
-    res = hosts.run('b', [PY, '-m', 'aerial_manipulator.tools.netns', 'listen', 'chatter',
+    res = hosts.run('b', [PY, '-m', 'aerial_manipulator.harness.netns', 'listen', 'chatter',
                           str(count), str(timeout_s)], env=env_b, timeout_s=timeout_s + 30)
     return json.loads(res.stdout.strip().splitlines()[-1])
 
@@ -116,7 +116,7 @@ def split_runs(tmp_path_factory):
     """Baseline and static feedforward, sim_node on host a, the ground on host b (lockstep)."""
     from domain_coordinator import domain_id
 
-    from aerial_manipulator.tools.split_flight import SplitFlight, fly_split
+    from aerial_manipulator.harness.split_flight import SplitFlight, fly_split
     out = {}
     with domain_id() as did, netns.TestHosts() as h:
         env = netns.dds_env(os.environ, discovery='subnet', domain_id=did)
@@ -160,8 +160,8 @@ def test_degraded_link_smoke(tmp_path):
     """A short paced run of the degradation study: 5 ± 2 ms (sim time), 2 % loss, r = 0.25."""
     from domain_coordinator import domain_id
 
-    from aerial_manipulator.tools.bench_link import run_point
-    from aerial_manipulator.tools.split_flight import SplitFlight
+    from aerial_manipulator.bench.link import run_point
+    from aerial_manipulator.harness.split_flight import SplitFlight
     r = 0.25
     f = SplitFlight(feedforward='static', l1=False, mission='flight_test', payload_kg=0.0,
                     stop_s=1.2, real_time_factor=r)

@@ -1,7 +1,7 @@
 """A leaner single-threaded executor for the graph's nodes.
 
 Why: at 500 Hz most of a node's time went to rclpy's executor, not to its callbacks
-(``python -m aerial_manipulator.tools.bench_graph --profile``). For every wake-up
+(``python -m aerial_manipulator.bench.graph --profile``). For every wake-up
 :class:`rclpy.executors.SingleThreadedExecutor` rebuilds its wait set from scratch in Python
 (filters every entity through its callback group, enters each handle's context in an
 ``ExitStack``, constructs a new ``WaitSet``), then wraps each ready callback in a ``Task``

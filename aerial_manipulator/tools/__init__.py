@@ -1,1 +1,2 @@
-"""Command-line tools: main job, scenario reproduction, figures, design maps, benchmarks."""
+"""User programs: the main job, scenario reproduction, figures from bags, design maps, a fleet,
+and the generators of the docs' tables."""

@@ -10,7 +10,7 @@ Rows come from three places, each run here, so the table says what *this* checko
    and the security posture (``test/test_security_posture.py``): the outcome of each test
    (parametrised cases counted) from pytest's JUnit XML, beside what the test injects and
    asserts;
-3. the soak's summary (``out/soak/soak.md`` from :mod:`aerial_manipulator.tools.soak`),
+3. the soak's summary (``out/soak/soak.md`` from :mod:`aerial_manipulator.bench.soak`),
    referenced when present.
 
 ``--no-pytest`` leaves out part 2 (its rows then say "not run"); ``--junit FILE`` reuses the
@@ -177,7 +177,7 @@ def table(results, outcomes, soak_md: Path | None) -> str:
         lines.append(f'| soak: long lockstep flight through the five-process graph | '
                      f'{_cell(first)} RSS/CPU per process and drops in `{soak_md}` | flat '
                      f'memory, zero losses on the control path | {verdict} | '
-                     f'`aerial_manipulator/tools/soak.py` |')
+                     f'`aerial_manipulator/bench/soak.py` |')
     return '\n'.join(lines) + '\n'
 
 

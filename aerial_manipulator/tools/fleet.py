@@ -32,8 +32,8 @@ from rclpy.node import Node
 from aerial_manipulator.dds import apply_dds_defaults
 from aerial_manipulator.runtime.executor import LeanExecutor
 from aerial_manipulator.nodes.sim_node import SimNode
-from aerial_manipulator.tools.procs import ProcessGroup, graph_ready, wait_until
-from aerial_manipulator.tools.split_flight import start_argv
+from aerial_manipulator.harness.procs import ProcessGroup, graph_ready, wait_until
+from aerial_manipulator.harness.split_flight import start_argv
 
 
 @dataclass(frozen=True)
@@ -112,7 +112,7 @@ class FleetSimNode(SimNode, _InNamespace):
 def sim_params(v: Vehicle, *, duration_s: float, lockstep_timeout_s: float,
                hold_matched: str = 'sim/ground_truth=1') -> dict:
     """The fleet vehicle's sim_node parameters (lockstep, from a hover); ``hold_matched``
-    its ``start_hold_matched`` (:func:`~aerial_manipulator.tools.graph_run.hold_matched`)."""
+    its ``start_hold_matched`` (:func:`~aerial_manipulator.harness.graph_run.hold_matched`)."""
     return {'real_time_factor': 0.0, 'mission': v.mission, 'start_airborne': True,
             'mission_duration_s': float(duration_s), 'seed': int(v.seed),
             'payload_mass': float(v.payload_kg), 'lockstep_expect': ','.join(v.answer_topics),
@@ -154,7 +154,7 @@ def _ground_params(v: Vehicle, *, lockstep_timeout_s: float) -> dict:
 def start_ground(group: ProcessGroup, v: Vehicle, out_dir: Path, *,
                  lockstep_timeout_s: float) -> None:
     """The vehicle's ground nodes in one ``composed`` process in its namespace."""
-    from aerial_manipulator.tools.procs import find_executable, node_sections_file, ros_args
+    from aerial_manipulator.harness.procs import find_executable, node_sections_file, ros_args
     sections = _ground_params(v, lockstep_timeout_s=lockstep_timeout_s)
     path = node_sections_file(out_dir / f'ground{v.namespace.replace("/", "_")}.yaml', sections)
     start_argv(group, f'ground{v.namespace.replace("/", "_")}',
@@ -181,7 +181,7 @@ def fly_fleet(vehicles: list[Vehicle], *, context, out_dir: Path, duration_s: fl
 
     ``context``: an initialised rclpy Context on the domain the children inherit
     (``ROS_DOMAIN_ID``). Logs in ``out_dir/logs``. Each vehicle's trajectory is joined from
-    its own namespace's topics by :class:`~aerial_manipulator.tools.graph_run.TrajectoryTap`.
+    its own namespace's topics by :class:`~aerial_manipulator.harness.graph_run.TrajectoryTap`.
     ``stop_s`` (sim s, default ``duration_s``) ends the run early; the missions keep their
     ``duration_s`` timing.
     """
@@ -189,7 +189,7 @@ def fly_fleet(vehicles: list[Vehicle], *, context, out_dir: Path, duration_s: fl
     from rclpy.parameter import Parameter
 
     from aerial_manipulator.sim.mission import mission_scenario
-    from aerial_manipulator.tools.graph_run import TrajectoryTap, hold_matched
+    from aerial_manipulator.harness.graph_run import TrajectoryTap, hold_matched
     out_dir = Path(out_dir)
     ex = LeanExecutor(context=context)
     taps, nodes = {}, []

@@ -1,7 +1,7 @@
 """Main job (``flight``, the README's first command): the simulated flight test over ROS 2.
 
 For each configuration — baseline, + feedforward, + feedforward + L1 — it starts the graph
-launch-free (:mod:`aerial_manipulator.tools.graph_run`): ``mocap_node``,
+launch-free (:mod:`aerial_manipulator.harness.graph_run`): ``mocap_node``,
 ``accel_estimator_node``, ``feedforward_node`` (``mode:=off`` for the baseline, ``full``
 otherwise) and, with L1, ``l1_node``, each its own process from its console script, then
 ``sim_node`` in lockstep flying the thesis' flight test (hover 1 m above the origin, both links
@@ -41,8 +41,8 @@ def run_flights(args) -> list:
     import rclpy
     from rclpy.context import Context
 
-    from aerial_manipulator.tools.graph_run import CONFIGURATIONS, fly
-    from aerial_manipulator.tools.procs import reserved_domain
+    from aerial_manipulator.harness.graph_run import CONFIGURATIONS, fly
+    from aerial_manipulator.harness.procs import reserved_domain
     with reserved_domain(args.domain_id) as did:
         ctx = Context()
         apply_dds_defaults()
@@ -72,7 +72,7 @@ def _fly_all(args, ctx, configurations, fly) -> list:
 def headless_rows(duration_s: float, seed: int) -> list:
     """The same scenario flown headless with the in-process graph (the reference)."""
     from aerial_manipulator.sim.config import load_sim_config
-    from aerial_manipulator.tools.graph_run import CONFIGURATIONS
+    from aerial_manipulator.harness.graph_run import CONFIGURATIONS
     from aerial_manipulator.vehicle_config import load_vehicle_config
     v, s = load_vehicle_config(), load_sim_config()
     rows = []
@@ -143,7 +143,7 @@ def fly_fleet_job(args) -> int:
     from rclpy.context import Context
 
     from aerial_manipulator.tools import fleet
-    from aerial_manipulator.tools.procs import reserved_domain
+    from aerial_manipulator.harness.procs import reserved_domain
     args.out.mkdir(parents=True, exist_ok=True)
     sc = flight_test_scenario(duration_s=args.duration)
     vehicles = fleet.fleet_of(args.vehicles, mission=MISSION, payload_kg=sc.payload_kg,

@@ -3,7 +3,7 @@
 Measured in one run, on this machine, and printed (nothing asserted):
 
 1. **Ping-pong baseline** — raw rclpy round trip between two processes
-   (:mod:`aerial_manipulator.tools.bench_pingpong`), the floor any graph latency sits on.
+   (:mod:`aerial_manipulator.bench.pingpong`), the floor any graph latency sits on.
 2. **Graph at 500 Hz, wall clock** (``real_time_factor`` 1, hover mission) for
    ``--seconds``: ``sim_node`` and the ground nodes as separate processes, then all in one
    ``composed`` process. ``sim_node`` times, on its own steady clock, the span from publishing
@@ -52,11 +52,11 @@ from aerial_manipulator.dds import apply_dds_defaults
 from aerial_manipulator.runtime.common import make_executor
 from aerial_manipulator.runtime.intra import IntraProcessBus
 from aerial_manipulator.nodes.sim_node import ANSWER_WINDOW
-from aerial_manipulator.tools import bench_pingpong
-from aerial_manipulator.tools.graph_run import (START_HOLD_S, Configuration, fly,
+from aerial_manipulator.bench import pingpong as bench_pingpong
+from aerial_manipulator.harness.graph_run import (START_HOLD_S, Configuration, fly,
                                                 fly_in_process, node_params, sim_params,
                                                 start_graph)
-from aerial_manipulator.tools.procs import (ProcessGroup, graph_ready, node_sections_file,
+from aerial_manipulator.harness.procs import (ProcessGroup, graph_ready, node_sections_file,
                                             reserved_domain, wait_until)
 
 NS = '/cf1'

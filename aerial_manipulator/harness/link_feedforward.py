@@ -4,7 +4,7 @@ The feedforward node of :mod:`aerial_manipulator.nodes.feedforward_node`, unchan
 one parameter more: ``latency_compensation_s`` (s, default 0 = the plain node), the horizon h
 of :class:`aerial_manipulator.control.latency.PredictedFeedforward` — u_ff stamped t is the
 feedforward of the servo state at t + h, h the measured latency from the vehicle's sample to
-its torque reaching the mixer. Run as ``python -m aerial_manipulator.tools.link_feedforward
+its torque reaching the mixer. Run as ``python -m aerial_manipulator.harness.link_feedforward
 --ros-args ...`` (node name ``feedforward_node``, so its section of config/graph.yaml
 applies); the link benchmark and the two-host tests start it for compensated runs.
 

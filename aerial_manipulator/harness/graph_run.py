@@ -41,7 +41,7 @@ from aerial_manipulator.runtime.executor import LeanExecutor
 from aerial_manipulator.runtime.intra import IntraProcessBus
 from aerial_manipulator.sim.mission import FLIGHT_TEST_PAYLOAD_KG, mission_scenario
 from aerial_manipulator.sim.scenarios import Trajectory
-from aerial_manipulator.tools.procs import (ProcessGroup, graph_ready, node_sections_file,
+from aerial_manipulator.harness.procs import (ProcessGroup, graph_ready, node_sections_file,
                                             wait_until)
 
 #: Wall seconds sim_node holds its first tick, so this process' tap and recorder join first.

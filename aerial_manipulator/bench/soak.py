@@ -118,8 +118,8 @@ class Monitor:
 
 
 def _start(group, node, spin, *, minutes: float, lockstep_timeout_s: float) -> dict:
-    from aerial_manipulator.tools.graph_run import Configuration, node_params, sim_params
-    from aerial_manipulator.tools.procs import graph_ready, wait_until
+    from aerial_manipulator.harness.graph_run import Configuration, node_params, sim_params
+    from aerial_manipulator.harness.procs import graph_ready, wait_until
     params = node_params(Configuration('soak', FF_MODE, True),
                          lockstep_timeout_s=lockstep_timeout_s)
     procs = {exe: group.start(exe, namespace=NS, params=p) for exe, p in params.items()}
@@ -152,7 +152,7 @@ def soak(minutes: float, *, interval_s: float = 30.0, wall_limit_s: float = floa
     from rclpy.context import Context
     from rclpy.node import Node
 
-    from aerial_manipulator.tools.procs import ProcessGroup
+    from aerial_manipulator.harness.procs import ProcessGroup
     out_dir = Path(out_dir)
     with domain_id() as did:
         os.environ['ROS_DOMAIN_ID'] = str(did)

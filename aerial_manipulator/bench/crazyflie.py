@@ -11,7 +11,7 @@ Runs a virtual Crazyflie (simulator behind it, real time) and, in the same run:
 
 Prints median and p99 (ms) and the ratio against the baseline. Usage::
 
-    python -m aerial_manipulator.tools.bench_crazyflie [--packets 500] [--log-seconds 5]
+    python -m aerial_manipulator.bench.crazyflie [--packets 500] [--log-seconds 5]
 """
 from __future__ import annotations
 

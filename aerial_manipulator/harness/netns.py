@@ -8,7 +8,7 @@ interface) — and tears them down on exit, whatever happened:
 * ``direct``: host ``a`` (10.231.N.1/24) ── veth ── host ``b`` (10.231.N.2/24);
 * ``relayed``: host ``a`` ── veth ── namespace ``link`` ── veth ── host ``b``, both hosts in one
   /24; the ``link`` namespace has no address and forwards nothing by itself: a user-space
-  layer-2 relay (:mod:`aerial_manipulator.tools.link_relay`) started there with
+  layer-2 relay (:mod:`aerial_manipulator.harness.link_relay`) started there with
   :meth:`TestHosts.start_relay` carries every frame, adding delay, jitter and loss (what
   ``tc netem`` would do, for kernels without ``sch_netem``).
 
@@ -246,7 +246,7 @@ class TestHosts:
         if self.link_ns is None:
             raise NetnsError('start_relay needs TestHosts(relayed=True)')
         argv = ['ip', 'netns', 'exec', self.link_ns, sys.executable, '-m',
-                'aerial_manipulator.tools.link_relay', '--a', 'la', '--b', 'lb',
+                'aerial_manipulator.harness.link_relay', '--a', 'la', '--b', 'lb',
                 '--delay-ms', repr(float(delay_ms)), '--jitter-ms', repr(float(jitter_ms)),
                 '--loss', repr(float(loss)), '--seed', str(int(seed)),
                 '--stats', str(stats_path)]
@@ -410,7 +410,7 @@ def _probe_listener(topic: str, count: int, timeout_s: float) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``python -m aerial_manipulator.tools.netns talk TOPIC RATE | listen TOPIC N TIMEOUT``."""
+    """``python -m aerial_manipulator.harness.netns talk TOPIC RATE | listen TOPIC N TIMEOUT``."""
     args = list(sys.argv[1:] if argv is None else argv)
     if args[:1] == ['talk'] and len(args) == 3:
         return _probe_talker(args[1], float(args[2]))

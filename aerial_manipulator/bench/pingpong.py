@@ -1,7 +1,7 @@
 """Raw rclpy ping-pong between two processes: the DDS round trip the graph is measured against.
 
 The pinging side publishes ``sensor_msgs/Imu`` on ``bench/ping`` (best-effort, as ``imu`` is) at
-a fixed rate; the echo process (``python -m aerial_manipulator.tools.bench_pingpong --echo``)
+a fixed rate; the echo process (``python -m aerial_manipulator.bench.pingpong --echo``)
 answers each with a ``geometry_msgs/WrenchStamped`` on ``bench/pong`` (reliable, as the control
 outputs are) carrying the same header. The round trip is the time from publishing a ping to
 receiving its pong, on this process' monotonic clock — the same path shape as ``imu`` →
@@ -86,7 +86,7 @@ def measure(*, seconds: float = 5.0, rate_hz: float = 500.0, context=None) -> di
     Needs an initialised rclpy (``context`` or the default one) on the domain the child
     inherits from the environment. Returns ``{'n', 'lost', 'median_s', 'p99_s', 'rtt_s'}``.
     """
-    echo = subprocess.Popen([sys.executable, '-m', 'aerial_manipulator.tools.bench_pingpong',
+    echo = subprocess.Popen([sys.executable, '-m', 'aerial_manipulator.bench.pingpong',
                              '--echo'], stdin=subprocess.DEVNULL)
     node = Pinger(context=context)
     ex = SingleThreadedExecutor(context=node.context)

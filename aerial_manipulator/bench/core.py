@@ -11,7 +11,7 @@ each beside baselines measured in the same run: an empty Python call with the sa
 arguments (the floor of any Python update) and a straightforward numpy-matrix implementation
 of the same update (checked to give the same numbers). Run::
 
-    python -m aerial_manipulator.tools.bench_core [--updates N]
+    python -m aerial_manipulator.bench.core [--updates N]
 """
 from __future__ import annotations
 

@@ -1,10 +1,10 @@
 """Benchmark: the closed loop across a degraded link — pitch error and L1 against link delay.
 
-Deployment of :mod:`aerial_manipulator.tools.split_flight`: ``sim_node`` on host ``a``, the
+Deployment of :mod:`aerial_manipulator.harness.split_flight`: ``sim_node`` on host ``a``, the
 ground nodes on host ``b``, DDS (UDPv4, SUBNET discovery) between them through the ``link``
-namespace of :class:`~aerial_manipulator.tools.netns.TestHosts`. The link's one-way delay,
+namespace of :class:`~aerial_manipulator.harness.netns.TestHosts`. The link's one-way delay,
 jitter and loss come from ``tc netem`` on the hosts' interfaces where the kernel has it, else
-from the user-space relay :mod:`aerial_manipulator.tools.link_relay` (this machine: no
+from the user-space relay :mod:`aerial_manipulator.harness.link_relay` (this machine: no
 ``sch_netem``) — the program prints which.
 
 Time base: the simulation is *paced* at ``--rtf`` × real time (``real_time_factor`` r), not in
@@ -25,7 +25,7 @@ the RMS pitch error to the 0 ms plain run's (the baseline, measured in the same 
 and the relay's drop count. The figure goes to ``--out`` (default out/link/degradation.png),
 the numbers to ``degradation.json`` beside it.
 
-    python -m aerial_manipulator.tools.bench_link [--rtf 0.05] [--stop 2.5] [--quick]
+    python -m aerial_manipulator.bench.link [--rtf 0.05] [--stop 2.5] [--quick]
 """
 from __future__ import annotations
 
@@ -37,8 +37,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
-from aerial_manipulator.tools import netns
-from aerial_manipulator.tools.split_flight import SplitFlight, fly_split
+from aerial_manipulator.harness import netns
+from aerial_manipulator.harness.split_flight import SplitFlight, fly_split
 
 DELAYS_MS = (0.0, 5.0, 10.0, 20.0)
 RADIO_CASE = (5.0, 2.0, 0.02)          # delay ms, jitter ms, loss: the radio-like point

@@ -2,7 +2,7 @@
 
 Stands in for ``tc qdisc add dev ... root netem delay D J loss L`` on kernels built without
 ``sch_netem`` ("Specified qdisc kind is unknown"). It runs in the ``link`` namespace of
-:class:`aerial_manipulator.tools.netns.TestHosts` (``relayed=True``), between two veth ends
+:class:`aerial_manipulator.harness.netns.TestHosts` (``relayed=True``), between two veth ends
 ``la`` and ``lb`` that have no address: it reads every frame arriving on one end with a raw
 ``AF_PACKET`` socket and writes it, after its delay, out of the other. Both hosts sit in one
 /24 and see each other directly — ARP, DDS multicast discovery and unicast data all cross the
@@ -17,7 +17,7 @@ Per frame and direction, independently:
   — the link stays in order, as the Crazyradio's does (netem with jitter can reorder).
 
 The relay's own cost (one Python loop, a ``select`` per wake-up) is part of what it adds;
-:mod:`aerial_manipulator.tools.bench_link` measures it at ``delay 0`` as the baseline.
+:mod:`aerial_manipulator.bench.link` measures it at ``delay 0`` as the baseline.
 
 Stats: a JSON file (``--stats``) written at start (the readiness signal), every 0.5 s and at
 exit: frames in / forwarded / dropped per direction and the mean added delay, ms.

@@ -1,6 +1,6 @@
 """Benchmark: µs per update of the L1 step and the geometric controller.
 
-Run ``python -m aerial_manipulator.tools.bench_control [-n N]``. Each case is timed call by
+Run ``python -m aerial_manipulator.bench.control [-n N]``. Each case is timed call by
 call with ``time.perf_counter_ns`` (after a warm-up), in interleaved rounds so that load on the
 shared machine hits all cases alike. The baseline measured in the same run is one
 :class:`~aerial_manipulator.control.pi_baseline.PIBaseline` update (the 500 Hz firmware loop on

@@ -1,6 +1,6 @@
 """Benchmarks of ``bag_record`` (a program, not a test: it prints figures, asserts nothing).
 
-    python -m aerial_manipulator.tools.bench_bag [--seconds 10] [--step-seconds 2]
+    python -m aerial_manipulator.bench.bag [--seconds 10] [--step-seconds 2]
         [--rates 10000 20000 30000 40000]
 
 (a) soak: this process publishes 5 topics at 1 kHz each (3 reliable, 2 best-effort, imu-sized

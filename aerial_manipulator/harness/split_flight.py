@@ -3,13 +3,13 @@
 Deployment as a lab runs it: ``sim_node`` (standing in for the vehicle + ``bridge_node`` next
 to the radio) on host ``a``; the ground station — ``mocap_node``, ``accel_estimator_node``,
 ``feedforward_node`` and, with L1, ``l1_node`` — on host ``b``; DDS between them over the
-veth of :class:`aerial_manipulator.tools.netns.TestHosts`, directly or through the link relay.
+veth of :class:`aerial_manipulator.harness.netns.TestHosts`, directly or through the link relay.
 
 :func:`fly_split` (called from the root namespace) writes the flight description, starts the
-*ground worker* inside ``b`` (``python -m aerial_manipulator.tools.split_flight ground DIR``),
+*ground worker* inside ``b`` (``python -m aerial_manipulator.harness.split_flight ground DIR``),
 waits for its "ready" line (its nodes are on the graph), starts ``sim_node`` inside ``a`` and
 waits for the worker's result. The worker runs the ground nodes as child processes (they share
-its namespace), records the run with :class:`~aerial_manipulator.tools.graph_run.TrajectoryTap`
+its namespace), records the run with :class:`~aerial_manipulator.harness.graph_run.TrajectoryTap`
 plus ``l1/disturbance`` (σ̂) and sim_node's ``/diagnostics``, and writes ``result.json``
 (metrics, latency, lockstep counters) and ``trajectory.npz``.
 
@@ -34,8 +34,8 @@ import yaml
 from aerial_manipulator.dds import apply_dds_defaults
 from aerial_manipulator.runtime.executor import LeanExecutor
 from aerial_manipulator.sim.mission import FLIGHT_TEST_PAYLOAD_KG, mission_scenario
-from aerial_manipulator.tools.graph_run import START_HOLD_S
-from aerial_manipulator.tools.procs import (NodeProcess, ProcessGroup, find_executable,
+from aerial_manipulator.harness.graph_run import START_HOLD_S
+from aerial_manipulator.harness.procs import (NodeProcess, ProcessGroup, find_executable,
                                             node_sections_file, ros_args)
 
 
@@ -131,7 +131,7 @@ def fly_split(hosts, f: SplitFlight, *, env_a: dict, env_b: dict, out_dir: Path,
     out_dir = Path(out_dir)
     (out_dir / 'logs').mkdir(parents=True, exist_ok=True)
     (out_dir / 'flight.json').write_text(json.dumps(asdict(f)))
-    worker = hosts.popen('b', [sys.executable, '-m', 'aerial_manipulator.tools.split_flight',
+    worker = hosts.popen('b', [sys.executable, '-m', 'aerial_manipulator.harness.split_flight',
                                'ground', str(out_dir)], env=env_b, stdout=subprocess.PIPE,
                          stderr=open(out_dir / 'logs' / 'ground_worker.log', 'wb'), text=True)
     line = _read_line(worker, ready_timeout_s)
@@ -179,7 +179,8 @@ def _start_ground(group: ProcessGroup, f: SplitFlight, out_dir: Path) -> None:
                                           *ros_args(namespace=f.namespace, params_file=path)])
     for name, p in separate.items():
         pf = params_file(out_dir / f'{name}.yaml', p)
-        start_argv(group, name, [sys.executable, '-m', 'aerial_manipulator.tools.link_feedforward',
+        start_argv(group, name, [sys.executable, '-m',
+                                 'aerial_manipulator.harness.link_feedforward',
                                  *ros_args(namespace=f.namespace, params_file=pf)])
 
 
@@ -192,8 +193,8 @@ def ground_worker(out_dir: Path) -> int:
     from rclpy.parameter import Parameter
 
     from aerial_manipulator.runtime.convert import stamp_to_ns
-    from aerial_manipulator.tools.graph_run import RECORD_QOS, TrajectoryTap
-    from aerial_manipulator.tools.procs import graph_ready, wait_until
+    from aerial_manipulator.harness.graph_run import RECORD_QOS, TrajectoryTap
+    from aerial_manipulator.harness.procs import graph_ready, wait_until
 
     f = SplitFlight(**json.loads((out_dir / 'flight.json').read_text()))
     apply_dds_defaults()
@@ -271,7 +272,7 @@ def main(argv=None) -> int:
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, _exit_cleanly)
         return ground_worker(Path(args[1]))
-    print('usage: python -m aerial_manipulator.tools.split_flight ground DIR', file=sys.stderr)
+    print('usage: python -m aerial_manipulator.harness.split_flight ground DIR', file=sys.stderr)
     return 2
 
 

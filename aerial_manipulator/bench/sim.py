@@ -1,6 +1,6 @@
 """Benchmark: real-time factor of the simulated vehicle at 1 kHz physics.
 
-    python -m aerial_manipulator.tools.bench_sim [--seconds N] [--profile]
+    python -m aerial_manipulator.bench.sim [--seconds N] [--profile]
 
 Measures, in the same run: (1) bare ``mj_step`` on the same model (the floor); (2) the plant
 alone (rotor lag + servo law + ``mj_step``); (3) the full :class:`Simulator` (plant, firmware
