@@ -28,6 +28,9 @@ that include every event (a kink of an interval bound, a branch appearing or van
 bounds crossing — found with ``brentq``), so the non-convex case where the two branches'
 intervals separate (a notch, or a hole) is traced as such. Vertices lie exactly on the limit
 sweeps; the edges between them are chords, at most ``max_chord_error_m`` inside the true curve.
+
+Over 400 lines: the outline's derivation (joint limits, self-collision, the airframe) and the
+figure that shows it.
 """
 from __future__ import annotations
 

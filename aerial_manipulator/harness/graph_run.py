@@ -18,6 +18,9 @@ Used by the main job (``flight``), the graph tests and the benchmarks. One run:
 The node parameters that make a lockstep run deterministic are set here: the stamp matchers'
 wall-clock timeouts are raised to ``lockstep_timeout_s``, so a busy machine slows the run
 instead of changing its inputs.
+
+Over 400 lines: one lockstep run from start to result (configurations, start order, start hold,
+the recorder's tap, the result), whose waits depend on one another.
 """
 from __future__ import annotations
 

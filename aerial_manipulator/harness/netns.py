@@ -20,6 +20,9 @@ namespaces of dead processes left by a killed run.
 DDS across the link: :func:`dds_env` is the environment that makes rclpy (Fast DDS 2.14 under
 ``rmw_fastrtps_cpp``) talk over the veth only — UDPv4 transport (no shared memory, which would
 bypass the link: ``/dev/shm`` is shared by all namespaces) and the discovery setting chosen.
+
+Over 400 lines: creating, wiring and tearing down the namespaces, and the talk/listen probes run
+inside them, share one set of names.
 """
 from __future__ import annotations
 

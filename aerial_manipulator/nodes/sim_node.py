@@ -57,6 +57,9 @@ arriving here is kept per answer topic (``latency_s``, the last :data:`LATENCY_K
 come :data:`ANSWER_WINDOW` ticks later (128 ms at 500 Hz, past the firmware's 0.1 s
 augmentation timeout: an answer that late is as good as lost) counts as unanswered on that
 topic (``value.unanswered.<topic>``), if the topic has a publisher.
+
+Over 400 lines: one executable's ROS surface (its topics, two services, paced and lockstep
+stepping); the simulation itself is :mod:`aerial_manipulator.sim`.
 """
 from __future__ import annotations
 

@@ -13,6 +13,9 @@
 * :func:`run`: the standard ``main()`` — ``rclpy.init`` with the command line, one
   single-threaded executor (:mod:`.executor`) for one or several nodes, clean exit on SIGINT/SIGTERM, exit code 2
   and a one-line reason on stderr when a node refuses to start.
+
+At 400 lines: QoS, the node base class and ``main()`` are what every executable imports
+together.
 """
 from __future__ import annotations
 

@@ -36,6 +36,9 @@ process (it has no DDS reader): such a publisher is counted on the node's ``/dia
 (``intra_process.unheard``) and warned about once — with two publishers of one topic the
 graph is miswired anyway. Publisher counts (``count_publishers``, ``sim_node``'s lockstep
 gate) still see the local publishers, which keep their DDS writers.
+
+Over 400 lines: the bus, its publisher and its input are one delivery contract (order, depth,
+QoS, who hears what) and change together.
 """
 from __future__ import annotations
 
