@@ -176,6 +176,18 @@ class L1:
 
 
 @dataclass(frozen=True)
+class ServoPwm:
+    """The servos' pulse (50 Hz frame, 1 µs steps) per joint: pulse = centre + gain · angle,
+    the angle clamped to ``manipulator.jointN_limits_rad`` first, the pulse to
+    [min_us, max_us] after (the servo's safe range). Angles body-relative, rad."""
+
+    centre_us: tuple[float, float] = _c(length=2, lo=500.0, hi=2500.0)
+    gain_us_per_rad: tuple[float, float] = _c(length=2, lo=-2000.0, hi=2000.0)
+    min_us: float = _c(lo=500.0, hi=2500.0)
+    max_us: float = _c(lo=500.0, hi=2500.0)
+
+
+@dataclass(frozen=True)
 class VehicleConfig:
     """The whole build. ``source`` is the file it came from (not a YAML key)."""
 
@@ -189,6 +201,7 @@ class VehicleConfig:
     position_pi: PositionPI = _c()
     geometric: Geometric = _c()
     l1: L1 = _c()
+    servo_pwm: ServoPwm = _c()
     source: str = field(default='', compare=False, metadata={'internal': True})
 
     @property
@@ -301,6 +314,9 @@ def _cross_checks(cfg: VehicleConfig) -> None:
     if 4 * q.max_rotor_thrust_n <= hover_n:
         _fail('quadrotor.rotor_speed_max_rad_s',
               f'max thrust {4 * q.max_rotor_thrust_n:.3f} N cannot lift {hover_n:.3f} N')
+    if not cfg.servo_pwm.min_us < cfg.servo_pwm.max_us:
+        _fail('servo_pwm.min_us', f'{cfg.servo_pwm.min_us} must be below max_us '
+              f'{cfg.servo_pwm.max_us}')
     if len(set(cfg.l1.axes)) != len(cfg.l1.axes):
         _fail('l1.axes', f'repeated axis in {list(cfg.l1.axes)}')
 

@@ -169,3 +169,12 @@ l1:
   # Clamp on sigma_hat_1 (N·m, ~2.5x the arm + a 25 g payload at full reach); each
   # sigma_hat_2 entry is clamped at sigma_limit / (J0 * omega) (control.l1 module doc).
   sigma_limit_nm: 0.2
+
+servo_pwm:
+  # The two arm servos on the deck's PWM pins (firmware/, docs/firmware.md): 50 Hz frames,
+  # pulse = centre + gain * angle (1 us steps). ASSUMPTION: a micro servo with +-100 deg
+  # over 1000..2000 us, mounted so that a longer pulse swings the link backward (+y_B).
+  centre_us: [1500.0, 1500.0]
+  gain_us_per_rad: [286.5, 286.5]
+  min_us: 900.0
+  max_us: 2100.0
