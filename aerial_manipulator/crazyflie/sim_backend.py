@@ -31,7 +31,9 @@ from aerial_manipulator.crazyflie.backend import LogVariable, ParamVariable, Set
 from aerial_manipulator.crazyflie.log_plan import FAST_GROUPS, SLOW_GROUPS
 from aerial_manipulator.crazyflie.protocol import SupervisorBit
 from aerial_manipulator.crazyflie.vehicle_app import AugmentationReceiver
+from aerial_manipulator.crazyflie.vehicle_app_c import CAugmentationReceiver
 from aerial_manipulator.model.manipulator import GRAVITY_M_S2
+from aerial_manipulator.sim.firmware_c import CFirmware
 from aerial_manipulator.sim.sensors import MocapPose
 
 _EXTRA_LOGS = (('stateEstimate', 'x'), ('stateEstimate', 'y'), ('stateEstimate', 'z'),
@@ -77,7 +79,10 @@ class SimBackend:
         self._log_index = {f'{g}.{n}': i for i, (g, n) in enumerate(names)}
         self.param_variables = list(_PARAMS)
         timeout_s = simulator.scfg.firmware.augmentation_timeout_s
-        self.app = AugmentationReceiver(timeout_s=timeout_s)
+        if isinstance(fw, CFirmware):           # firmware_impl c: the app's C receiver too
+            self.app = CAugmentationReceiver(fw.claw.lib, timeout_s=timeout_s)
+        else:
+            self.app = AugmentationReceiver(timeout_s=timeout_s)
         self._params = [round(timeout_s * 1000.0), math.pi,
                         0.0 if fw.controller == 'pi' else 1.0,
                         3.2 * simulator.vcfg.quadrotor.battery.cells]

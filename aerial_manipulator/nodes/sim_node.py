@@ -109,6 +109,8 @@ class SimNodeParams(NodeParams):
                                     'the graph answers.', lo=0.0, hi=1000.0, read_only=True)
     seed: int = param(0, 'Seed of every noise stream (same seed, same run).', lo=0,
                       hi=2 ** 31 - 1, read_only=True)
+    firmware_impl: str = param('python', 'The vehicle law the simulator flies: python (the firmware model) or c (firmware/src/law compiled for the host).',
+                               choices=('python', 'c'), read_only=True)
     control_rate_hz: float = param(500.0, 'Rate of the vehicle topics and of the lockstep '
                                    'ticks, Hz (must divide the physics rate).', lo=10.0,
                                    hi=1000.0, read_only=True)
@@ -223,7 +225,8 @@ class SimNode(GraphNode):
                           self.scenario.sim_overrides)
         scfg = load_sim_config(p.sim_config or default_sim_config_path(), overrides=over)
         self._steps = self._steps_per_tick(scfg, p.control_rate_hz)
-        self.sim = Simulator(self.vehicle, scfg, seed=p.seed, payload_kg=p.payload_mass)
+        self.sim = Simulator(self.vehicle, scfg, seed=p.seed, payload_kg=p.payload_mass,
+                             firmware_impl=p.firmware_impl)
         if self.scenario is not None:
             self.sim.reset(airborne=p.start_airborne, position=self.scenario.hold,
                            arm_angles=self.scenario.arm(0.0))

@@ -45,6 +45,8 @@ class VirtualCrazyflieParams(NodeParams):
                             read_only=True)
     seed: int = param(0, 'Seed of every noise stream of the simulator.', lo=0, hi=2 ** 31 - 1,
                       read_only=True)
+    firmware_impl: str = param('python', 'The vehicle law the simulator flies: python (the firmware model) or c (firmware/src/law compiled for the host).',
+                               choices=('python', 'c'), read_only=True)
     payload_mass: float = param(0.0, 'Physical tip payload at start, kg.', lo=0.0, hi=1.0,
                                 read_only=True)
     truth_rate_hz: float = param(100.0, 'Rate of sim/ground_truth (sim time), Hz.',
@@ -65,7 +67,8 @@ class VirtualCrazyflieNode(GraphNode):
         super().__init__(name, context=context, **kw)
         prm = self.params
         scfg = load_sim_config(prm.sim_config or None)
-        sim = Simulator(self.vehicle, scfg, seed=prm.seed, payload_kg=prm.payload_mass)
+        sim = Simulator(self.vehicle, scfg, seed=prm.seed, payload_kg=prm.payload_mass,
+                        firmware_impl=prm.firmware_impl)
         if prm.start_airborne:
             sim.reset(airborne=True, position=(0.0, 0.0, prm.start_height_m))
         self.pub_mocap = self.create_publisher(PoseStamped, 'mocap/pose', SENSOR_QOS)

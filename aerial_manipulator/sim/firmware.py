@@ -205,6 +205,13 @@ class Firmware:
             self.augmentation = self.feedforward = (0.0, 0.0, 0.0)
             self.u_sq = [0.0, 0.0, 0.0, 0.0]
             return self.u_sq
+        self.augmentation = self._augmentation(time_s)
+        self._law(self.augmentation)
+        return self.u_sq
+
+    def _law(self, aug) -> None:
+        """The control law of one flying tick: baseline + ``aug`` (3,) N·m → mixer; sets
+        ``attitude_ref``, ``moment``, ``thrust_n`` and ``u_sq``."""
         att = self.mahony.euler()
         if self.state == 'levelling':
             thrust, mom = self._level(att)
@@ -212,14 +219,11 @@ class Firmware:
             thrust, mom = self._geometric(att)
         else:
             thrust, mom = self._cascade(att)
-        aug = self._augmentation(time_s)
-        self.augmentation = aug
         mx, my, mz = mom[0] + aug[0], mom[1] + aug[1], mom[2] + aug[2]
         self.moment = (mx, my, mz)
         u, achieved = self.mixer.allocate_unchecked(thrust, mx, my, mz)
         self.thrust_n = achieved[0]
         self.u_sq = u
-        return u
 
     def _supervise(self, time_s: float) -> None:
         if self.state not in _MOTORS_ON:
@@ -276,11 +280,14 @@ class Firmware:
         return thrust, moment.tolist()
 
     # ------------------------------------------------------------- telemetry
+    def integrators(self) -> tuple[tuple, tuple]:
+        """(x_I1 rad, x_I2 rad·s) per axis of the attitude cascade, eq. 3.1."""
+        return tuple(self.pi.rate_integral.tolist()), tuple(self.pi.attitude_integral.tolist())
+
     def telemetry(self, time_s: float) -> Telemetry:
         """The current log sample."""
         return Telemetry(time_s, self.mahony.euler(), self.mahony.quaternion, tuple(self.gyro),
                          tuple(self.accel), tuple(self.attitude_ref), tuple(self.moment),
                          tuple(self.augmentation), tuple(self.feedforward), self.thrust_n,
-                         tuple(self.pi.rate_integral.tolist()),
-                         tuple(self.pi.attitude_integral.tolist()),
+                         *self.integrators(),
                          tuple(self.kalman.p), tuple(self.kalman.v), self.state)

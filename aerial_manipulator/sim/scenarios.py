@@ -134,10 +134,11 @@ def _send_setpoint(sim, sc: Scenario, t: float) -> None:
         sim.set_attitude_setpoint((0.0, 0.0, 0.0), sc.hold[2], t)
 
 
-def run_scenario(vcfg, scfg, sc: Scenario) -> Trajectory:
-    """Fly ``sc`` from a hover at ``sc.hold`` and return its :class:`Trajectory`."""
+def run_scenario(vcfg, scfg, sc: Scenario, *, firmware_impl: str = 'python') -> Trajectory:
+    """Fly ``sc`` from a hover at ``sc.hold`` and return its :class:`Trajectory`;
+    ``firmware_impl`` 'c' flies the vehicle app's compiled law (:mod:`.firmware_c`)."""
     v, s = _configs(vcfg, scfg, sc)
-    sim = Simulator(v, s, seed=sc.seed)
+    sim = Simulator(v, s, seed=sc.seed, firmware_impl=firmware_impl)
     arm0 = sc.arm(0.0)
     sim.reset(airborne=True, position=sc.hold, arm_angles=arm0)
     graph = InProcessGraph(v, feedforward=sc.feedforward, l1=sc.l1, tap=sc.tap,

@@ -5,7 +5,8 @@ owns the clock, pushes commands in, calls :meth:`Simulator.step`, and publishes 
 
 API
 ---
-``sim = Simulator(vehicle_cfg, sim_cfg, seed=0, payload_kg=0.0)``
+``sim = Simulator(vehicle_cfg, sim_cfg, seed=0, payload_kg=0.0, firmware_impl='python')``
+(``firmware_impl='c'``: the vehicle app's compiled C law, :mod:`.firmware_c`)
     Builds everything; starts landed and disarmed at the origin (``reset()``).
 ``sim.reset(*, airborne=False, position=(0, 0, 1), arm_angles=(0, 0))``
     Landed, or ``airborne=True``: hovering at ``position``, armed with that position setpoint,
@@ -42,7 +43,7 @@ import numpy as np
 from aerial_manipulator.checks import finite_array, finite_scalar
 from aerial_manipulator.errors import InputError
 from aerial_manipulator.model.manipulator import GRAVITY_M_S2
-from aerial_manipulator.sim.firmware import Firmware
+from aerial_manipulator.sim.firmware_c import make_firmware
 from aerial_manipulator.sim.physics import Plant
 from aerial_manipulator.sim.sensors import DelayLine, Imu, Mocap
 
@@ -92,11 +93,12 @@ class StepOutput(NamedTuple):
 class Simulator:
     """See the module docstring for the API."""
 
-    def __init__(self, vehicle_cfg, sim_cfg, *, seed: int = 0, payload_kg: float = 0.0) -> None:
+    def __init__(self, vehicle_cfg, sim_cfg, *, seed: int = 0, payload_kg: float = 0.0,
+                 firmware_impl: str = 'python') -> None:
         self.vcfg, self.scfg = vehicle_cfg, sim_cfg
         self.seed = int(seed)
         self.plant = Plant(vehicle_cfg, sim_cfg, payload_kg=payload_kg)
-        self.firmware = Firmware(vehicle_cfg, sim_cfg)
+        self.firmware = make_firmware(vehicle_cfg, sim_cfg, firmware_impl)
         self.dt = self.plant.dt
         self._imu_every = round(1.0 / (sim_cfg.imu.rate_hz * self.dt))
         self._ctrl_every = max(1, round(1.0 / (vehicle_cfg.baseline_pi.rate_hz * self.dt)))

@@ -16,6 +16,9 @@
 #include "FreeRTOS.h"
 #include "task.h"
 
+#if __has_include("autoconf.h")       /* Kconfig builds; SITL passes -D flags */
+#include "autoconf.h"
+#endif
 #include "app.h"
 #include "app_channel.h"
 #include "controller.h"

@@ -24,6 +24,9 @@
 #include "FreeRTOS.h"
 #include "task.h"
 
+#if __has_include("autoconf.h")       /* Kconfig builds; SITL passes -D flags */
+#include "autoconf.h"
+#endif
 #include "controller.h"
 #include "log.h"
 #include "stabilizer_types.h"

@@ -103,10 +103,8 @@ size_t am_rx_receive(am_rx_t *rx, const uint8_t *d, size_t len, uint64_t now_us,
   rx->last_us = now_us;
   rx->accepted++;
   if (flags & AM_RX_FLAG_TORQUE) {                          /* rule 3 */
-    memcpy(rx->torque, torque, sizeof(torque));
-    rx->torque_us = now_us;
+    am_rx_hold_torque(rx, torque, now_us);
     rx->torque_seq = seq;
-    rx->has_torque = 1;
     status |= AM_RX_ACK_TORQUE_APPLIED;
   }
   if (flags & AM_RX_FLAG_SERVOS) {                          /* rule 5 */
@@ -119,6 +117,12 @@ size_t am_rx_receive(am_rx_t *rx, const uint8_t *d, size_t len, uint64_t now_us,
     return write_ack(ack_out, seq, status);
   }
   return 0;
+}
+
+void am_rx_hold_torque(am_rx_t *rx, const float torque[3], uint64_t now_us) {
+  memcpy(rx->torque, torque, 3 * sizeof(float));
+  rx->torque_us = now_us;
+  rx->has_torque = 1;
 }
 
 int am_rx_torque(const am_rx_t *rx, uint64_t now_us, float out[3]) {

@@ -52,6 +52,9 @@ void am_rx_init(am_rx_t *rx, uint32_t timeout_ms);
  * (AM_RX_ACK_SIZE), or 0 when no ack is due. rx->accepted / rx->refused count packets. */
 size_t am_rx_receive(am_rx_t *rx, const uint8_t *data, size_t len, uint64_t now_us,
                      uint8_t ack_out[AM_RX_ACK_SIZE]);
+/* Hold `torque` from now_us on, as a valid packet's torque is held (rule 3); for a torque
+ * source that is not a packet (the simulator's in-process graph). */
+void am_rx_hold_torque(am_rx_t *rx, const float torque[3], uint64_t now_us);
 /* The torque to add at now_us: the last valid one, zero once older than the timeout (rule 4).
  * Returns 1 while it is held, 0 when zero. */
 int am_rx_torque(const am_rx_t *rx, uint64_t now_us, float out[3]);
