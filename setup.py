@@ -1,4 +1,5 @@
 """ament_python packaging for aerial_manipulator (colcon build / ros2 run, or pip)."""
+import os
 from glob import glob
 
 from setuptools import find_packages, setup
@@ -33,6 +34,10 @@ setup(
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
         (f'share/{PACKAGE}/config', glob('config/*.yaml')),
+        # the vehicle app's sources: firmware_impl c builds its law from them when installed
+        *((f'share/{PACKAGE}/{d}', [f for f in glob(f'{d}/*') if os.path.isfile(f) and not f.endswith('.o')])
+          for d in ('firmware', 'firmware/src/law', 'firmware/src/app', 'firmware/host',
+                    'firmware/tools')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -20,9 +20,10 @@ from pathlib import Path
 
 from aerial_manipulator.errors import ConfigError
 from aerial_manipulator.firmware_app.config_header import render_header
-from aerial_manipulator.vehicle_config import load_vehicle_config
+from aerial_manipulator.vehicle_config import config_dir, load_vehicle_config
 
-FIRMWARE_DIR = Path(__file__).resolve().parents[2] / 'firmware'
+#: firmware/ of the source tree, or share/aerial_manipulator/firmware when installed.
+FIRMWARE_DIR = config_dir().parent / 'firmware'
 HOST_SOURCES = ('host/am_host_abi.c',)
 CFLAGS = ('-std=c11', '-O2', '-shared', '-fPIC', '-Wall', '-Wextra', '-Werror',
           '-ffp-contract=off')
