@@ -35,7 +35,8 @@ setup(
         (f'share/{PACKAGE}', ['package.xml']),
         (f'share/{PACKAGE}/config', glob('config/*.yaml')),
         # the vehicle app's sources: firmware_impl c builds its law from them when installed
-        *((f'share/{PACKAGE}/{d}', [f for f in glob(f'{d}/*') if os.path.isfile(f) and not f.endswith('.o')])
+        *((f'share/{PACKAGE}/{d}',
+           [f for f in glob(f'{d}/*') if os.path.isfile(f) and not f.endswith('.o')])
           for d in ('firmware', 'firmware/src/law', 'firmware/src/app', 'firmware/host',
                     'firmware/tools')),
     ],

@@ -19,7 +19,7 @@ from aerial_manipulator.firmware_app.config_header import (config_values, header
                                                            render_header)
 from aerial_manipulator.sim.config import load_sim_config
 from aerial_manipulator.sim.firmware import Firmware
-from aerial_manipulator.sim.firmware_c import CFirmware
+from aerial_manipulator.sim.firmware_c import CFirmware, law_cycle
 from aerial_manipulator.model.rotation import euler_zyx_to_quat
 from aerial_manipulator.vehicle_config import load_vehicle_config
 
@@ -164,10 +164,7 @@ def test_law_equals_the_model_on_a_flown_scenario(vcfg, monkeypatch):
                 self.c.reset()
 
         def _law(self, aug):
-            kind, a, b = self._setpoint if self.state != 'levelling' else ('level', (0,) * 3, 0)
-            out = self.c.cycle(kind, a, b, pos=self.kalman.p, vel=self.kalman.v,
-                               quat=self.mahony.quaternion, euler=self.mahony.euler(),
-                               gyro=self.gyro, aug=aug, cycle=self._tick - 1)
+            out = law_cycle(self, self.c, aug)
             super()._law(aug)
             e = np.abs(np.subtract(out.u_sq, self.u_sq)) / (np.abs(self.u_sq) + 1e5)
             worst['u_sq'] = max(worst['u_sq'], float(e.max()))

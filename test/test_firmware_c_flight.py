@@ -68,3 +68,24 @@ def test_sim_node_refuses_an_unknown_firmware_impl(ros_context):
     with pytest.raises(Exception, match='firmware_impl'):
         SimNode(context=ros_context, parameter_overrides=[
             Parameter('firmware_impl', value='rust')])
+
+
+def test_the_virtual_crazyflie_backend_takes_packets_through_the_c_receiver():
+    """Behind the virtual Crazyflie, firmware_impl c: the app channel's bytes go to the C
+    receiver (acks, torque into the C law, servos), and amapp.timeoutMs reaches it."""
+    from aerial_manipulator.crazyflie import appchannel_packet as ap
+    from aerial_manipulator.crazyflie.sim_backend import SimBackend
+    from aerial_manipulator.crazyflie.vehicle_app_c import CAugmentationReceiver
+    from aerial_manipulator.sim.simulator import Simulator
+    sim = Simulator(load_vehicle_config(), load_sim_config(), firmware_impl='c')
+    sim.reset(airborne=True, position=(0.0, 0.0, 1.0))
+    backend = SimBackend(sim)
+    assert isinstance(backend.app, CAugmentationReceiver)
+    cmd = ap.AugmentationCommand(3, (0.0, 0.02, 0.0), (0.3, -0.3), ack_requested=True)
+    ack = ap.decode_ack(backend.app_packet(ap.encode_command(cmd)))
+    assert ack.seq == 3 and ack.status & ap.ACK_TORQUE_APPLIED
+    backend.advance(sim.time_s + 0.02)
+    assert sim.firmware.augmentation[1] == pytest.approx(0.02, rel=1e-3)
+    index = [v.name for v in backend.param_variables].index('timeoutMs')
+    backend.set_param(index, 40)
+    assert backend.app.timeout_s == pytest.approx(0.04)

@@ -57,13 +57,7 @@ class CFirmware(Firmware):
         return ff[0] + l1[0], ff[1] + l1[1], ff[2] + l1[2]
 
     def _law(self, aug) -> None:
-        if self.state == 'levelling':
-            kind, a, b = 'level', (0.0, 0.0, 0.0), 0.0
-        else:
-            kind, a, b = self._setpoint
-        out = self.claw.cycle(kind, a, b, pos=self.kalman.p, vel=self.kalman.v,
-                              quat=self.mahony.quaternion, euler=self.mahony.euler(),
-                              gyro=self.gyro, aug=aug, cycle=self._tick - 1)
+        out = law_cycle(self, self.claw, aug)
         self.attitude_ref = tuple(out.attitude_ref)
         self.moment = tuple(out.moment)
         self.thrust_n = out.achieved[0]
@@ -71,6 +65,18 @@ class CFirmware(Firmware):
 
     def integrators(self) -> tuple[tuple, tuple]:
         return self.claw.rate_integral, self.claw.attitude_integral
+
+
+def law_cycle(fw: Firmware, controller: claw.CController, aug):
+    """One C control cycle on the state of the firmware model ``fw`` (its supervisor state,
+    setpoint, onboard estimate, gyro and tick) with augmentation ``aug`` (3,) N·m."""
+    if fw.state == 'levelling':
+        kind, a, b = 'level', (0.0, 0.0, 0.0), 0.0
+    else:
+        kind, a, b = fw._setpoint
+    return controller.cycle(kind, a, b, pos=fw.kalman.p, vel=fw.kalman.v,
+                            quat=fw.mahony.quaternion, euler=fw.mahony.euler(), gyro=fw.gyro,
+                            aug=aug, cycle=fw._tick - 1)
 
 
 def _us(time_s: float) -> int:
