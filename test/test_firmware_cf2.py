@@ -18,6 +18,8 @@ import yaml
 
 from aerial_manipulator.firmware_app import cf2_build as cb
 
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope='module')
 def cf2(tmp_path_factory):
