@@ -65,6 +65,15 @@ def test_changing_a_gain_in_the_yaml_changes_the_build(vcfg, tmp_path):
     assert claw.library_path(path) != claw.library_path()
 
 
+def test_the_simulated_c_takes_the_loaded_config_with_its_overrides():
+    """CFirmware builds the law from the VehicleConfig it is given (a mission's overrides
+    included), not from the file the config came from."""
+    over = load_vehicle_config(overrides={'manipulator': {'modelled_payload_kg': 0.025}})
+    fw = CFirmware(over, load_sim_config())
+    assert fw.claw.params.mass_kg == pytest.approx(over.total_mass_kg, rel=1e-7)
+    assert over.total_mass_kg == pytest.approx(load_vehicle_config().total_mass_kg + 0.025)
+
+
 def _pair(vcfg, controller):
     scfg = load_sim_config(overrides={'firmware': {'controller': controller}})
     return Firmware(vcfg, scfg), CFirmware(vcfg, scfg)
@@ -155,7 +164,7 @@ def test_law_equals_the_model_on_a_flown_scenario(vcfg, monkeypatch):
     class Shadowed(Firmware):
         def __init__(self, v, s):
             super().__init__(v, s)
-            self.c = claw.CController(claw.load(), s.firmware.controller,
+            self.c = claw.CController(claw.load(v), s.firmware.controller,
                                       level_descent_m_s=s.firmware.level_descent_rate_m_s)
 
         def _reset_controllers(self):

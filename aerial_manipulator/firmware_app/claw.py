@@ -114,9 +114,10 @@ def _load_path(path: str):
     return lib
 
 
-def load(vehicle_yaml=None):
-    """The loaded library for ``vehicle_yaml`` (default config/vehicle.yaml), built if needed."""
-    return _load_path(str(build_library(vehicle_yaml)))
+def load(vehicle=None):
+    """The loaded library for ``vehicle`` (a VehicleConfig, a YAML path, or None for
+    config/vehicle.yaml), built if needed."""
+    return _load_path(str(build_library(vehicle)))
 
 
 def vec(values, n: int = 3):
@@ -208,6 +209,6 @@ def servo_pulse_us(lib, index: int, angle_rad: float) -> int:
     return int(lib.am_servo_pulse_us(C.byref(p), int(index), float(angle_rad)))
 
 
-def library_path(vehicle_yaml=None) -> Path:
+def library_path(vehicle=None) -> Path:
     """Where :func:`load` finds the library (building it if needed)."""
-    return build_library(vehicle_yaml)
+    return build_library(vehicle)

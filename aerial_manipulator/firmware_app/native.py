@@ -52,11 +52,13 @@ def compiler() -> str:
     return cc
 
 
-def build_library(vehicle_yaml: str | os.PathLike | None = None, *,
-                  out_dir: str | os.PathLike | None = None) -> Path:
-    """Compile the law with the header of ``vehicle_yaml`` (default config/vehicle.yaml);
-    returns the path of the shared library (cached by content)."""
-    header = render_header(load_vehicle_config(vehicle_yaml))
+def build_library(vehicle=None, *, out_dir: str | os.PathLike | None = None) -> Path:
+    """Compile the law with the header of ``vehicle`` — a loaded
+    :class:`~aerial_manipulator.vehicle_config.VehicleConfig` (overrides included), a YAML
+    path, or None for config/vehicle.yaml; returns the shared library's path (cached by
+    content)."""
+    cfg = vehicle if hasattr(vehicle, 'baseline_pi') else load_vehicle_config(vehicle)
+    header = render_header(cfg)
     sources = [FIRMWARE_DIR / s for s in source_list('AM_LAW_SOURCES')]
     sources += [FIRMWARE_DIR / s for s in HOST_SOURCES]
     includes = [FIRMWARE_DIR / d for d in source_list('AM_INCLUDE_DIRS')]

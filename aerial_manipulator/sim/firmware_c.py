@@ -26,7 +26,7 @@ class CFirmware(Firmware):
     """Firmware model flying the C law (see the module doc)."""
 
     def __init__(self, vcfg, scfg) -> None:
-        self._lib = claw.load(vcfg.source or None)
+        self._lib = claw.load(vcfg)          # its numbers, overrides included
         self.claw = claw.CController(self._lib, scfg.firmware.controller,
                                      level_descent_m_s=scfg.firmware.level_descent_rate_m_s)
         timeout_ms = scfg.firmware.augmentation_timeout_s * 1000.0
