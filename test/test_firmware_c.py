@@ -185,6 +185,7 @@ def test_law_equals_the_model_on_a_flown_scenario(vcfg, monkeypatch):
     traj = scenarios.run_scenario(vcfg, load_sim_config(),
                                   flight_test_scenario(duration_s=4.0, feedforward='full',
                                                        l1=True))
+    print(f'\nflown scenario, C vs model: {worst}')
     assert not traj.diverged and worst['ticks'] == 2000
     assert worst['u_sq'] < REL, worst          # relative to the rotor command (+ 1e5 floor)
     assert worst['moment'] < 20 * ABS_NM, worst  # moments ~0.1 N·m: 2e-6 N·m is 2e-5 rel
