@@ -157,7 +157,7 @@ def test_augmentation_drops_to_zero_after_the_timeout_as_the_model(vcfg):
 def test_law_equals_the_model_on_a_flown_scenario(vcfg, monkeypatch):
     """The thesis flight test (feedforward + L1, 25 g unknown payload) flown by the Python
     model; at each 500 Hz tick the C law is fed the same estimate, setpoint and torque."""
-    from aerial_manipulator.nodes.mission import flight_test_scenario
+    from aerial_manipulator.sim.mission import flight_test_scenario
     from aerial_manipulator.sim import scenarios, simulator
     worst = {'u_sq': 0.0, 'moment': 0.0, 'ticks': 0}
 

@@ -14,7 +14,7 @@ import pytest
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
-from aerial_manipulator.nodes.mission import flight_test_scenario
+from aerial_manipulator.sim.mission import flight_test_scenario
 from aerial_manipulator.sim.config import load_sim_config
 from aerial_manipulator.sim.firmware_c import CFirmware
 from aerial_manipulator.sim.scenarios import metrics, run_scenario
