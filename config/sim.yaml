@@ -5,7 +5,11 @@
 schema_version: 1
 
 physics:
-  timestep_s: 0.001                # 1 kHz physics (MuJoCo RK4 integrator)
+  timestep_s: 0.001                # 1 kHz physics
+  # MuJoCo integrator: Euler | implicitfast | implicit | RK4. Chosen by the accuracy test
+  # (sim/accuracy.py, docs/performance_sim.md): the fastest whose chapter-5 metrics stay
+  # within tolerance of a 0.25 ms RK4 reference.
+  integrator: implicitfast
   gravity_m_s2: 9.80665
   ground_plane: true               # landed start on a plane at z = 0
   # Extra shift of the arm's base A from the airframe's centre of mass, added to

@@ -18,14 +18,19 @@ from aerial_manipulator.vehicle_config import (Offset2D, _build, _c, _fail, conf
                                                load_yaml_config)
 
 SIM_SCHEMA_VERSION = 1
+#: MuJoCo's integrators, by their MJCF names.
+INTEGRATORS = ('Euler', 'implicitfast', 'implicit', 'RK4')
 Triple = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
 class Physics:
-    """MuJoCo world: time step s, gravity m/s², ground plane, arm-base shift m, gear height m."""
+    """MuJoCo world: time step s, integrator (MuJoCo's name, chosen by
+    :mod:`aerial_manipulator.sim.accuracy`), gravity m/s², ground plane, arm-base shift m,
+    gear height m."""
 
     timestep_s: float = _c(lo=1e-4, hi=0.005)
+    integrator: str = _c(choices=INTEGRATORS)
     gravity_m_s2: float = _c(nonneg=True, hi=20.0)
     ground_plane: bool = _c()
     extra_base_offset_m: Offset2D = _c()

@@ -31,7 +31,9 @@ The payload mass changes at run time with :func:`set_payload_mass`: it writes
 scratch ``MjData``, since it overwrites the state of the data it is given) and re-runs
 ``mj_forward`` on the live data. Contacts: only the four feet (landing gear) against the
 ground plane, for the landed, disarmed start; links and payload do not collide.
-Integrator ``implicitfast`` (the stiff servo PD and joint damping are implicit), 1 kHz.
+Integrator and step: ``physics.integrator`` at ``physics.timestep_s`` (committed:
+``implicitfast`` at 1 ms, which treats the servo PD's damping implicitly; chosen by
+:mod:`aerial_manipulator.sim.accuracy`, where explicit Euler at 1 ms fails).
 """
 from __future__ import annotations
 
@@ -148,7 +150,8 @@ def build_mjcf(vcfg, scfg, *, payload_kg: float = 0.0) -> str:
               if ph.ground_plane else '')
     return f"""<mujoco model="aerial_manipulator">
   <compiler angle="radian" autolimits="true" inertiafromgeom="false"/>
-  <option timestep="{ph.timestep_s!r}" gravity="0 0 {-ph.gravity_m_s2!r}" integrator="implicitfast"/>
+  <option timestep="{ph.timestep_s!r}" gravity="0 0 {-ph.gravity_m_s2!r}"
+          integrator="{ph.integrator}"/>
   <worldbody>
     {ground}
     <body name="airframe" pos="0 0 {ph.landing_gear_height_m!r}">

@@ -26,6 +26,9 @@ from aerial_manipulator.sim.graph import InProcessGraph
 from aerial_manipulator.sim.simulator import Simulator
 
 ArmProfile = Callable[[float], tuple[float, float]]
+#: The in-process graph is called every 2 ms of sim time (its 500 Hz tick); arm command,
+#: setpoint and the recorded row every 10 ms (100 Hz), whatever ``physics.timestep_s``.
+GRAPH_PERIOD_S, SAMPLE_PERIOD_S = 0.002, 0.01
 
 
 def smooth_move(t: float, t0: float, duration: float, start: float, end: float) -> float:
@@ -147,14 +150,15 @@ def run_scenario(vcfg, scfg, sc: Scenario) -> Trajectory:
     rows = []
     steps = round(sc.duration_s / sim.dt)
     payload_on = sc.payload_kg <= 0.0
-    sub = 2
+    sub = max(1, round(GRAPH_PERIOD_S / sim.dt))      # physics steps per graph call
+    every = max(1, round(SAMPLE_PERIOD_S / sim.dt))   # physics steps per recorded row
     for k in range(0, steps, sub):
         t = sim.time_s
         if not payload_on and t >= sc.payload_time_s - 1e-9:
             sim.set_payload(sc.payload_kg)
             payload_on = True
         cmd = sc.arm(t)
-        if k % 10 == 0:
+        if k % every == 0:
             sim.set_arm_command(cmd, t)
             _send_setpoint(sim, sc, t)
             rows.append(_row(sim, sc, cmd, graph))
