@@ -23,6 +23,7 @@ EXECUTABLES = {
     'flight': 'tools.main_job',
     'reproduce': 'tools.reproduce',
     'design': 'tools.design_cli',
+    'batch_flights': 'tools.batch_flights',
 }
 
 setup(
