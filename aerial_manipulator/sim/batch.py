@@ -26,6 +26,7 @@ import csv
 import io
 import math
 import os
+import resource
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -195,9 +196,10 @@ def _check_resumed(tasks: list[dict], done_rows: list[dict], journal: Path) -> N
 def run_batch(tasks: list[dict], journal: Path, *, engine: str = 'processes',
               workers: int | None = None, address: str | None = None,
               progress: bool = True) -> dict:
-    """Fly every task not yet in ``journal``; returns counts and this run's wall time.
+    """Fly every task not yet in ``journal``; returns counts and this run's times.
 
-    ``{'total', 'skipped' (already in the journal), 'flown', 'wall_s'}``."""
+    ``{'total', 'skipped' (already in the journal), 'flown', 'wall_s', 'cpu_s'}`` (CPU: see
+    :func:`_cpu_s`)."""
     if engine not in ENGINES:
         raise InputError(f'engine must be one of {ENGINES}, got {engine!r}')
     _check_tasks(tasks)
@@ -209,14 +211,22 @@ def run_batch(tasks: list[dict], journal: Path, *, engine: str = 'processes',
     j = Journal(journal, list(done_rows[0]) if done_rows else None)
     bar = Progress(len(tasks), len(tasks) - len(todo), enabled=progress)
     workers = max(1, int(workers or os.cpu_count() or 1))
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu_s()
     if todo:
         runner = {'serial': _serial, 'processes': _processes, 'dask': _dask}[engine]
         for row in runner(todo, workers, address):
             j.append(row)
             bar.tick()
     return {'total': len(tasks), 'skipped': len(tasks) - len(todo), 'flown': len(todo),
-            'wall_s': time.perf_counter() - t0}
+            'wall_s': time.perf_counter() - t0, 'cpu_s': _cpu_s() - c0}
+
+
+def _cpu_s() -> float:
+    """CPU seconds of this process and its ended children (the process pool's workers once
+    it has shut down; a Dask cluster's workers are not children and not counted)."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(
+        resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def _serial(todo, _workers, _address):

@@ -10,7 +10,7 @@ payload mass × arm swing time × configuration. Writes to ``--out`` (default
 the same command after a kill flies only what is missing, see
 :mod:`aerial_manipulator.sim.batch`), ``table.csv`` (the rows sorted by id),
 ``envelope.png`` (heat maps of peak pitch error and peak position error per configuration,
-lost-control cells marked ✕, fig. 4.4's limit at full reach dashed, the thesis' 25 g / 1 s
+lost-control cells grey and marked ✕, fig. 4.4's limit at full reach dashed, the thesis' 25 g / 1 s
 case ringed) and ``summary.md``. The progress bar goes to stderr. ``--engine dask`` with
 ``--address`` runs the same tasks on an existing Dask cluster; without it, on a local one.
 """
@@ -62,14 +62,17 @@ def plot_envelope(rows, payloads, swings, configs, limit_kg: float, path: Path) 
             ('peak_position_error_m', 'peak position error (m)'))
     fig, axes = plt.subplots(2, len(configs), figsize=(4.2 * len(configs), 7.0), squeeze=False)
     for r, (key, label) in enumerate(keys):
-        vals = [grid(rows, key, payloads, swings, c) for c in configs]
-        finite = np.concatenate([v[np.isfinite(v)] for v in vals] + [np.array([1e-3])])
-        norm = LogNorm(vmin=max(finite[finite > 0].min(), 1e-3), vmax=finite.max())
-        for c, (cfg, v) in enumerate(zip(configs, vals)):
+        losts = [grid(rows, 'lost', payloads, swings, c) for c in configs]
+        vals = [np.where(lo == 1.0, np.nan, grid(rows, key, payloads, swings, c))
+                for c, lo in zip(configs, losts)]       # a lost flight's peaks are a crash's
+        kept = np.concatenate([v[np.isfinite(v) & (v > 0)] for v in vals])
+        norm = (LogNorm(vmin=kept.min(), vmax=max(kept.max(), kept.min() * 10))
+                if kept.size else LogNorm(1e-3, 1.0))
+        cmap = plt.get_cmap('viridis').with_extremes(bad='0.85')
+        for c, (cfg, v, lost) in enumerate(zip(configs, vals, losts)):
             ax = axes[r][c]
             im = ax.imshow(np.clip(v, norm.vmin, None), origin='lower', aspect='auto',
-                           norm=norm, cmap='viridis')
-            lost = grid(rows, 'lost', payloads, swings, cfg)
+                           norm=norm, cmap=cmap)
             for i, j in zip(*np.nonzero(lost == 1.0)):
                 ax.text(j, i, '✕', ha='center', va='center', color='red', fontsize=13)
             ax.set_xticks(range(len(swings)), [f'{s:g}' for s in swings])
@@ -82,7 +85,7 @@ def plot_envelope(rows, payloads, swings, configs, limit_kg: float, path: Path) 
                 ax.plot(swings.index(THESIS_CASE[1]), payloads.index(THESIS_CASE[0]), 'o',
                         mfc='none', mec='orange', ms=18, mew=2)
             fig.colorbar(im, ax=ax, shrink=0.8)
-    fig.suptitle(f'Flight envelope (✕ lost control; dashed: fig. 4.4 limit at full reach, '
+    fig.suptitle(f'Flight envelope (✕ grey: lost control; dashed: fig. 4.4 limit at full reach, '
                  f'{limit_kg * 1e3:.0f} g; ring: thesis 25 g / 1 s)')
     fig.tight_layout()
     fig.savefig(path, dpi=100)
@@ -105,8 +108,10 @@ def summary(rows, configs, limit_kg: float, stats: dict) -> str:
                f"peak position {case[0]['peak_position_error_m']:.2f} m")
         lines.append(f'| {c} | {inside} / {len(mine)} | {txt} |')
     lines += ['', f"this run: {stats['flown']} flown, {stats['skipped']} already in the journal, "
-              f"{stats['wall_s']:.1f} s wall"
-              + (f", {stats['flown'] / stats['wall_s']:.3f} flights/s" if stats['flown'] else ''),
+              f"{stats['wall_s']:.1f} s wall, {stats['cpu_s']:.1f} s CPU"
+              + (f", {stats['flown'] / stats['wall_s']:.3f} flights/s, "
+                 f"{stats['cpu_s'] / stats['flown']:.2f} CPU s per flight"
+                 if stats['flown'] else ''),
               '']
     return '\n'.join(lines)
 
