@@ -21,7 +21,8 @@ Printed ratios (medians of CPU time):
 * the in-process graph's share of the simulator-with-graph time;
 * absolute real-time factors, with the load average before and after.
 
-``--profile`` prints the top functions of the simulator case by own CPU time (cProfile).
+``--profile`` prints the top functions of the simulator case by own CPU time (cProfile,
+over ``--seconds`` simulated seconds of a fresh simulator).
 """
 from __future__ import annotations
 
@@ -209,8 +210,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.profile:
         sim = Simulator(vcfg, scfg, seed=0)
         sim.reset(airborne=True)
+        one_second = _simulator(sim, None)
         prof = cProfile.Profile(time.thread_time)
-        prof.runcall(_simulator(sim, None))
+        for _ in range(args.seconds):
+            prof.runcall(one_second)
         pstats.Stats(prof, stream=sys.stdout).sort_stats('tottime').print_stats(15)
     return 0
 
