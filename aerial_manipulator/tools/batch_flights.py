@@ -10,8 +10,8 @@ payload mass × arm swing time × configuration. Writes to ``--out`` (default
 the same command after a kill flies only what is missing, see
 :mod:`aerial_manipulator.sim.batch`), ``table.csv`` (the rows sorted by id),
 ``envelope.png`` (heat maps of peak pitch error and peak position error per configuration,
-lost-control cells grey and marked ✕, fig. 4.4's limit at full reach dashed, the thesis' 25 g / 1 s
-case ringed) and ``summary.md``. The progress bar goes to stderr. ``--engine dask`` with
+lost-control cells grey and marked ✕, fig. 4.4's limit at full reach dashed, the thesis'
+25 g / 1 s case ringed) and ``summary.md``. The progress bar goes to stderr. ``--engine dask`` with
 ``--address`` runs the same tasks on an existing Dask cluster; without it, on a local one.
 """
 from __future__ import annotations

@@ -1,13 +1,15 @@
 """``reproduce``: the thesis' chapter 5, headless, as PNG figures and a Markdown table.
 
-    reproduce [-o OUT_DIR] [--only 5.1 5.2 5.3 flight] [--seed N]
+    reproduce [-o OUT_DIR] [--only 5.1 5.2 5.3 flight envelope] [--seed N]
 
 Writes to ``OUT_DIR`` (default ``out/reproduce/``): ``fig5_01.png`` (PI step responses),
 ``fig5_02.png`` (1 s swing: baseline vs + feedforward), ``fig5_03.png`` (25 g unmodelled
 payload: baseline, + ff, + ff + L1, two scenarios), ``fig5_04.png`` … ``fig5_21.png`` (the
 flight tests in simulation: command, pitch, translation for each of six runs) and
 ``table.md`` (peak / RMS pitch error, peak / RMS position error, peak torque per run; see
-:func:`aerial_manipulator.sim.scenarios.metrics`). Scenario definitions:
+:func:`aerial_manipulator.sim.scenarios.metrics`). ``--only envelope`` (not in the default
+set: 90 flights) writes the flight-envelope map to ``OUT_DIR/envelope/``
+(:mod:`aerial_manipulator.tools.batch_flights`). Scenario definitions:
 :mod:`aerial_manipulator.sim.scenarios`.
 """
 from __future__ import annotations
@@ -151,7 +153,9 @@ def main(argv: list[str] | None = None) -> int:
     """Console entry point (see the module docstring)."""
     p = argparse.ArgumentParser(prog='reproduce', description=__doc__.split('\n')[0])
     p.add_argument('-o', '--output', default='out/reproduce', help='output directory')
-    p.add_argument('--only', nargs='+', choices=PARTS, default=list(PARTS))
+    p.add_argument('--only', nargs='+', choices=PARTS + ('envelope',), default=list(PARTS),
+                   help="parts to run (default all of chapter 5); 'envelope' adds the "
+                        'flight-envelope map (batch_flights envelope: 90 flights, all cores)')
     p.add_argument('--seed', type=int, default=0)
     args = p.parse_args(argv)
     out = Path(args.output)
@@ -163,6 +167,11 @@ def main(argv: list[str] | None = None) -> int:
     for part, fn in (('5.2', fig52), ('5.3', fig53), ('flight', flight)):
         if part in args.only:
             rows += [(tr.name, sc.metrics(tr)) for tr in fn(vcfg, scfg, out, args.seed)]
+    if 'envelope' in args.only:
+        from aerial_manipulator.tools import batch_flights
+        if batch_flights.main(['envelope', '--out', str(out / 'envelope'),
+                               '--seed', str(args.seed)]) != 0:
+            return 2
     table = sc.markdown_table(rows)
     (out / 'table.md').write_text(
         '# Chapter 5 reproduced in simulation\n\nMetric windows: from the manoeuvre (or '
