@@ -48,6 +48,8 @@ def test_sim_config_names_bad_keys():
         load_sim_config(overrides={'mocap': {'dropout_starts_s': [1.0]}})
     with pytest.raises(ConfigError, match='physics.ground_plane'):
         load_sim_config(overrides={'physics': {'ground_plane': 'yes'}})
+    with pytest.raises(ConfigError, match='physics.integrator'):
+        load_sim_config(overrides={'physics': {'integrator': 'rk4'}})
 
 
 @pytest.mark.parametrize('axis', [0, 1, 2])
