@@ -126,7 +126,8 @@ class Journal:
         self.path, self.columns = Path(path), columns
 
     def append(self, row: dict) -> None:
-        """Write one row whole, then flush and fsync (a kill cannot half-record it)."""
+        """Write one row in one call, then flush and fsync: a kill leaves at most a torn last
+        line, which :func:`read_journal` cuts off."""
         new = self.columns is None
         if new:
             self.columns = list(row)
