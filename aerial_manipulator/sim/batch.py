@@ -200,7 +200,7 @@ def run_batch(tasks: list[dict], journal: Path, *, engine: str = 'processes',
     """Fly every task not yet in ``journal``; returns counts and this run's times.
 
     ``{'total', 'skipped' (already in the journal), 'flown', 'wall_s', 'cpu_s'}`` (CPU: see
-    :func:`_cpu_s`)."""
+    :func:`_cpu_s`; None on Dask, whose workers' time this process does not see)."""
     if engine not in ENGINES:
         raise InputError(f'engine must be one of {ENGINES}, got {engine!r}')
     _check_tasks(tasks)
@@ -219,12 +219,13 @@ def run_batch(tasks: list[dict], journal: Path, *, engine: str = 'processes',
             j.append(row)
             bar.tick()
     return {'total': len(tasks), 'skipped': len(tasks) - len(todo), 'flown': len(todo),
-            'wall_s': time.perf_counter() - t0, 'cpu_s': _cpu_s() - c0}
+            'wall_s': time.perf_counter() - t0,
+            'cpu_s': None if engine == 'dask' else _cpu_s() - c0}
 
 
 def _cpu_s() -> float:
     """CPU seconds of this process and its ended children (the process pool's workers once
-    it has shut down; a Dask cluster's workers are not children and not counted)."""
+    it has shut down)."""
     me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(
         resource.RUSAGE_CHILDREN)
     return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime

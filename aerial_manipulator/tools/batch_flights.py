@@ -108,10 +108,10 @@ def summary(rows, configs, limit_kg: float, stats: dict) -> str:
                f"peak position {case[0]['peak_position_error_m']:.2f} m")
         lines.append(f'| {c} | {inside} / {len(mine)} | {txt} |')
     lines += ['', f"this run: {stats['flown']} flown, {stats['skipped']} already in the journal, "
-              f"{stats['wall_s']:.1f} s wall, {stats['cpu_s']:.1f} s CPU"
-              + (f", {stats['flown'] / stats['wall_s']:.3f} flights/s, "
-                 f"{stats['cpu_s'] / stats['flown']:.2f} CPU s per flight"
-                 if stats['flown'] else ''),
+              f"{stats['wall_s']:.1f} s wall"
+              + (f", {stats['flown'] / stats['wall_s']:.3f} flights/s" if stats['flown'] else '')
+              + (f", {stats['cpu_s']:.1f} s CPU, {stats['cpu_s'] / stats['flown']:.2f} CPU s "
+                 'per flight' if stats['flown'] and stats['cpu_s'] is not None else ''),
               '']
     return '\n'.join(lines)
 
