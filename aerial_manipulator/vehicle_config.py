@@ -176,6 +176,17 @@ class L1:
 
 
 @dataclass(frozen=True)
+class L1Geometric:
+    """L1 augmentation of the geometric controller (control.l1_geometric)."""
+
+    axes: tuple[str, ...] = _c(choices=('roll', 'pitch', 'yaw'))
+    adaptation_period_s: float = _c(positive=True, hi=0.1)
+    predictor_pole_1_s: float = _c(positive=True)
+    filter_bandwidth_rad_s: float = _c(positive=True)
+    sigma_limit_nm: float = _c(positive=True)
+
+
+@dataclass(frozen=True)
 class VehicleConfig:
     """The whole build. ``source`` is the file it came from (not a YAML key)."""
 
@@ -189,6 +200,7 @@ class VehicleConfig:
     position_pi: PositionPI = _c()
     geometric: Geometric = _c()
     l1: L1 = _c()
+    l1_geometric: L1Geometric = _c()
     source: str = field(default='', compare=False, metadata={'internal': True})
 
     @property

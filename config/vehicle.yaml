@@ -169,3 +169,12 @@ l1:
   # Clamp on sigma_hat_1 (N·m, ~2.5x the arm + a 25 g payload at full reach); each
   # sigma_hat_2 entry is clamped at sigma_limit / (J0 * omega) (control.l1 module doc).
   sigma_limit_nm: 0.2
+
+l1_geometric:
+  # L1 augmentation of the geometric controller (control.l1_geometric: predictor on the body
+  # rates, matched sigma in the three moment channels, C(s) = omega / (s + omega)).
+  axes: [roll, pitch, yaw]
+  adaptation_period_s: 0.002       # T_s: the 500 Hz grid of the vehicle's samples
+  predictor_pole_1_s: 40.0         # a_s of A_s = -a_s I
+  filter_bandwidth_rad_s: 20.0     # omega of C(s); 1.5 omega T_s <= 30 deg is checked
+  sigma_limit_nm: 0.2              # clamp on each sigma_hat component, N·m

@@ -134,15 +134,17 @@ def _send_setpoint(sim, sc: Scenario, t: float) -> None:
         sim.set_attitude_setpoint((0.0, 0.0, 0.0), sc.hold[2], t)
 
 
-def run_scenario(vcfg, scfg, sc: Scenario) -> Trajectory:
-    """Fly ``sc`` from a hover at ``sc.hold`` and return its :class:`Trajectory`."""
+def run_scenario(vcfg, scfg, sc: Scenario, *, graph_factory=InProcessGraph) -> Trajectory:
+    """Fly ``sc`` from a hover at ``sc.hold`` and return its :class:`Trajectory`.
+    ``graph_factory(vcfg, **options)`` builds the ground side (default the
+    :class:`InProcessGraph`; :mod:`.l1_geometric_flight` passes the geometric L1's)."""
     v, s = _configs(vcfg, scfg, sc)
     sim = Simulator(v, s, seed=sc.seed)
     arm0 = sc.arm(0.0)
     sim.reset(airborne=True, position=sc.hold, arm_angles=arm0)
-    graph = InProcessGraph(v, feedforward=sc.feedforward, l1=sc.l1, tap=sc.tap,
-                           inertial_gravity=sc.inertial_gravity,
-                           gravity_reference=sc.gravity_reference, l1_inertia=sc.l1_inertia)
+    graph = graph_factory(v, feedforward=sc.feedforward, l1=sc.l1, tap=sc.tap,
+                          inertial_gravity=sc.inertial_gravity,
+                          gravity_reference=sc.gravity_reference, l1_inertia=sc.l1_inertia)
     graph.reset(arm0)
     rows = []
     steps = round(sc.duration_s / sim.dt)
