@@ -210,7 +210,9 @@ def test_l1_node_sigma_hat_of_constant_disturbance(ros_context, cfg):
         h.close()
 
 
-def test_l1_node_without_integrators_publishes_zero_and_says_so(ros_context):
+def test_l1_node_without_integrators_or_moment_publishes_zero_and_says_so(ros_context):
+    """No integrator topics: the geometric form; without control/moment it has nothing to
+    predict with either, so zero, and the warning names the topic."""
     h = Harness(ros_context, L1Node, {**FAST, 'match_timeout_s': 0.0},
                 listen=[(WrenchStamped, 'control/l1')])
     try:
@@ -220,7 +222,8 @@ def test_l1_node_without_integrators_publishes_zero_and_says_so(ros_context):
             out = h.step([('imu', imu(T0 + k * DT, pitch=0.2))], 'control/l1')
             assert out.wrench.torque.y == 0.0
         d = h.diagnostics()
-        assert 'geometric baseline' in d['__message__'] and d['value.mode'] == 'zero'
+        assert 'control/moment' in d['__message__'] and d['value.mode'] == 'zero'
+        assert d['value.form'] == 'geometric'
     finally:
         h.close()
 

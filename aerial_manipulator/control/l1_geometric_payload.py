@@ -36,6 +36,7 @@ class GeometricPayloadEstimator:
         self.arm = ArmModel(ArmParams.from_config(cfg), cfg.manipulator.modelled_payload_kg)
         self.max_arm_rate = positive_scalar('max_arm_rate_rad_s', max_arm_rate_rad_s)
         self.last = PayloadEstimate(None, None, 'no sample yet')
+        self.lever_arm_m = 0.0      # x_tip of the last sample taken, m (> 0 forward)
 
     def reset(self) -> None:
         """Empty the window."""
@@ -57,5 +58,6 @@ class GeometricPayloadEstimator:
         b = finite_scalar('arm_angles[1]', arm_angles[1]) + th
         known = (finite_scalar('feedforward_nm', feedforward_nm)
                  + self.arm.reaction_torque(a, b, 0.0, 0.0, 0.0, 0.0, gravity_only=True))
+        self.lever_arm_m = self.arm.tip_position(a, b)[0]
         self.last = self.fit.update(d_hat_pitch_nm, a, b, known_torque_nm=known)
         return self.last

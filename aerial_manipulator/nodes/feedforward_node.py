@@ -10,6 +10,13 @@ sample t and stamped t:
 * ``arm/joint_states`` (JointState): the servo estimate — body-relative angles (rad) and
   rates (rad/s) — with effort = the estimated joint torques τ̂1, τ̂2 (N·m, full model).
 
+With ``follow_payload_estimate`` it also subscribes ``l1/payload_mass`` (Vector3Stamped from the
+geometric L1: x the payload estimate kg, y its 1-σ kg) and models ``payload_mass`` + x at the
+tip whenever y ≤ ``follow_max_sigma_kg`` (off by default). The estimate comes from the
+disturbance *beyond* the applied feedforward, so following it does not move it
+(:mod:`aerial_manipulator.control.l1_geometric_payload`); it arrives a tick after the sample it
+was made from, so a lockstep run that follows it is not tick-for-tick deterministic.
+
 Inputs per sample: θ from the imu attitude (ZYX Euler pitch, > 0 nose down), θ̇ ≈ gyro q (the
 pitch-rate term of the Euler-angle kinematics; exact at zero roll), θ̈ from
 ``angular_acceleration`` stamped t (waited for, :mod:`.matching`). Fallback when it does not
@@ -42,7 +49,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from geometry_msgs.msg import AccelStamped, WrenchStamped
+from geometry_msgs.msg import AccelStamped, Vector3Stamped, WrenchStamped
 from sensor_msgs.msg import Imu, JointState
 
 from aerial_manipulator.control.feedforward import (GRAVITY_REFERENCES, MODES,
@@ -55,6 +62,7 @@ from aerial_manipulator.nodes.matching import Need, StampMatcher
 from aerial_manipulator.nodes.params import NodeParams, param
 
 ACCEL = 'angular_acceleration'
+PAYLOAD = 'l1/payload_mass'
 COMMAND = 'arm/command'
 
 
@@ -74,6 +82,11 @@ class FeedforwardParams(NodeParams):
     match_command: bool = param(False, 'Use the arm command stamped before each imu sample, '
                                 'waited for (lockstep: a command every tick); off: the '
                                 'latest received.', read_only=True)
+    follow_payload_estimate: bool = param(
+        False, 'Model payload_mass + the l1/payload_mass estimate (geometric L1) whenever its '
+        '1-sigma is at most follow_max_sigma_kg.', read_only=True)
+    follow_max_sigma_kg: float = param(0.005, 'Largest 1-sigma of a payload estimate '
+                                       'followed, kg.', lo=1e-5, hi=1.0)
 
 
 class FeedforwardNode(GraphNode):
@@ -105,6 +118,8 @@ class FeedforwardNode(GraphNode):
         self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1,
                        raw=True)
         self.subscribe(AccelStamped, ACCEL, self.on_accel, raw=True)
+        if self.params.follow_payload_estimate:
+            self.subscribe(Vector3Stamped, PAYLOAD, self.on_payload_estimate, raw=True)
 
     def vehicle_defaults(self, cfg) -> dict:
         return {'mode': cfg.feedforward.mode, 'payload_mass': cfg.manipulator.modelled_payload_kg}
@@ -114,6 +129,18 @@ class FeedforwardNode(GraphNode):
         self.ff.set_gravity_reference(new.gravity_reference)
         self.ff.set_payload(new.payload_mass)
         self.matcher.set_timeout(new.accel_timeout_s)
+
+    def on_payload_estimate(self, data: bytes) -> None:
+        """``l1/payload_mass`` (x kg, y 1-σ kg): follow it while y ≤ follow_max_sigma_kg;
+        the modelled payload becomes ``payload_mass`` + x (at least 0)."""
+        v = convert.vector3_from_cdr(data, limit=1.0, name=PAYLOAD)
+        self.check_stamp(PAYLOAD, v.stamp_ns)
+        mass, sigma = float(v.vector[0]), float(v.vector[1])
+        if not 0.0 <= sigma <= self.params.follow_max_sigma_kg:
+            self.diag.event('payload_estimate_not_followed')
+            return
+        self.ff.set_payload(max(0.0, self.params.payload_mass + mass))
+        self.diag.values['followed_payload_kg'] = f'{self.ff.payload_kg:.5f}'
 
     def on_command(self, data: bytes) -> None:
         j = convert.joint_state_from_cdr(data)

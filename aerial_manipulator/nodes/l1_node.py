@@ -12,11 +12,17 @@ imu stamps, and publishes, stamped t, on reliable QoS:
 * ``l1/disturbance`` (WrenchStamped): torque = σ̂₁ per axis, N·m (the matched estimate).
 
 A vehicle sample that does not come within ``match_timeout_s`` is replaced by the last one
-received (``event.held.<topic>``). Under the geometric baseline the integrator topics are
-absent (no publisher, nothing received): there is no x_I1, x_I2 to predict with, so the node
-says so (log + ``/diagnostics`` warning) and publishes zero, as DESIGN.md asks. The design
-is checked at start-up (A_m Hurwitz, H₁ minimum-phase, C(s) stable): a failing one makes the
-node refuse to start with the reason.
+received (``event.held.<topic>``). The design is checked at start-up (A_m Hurwitz, H₁
+minimum-phase, C(s) stable): a failing one makes the node refuse to start with the reason.
+
+**Form.** The node takes the form of what the vehicle publishes: integrator topics with a
+publisher → the PI form above; none (the geometric baseline publishes none) → the geometric
+form (:mod:`.l1_geometric_form`: ``imu`` gyro, ``control/moment`` and
+``control/feedforward_applied`` into
+:class:`~aerial_manipulator.control.l1_geometric.GeometricL1`, also ``l1/payload_mass``),
+whose design is checked at start-up as well. The choice is logged and on ``/diagnostics``
+(``value.form``: ``pi`` | ``geometric``), looked at again every :data:`FORM_CHECK_S`; each form
+waits only for its own topics.
 """
 from __future__ import annotations
 
@@ -30,6 +36,7 @@ from aerial_manipulator.control.l1 import L1Augmentation
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.nodes import convert
 from aerial_manipulator.nodes.common import COMMAND_QOS, GraphNode, main_for
+from aerial_manipulator.nodes.l1_geometric_form import APPLIED, MOMENT, GeometricForm
 from aerial_manipulator.nodes.matching import Need, StampMatcher
 from aerial_manipulator.nodes.params import NodeParams, param
 
@@ -38,7 +45,8 @@ RATE_INT = 'control/rate_integral'
 ATT_INT = 'control/attitude_integral'
 LIMIT = {REFERENCE: convert.LIMITS.angle_rad, RATE_INT: convert.LIMITS.integrator,
          ATT_INT: convert.LIMITS.integrator}
-ABSENT = 'integrator topics absent (geometric baseline?): publishing zero augmentation'
+#: How often the node looks again at which form the vehicle's topics call for, s.
+FORM_CHECK_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -62,13 +70,20 @@ class L1Node(GraphNode):
         self._last_stamp: int | None = None
         self.pub = self.create_publisher(WrenchStamped, 'control/l1', COMMAND_QOS)
         self.pub_sigma = self.create_publisher(WrenchStamped, 'l1/disturbance', COMMAND_QOS)
-        needs = {REFERENCE: Need.SAME, RATE_INT: Need.SAME, ATT_INT: Need.SAME}
+        self.geometric = GeometricForm(self, pub=self.pub, pub_sigma=self.pub_sigma,
+                                       max_gap_s=self.params.max_gap_s)
+        needs = {REFERENCE: Need.SAME, RATE_INT: Need.SAME, ATT_INT: Need.SAME,
+                 MOMENT: Need.SAME, APPLIED: Need.SAME}
         self.matcher = StampMatcher(self, needs, self.on_matched,
                                     timeout_s=self.params.match_timeout_s)
         self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1,
                        raw=True)
-        for topic in needs:
+        for topic in (REFERENCE, RATE_INT, ATT_INT):
             self.subscribe(Vector3Stamped, topic, self.on_vehicle(topic), raw=True)
+        for topic in (MOMENT, APPLIED):
+            self.subscribe(WrenchStamped, topic, self.on_wrench(topic), raw=True)
+        self.form: str | None = None
+        self._form_checked_ns = 0
 
     def on_params_changed(self, new: L1NodeParams) -> None:
         self.matcher.set_timeout(new.match_timeout_s)
@@ -76,7 +91,41 @@ class L1Node(GraphNode):
     def on_imu(self, data: bytes) -> None:
         s = convert.imu_from_cdr(data)
         self.check_stamp('imu', s.stamp_ns)
+        self._choose_form()
         self.matcher.add_primary(s.stamp_ns, s)
+
+    def _choose_form(self) -> None:
+        """PI form while an integrator topic has a publisher, else geometric (module doc)."""
+        now = self.steady_ns()
+        if self.form is not None and now - self._form_checked_ns < FORM_CHECK_S * 1e9:
+            return
+        self._form_checked_ns = now
+        last = self.matcher.last_delivered_ns(RATE_INT)    # a publisher not yet discovered
+        pi = (self.count_publishers(RATE_INT) + self.count_publishers(ATT_INT) > 0
+              or (last is not None and now - last < FORM_CHECK_S * 1e9))
+        form = 'pi' if pi else 'geometric'
+        if form == self.form:
+            return
+        self.form = form
+        self.diag.values['form'] = form
+        for topic in (REFERENCE, RATE_INT, ATT_INT):
+            self.matcher.set_read(topic, form == 'pi')
+        for topic in (MOMENT, APPLIED):
+            self.matcher.set_read(topic, form == 'geometric')
+        self._last_stamp = None
+        self.l1.reset()
+        self.geometric.reset()
+        self.get_logger().info(
+            'L1 form: ' + ('PI (integrator topics present: thesis 3.4)' if form == 'pi' else
+                           'geometric (no integrator topics: control.l1_geometric on '
+                           'control/moment)'))
+
+    def on_wrench(self, topic: str):
+        def handler(data: bytes) -> None:
+            w = convert.wrench_from_cdr(data)
+            self.check_stamp(topic, w.stamp_ns)
+            self.matcher.add_aux(topic, w.stamp_ns, w)
+        return handler
 
     def on_vehicle(self, topic: str):
         def handler(data: bytes) -> None:
@@ -95,7 +144,11 @@ class L1Node(GraphNode):
         return held[1]
 
     def on_matched(self, stamp_ns: int, imu, matched: dict, missing) -> None:
-        values = {t: self._vehicle_value(stamp_ns, t, matched) for t in matched}
+        if self.form == 'geometric':
+            self._on_geometric(stamp_ns, imu, matched)
+            return
+        values = {t: self._vehicle_value(stamp_ns, t, matched)
+                  for t in (REFERENCE, RATE_INT, ATT_INT)}
         if values[RATE_INT] is None or values[ATT_INT] is None or values[REFERENCE] is None:
             self._publish_zero(stamp_ns, values)
             return
@@ -118,12 +171,19 @@ class L1Node(GraphNode):
             self.pub_sigma.publish(convert.wrench_cdr(stamp_ns, convert.ZERO3,
                                                       self.l1.disturbance_torque_nm))
 
+    def _on_geometric(self, stamp_ns: int, imu, matched: dict) -> None:
+        moment = self._vehicle_value(stamp_ns, MOMENT, matched)
+        if moment is None:
+            self._publish_zero(stamp_ns, {MOMENT: None})
+            return
+        applied = matched[APPLIED][1] if matched[APPLIED] is not None else None
+        self.diag.warning = ''
+        self.diag.values['mode'] = 'augmenting'
+        self.geometric.step(stamp_ns, imu, moment, applied)
+
     def _publish_zero(self, stamp_ns: int, values: dict) -> None:
         absent = [t for t, v in values.items() if v is None]
-        if values[RATE_INT] is None and values[ATT_INT] is None:
-            why = ABSENT
-        else:
-            why = f'no sample yet on {", ".join(absent)}: publishing zero augmentation'
+        why = f'no sample yet on {", ".join(absent)}: publishing zero augmentation'
         self.diag.warning = why
         self.diag.values['mode'] = 'zero'
         self.diag.event('zero_output')

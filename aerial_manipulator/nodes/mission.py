@@ -19,7 +19,7 @@ import math
 from aerial_manipulator.sim.scenarios import Scenario, swing_profile, waypoint_profile
 
 #: Names accepted by sim_node's ``mission`` parameter.
-MISSIONS = ('none', 'hover', 'flight_test', 'payload_swing')
+MISSIONS = ('none', 'hover', 'flight_test', 'payload_swing', 'flight_test_geometric')
 #: The flight test's hover point, m (world): 1 m above the origin (thesis 5.2).
 FLIGHT_TEST_HOLD_M = (0.0, 0.0, 1.0)
 #: Its unmodelled payload at the end effector, kg (thesis 5.1.3 / 5.2: 25 g).
@@ -84,4 +84,7 @@ def mission_scenario(name: str, *, duration_s: float, payload_kg: float) -> Scen
         return flight_test_scenario(duration_s=duration_s, payload_kg=payload_kg)
     if name == 'payload_swing':
         return payload_swing_scenario(duration_s=duration_s, payload_kg=payload_kg)
+    if name == 'flight_test_geometric':   # the flight test under the geometric baseline
+        from aerial_manipulator.sim.l1_geometric_flight import geometric_flight_scenario
+        return geometric_flight_scenario(duration_s=duration_s, payload_kg=payload_kg)
     raise ValueError(f'mission must be one of {list(MISSIONS)}, got {name!r}')

@@ -12,7 +12,8 @@ moment N·m, augmentation included), ``control/feedforward_applied`` (torque N·
 that moment which is feedforward — the one the firmware applied at t_k, received a radio
 latency earlier; what the moment minus the feedforward must subtract, see
 :mod:`aerial_manipulator.sim.graph`), ``control/attitude_reference`` (roll, pitch, yaw rad),
-``control/rate_integral`` x_I1 and ``control/attitude_integral`` x_I2; ``mocap/pose`` as
+``control/rate_integral`` x_I1 and ``control/attitude_integral`` x_I2 (only under
+``firmware.controller: pi``: a geometric firmware's are owned by no controller); ``mocap/pose`` as
 each Vicon pose comes out of its latency (stamped with its capture time, ``world``,
 best-effort, 240 Hz); ``sim/ground_truth`` (Odometry: pose in ``world``, twist in
 ``base_link``) and ``sim/arm_joint_states`` (body-relative angles rad, rates rad/s, joint
@@ -250,8 +251,12 @@ class SimNode(GraphNode):
         self.pub_moment = pub(WrenchStamped, 'control/moment', COMMAND_QOS)
         self.pub_ff_applied = pub(WrenchStamped, 'control/feedforward_applied', COMMAND_QOS)
         self.pub_ref = pub(Vector3Stamped, 'control/attitude_reference', COMMAND_QOS)
-        self.pub_xi1 = pub(Vector3Stamped, 'control/rate_integral', COMMAND_QOS)
-        self.pub_xi2 = pub(Vector3Stamped, 'control/attitude_integral', COMMAND_QOS)
+        # the PI integrators only where the PI baseline is the controller (a geometric
+        # firmware's are idle: no controller owns them, and l1_node reads their absence)
+        self.pub_xi1 = self.pub_xi2 = None
+        if self.sim.firmware.controller == 'pi':
+            self.pub_xi1 = pub(Vector3Stamped, 'control/rate_integral', COMMAND_QOS)
+            self.pub_xi2 = pub(Vector3Stamped, 'control/attitude_integral', COMMAND_QOS)
         self.pub_mocap = pub(PoseStamped, 'mocap/pose', SENSOR_QOS)
         # Reliable and 100 deep: test rigs and recorders that stall for a moment under load
         # still get every ground-truth sample (lockstep does not wait for them).
@@ -437,8 +442,9 @@ class SimNode(GraphNode):
         self.pub_moment.publish(cv.wrench_cdr(stamp_ns, (0.0, 0.0, tel.thrust_n), tel.moment))
         self.pub_ff_applied.publish(cv.wrench_cdr(stamp_ns, (0.0, 0.0, 0.0), tel.feedforward))
         self.pub_ref.publish(cv.vector3_cdr(stamp_ns, tel.attitude_ref))
-        self.pub_xi1.publish(cv.vector3_cdr(stamp_ns, tel.rate_integral))
-        self.pub_xi2.publish(cv.vector3_cdr(stamp_ns, tel.attitude_integral))
+        if self.pub_xi1 is not None:
+            self.pub_xi1.publish(cv.vector3_cdr(stamp_ns, tel.rate_integral))
+            self.pub_xi2.publish(cv.vector3_cdr(stamp_ns, tel.attitude_integral))
         if self.tick % self._truth_every == 0:
             self._publish_truth(stamp_ns)
         if stamp_ns % 1_000_000_000 == 0:
