@@ -111,3 +111,54 @@ def test_payload_estimator_closed_form_and_moving_arm():
     assert e.mass_kg == pytest.approx(0.03, rel=1e-9)
     e = est.update(d, body, (0.5, 0.0), th, u_ff)
     assert e.mass_kg is None and 'arm moving' in e.reason
+
+
+def _publishes(node, topic: str) -> bool:
+    name = node.resolve_topic_name(topic)
+    return any(p.topic_name == name for p in node.publishers)
+
+
+@pytest.mark.parametrize('mission, integrators', [('flight_test_geometric', False),
+                                                  ('flight_test', True)])
+def test_sim_node_publishes_integrators_only_under_the_pi_firmware(ros_context, mission,
+                                                                   integrators):
+    from rclpy.parameter import Parameter
+
+    from aerial_manipulator.nodes.sim_node import SimNode
+    sim = SimNode(context=ros_context, parameter_overrides=[
+        Parameter('mission', value=mission), Parameter('real_time_factor', value=0.0),
+        Parameter('start_airborne', value=True)])
+    try:
+        assert _publishes(sim, 'control/rate_integral') is integrators
+        assert _publishes(sim, 'control/attitude_integral') is integrators
+        assert _publishes(sim, 'control/moment') and _publishes(sim, 'control/attitude_reference')
+    finally:
+        sim.destroy_node()
+
+
+@pytest.mark.parametrize('controller, integrators', [('geometric', False), ('pi', True)])
+def test_bridge_logs_and_publishes_integrators_only_for_the_pi_controller(
+        ros_context, tmp_path, controller, integrators):
+    import socket
+
+    from rclpy.parameter import Parameter
+
+    from aerial_manipulator.crazyflie.log_plan import bridge_plan
+    from aerial_manipulator.nodes.bridge_node import BridgeNode
+    logged = {g.key for b in bridge_plan(controller=controller) for g in b.groups}
+    assert ('rate_integral' in logged) is integrators
+    assert ('attitude_integral' in logged) is integrators
+    assert {'moment', 'gyro', 'attitude_ref', 'app_seq'} <= logged
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:   # nobody answers there
+        s.bind(('127.0.0.1', 0))
+        port = s.getsockname()[1]
+    node = BridgeNode(context=ros_context, parameter_overrides=[
+        Parameter('uri', value=f'udp://127.0.0.1:{port}'),
+        Parameter('toc_cache_dir', value=str(tmp_path)),
+        Parameter('controller', value=controller)])
+    try:
+        assert _publishes(node, 'control/rate_integral') is integrators
+        assert _publishes(node, 'control/attitude_integral') is integrators
+        assert _publishes(node, 'control/attitude_reference')
+    finally:
+        node.destroy_node()

@@ -109,9 +109,19 @@ def plan_blocks(groups, *, period_ms: int, name: str,
     return [BlockPlan(f'{name}{i}', period, tuple(b)) for i, b in enumerate(bins)]
 
 
-def bridge_plan(*, rate_hz: float = 100.0, battery_rate_hz: float = 2.0) -> list[BlockPlan]:
-    """The bridge's blocks: the fast groups at ``rate_hz``, the battery at ``battery_rate_hz``."""
+#: Fast groups only the PI baseline owns (x_I1, x_I2): not logged under another controller.
+PI_ONLY_GROUPS = ('rate_integral', 'attitude_integral')
+CONTROLLERS = ('pi', 'geometric')
+
+
+def bridge_plan(*, rate_hz: float = 100.0, battery_rate_hz: float = 2.0,
+                controller: str = 'pi') -> list[BlockPlan]:
+    """The bridge's blocks: the fast groups at ``rate_hz`` (without :data:`PI_ONLY_GROUPS`
+    unless ``controller`` is ``'pi'``), the battery at ``battery_rate_hz``."""
+    if controller not in CONTROLLERS:
+        raise ConfigError(f'controller must be one of {list(CONTROLLERS)}, got {controller!r}')
     fast = int(round(1000.0 / positive_scalar('rate_hz', rate_hz)))
     slow = int(round(1000.0 / positive_scalar('battery_rate_hz', battery_rate_hz)))
-    return (plan_blocks(FAST_GROUPS, period_ms=fast, name='fast')
+    groups = tuple(g for g in FAST_GROUPS if controller == 'pi' or g.key not in PI_ONLY_GROUPS)
+    return (plan_blocks(groups, period_ms=fast, name='fast')
             + plan_blocks(SLOW_GROUPS, period_ms=slow, name='slow'))

@@ -13,7 +13,8 @@ the gyro's block triggers it, with the latest attitude and accelerometer),
 ``control/feedforward_applied`` (torque N·m: the feedforward part of the app packet in force
 in that tick's moment, from the logged ``amctl.seq``; see
 :mod:`~aerial_manipulator.crazyflie.log_plan`), ``control/attitude_reference``,
-``control/rate_integral`` (x_I1), ``control/attitude_integral`` (x_I2), ``battery``;
+``control/rate_integral`` (x_I1), ``control/attitude_integral`` (x_I2) — these two only with
+``controller: pi``, the vehicle's baseline (no other controller owns them) —, ``battery``;
 ``/diagnostics`` (link state, reconnects, log rates, app-channel RTT).
 
 Sends: ``odom`` → extpose, at most ``extpose_rate_hz``; the latest ``cmd/pose`` → position
@@ -55,7 +56,7 @@ from aerial_manipulator.crazyflie.bridge_logic import (AugmentationMixer, RateGa
                                                        SentFeedforward, SetpointGuard,
                                                        VehicleClock, vehicle_values)
 from aerial_manipulator.crazyflie.link import CrazyflieLink
-from aerial_manipulator.crazyflie.log_plan import bridge_plan
+from aerial_manipulator.crazyflie.log_plan import CONTROLLERS, PI_ONLY_GROUPS, bridge_plan
 from aerial_manipulator.errors import InputError
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.nodes import convert
@@ -103,6 +104,9 @@ class BridgeParams(NodeParams):
     odom_max_position_std_m: float = param(
         0.02, 'odom whose position σ (from its covariance) exceeds this is not a measurement '
         '(e.g. a held pose during a mocap dropout): not sent, not fresh, m.', lo=1e-4, hi=10.0)
+    controller: str = param('pi', "The vehicle's baseline controller: pi | geometric (then "
+                            'the PI integrators are neither logged nor published).',
+                            choices=CONTROLLERS, read_only=True)
     link_timeout_s: float = param(0.5, 'Silence on the link that counts as lost, s (wall).',
                                   lo=0.1, hi=10.0, read_only=True)
     reconnect_backoff_s: float = param(0.2, 'First reconnect delay, doubled up to 2 s, s.',
@@ -143,7 +147,8 @@ class BridgeNode(GraphNode):
         self._wake = self.create_guard_condition(self.drain)
         cache = prm.toc_cache_dir or os.path.expanduser('~/.cache/aerial_manipulator/cf_toc')
         self.link = CrazyflieLink(
-            prm.uri, bridge_plan(rate_hz=prm.log_rate_hz, battery_rate_hz=prm.battery_rate_hz),
+            prm.uri, bridge_plan(rate_hz=prm.log_rate_hz, battery_rate_hz=prm.battery_rate_hz,
+                                 controller=prm.controller),
             cache_dir=cache, link_timeout_s=prm.link_timeout_s,
             backoff_initial_s=prm.reconnect_backoff_s, notify=self._wake.trigger)
         self.diag.warning = f'connecting to {prm.uri}'
@@ -162,7 +167,8 @@ class BridgeNode(GraphNode):
         self.pub_ff_applied = self.create_publisher(WrenchStamped, 'control/feedforward_applied',
                                                     COMMAND_QOS)
         self.pub_vec = {k: self.create_publisher(Vector3Stamped, t, COMMAND_QOS)
-                        for k, t in _VECTOR_TOPICS.items()}
+                        for k, t in _VECTOR_TOPICS.items()
+                        if self.params.controller == 'pi' or k not in PI_ONLY_GROUPS}
         self.pub_battery = self.create_publisher(BatteryState, 'battery', COMMAND_QOS)
 
     def _make_subscriptions(self) -> None:
