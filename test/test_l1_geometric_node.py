@@ -162,3 +162,37 @@ def test_bridge_logs_and_publishes_integrators_only_for_the_pi_controller(
         assert _publishes(node, 'control/attitude_reference')
     finally:
         node.destroy_node()
+
+
+def test_payload_follower_takes_confident_estimates_at_its_slew_rate():
+    """ROS-free: base 0.01 kg, estimate 0.025 ± 0.001 kg at 500 Hz: the modelled payload
+    ramps at 0.05 kg/s (0.5 s to the 0.035 kg target, then stays); an estimate with a 1-σ
+    above the limit, or none, holds it."""
+    from aerial_manipulator.control.l1_geometric_payload import PayloadFollower
+    f = PayloadFollower(0.01, max_sigma_kg=0.005, max_rate_kg_s=0.05)
+    got = [f.update(k * 0.002, 0.025, 0.001) for k in range(400)]
+    assert got[125] == pytest.approx(0.01 + 0.05 * 0.25, abs=1e-12)
+    assert got[-1] == pytest.approx(0.035, abs=1e-12)
+    assert f.update(0.802, 0.0, 0.006) == pytest.approx(0.035)
+    assert f.update(0.804, None, None) == pytest.approx(0.035)
+
+
+def test_feedforward_node_follows_the_payload_estimate_when_asked(ros_context):
+    """feedforward_node with follow_payload_estimate: l1/payload_mass 25 g ± 1 g for 0.6 s
+    of stamps moves its modelled payload to 25 g (diagnostics), one with a 1-σ of 20 g is
+    counted as not followed."""
+    from aerial_manipulator.nodes.feedforward_node import FeedforwardNode
+    h = Harness(ros_context, FeedforwardNode,
+                {'diagnostics_period_s': 0.1, 'follow_payload_estimate': True})
+    try:
+        h.publisher(Vector3Stamped, 'l1/payload_mass')
+        h.connect(['l1/payload_mass'], [])
+        for k in range(300):
+            h.step([('l1/payload_mass', cv.vector3_msg(T0 + k * DT, (0.025, 0.001, 0.2)))],
+                   None)
+        h.step([('l1/payload_mass', cv.vector3_msg(T0 + 300 * DT, (0.0, 0.02, 0.2)))], None)
+        assert h.spin_until(lambda: h.node.ff.payload_kg == pytest.approx(0.025), 5.0)
+        assert h.spin_until(lambda: h.diagnostics().get(
+            'event.payload_estimate_not_followed') == '1', 5.0)
+    finally:
+        h.close()

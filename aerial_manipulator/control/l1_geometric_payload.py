@@ -61,3 +61,33 @@ class GeometricPayloadEstimator:
         self.lever_arm_m = self.arm.tip_position(a, b)[0]
         self.last = self.fit.update(d_hat_pitch_nm, a, b, known_torque_nm=known)
         return self.last
+
+
+class PayloadFollower:
+    """The payload a feedforward models when it follows the estimate: ``base_kg`` + m̂_p,
+    taken only while the 1-σ is at most ``max_sigma_kg``, and moved towards it at no more than
+    ``max_rate_kg_s`` (kg/s). Why the slew limit: the moment the feedforward takes the payload
+    over, the L1's d̂ (measured beyond the applied feedforward) drops by the same torque, but
+    its u_a decays only as fast as C(s) (1/ω = 50 ms); a step would count the payload twice
+    for that long. Ramping over ≫ 1/ω (25 g in 0.5 s at the default) hands it over smoothly.
+    """
+
+    def __init__(self, base_kg: float, *, max_sigma_kg: float = 0.005,
+                 max_rate_kg_s: float = 0.05) -> None:
+        self.base_kg = float(base_kg)
+        self.max_sigma_kg = positive_scalar('max_sigma_kg', max_sigma_kg)
+        self.max_rate = positive_scalar('max_rate_kg_s', max_rate_kg_s)
+        self.modelled_kg = self.base_kg
+        self._t: float | None = None
+
+    def update(self, t_s: float, mass_kg: float | None, sigma_kg: float | None) -> float:
+        """The payload to model at ``t_s`` (s) given this estimate (kg, kg; None: none)."""
+        t = finite_scalar('t_s', t_s)
+        dt = 0.0 if self._t is None else max(0.0, t - self._t)
+        self._t = t
+        if mass_kg is None or sigma_kg is None or not 0.0 <= sigma_kg <= self.max_sigma_kg:
+            return self.modelled_kg
+        target = max(0.0, self.base_kg + finite_scalar('mass_kg', mass_kg))
+        step = self.max_rate * dt
+        self.modelled_kg += min(max(target - self.modelled_kg, -step), step)
+        return self.modelled_kg

@@ -12,7 +12,7 @@ sample t and stamped t:
 
 With ``follow_payload_estimate`` it also subscribes ``l1/payload_mass`` (Vector3Stamped from the
 geometric L1: x the payload estimate kg, y its 1-σ kg) and models ``payload_mass`` + x at the
-tip whenever y ≤ ``follow_max_sigma_kg`` (off by default). The estimate comes from the
+tip whenever y ≤ ``follow_max_sigma_kg``, moving to it at most 0.05 kg/s (off by default). The estimate comes from the
 disturbance *beyond* the applied feedforward, so following it does not move it
 (:mod:`aerial_manipulator.control.l1_geometric_payload`); it arrives a tick after the sample it
 was made from, so a lockstep run that follows it is not tick-for-tick deterministic.
@@ -54,6 +54,7 @@ from sensor_msgs.msg import Imu, JointState
 
 from aerial_manipulator.control.feedforward import (GRAVITY_REFERENCES, MODES,
                                                    TorqueFeedforward)
+from aerial_manipulator.control.l1_geometric_payload import PayloadFollower
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.nodes import convert
 from aerial_manipulator.nodes.common import (COMMAND_QOS, SUBSCRIBE_ANY_QOS,
@@ -118,6 +119,8 @@ class FeedforwardNode(GraphNode):
         self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1,
                        raw=True)
         self.subscribe(AccelStamped, ACCEL, self.on_accel, raw=True)
+        self.follower = PayloadFollower(self.params.payload_mass,
+                                        max_sigma_kg=self.params.follow_max_sigma_kg)
         if self.params.follow_payload_estimate:
             self.subscribe(Vector3Stamped, PAYLOAD, self.on_payload_estimate, raw=True)
 
@@ -131,15 +134,17 @@ class FeedforwardNode(GraphNode):
         self.matcher.set_timeout(new.accel_timeout_s)
 
     def on_payload_estimate(self, data: bytes) -> None:
-        """``l1/payload_mass`` (x kg, y 1-σ kg): follow it while y ≤ follow_max_sigma_kg;
-        the modelled payload becomes ``payload_mass`` + x (at least 0)."""
+        """``l1/payload_mass`` (x kg, y 1-σ kg): the modelled payload moves towards
+        ``payload_mass`` + x while y ≤ follow_max_sigma_kg, slew-limited
+        (:class:`~aerial_manipulator.control.l1_geometric_payload.PayloadFollower`)."""
         v = convert.vector3_from_cdr(data, limit=1.0, name=PAYLOAD)
         self.check_stamp(PAYLOAD, v.stamp_ns)
         mass, sigma = float(v.vector[0]), float(v.vector[1])
-        if not 0.0 <= sigma <= self.params.follow_max_sigma_kg:
+        f = self.follower
+        f.base_kg, f.max_sigma_kg = self.params.payload_mass, self.params.follow_max_sigma_kg
+        if not 0.0 <= sigma <= f.max_sigma_kg:
             self.diag.event('payload_estimate_not_followed')
-            return
-        self.ff.set_payload(max(0.0, self.params.payload_mass + mass))
+        self.ff.set_payload(f.update(v.stamp_ns * 1e-9, mass, sigma))
         self.diag.values['followed_payload_kg'] = f'{self.ff.payload_kg:.5f}'
 
     def on_command(self, data: bytes) -> None:

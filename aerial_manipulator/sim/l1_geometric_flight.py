@@ -7,9 +7,9 @@ the PI form: every tick it takes the body rates, the commanded moment minus the 
 applied with it (``control/moment`` − ``control/feedforward_applied``), and the tick's stamp;
 the payload estimate (:mod:`aerial_manipulator.control.l1_geometric_payload`) takes the
 pitch d̂, the feedforward's servo estimate and the pitch; with ``follow_payload`` the
-feedforward's payload is set to the modelled one plus the estimate whenever the estimate is
-defined and its 1-σ below ``follow_max_sigma_kg`` (``feedforward_node``'s
-``follow_payload_estimate``).
+feedforward's payload follows the modelled one plus the estimate, as ``feedforward_node``'s
+``follow_payload_estimate`` does (:class:`~aerial_manipulator.control.l1_geometric_payload.
+PayloadFollower`: while the 1-σ is below ``follow_max_sigma_kg``, slew-limited).
 
 :func:`geometric_flight_scenario` is the flight test of
 :func:`aerial_manipulator.nodes.mission.flight_test_scenario` (position hold 1 m above the
@@ -22,7 +22,8 @@ from __future__ import annotations
 import dataclasses
 
 from aerial_manipulator.control.l1_geometric import GeometricL1
-from aerial_manipulator.control.l1_geometric_payload import GeometricPayloadEstimator
+from aerial_manipulator.control.l1_geometric_payload import (GeometricPayloadEstimator,
+                                                             PayloadFollower)
 from aerial_manipulator.sim.graph import InProcessGraph
 from aerial_manipulator.sim.scenarios import Scenario, run_scenario
 
@@ -41,8 +42,8 @@ class GeometricL1Graph(InProcessGraph):
         self.gl1 = GeometricL1.from_config(vcfg) if l1 else None
         self.payload = GeometricPayloadEstimator(vcfg)
         self.follow_payload = bool(follow_payload)
-        self.follow_max_sigma_kg = float(follow_max_sigma_kg)
-        self.modelled_kg = vcfg.manipulator.modelled_payload_kg
+        self.follower = PayloadFollower(vcfg.manipulator.modelled_payload_kg,
+                                        max_sigma_kg=follow_max_sigma_kg)
         self.estimates: list[tuple[float, float | None, float | None]] = []
 
     def reset(self, arm_angles=(0.0, 0.0), gyro=(0.0, 0.0, 0.0)) -> None:
@@ -69,9 +70,8 @@ class GeometricL1Graph(InProcessGraph):
         est = self.payload.update(float(self.gl1.d_hat[1]), ff.body_angles, ff.body_rates,
                                   tel.attitude[1], f[1])
         self.estimates.append((stamp, est.mass_kg, est.sigma_kg))
-        if (self.follow_payload and est.mass_kg is not None
-                and est.sigma_kg <= self.follow_max_sigma_kg):
-            self.ff.set_payload(max(0.0, self.modelled_kg + est.mass_kg))
+        if self.follow_payload:
+            self.ff.set_payload(self.follower.update(stamp, est.mass_kg, est.sigma_kg))
 
 
 def geometric_flight_scenario(*, duration_s: float = 12.0, feedforward: str = 'off',
