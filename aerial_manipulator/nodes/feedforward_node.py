@@ -12,10 +12,11 @@ sample t and stamped t:
 
 With ``follow_payload_estimate`` it also subscribes ``l1/payload_mass`` (Vector3Stamped from the
 geometric L1: x the payload estimate kg, y its 1-σ kg) and models ``payload_mass`` + x at the
-tip whenever y ≤ ``follow_max_sigma_kg``, moving to it at most 0.05 kg/s (off by default). The estimate comes from the
-disturbance *beyond* the applied feedforward, so following it does not move it
-(:mod:`aerial_manipulator.control.l1_geometric_payload`); it arrives a tick after the sample it
-was made from, so a lockstep run that follows it is not tick-for-tick deterministic.
+tip whenever y ≤ ``follow_max_sigma_kg``, moving to it at most 0.05 kg/s (off by default).
+The estimate comes from the disturbance *beyond* the applied feedforward, so following it
+does not move it (:mod:`aerial_manipulator.control.l1_geometric_payload`); it arrives a tick
+after the sample it was made from, so a lockstep run that follows it is not tick-for-tick
+deterministic.
 
 Inputs per sample: θ from the imu attitude (ZYX Euler pitch, > 0 nose down), θ̇ ≈ gyro q (the
 pitch-rate term of the Euler-angle kinematics; exact at zero roll), θ̈ from
@@ -84,8 +85,8 @@ class FeedforwardParams(NodeParams):
                                 'waited for (lockstep: a command every tick); off: the '
                                 'latest received.', read_only=True)
     follow_payload_estimate: bool = param(
-        False, 'Model payload_mass + the l1/payload_mass estimate (geometric L1) whenever its '
-        '1-sigma is at most follow_max_sigma_kg.', read_only=True)
+        False, 'Model payload_mass + the l1/payload_mass estimate (geometric L1), reached at '
+        '0.05 kg/s, whenever its 1-sigma is at most follow_max_sigma_kg.', read_only=True)
     follow_max_sigma_kg: float = param(0.005, 'Largest 1-sigma of a payload estimate '
                                        'followed, kg.', lo=1e-5, hi=1.0)
 

@@ -5,8 +5,9 @@ periods, against the PI form (control.l1.L1Augmentation) measured in the same ru
 
 Each case feeds N samples with stamps every ``dt`` (the 1 kHz imu, the 500 Hz control tick,
 the 100 Hz logs and an irregular 3.7 ms spacing) and times every call with perf_counter_ns;
-it prints median and p99 of the calls that adapted (and of all calls), and the ratio of the
-medians to the PI form's at 2 ms. Target: ≤ 50 µs median, independent of dt.
+it prints median and p99 of the calls that adapted, their median's ratio to the PI form's
+at 2 ms, and the median of the calls that fell in an adapted cell (no work).
+Target: ≤ 50 µs median, independent of dt.
 """
 from __future__ import annotations
 
@@ -59,15 +60,15 @@ def main(argv=None) -> None:
     pi_med = float(np.median(pi))
     print(f'PI form (l1.axes {list(cfg.l1.axes)}), dt 2 ms: median {pi_med:.1f} µs, '
           f'p99 {np.percentile(pi, 99):.1f} µs')
-    print('| dt (ms) | adapting calls | median (µs) | p99 (µs) | all calls median (µs) | '
-          'median / PI form |')
+    print('| dt (ms) | adapting calls | median (µs) | p99 (µs) | median / PI form | '
+          'other calls median (µs) |')
     print('|---:|---:|---:|---:|---:|---:|')
     for dt in (0.001, 0.002, 0.0037, 0.01):
         times, adapted = _geometric(cfg, dt, args.updates)
-        a = times[adapted]
+        a, rest = times[adapted], times[~adapted]
+        other = f'{np.median(rest):.1f}' if rest.size > 0.1 * times.size else '—'
         print(f'| {dt * 1e3:g} | {adapted.mean() * 100:.0f} % | {np.median(a):.1f} | '
-              f'{np.percentile(a, 99):.1f} | {np.median(times):.1f} | '
-              f'{np.median(a) / pi_med:.2f} |')
+              f'{np.percentile(a, 99):.1f} | {np.median(a) / pi_med:.2f} | {other} |')
 
 
 if __name__ == '__main__':
