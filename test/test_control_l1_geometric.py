@@ -88,7 +88,7 @@ def test_the_config_design_passes_and_names_its_condition():
     assert d.l1_condition[1] < 0.5      # the design payload's stiffness, well inside
 
 
-def test_grid_a_sample_in_the_same_cell_does_not_adapt_and_an_earlier_one_is_refused():
+def test_grid_same_cell_no_adaptation_earlier_refused_sparse_counted():
     l1 = GeometricL1(_design())
     l1.update(2_000_000, np.zeros(3), np.zeros(3))
     l1.update(4_000_000, np.zeros(3), np.zeros(3))
@@ -99,6 +99,11 @@ def test_grid_a_sample_in_the_same_cell_does_not_adapt_and_an_earlier_one_is_ref
         l1.update(3_000_000, np.zeros(3), np.zeros(3))
     with pytest.raises(InputError, match='omega'):
         l1.update(6_000_000, [0.0, math.nan, 0.0], np.zeros(3))
+    assert l1.coarse_steps == 0
+    l1.update(18_000_000, np.zeros(3), np.zeros(3))    # h = 14 ms after 4 ms: 1.5 ω h = 24°
+    assert l1.coarse_steps == 0
+    l1.update(38_000_000, np.zeros(3), np.zeros(3))    # h = 20 ms: 34° > 30°
+    assert l1.coarse_steps == 1
 
 
 # ------------------------------------------------------------------ closed loops

@@ -42,7 +42,8 @@ Per axis (𝓘 diagonal, J the design inertia), with A_s = −a_s I (a_s > 0, Hu
 
 A sample whose stamp falls in the grid cell of the previous one changes nothing (the
 vehicle's 1 kHz imu under a 2 ms T_s adapts every other sample); one that skips n cells is
-one step of h = n T_s.
+one step of h = n T_s, exact as any other; ``coarse_steps`` counts those longer than the
+bandwidth condition below allows (1.5 ω h > 30°: samples too sparse for this ω).
 
 Start-up conditions (:func:`design_geometric_l1`, StartupError with the reason):
 
@@ -207,6 +208,10 @@ class GeometricL1:
         if self._t_ns <= 0:
             raise StartupError(f'T_s = {d.t_s!r} s is below 1 ns')
         self._max_cells = max(1, int(max_gap_s / d.t_s))
+        # the longest step the bandwidth condition allows (1.5 ω h ≤ 30°), in grid cells
+        self._coarse_cells = int(MAX_SAMPLING_PHASE_RAD / (1.5 * d.filter_bandwidth_rad_s
+                                                           * d.t_s))
+        self.coarse_steps = 0
         self._lim = d.sigma_limit_nm
         self._one = self._coefficients(1)
         self.reset()
@@ -256,6 +261,8 @@ class GeometricL1:
             self.reset()
             self._start(cell, w, m)
             return self.u_a
+        if cell - self._cell > self._coarse_cells:
+            self.coarse_steps += 1
         self._step(cell - self._cell, w)
         self._cell = cell
         self._hold(w, m)

@@ -16,6 +16,9 @@ feedforward (a vehicle that does not report it) the moment is taken whole and
   (:mod:`aerial_manipulator.control.l1_geometric_payload`: the arm still for a window), the
   reason otherwise in ``/diagnostics`` (``value.payload``).
 
+A step between samples longer than the bandwidth condition allows (1.5 ω h > 30°) counts as
+``event.sparse_samples``.
+
 The payload estimate takes the arm's body-relative angles and rates from ``arm/joint_states``
 (``feedforward_node``'s servo estimate; the latest received) and the pitch from the imu.
 """
@@ -62,7 +65,10 @@ class GeometricForm:
         ff = applied.torque if applied is not None else convert.ZERO3
         if applied is None:
             diag.event('no_applied_feedforward')
+        coarse = self.l1.coarse_steps
         u_a = self.l1.update(stamp_ns, imu.gyro, np.subtract(moment.torque, ff))
+        if self.l1.coarse_steps != coarse:
+            diag.event('sparse_samples')     # a step longer than the bandwidth allows
         self.pub.publish(convert.wrench_cdr(stamp_ns, convert.ZERO3, u_a))
         d_hat = self.l1.d_hat
         if self.pub_sigma.has_subscribers():
