@@ -1,6 +1,6 @@
 """L1 adaptive augmentation of the geometric SE(3) controller on the rotational dynamics
 (beyond the thesis: its 3.4 augments the PI cascade; structure after L1Quad, Wu et al. 2023,
-whose rotational L1 wraps the Lee controller of 3.2.2).
+arXiv 2302.07208, whose rotational L1 wraps the Lee controller of 3.2.2).
 
 Plant (body frame, SI; Ω rad/s, moments N·m, 𝓘 kg·m²)::
 
