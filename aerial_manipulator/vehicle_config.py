@@ -185,6 +185,14 @@ class ServoPwm:
     gain_us_per_rad: tuple[float, float] = _c(length=2, lo=-2000.0, hi=2000.0)
     min_us: float = _c(lo=500.0, hi=2500.0)
     max_us: float = _c(lo=500.0, hi=2500.0)
+class L1Geometric:
+    """L1 augmentation of the geometric controller (control.l1_geometric)."""
+
+    axes: tuple[str, ...] = _c(choices=('roll', 'pitch', 'yaw'))
+    adaptation_period_s: float = _c(positive=True, hi=0.1)
+    predictor_pole_1_s: float = _c(positive=True)
+    filter_bandwidth_rad_s: float = _c(positive=True)
+    sigma_limit_nm: float = _c(positive=True)
 
 
 @dataclass(frozen=True)
@@ -202,6 +210,7 @@ class VehicleConfig:
     geometric: Geometric = _c()
     l1: L1 = _c()
     servo_pwm: ServoPwm = _c()
+    l1_geometric: L1Geometric = _c()
     source: str = field(default='', compare=False, metadata={'internal': True})
 
     @property
