@@ -185,6 +185,9 @@ class ServoPwm:
     gain_us_per_rad: tuple[float, float] = _c(length=2, lo=-2000.0, hi=2000.0)
     min_us: float = _c(lo=500.0, hi=2500.0)
     max_us: float = _c(lo=500.0, hi=2500.0)
+
+
+@dataclass(frozen=True)
 class L1Geometric:
     """L1 augmentation of the geometric controller (control.l1_geometric)."""
 

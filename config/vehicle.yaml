@@ -178,6 +178,7 @@ servo_pwm:
   gain_us_per_rad: [286.5, 286.5]
   min_us: 900.0
   max_us: 2100.0
+
 l1_geometric:
   # L1 augmentation of the geometric controller (control.l1_geometric: predictor on the body
   # rates, matched sigma in the three moment channels, C(s) = omega / (s + omega)).
