@@ -12,6 +12,7 @@ from aerial_manipulator.control.l1 import (L1Augmentation, L1Axis, PayloadEstima
                                            closed_loop_matrices, design_l1_axis)
 from aerial_manipulator.control.l1_design import zoh_matrices
 from aerial_manipulator.control.pi_baseline import PIBaseline, PIGains
+from aerial_manipulator.control.sample_grid import SampleGrid, StepTable
 from aerial_manipulator.errors import InputError, StartupError
 from aerial_manipulator.model.manipulator import ArmModel, ArmParams
 from aerial_manipulator.model.quadrotor import RigidBody
@@ -321,3 +322,85 @@ def test_payload_estimate_from_l1(cfg, pitch_design):
         res = vertical.update(0.01, 0.0, 0.0)
     assert res.mass_kg is None and 'lever arm' in res.reason
     assert PayloadEstimator.from_config(cfg).update(0.0, alpha, beta).reason.startswith('window')
+
+
+def jittered_intervals(t_s: float, n: int, seed: int = 0, *, levels: int | None = 41):
+    """n intervals of T_s ± 30 % (uniform; on ``levels`` values off the 100 µs grid, so that
+    the exact plant can be cached, or all distinct with None), every 50th a 2× and every
+    173rd a 5× gap."""
+    rng = np.random.default_rng(seed)
+    if levels is None:
+        dt = t_s * rng.uniform(0.7, 1.3, n)
+    else:
+        dt = t_s * (0.7 + 0.6 * (rng.integers(0, levels, n) + 0.377) / levels)
+    dt[::50] = 2.0 * t_s
+    dt[::173] = 5.0 * t_s
+    return dt
+
+
+def linear_model_dt(design, axis: L1Axis, f1: float, intervals, t_on=0.5):
+    """Model 3.4 stepped exactly over each true interval (inputs held), a constant matched
+    disturbance f1 from ``t_on``; the L1 axis gets the same intervals. Returns (t, u_a,
+    bias-free σ̂₁, raw σ̂₁)."""
+    inputs = np.hstack([design.b_r, design.b_m, design.b_um])
+    plant = {dt: zoh_matrices(design.a_m, inputs, dt) for dt in np.unique(intervals)}
+    x, t, rows = np.zeros(4), 0.0, []
+    axis.reset()
+    prev = design.t_s
+    for dt in intervals:
+        u = axis.step(x, 0.0, prev)
+        rows.append((t, u, axis.disturbance_nm, axis.sigma[0]))
+        a, b = plant[dt]
+        x = a @ x + b @ np.concatenate([[0.0, u + (f1 if t >= t_on else 0.0)], np.zeros(3)])
+        t += dt
+        prev = dt
+    return np.array(rows).T
+
+
+def test_jittered_stamps_converge_like_the_regular_grid(cfg, pitch_design):
+    """±30 % jitter with 2× and 5× gaps on the linear pitch plant (stepped exactly over each
+    true interval): the tail mean of σ̂_c is d within 1 % (the regular grid: 0.01 %) and
+    within 0.2 % of d of the exact discretisation of every dt on the same stamps, u_a settles
+    at −d within 1.5 % and differs from the exact one by < 0.5 % of d (the grid's accuracy
+    cost, l1 module doc); all printed."""
+    d_nm, t_s = 0.03, pitch_design.t_s
+    reg = L1Augmentation.from_config(cfg).axes['pitch']
+    _, u_r, dist_r, _ = linear_model_dt(pitch_design, reg, d_nm, np.full(4000, t_s))
+    jit = L1Augmentation.from_config(cfg).axes['pitch']
+    intervals = jittered_intervals(t_s, 4000)
+    t, u_j, dist_j, _ = linear_model_dt(pitch_design, jit, d_nm, intervals)
+    exact = L1Augmentation.from_config(cfg).axes['pitch']
+    exact.table = StepTable(SampleGrid(t_s, 1.0, steps_per_period=10 ** 6), exact._discretise)
+    _, u_x, dist_x, _ = linear_model_dt(pitch_design, exact, d_nm, intervals)
+    tail = t >= 6.0
+    mean_err = abs(np.mean(dist_j[tail]) - d_nm) / d_nm
+    mean_exact = abs(np.mean(dist_x[tail]) - d_nm) / d_nm
+    u_err = np.max(np.abs(u_j[tail] + d_nm)) / d_nm
+    vs_exact = np.max(np.abs(u_j[tail] - u_x[tail])) / d_nm
+    print(f'jittered: tail mean σ̂_c off d by {mean_err:.3%} (exact dt {mean_exact:.3%}, regular '
+          f'{abs(dist_r[-1] - d_nm) / d_nm:.3%}); max |u_a + d| {u_err:.2%} of d; '
+          f'|u_a − u_a(exact dt)| {vs_exact:.3%} of d')
+    assert abs(dist_r[-1] - d_nm) < 1e-4 * d_nm and abs(u_r[-1] + d_nm) < 1e-4 * d_nm
+    assert mean_err < 0.01 and abs(mean_err - mean_exact) < 0.002
+    assert u_err < 0.015 and vs_exact < 0.005
+    assert reg.table.builds == 1                       # the regular grid: T_s only
+
+
+def test_discretisation_count_does_not_grow_with_distinct_dt(cfg):
+    """Counted builds of the discretisation (three expm each), not a timer: 4000 updates with
+    all-distinct jittered dt build at most one per grid interval (the ±30 % band's 13 quanta
+    counts, T_s, 2 T_s, 5 T_s), and 16 000 more with other distinct dt at most 2 more."""
+    ax = L1Augmentation.from_config(cfg).axes['pitch']
+    t_s, rng = ax.design.t_s, np.random.default_rng(3)
+    first = jittered_intervals(t_s, 4000, levels=None)
+    for dt in first:
+        ax.step(rng.normal(0.0, 0.01, 4), 0.0, dt)
+    builds = ax.table.builds
+    bound = int(0.6 * t_s / ax.table.grid.quantum_s) + 1 + 3
+    more = jittered_intervals(t_s, 16000, seed=1, levels=None)
+    for dt in more:
+        ax.step(rng.normal(0.0, 0.01, 4), 0.0, dt)
+    print(f'{np.unique(np.concatenate([first, more])).size} distinct dt: {builds} builds '
+          f'after 4000 updates, {ax.table.builds} after 20 000 (bound {bound})')
+    assert ax.table.grid.quantum_s == pytest.approx(t_s / 20)
+    assert builds <= bound and ax.table.builds - builds <= 2

@@ -10,7 +10,7 @@ filters, start-up checks) runs, every sample i at t_i with Δ = t_i − t_{i−1
    Its u_a is the one this object returned at i−1 (the applied augmentation). x̂_0 = x_0.
 2. **Adaptation** (eq. 3.6), piecewise constant:
    σ̂_i = −[B_m B_um]⁻¹ Φ(Δ)⁻¹ e^{A_m Δ} x̃_i, x̃ = x̂ − x, Φ(T) = A_m⁻¹(e^{A_m T} − I)
-   (the thesis labels this Φ⁻¹), precomputed at T_s (and cached for other Δ). σ̂ assigns
+   (the thesis labels this Φ⁻¹), evaluated on the sample grid (*irregular stamps*). σ̂ assigns
    the whole prediction error to one step's disturbance (with no new disturbance x̃ would
    vanish at the next sample).
    **Bound**: σ̂₁ is clamped to ±``l1.sigma_limit_nm`` (N·m); each σ̂₂ component (units of the
@@ -32,6 +32,26 @@ filters, start-up checks) runs, every sample i at t_i with Δ = t_i − t_{i−1
    **Matched-only** mode drops the second term (σ̂₂ still enters the predictor, so that σ̂₁
    is not polluted by unmatched prediction error).
 
+**Irregular stamps.** The thesis' law is piecewise constant at a fixed T_s (3.4); a real
+vehicle's stamps are not on a grid (jitter, gaps, 100 Hz log blocks on a 500 Hz design). Every
+Δ is therefore taken on the grid of :mod:`.sample_grid`: m = round((t_i − τ_{i−1})/q) quanta
+q = T_s/20 (100 µs at 500 Hz), the predictor clock τ carried so that τ_i − t_i ∈ ±q/2 never
+accumulates, and steps 1–3 use the exact ZOH matrices of Δ_q = m q, built once per m
+(:class:`~.sample_grid.StepTable`; the three matrix exponentials of one build cost ~0.5 ms,
+a look-up < 1 µs). The cost per update is then the same for any stamp pattern; a stream on
+an exact grid of T_s multiples (sim_node, the bridge's 10 ms) has Δ_q = Δ: the law is the
+exact one. *Accuracy cost* on irregular stamps, to first order, per sample (ε = τ − t ∈ ±q/2,
+δ = Δ_q − Δ = ε_i − ε_{i−1} ∈ ±q): x̂ is the prediction for τ_i compared with x measured at
+t_i, so x̃ carries an extra ẋ ε_i, and the gain of Δ_q is applied to an error grown over Δ,
+so σ̂ (≈ −[B_m B_um]⁻¹ x̃/Δ) is off by [B_m B_um]⁻¹ ẋ ε_i/Δ plus a relative δ/Δ — ≤ 5 % per
+sample at Δ = T_s, zero-mean (ε is spread uniformly by the carried residual), then low-passed
+by C(s) before it reaches u_a. Measured on the linear pitch plant with ±30 % jitter and 2×/5×
+gaps against the exact discretisation of every Δ on the same stamps (``test_control_l1.py``):
+σ̂_c differs by ~4 % of the disturbance rms per sample, its mean by < 0.1 %, u_a by < 0.5 %.
+(Irregular sampling itself, exactly discretised, already spreads the per-sample σ̂_c by
+~20 % around d: σ̂ of one interval compensates the propagation over the next, whose length
+is not known yet.)
+
 The output is a body moment (u_φ, u_θ, u_ψ), N·m, zero on axes not configured, to be added to
 the baseline moment before mixing. Cross-coupling (I_xz, gyroscopic terms) is not in the
 per-axis model: it is part of what σ̂ absorbs.
@@ -47,6 +67,7 @@ from aerial_manipulator.checks import finite_array, finite_scalar, positive_scal
 from aerial_manipulator.control.l1_design import (C_M, L1Design, closed_loop_matrices,
                                                   design_l1_axis, zoh_matrices)
 from aerial_manipulator.control.pi_baseline import AXES, PIGains
+from aerial_manipulator.control.sample_grid import SampleGrid, StepTable
 from aerial_manipulator.control.sizing import DESIGN_PAYLOAD_KG
 from aerial_manipulator.errors import InputError
 from aerial_manipulator.model.manipulator import ArmModel, ArmParams
@@ -55,7 +76,8 @@ from aerial_manipulator.model.vehicle_inertia import vehicle_inertia
 __all__ = ['C_M', 'L1Axis', 'L1Augmentation', 'L1Design', 'PayloadEstimate', 'PayloadEstimator',
            'SigmaHat', 'closed_loop_matrices', 'design_l1_axis']
 
-_CACHE_MAX = 32
+#: Longest interval an update accepts, s (:meth:`L1Augmentation.update`).
+MAX_DT_S = 1.0
 
 
 class SigmaHat(NamedTuple):
@@ -92,8 +114,8 @@ class L1Axis:
                                                  * design.filter_bandwidth_rad_s)
         self._fm_c = design.matched_filter.c[0]
         self._fu_c = design.unmatched_filter.c[0]
-        self._cache: dict[int, _Discrete] = {}
-        self._last = self._discrete(design.t_s)
+        self.table = StepTable(SampleGrid(design.t_s, max(MAX_DT_S, design.t_s)),
+                               self._discretise)
         self.reset()
 
     def reset(self) -> None:
@@ -106,39 +128,38 @@ class L1Axis:
         self._z_m = np.zeros(self.design.matched_filter.a.shape[0])
         self._z_u = np.zeros(self.design.unmatched_filter.a.shape[0])
         self._started = False
+        self._last = self.table.get(self.table.grid.steps_per_period)
 
-    def _discrete(self, dt: float) -> _Discrete:
-        key = int(round(dt * 1e7))
-        d = self._cache.get(key)
-        if d is None:
-            if len(self._cache) >= _CACHE_MAX:
-                self._cache.clear()
-            g = self.design
-            a, b = zoh_matrices(g.a_m, g.predictor_input, dt)
-            fm = g.matched_filter.zoh(dt)
-            fu = g.unmatched_filter.zoh(dt)
-            b_all = np.hstack([g.b_m, g.b_um])
-            unbias = np.linalg.solve(b_all, np.linalg.solve(a, b_all))
-            d = _Discrete(a, b, g.adaptation_gain if key == int(round(g.t_s * 1e7))
-                          else g.adaptation_gain_for(dt), unbias, fm.a, fm.b[:, 0], fu.a, fu.b)
-            self._cache[key] = d
-        return d
+    def _discretise(self, dt: float) -> _Discrete:
+        """Every matrix of one step of ``dt`` s (three matrix exponentials): built once per
+        grid interval by :attr:`table`."""
+        g = self.design
+        a, b = zoh_matrices(g.a_m, g.predictor_input, dt)
+        fm = g.matched_filter.zoh(dt)
+        fu = g.unmatched_filter.zoh(dt)
+        b_all = np.hstack([g.b_m, g.b_um])
+        unbias = np.linalg.solve(b_all, np.linalg.solve(a, b_all))
+        gain = g.adaptation_gain if dt == g.t_s else g.adaptation_gain_for(dt)
+        return _Discrete(a, b, gain, unbias, fm.a, fm.b[:, 0], fu.a, fu.b)
 
     def step(self, x: np.ndarray, r: float, dt: float) -> float:
-        """Advance over ``dt`` s to the measured state ``x`` (4,) for reference ``r`` (rad);
-        return u_a, N·m. Inputs unchecked: :meth:`L1Augmentation.update` checks them."""
-        d = self._discrete(dt)
-        self._last = d
+        """Advance over ``dt`` s (on the sample grid: module doc, *irregular stamps*) to the
+        measured state ``x`` (4,) for reference ``r`` (rad); return u_a, N·m. Inputs
+        unchecked: :meth:`L1Augmentation.update` checks them."""
         if not self._started:
+            self.table.grid.reset()
+            d = self.table.get(self.table.grid.steps_per_period)
             self.x_hat = x.copy()
             self._started = True
         else:
+            d = self.table.advance(dt)
             s = self.sigma
             v = np.array([self._r, self.u_a + s[0], s[1], s[2], s[3]])
             self.x_hat = d.a @ self.x_hat + d.b @ v
             c = self._s_ctl
             self._z_m = d.fm_a @ self._z_m + d.fm_b * c[0]
             self._z_u = d.fu_a @ self._z_u + d.fu_b @ c[1:]
+        self._last = d
         # np.clip's result, without its Python wrapper (NaN propagates through both alike)
         self.sigma = np.minimum(np.maximum(d.gain @ (self.x_hat - x), -self.sigma_limit),
                                 self.sigma_limit)
