@@ -383,24 +383,25 @@ def test_jittered_stamps_converge_like_the_regular_grid(cfg, pitch_design):
     assert abs(dist_r[-1] - d_nm) < 1e-4 * d_nm and abs(u_r[-1] + d_nm) < 1e-4 * d_nm
     assert mean_err < 0.01 and abs(mean_err - mean_exact) < 0.002
     assert u_err < 0.015 and vs_exact < 0.005
-    assert reg.table.builds == 1                       # the regular grid: T_s only
+    assert reg.table.builds == len(reg.table)          # the regular grid: the prefill only
 
 
 def test_discretisation_count_does_not_grow_with_distinct_dt(cfg):
-    """Counted builds of the discretisation (three expm each), not a timer: 4000 updates with
-    all-distinct jittered dt build at most one per grid interval (the ±30 % band's 13 quanta
-    counts, T_s, 2 T_s, 5 T_s), and 16 000 more with other distinct dt at most 2 more."""
+    """Counted builds of the discretisation (three expm each), not a timer: the start-up
+    prefill covers 1 … 2 T_s (40 quanta counts); 4000 updates with all-distinct jittered dt
+    then build only what lies beyond it (the 5× gap: at most 2 counts), and 16 000 more with
+    other distinct dt nothing more."""
     ax = L1Augmentation.from_config(cfg).axes['pitch']
     t_s, rng = ax.design.t_s, np.random.default_rng(3)
+    prefill = ax.table.builds
     first = jittered_intervals(t_s, 4000, levels=None)
     for dt in first:
         ax.step(rng.normal(0.0, 0.01, 4), 0.0, dt)
     builds = ax.table.builds
-    bound = int(0.6 * t_s / ax.table.grid.quantum_s) + 1 + 3
     more = jittered_intervals(t_s, 16000, seed=1, levels=None)
     for dt in more:
         ax.step(rng.normal(0.0, 0.01, 4), 0.0, dt)
-    print(f'{np.unique(np.concatenate([first, more])).size} distinct dt: {builds} builds '
-          f'after 4000 updates, {ax.table.builds} after 20 000 (bound {bound})')
+    print(f'{np.unique(np.concatenate([first, more])).size} distinct dt: {prefill} builds at '
+          f'start-up, {builds} after 4000 updates, {ax.table.builds} after 20 000')
     assert ax.table.grid.quantum_s == pytest.approx(t_s / 20)
-    assert builds <= bound and ax.table.builds - builds <= 2
+    assert prefill == 40 and builds - prefill <= 2 and ax.table.builds == builds

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from aerial_manipulator.nodes.matching import PUBLISHER_CACHE_S, Need, StampMatcher
+from aerial_manipulator.nodes.matching import MAX_PENDING, PUBLISHER_CACHE_S, Need, StampMatcher
 
 MS = 1_000_000
 
@@ -37,6 +37,7 @@ class _Node:
 
     def __init__(self) -> None:
         self.now = 0
+        self.clock = 0
         self.publishers: dict[str, int] = {}
         self.queries: list[str] = []
         self.diag = _Diag()
@@ -44,6 +45,9 @@ class _Node:
 
     def steady_ns(self) -> int:
         return self.now
+
+    def now_ns(self) -> int:          # the node clock the stamps are on (ROS time)
+        return self.clock
 
     def count_publishers(self, topic: str) -> int:
         self.queries.append(topic)
@@ -149,3 +153,74 @@ def test_a_substitute_with_publishers_stops_the_wait_for_its_topic():
     assert [o[0] for o in out] == [2 * MS, 4 * MS]   # never waited for ff
     with pytest.raises(ValueError, match='substitute'):
         _matcher(node, {'ff': Need.BEFORE}, substitutes={'ff': 'applied'})
+
+
+def test_a_refused_sample_releases_its_tick_at_once_without_a_timeout():
+    """The aux sample stamped t came and was refused (wrong frame): t leaves at once with the
+    topic missing (the node's fallback), and no timeout is counted for it."""
+    node = _Node()
+    node.publishers = {'a': 1}
+    m, out = _matcher(node, {'a': Need.SAME}, timeout_s=0.02)
+    m.add_primary(2 * MS, 'imu2')
+    assert out == []
+    m.refuse('a', 2 * MS)
+    assert out[0][0] == 2 * MS and out[0][3] == ['a']
+    m.refuse('imu', 4 * MS)                         # the primary's own: nothing pending, no-op
+    m.add_primary(4 * MS, 'imu4')
+    assert len(out) == 1                            # a(4) not refused: waited for
+    m.add_aux('a', 4 * MS, 'a4')
+    assert out[1][2]['a'] == (4 * MS, 'a4')
+    assert not any(e.startswith('timeout') for e in node.diag.events)
+
+
+def test_a_node_behind_answers_the_newest_complete_sample_and_counts_the_shed():
+    """Three samples pending, then their auxiliaries in a burst: the matcher releases each as
+    it completes unless its successor is complete too (then it is shed, counted)."""
+    node = _Node()
+    node.publishers = {'a': 1}
+    m, out = _matcher(node, {'a': Need.SAME})
+    for k in (2, 4, 6):
+        m.add_primary(k * MS, f'imu{k}')
+    m.buffers['a'].add(2 * MS, 'a2')                # arrived while the node was busy
+    m.buffers['a'].add(4 * MS, 'a4')
+    m.add_aux('a', 6 * MS, 'a6')
+    assert [o[0] for o in out] == [6 * MS]
+    assert node.diag.events.count('shed') == 2
+    # Need.BEFORE: the successor is complete once a sample at/after this one's stamp is in
+    node = _Node()
+    node.publishers = {'b': 1}
+    m, out = _matcher(node, {'b': Need.BEFORE})
+    m.add_primary(2 * MS, 'imu2')                   # nothing before: released
+    m.add_primary(4 * MS, 'imu4')
+    m.add_primary(6 * MS, 'imu6')
+    assert [o[0] for o in out] == [2 * MS]
+    m.add_aux('b', 5 * MS, 'b5')                    # ≥ 4 ms: 6 complete, so 4 is shed
+    assert [o[0] for o in out] == [2 * MS, 6 * MS] and out[1][2]['b'] == (5 * MS, 'b5')
+    assert node.diag.events.count('shed') == 1
+
+
+def test_a_sample_older_than_the_augmentation_timeout_is_dropped_and_counted():
+    node = _Node()
+    node.publishers = {'a': 1}
+    m, out = _matcher(node, {'a': Need.SAME})
+    node.clock = 200 * MS
+    m.add_primary(50 * MS, 'old')                   # 150 ms old when complete
+    m.add_aux('a', 50 * MS, 'a')
+    m.add_primary(150 * MS, 'fresh')                # 50 ms old: answered
+    m.add_aux('a', 150 * MS, 'a')
+    assert [o[0] for o in out] == [150 * MS] and node.diag.events == ['stale']
+    node.clock = 20_000 * MS                        # 19.85 s behind: not on this clock
+    m.add_primary(160 * MS, 'replayed')
+    m.add_aux('a', 160 * MS, 'a')
+    assert [o[0] for o in out] == [150 * MS, 160 * MS]
+
+
+def test_overflow_drops_the_oldest_instead_of_answering_it_without_inputs():
+    node = _Node()
+    node.publishers = {'a': 1}
+    m, out = _matcher(node, {'a': Need.SAME})
+    for k in range(1, MAX_PENDING + 3):
+        m.add_primary(k * MS, k)
+    assert out == [] and node.diag.events.count('match_overflow') == 2
+    m.add_aux('a', 3 * MS, 'a3')
+    assert [o[0] for o in out] == [3 * MS]

@@ -38,7 +38,7 @@ vehicle's stamps are not on a grid (jitter, gaps, 100 Hz log blocks on a 500 Hz 
 q = T_s/20 (100 µs at 500 Hz), the predictor clock τ carried so that τ_i − t_i ∈ ±q/2 never
 accumulates, and steps 1–3 use the exact ZOH matrices of Δ_q = m q, built once per m
 (:class:`~.sample_grid.StepTable`; the three matrix exponentials of one build cost ~0.5 ms,
-a look-up < 1 µs). The cost per update is then the same for any stamp pattern; a stream on
+a look-up < 1 µs; intervals up to :data:`PREFILL_PERIODS` T_s are built at start-up). The cost per update is then the same for any stamp pattern; a stream on
 an exact grid of T_s multiples (sim_node, the bridge's 10 ms) has Δ_q = Δ: the law is the
 exact one. *Accuracy cost* on irregular stamps, to first order, per sample (ε = τ − t ∈ ±q/2,
 δ = Δ_q − Δ = ε_i − ε_{i−1} ∈ ±q): x̂ is the prediction for τ_i compared with x measured at
@@ -78,6 +78,9 @@ __all__ = ['C_M', 'L1Axis', 'L1Augmentation', 'L1Design', 'PayloadEstimate', 'Pa
 
 #: Longest interval an update accepts, s (:meth:`L1Augmentation.update`).
 MAX_DT_S = 1.0
+#: Intervals up to this many T_s are discretised at start-up (40 builds, ~20 ms an axis): a
+#: jittered stream and its 2× gaps never build at run time.
+PREFILL_PERIODS = 2
 
 
 class SigmaHat(NamedTuple):
@@ -116,6 +119,7 @@ class L1Axis:
         self._fu_c = design.unmatched_filter.c[0]
         self.table = StepTable(SampleGrid(design.t_s, max(MAX_DT_S, design.t_s)),
                                self._discretise)
+        self.table.prefill(PREFILL_PERIODS * self.table.grid.steps_per_period)
         self.reset()
 
     def reset(self) -> None:

@@ -130,6 +130,12 @@ class StepTable(Generic[T]):
             self._table[m] = entry
         return entry
 
+    def prefill(self, max_m: int) -> None:
+        """Build every entry for 1 … ``max_m`` quanta now (start-up), so that the intervals
+        a stream visits most cost a look-up from its first sample on."""
+        for m in range(1, min(int(max_m), self.grid.max_steps) + 1):
+            self.get(m)
+
     def advance(self, dt: float) -> T:
         """:meth:`SampleGrid.steps` then :meth:`get`: the entry for the next interval ``dt``."""
         return self.get(self.grid.steps(dt))

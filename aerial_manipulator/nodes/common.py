@@ -32,7 +32,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from aerial_manipulator.dds import apply_dds_defaults
 from aerial_manipulator.errors import AerialManipulatorError, ConfigError
-from aerial_manipulator.nodes.convert import RejectedMessage, StampGuard
+from aerial_manipulator.nodes.convert import (FRAME_CHECKED, RejectedMessage, StampGuard,
+                                             empty_frame)
 from aerial_manipulator.nodes.diagnostics import Diagnostics
 from aerial_manipulator.nodes.executor import LeanExecutor
 from aerial_manipulator.nodes.intra import GraphPublisher, Input, IntraProcessBus
@@ -107,6 +108,8 @@ class GraphNode(Node):
                                   f'(known: {sorted(self.params_set.names)})')
         self.diag = Diagnostics(self, self.params.diagnostics_period_s)
         self._stamp_guards: dict[str, StampGuard] = {}
+        self.matchers: list = []   # the node's StampMatchers (they join): told of refusals
+        self._frame_empty_warned: set[str] = set()
         self._rx_ns: int | None = None   # node clock at the arrival of the message in hand
 
     # ------------------------------------------------------------------ entities
@@ -233,7 +236,8 @@ class GraphNode(Node):
         self.diag.add_input(topic, nominal_rate_hz=nominal_rate_hz, stale_after_s=stale_after_s)
         if topic not in self._stamp_guards:   # subscribed again: stamps still move forward
             self._stamp_guards[topic] = StampGuard(max_future_s=self.params.max_future_stamp_s)
-        self.create_subscription(msg_type, topic, self.guarded(topic, handler), qos, raw=raw)
+        self.create_subscription(msg_type, topic, self.guarded(
+            topic, handler, frame_checked=msg_type in FRAME_CHECKED), qos, raw=raw)
         inp = self.inputs[-1]
         inp.takes_encoded = raw   # the handlers decode with convert's *_from_cdr (.cdr codecs)
         self.diag.watch_qos(topic, inp)
@@ -245,15 +249,23 @@ class GraphNode(Node):
             self._bus = None
         super().destroy_node()
 
-    def guarded(self, topic: str, handler: Callable) -> Callable:
-        """Wrap ``handler(msg)``: count, catch RejectedMessage / domain errors, drop, log."""
+    def guarded(self, topic: str, handler: Callable, *, frame_checked: bool = False) -> Callable:
+        """Wrap ``handler(msg)``: count, catch RejectedMessage / domain errors, drop, log; a
+        refused sample whose stamp was read releases what waits for it (:attr:`matchers`);
+        ``frame_checked``: an accepted empty ``header.frame_id`` is counted and warned once
+        per topic (:func:`~.convert.check_frame`)."""
         def callback(msg) -> None:
             self._rx_ns = now = self.now_ns()
             self.diag.received(topic, now)
             try:
                 handler(msg)
+                if frame_checked and empty_frame(msg):
+                    self._frame_empty(topic)
             except RejectedMessage as exc:
                 self.rejected(topic, exc.reason, str(exc))
+                if exc.stamp_ns is not None:
+                    for m in self.matchers:
+                        m.refuse(topic, exc.stamp_ns)
             except AerialManipulatorError as exc:
                 self.rejected(topic, 'invalid', str(exc))
             except Exception as exc:  # a bug must not take the control path down with it
@@ -265,6 +277,14 @@ class GraphNode(Node):
             finally:
                 self._rx_ns = None
         return callback
+
+    def _frame_empty(self, topic: str) -> None:
+        self.diag.event(f'frame_empty.{topic}')
+        if topic not in self._frame_empty_warned:
+            self._frame_empty_warned.add(topic)
+            self.get_logger().warning(
+                f"{topic}: header.frame_id '' taken as the contract's frame (DESIGN.md); "
+                'set it in the publisher to silence this (warned once per topic)')
 
     def rejected(self, topic: str, reason: str, text: str) -> None:
         """Count a rejection by reason and log it, rate-limited."""

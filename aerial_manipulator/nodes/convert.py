@@ -15,7 +15,8 @@ does both), so the two paths accept and reject exactly the same messages
 Conventions: SI units; quaternions are ROS order **(x, y, z, w)**; ``world`` is the mocap /
 odometry frame (z up), ``base_link`` the body frame (x forward, y left, z up). A frame id
 matches if it equals the expected name or ends in ``/<name>`` (a tf prefix such as
-``cf1/base_link``).
+``cf1/base_link``); an empty ``header.frame_id`` is taken as the expected frame (the node
+warns once per topic and counts ``frame_empty.<topic>``), any other is refused.
 
 Reason codes
 ------------
@@ -27,6 +28,7 @@ vehicle), ``quat_zero``, ``quat_not_unit``, ``no_orientation``, ``frame_id``,
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import NamedTuple, Sequence
@@ -48,12 +50,27 @@ NS_PER_S = cdr.NS_PER_S
 
 
 class RejectedMessage(InputError):
-    """A message failed validation; ``reason`` is a short code, ``str(exc)`` the detail."""
+    """A message failed validation; ``reason`` is a short code, ``str(exc)`` the detail,
+    ``stamp_ns`` its header stamp where it could be read (None otherwise): a node's stamp
+    matcher releases the tick that waited for it (:meth:`.matching.StampMatcher.refuse`)."""
 
-    def __init__(self, reason: str, detail: str) -> None:
+    def __init__(self, reason: str, detail: str, stamp_ns: int | None = None) -> None:
         super().__init__(f'{reason}: {detail}')
         self.reason = reason
         self.detail = detail
+        self.stamp_ns = stamp_ns
+
+
+def _keeps_stamp(check):
+    """``check(frame_id, stamp_ns, ...)`` whose RejectedMessage carries ``stamp_ns``."""
+    @functools.wraps(check)
+    def wrapper(frame_id, stamp_ns, *args):
+        try:
+            return check(frame_id, stamp_ns, *args)
+        except RejectedMessage as exc:
+            exc.stamp_ns = stamp_ns
+            raise
+    return wrapper
 
 
 @dataclass(frozen=True)
@@ -125,7 +142,8 @@ class StampGuard:
             raise RejectedMessage('stamp_zero', 'header stamp is zero (unstamped message)')
         if now_ns > 0 and stamp_ns - now_ns > self.max_future_ns:
             raise RejectedMessage(
-                'stamp_future', f'stamp {(stamp_ns - now_ns) * 1e-9:.3f} s ahead of the clock')
+                'stamp_future', f'stamp {(stamp_ns - now_ns) * 1e-9:.3f} s ahead of the clock',
+                stamp_ns)
         if self.last_ns is not None:
             if stamp_ns == self.last_ns:
                 raise RejectedMessage('stamp_duplicate', f'stamp {stamp_ns} ns seen already')
@@ -144,11 +162,40 @@ class StampGuard:
 
 
 def check_frame(frame_id: str, expected: str, *, field: str = 'header.frame_id') -> None:
-    """Accept ``expected`` or a tf-prefixed ``…/expected``; else reason ``frame_id``."""
+    """Accept ``expected``, a tf-prefixed ``…/expected``, or an empty ``header.frame_id``
+    (taken as ``expected``, the contract's frame: drivers often leave it empty; the node warns
+    once per topic, :func:`empty_frame`); else reason ``frame_id``. An empty
+    ``child_frame_id`` is refused (nothing says which frame the twist is in)."""
     if frame_id == expected or frame_id.endswith('/' + expected):
+        return
+    if not frame_id and field == 'header.frame_id':
         return
     code = 'child_frame_id' if field == 'child_frame_id' else 'frame_id'
     raise RejectedMessage(code, f'{field} is {frame_id!r}, expected {expected!r}')
+
+
+#: ``header.frame_id`` '' in little- and big-endian CDR: encapsulation (4 bytes), stamp (8),
+#: the string's length 1 (its NUL) at byte 12.
+_EMPTY_FRAME_LE = b'\x01\x00\x00\x00'
+_EMPTY_FRAME_BE = b'\x00\x00\x00\x01'
+
+
+#: The message types whose ``header.frame_id`` the converters check (JointState, BatteryState:
+#: not checked, empty by convention).
+FRAME_CHECKED = (PoseStamped, Odometry, Imu, WrenchStamped, Vector3Stamped, AccelStamped)
+
+
+def empty_frame(msg) -> bool:
+    """True if a received message (CDR bytes, an :class:`.cdr.Encoded`, or a message object)
+    has a header whose ``frame_id`` is ''. Reads four bytes of CDR, no decode."""
+    if isinstance(msg, (bytes, bytearray, memoryview)):
+        if len(msg) < 16:
+            return False
+        return msg[12:16] == (_EMPTY_FRAME_LE if msg[1] == 1 else _EMPTY_FRAME_BE)
+    if isinstance(msg, cdr.Encoded):
+        return len(msg.fields) > 1 and msg.fields[1] == ''
+    header = getattr(msg, 'header', None)
+    return header is not None and getattr(header, 'frame_id', None) == ''
 
 
 def bounded(name: str, values: Sequence[float], limit: float) -> np.ndarray:
@@ -286,6 +333,7 @@ def pose_from_cdr(data: bytes, *, frame: str = FRAME_WORLD, quat_tolerance: floa
     return _pose(frame_id, stamp, v[0:3], v[3:7], frame, quat_tolerance, limits)
 
 
+@_keeps_stamp
 def _pose(frame_id, stamp_ns, position, quaternion, frame, quat_tolerance, limits) -> Pose:
     check_frame(frame_id, frame)
     p = bounded('pose.position', position, limits.position_m)
@@ -333,6 +381,7 @@ def imu_from_cdr(data: bytes, *, frame: str = FRAME_BODY, quat_tolerance: float 
                 v[cdr.IMU_GYRO], v[cdr.IMU_ACCEL], frame, quat_tolerance, limits)
 
 
+@_keeps_stamp
 def _imu(frame_id, stamp_ns, quaternion, orientation_cov0, gyro, accel, frame, quat_tolerance,
          limits) -> ImuSample:
     check_frame(frame_id, frame)
@@ -357,6 +406,7 @@ def wrench_from_cdr(data: bytes, *, frame: str = FRAME_BODY, limits: Limits = LI
     return _wrench(frame_id, stamp, v[0:3], v[3:6], frame, limits)
 
 
+@_keeps_stamp
 def _wrench(frame_id, stamp_ns, force, torque, frame, limits) -> Wrench:
     check_frame(frame_id, frame)
     f = bounded('wrench.force', force, limits.force_n)
@@ -378,6 +428,7 @@ def vector3_from_cdr(data: bytes, *, limit: float, frame: str = FRAME_BODY,
     return _vector3(frame_id, stamp, v, limit, frame, name)
 
 
+@_keeps_stamp
 def _vector3(frame_id, stamp_ns, vector, limit, frame, name) -> Stamped3:
     check_frame(frame_id, frame)
     return Stamped3(stamp_ns, bounded(name, vector, limit))
@@ -397,6 +448,7 @@ def angular_accel_from_cdr(data: bytes, *, frame: str = FRAME_BODY,
     return _angular_accel(frame_id, stamp, v[0:3], v[3:6], frame, limits)
 
 
+@_keeps_stamp
 def _angular_accel(frame_id, stamp_ns, linear, angular, frame, limits) -> Stamped3:
     check_frame(frame_id, frame)
     bounded('accel.linear', linear, limits.accel_m_s2)

@@ -18,6 +18,28 @@ topic is not waited for (``accel_estimator_node`` reads ``control/feedforward`` 
 the vehicle does not publish ``control/feedforward_applied``; waiting for both would chain
 the estimate of tick k to the graph's own answer to tick k−1).
 
+A topic whose sample was refused (:meth:`StampMatcher.refuse`: a wrong frame, a value out of
+range) counts as delivered up to that stamp: the sample it would have completed is released
+at once, with that topic missing (the node's fallback), instead of waiting out the timeout
+for a sample that came and was dropped.
+
+Overload sheds, never queues. A node that falls behind (a burst after it was descheduled,
+a slow callback) answers the newest complete sample and drops the stale ones, each counted
+on ``/diagnostics``:
+
+* ``shed`` — a pending sample whose successor is complete too: its answer would be
+  superseded before it left (the stateful estimators take the longer interval next time);
+* ``stale`` — a sample older than :data:`MAX_INPUT_AGE_S` by the node clock when its turn
+  comes: the firmware holds an augmentation for at most that long, so an answer to it would
+  be applied as current when it is not. Only stamps on the node's clock are aged: one more
+  than :data:`CLOCK_WINDOW_S` in the past (a bag replayed without ``--clock``, a test's
+  synthetic stream) is not from a live source on that clock and is never called stale;
+* ``match_overflow`` — more than :data:`MAX_PENDING` samples waiting: the oldest is dropped
+  (not computed with its inputs missing).
+
+In lockstep (sim time stops while the simulator waits for the answers) none of this happens:
+there is one pending sample at a time and its age is zero.
+
 It stops waiting for a topic without publishers, and after ``timeout_s`` of wall-clock
 (steady) time, so that a dead node delays the graph but cannot stall it; a sample resolved
 without its auxiliary is passed on with that topic missing and counted. Samples leave in
@@ -37,9 +59,16 @@ from collections import deque
 from typing import Any, Callable
 
 from aerial_manipulator.errors import AerialManipulatorError
+from aerial_manipulator.estimation.angular_acceleration import HELD_APPLIED_S
 
 PUBLISHER_CACHE_S = 0.2
 MAX_PENDING = 32
+#: Oldest input a node answers, s, by its clock: the firmware's augmentation timeout
+#: (``firmware.augmentation_timeout_s`` in config/sim.yaml), the longest an answer is applied.
+MAX_INPUT_AGE_S = HELD_APPLIED_S
+#: A stamp further in the past than this, s, is not on the node's clock (module doc, stale).
+CLOCK_WINDOW_S = 10.0
+CLOCK_WINDOW_NS = int(CLOCK_WINDOW_S * 1e9)
 
 
 class Need(enum.Enum):
@@ -116,6 +145,10 @@ class StampMatcher:
         self._timer = node.steady_timer(max(timeout_s / 2.0, 1e-3), self._poll, autostart=False)
         self._armed = False   # the timer's state, kept here (rclpy's is_canceled: ~1 µs a call)
         self._unread: set[str] = set()   # topics the node does not subscribe to now
+        self._refused: dict[str, int] = {}   # topic: stamp of its latest refused sample
+        self.max_age_ns = int(MAX_INPUT_AGE_S * 1e9)
+        if hasattr(node, 'matchers'):
+            node.matchers.append(self)   # GraphNode routes refusals here (refuse)
 
     def set_read(self, topic: str, read: bool) -> None:
         """Whether the node reads ``topic`` now: one it does not subscribe to is not waited
@@ -139,10 +172,19 @@ class StampMatcher:
         self._delivered[topic] = self.node.steady_ns()
         self._drain()
 
+    def refuse(self, topic: str, stamp_ns: int) -> None:
+        """``topic``'s sample stamped ``stamp_ns`` came and was refused: nothing waits for it
+        (module doc); the primary's own refusal needs nothing (no sample is pending for it)."""
+        if topic in self.needs:
+            self._refused[topic] = max(stamp_ns, self._refused.get(topic, stamp_ns))
+            self._delivered[topic] = self.node.steady_ns()
+            self._drain()
+
     def add_primary(self, stamp_ns: int, value) -> None:
         self._pending.append((stamp_ns, value, self.node.steady_ns()))
         while len(self._pending) > MAX_PENDING:
-            self._release(force=True)
+            stamp, _, _ = self._pending.popleft()
+            self._prev_stamp = stamp
             self.node.diag.event('match_overflow')
         self._drain()
 
@@ -160,31 +202,46 @@ class StampMatcher:
         delivered = self._delivered.get(topic)
         return 1 if delivered is not None and now - delivered <= window else 0
 
-    def _waiting_for(self, stamp_ns: int, topic: str) -> bool:
-        """True while ``topic`` may still deliver what sample ``stamp_ns`` needs."""
+    def _waiting_for(self, stamp_ns: int, topic: str, prev_stamp: int | None) -> bool:
+        """True while ``topic`` may still deliver what sample ``stamp_ns`` (whose predecessor
+        is ``prev_stamp``) needs."""
         if topic in self._unread:
             return False
         sub = self.substitutes.get(topic)
         if sub is not None and self._publishers(sub) > 0:
             return False
         latest = self.buffers[topic].latest_stamp
+        refused = self._refused.get(topic)
+        if refused is not None and (latest is None or refused > latest):
+            latest = refused
         if self.needs[topic] is Need.SAME:
             done = latest is not None and latest >= stamp_ns
         else:
-            done = self._prev_stamp is None or (latest is not None
-                                                and latest >= self._prev_stamp)
+            done = prev_stamp is None or (latest is not None and latest >= prev_stamp)
         return not done and self._publishers(topic) > 0
+
+    def _complete(self, i: int) -> bool:
+        """Pending sample i needs nothing more."""
+        stamp = self._pending[i][0]
+        prev = self._pending[i - 1][0] if i > 0 else self._prev_stamp
+        return not any(self._waiting_for(stamp, t, prev) for t in self.needs)
 
     def _drain(self) -> None:
         while self._pending:
             stamp, _, arrived = self._pending[0]
-            waiting = [t for t in self.needs if self._waiting_for(stamp, t)]
+            waiting = [t for t in self.needs if self._waiting_for(stamp, t, self._prev_stamp)]
             expired = self.node.steady_ns() - arrived >= self.timeout_ns
             if waiting and not expired:
                 break
+            if len(self._pending) > 1 and self._complete(1):
+                self._drop('shed')          # superseded: its successor is complete too
+                continue
             for t in waiting:
                 self.node.diag.event(f'timeout.{t}')
-            self._release(force=False)
+            if self.max_age_ns < self.node.now_ns() - stamp < CLOCK_WINDOW_NS:
+                self._drop('stale')
+                continue
+            self._release()
         if self._pending and not self._armed:
             self._timer.reset()
             self._armed = True
@@ -192,7 +249,13 @@ class StampMatcher:
             self._timer.cancel()
             self._armed = False
 
-    def _release(self, *, force: bool) -> None:
+    def _drop(self, why: str) -> None:
+        """Drop the oldest pending sample unanswered, counted as ``why`` (module doc)."""
+        stamp, _, _ = self._pending.popleft()
+        self._prev_stamp = stamp
+        self.node.diag.event(why)
+
+    def _release(self) -> None:
         stamp, value, _ = self._pending.popleft()
         matched, missing = {}, []
         for t, need in self.needs.items():

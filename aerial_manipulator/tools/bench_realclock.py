@@ -1,0 +1,287 @@
+"""Benchmark: the control-path nodes behind a vehicle with a real clock (issue 16).
+
+Measured in one run, on this machine, and printed (nothing asserted):
+
+* a **vehicle** process — plain rclpy, no package code on its path (``--vehicle``): ``imu``
+  best-effort; ``control/moment`` (WrenchStamped), ``control/attitude_reference``,
+  ``control/rate_integral``, ``control/attitude_integral`` (Vector3Stamped) reliable, all at
+  ``--rate`` Hz; ``arm/command`` (JointState) at 100 Hz. Stamps are the wall clock
+  (``time.time_ns()``) when the tick is published; ticks are scheduled at k·T plus a uniform
+  offset of ±15 % T (so periods vary by ±30 %) and once every ~0.5 s one tick is held 5 ms
+  (the next follow in a burst), frame_id ``base_link``, message objects reused;
+* ``accel_estimator_node``, ``feedforward_node``, ``l1_node`` as processes with the
+  package's config;
+* an **echo** process — bare rclpy, ``SingleThreadedExecutor`` (``--echo``): answers every
+  ``imu`` with a WrenchStamped on ``bench/echo`` (reliable) carrying its header: the path
+  shape vehicle → node → consumer without the node's work;
+* this process, the probe: receives every answer (``angular_acceleration``,
+  ``control/feedforward``, ``control/l1``, ``bench/echo``) and takes its latency as receive
+  wall time minus stamp.
+
+Per node, over the ``--seconds`` after ``WARMUP_S``: CPU per tick (its process' user + system
+time from /proc over the window / ticks published), % of one core, answers per second
+(distinct stamps answered / window), latency median and p99, and both as ratios to the echo
+floor of the same run. Targets (issue 16): at 500 Hz ≥ 499 answers/s per node, latency median
+≤ 2.5× and p99 ≤ 4× the echo floor, ≤ 25 % of one core per node; at 100 Hz the same ratios.
+
+``python -m aerial_manipulator.tools.bench_realclock [--rate 500 100] [--seconds 20]``
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import struct
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+NODES = ('accel_estimator_node', 'feedforward_node', 'l1_node')
+ANSWERS = {'angular_acceleration': 'accel_estimator_node',
+           'control/feedforward': 'feedforward_node', 'control/l1': 'l1_node',
+           'bench/echo': 'echo'}
+VEHICLE_TOPICS = ('imu', 'control/moment', 'control/attitude_reference',
+                  'control/rate_integral', 'control/attitude_integral', 'arm/command')
+WARMUP_S = 3.0
+GAP_EVERY_S, GAP_S, JITTER = 0.5, 0.005, 0.15
+COMMAND_HZ = 100.0
+
+
+# ------------------------------------------------------------------ the vehicle (plain rclpy)
+
+def run_vehicle(rate_hz: float, seconds: float, seed: int = 0) -> int:
+    """Publish the vehicle's topics with wall-clock stamps (module doc) for ``seconds``."""
+    import rclpy
+    from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Imu, JointState
+    rclpy.init()
+    node = rclpy.create_node('bench_vehicle')
+    best, rel = (QoSProfile(depth=10, reliability=r) for r in
+                 (ReliabilityPolicy.BEST_EFFORT, ReliabilityPolicy.RELIABLE))
+    imu, moment, cmd = Imu(), WrenchStamped(), JointState()
+    vecs = [Vector3Stamped() for _ in range(3)]
+    pubs = [node.create_publisher(Imu, 'imu', best),
+            node.create_publisher(WrenchStamped, 'control/moment', rel)]
+    vec_pubs = [node.create_publisher(Vector3Stamped, t, rel) for t in VEHICLE_TOPICS[2:5]]
+    cmd_pub = node.create_publisher(JointState, 'arm/command', rel)
+    for m in (imu, moment, cmd, *vecs):
+        m.header.frame_id = 'base_link'
+    cmd.name = ['joint1', 'joint2']
+    imu.orientation.w = 1.0
+    imu.linear_acceleration.z = 9.81
+    rng = np.random.default_rng(seed)
+    period = 1.0 / rate_hz
+    t0 = time.monotonic() + 2.0               # discovery before the first tick
+    next_cmd, next_gap, k = 0.0, GAP_EVERY_S, 0
+    while time.monotonic() - t0 < seconds and rclpy.ok():
+        due = t0 + k * period + rng.uniform(-JITTER, JITTER) * period
+        if k * period >= next_gap:
+            due += GAP_S
+            next_gap += GAP_EVERY_S
+        wait = due - time.monotonic()
+        if wait > 0:
+            time.sleep(wait)
+        now = time.time_ns()
+        sec, nsec = divmod(now, 1_000_000_000)
+        s = k * period
+        pitch = 0.05 * np.sin(2.0 * np.pi * 0.5 * s)
+        imu.orientation.y, imu.orientation.w = np.sin(pitch / 2.0), np.cos(pitch / 2.0)
+        imu.angular_velocity.y = 0.05 * np.pi * np.cos(2.0 * np.pi * 0.5 * s)
+        moment.wrench.torque.y = 1e-3 * np.sin(s)
+        vecs[0].vector.y = pitch
+        vecs[1].vector.y = 1e-3 * s
+        vecs[2].vector.y = 1e-4 * s
+        for m in (imu, moment, *vecs):
+            m.header.stamp.sec, m.header.stamp.nanosec = sec, nsec
+        pubs[0].publish(imu)
+        pubs[1].publish(moment)
+        for p, m in zip(vec_pubs, vecs):
+            p.publish(m)
+        if s >= next_cmd:
+            cmd.header.stamp.sec, cmd.header.stamp.nanosec = sec, nsec
+            cmd.position = [0.3 * np.sin(s), 0.0]
+            cmd_pub.publish(cmd)
+            next_cmd += 1.0 / COMMAND_HZ
+        k += 1
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return 0
+
+
+def run_echo() -> int:
+    """Answer every ``imu`` with its header on ``bench/echo`` (bare rclpy)."""
+    import rclpy
+    from geometry_msgs.msg import WrenchStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Imu
+    rclpy.init()
+    node = rclpy.create_node('bench_echo')
+    pub = node.create_publisher(WrenchStamped, 'bench/echo',
+                                QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+    out = WrenchStamped()
+
+    def on_imu(msg: Imu) -> None:
+        out.header = msg.header
+        pub.publish(out)
+    node.create_subscription(Imu, 'imu', on_imu, QoSProfile(
+        depth=50, reliability=ReliabilityPolicy.BEST_EFFORT))
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, Exception):
+        pass
+    rclpy.try_shutdown()
+    return 0
+
+
+# ------------------------------------------------------------------ the probe
+
+def _cpu_s(pid: int) -> float:
+    """User + system CPU time of ``pid``, s (/proc/<pid>/stat)."""
+    with open(f'/proc/{pid}/stat') as f:
+        fields = f.read().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def _stamp_ns(data: bytes) -> int:
+    sec, nsec = struct.unpack_from('<iI', data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+def _probe(seconds: float, pids: dict[str, int], vehicle) -> dict:
+    """Receive the answers until the vehicle stops; the window's figures per answer topic."""
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import AccelStamped, WrenchStamped
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Imu
+
+    from aerial_manipulator.nodes.executor import LeanExecutor
+    rclpy.init()
+    node = rclpy.create_node('bench_probe')
+    rx: dict[str, list[tuple[int, int]]] = {t: [] for t in (*ANSWERS, 'imu')}
+    types = {'angular_acceleration': AccelStamped, 'imu': Imu}
+    best_effort = ('imu', 'angular_acceleration')   # the sensor streams (DESIGN.md)
+
+    def keep(topic):
+        return lambda data: rx[topic].append((time.time_ns(), _stamp_ns(data)))
+    for topic in rx:
+        rel = ReliabilityPolicy.BEST_EFFORT if topic in best_effort else ReliabilityPolicy.RELIABLE
+        node.create_subscription(types.get(topic, WrenchStamped), topic, keep(topic),
+                                 QoSProfile(depth=50, reliability=rel), raw=True)
+    diag: dict[str, dict[str, str]] = {}
+
+    def on_diag(msg) -> None:
+        for st in msg.status:
+            who = st.name.rsplit('/', 1)[-1]
+            diag[who] = {kv.key: kv.value for kv in st.values}
+    node.create_subscription(DiagnosticArray, '/diagnostics', on_diag,
+                             QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+    ex = LeanExecutor()   # the instrument: rclpy's own executor fell behind 2500 messages/s
+    ex.add_node(node)
+    start_ns = end_ns = None
+    cpu0 = cpu1 = None
+    while vehicle.poll() is None:
+        ex.spin_once(timeout_sec=0.05)
+        if start_ns is None and rx['imu'] and (time.time_ns() - rx['imu'][0][0]) > WARMUP_S * 1e9:
+            start_ns, cpu0 = time.time_ns(), {n: _cpu_s(p) for n, p in pids.items()}
+        if start_ns is not None and end_ns is None and time.time_ns() - start_ns > seconds * 1e9:
+            end_ns, cpu1 = time.time_ns(), {n: _cpu_s(p) for n, p in pids.items()}
+    if end_ns is None:
+        raise RuntimeError('the vehicle stopped before the window closed')
+    t_end = time.monotonic() + 0.3
+    while time.monotonic() < t_end:          # answers still in flight at the window's end
+        ex.spin_once(timeout_sec=0.05)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    ticks = {s for r, s in rx['imu'] if start_ns <= s < end_ns}
+    window = (end_ns - start_ns) * 1e-9
+    out = {'ticks': len(ticks), 'window_s': window, 'diagnostics': diag}
+    for topic, who in ANSWERS.items():
+        lat = np.array([(r - s) * 1e-6 for r, s in rx[topic] if s in ticks])
+        answered = len({s for _, s in rx[topic] if s in ticks})
+        cpu = cpu1[who] - cpu0[who]
+        out[who] = {'answers_per_s': answered / window, 'answered': answered,
+                    'median_ms': float(np.median(lat)) if lat.size else float('nan'),
+                    'p99_ms': float(np.percentile(lat, 99)) if lat.size else float('nan'),
+                    'cpu_ms_per_tick': 1e3 * cpu / max(len(ticks), 1),
+                    'core_pct': 100.0 * cpu / window}
+    return out
+
+
+def run_rate(rate_hz: float, seconds: float, log_dir: Path) -> dict:
+    """One measurement at ``rate_hz`` (module doc)."""
+    from aerial_manipulator.tools.procs import ProcessGroup
+    me = [sys.executable, os.path.abspath(__file__)]
+    with ProcessGroup(log_dir) as group:
+        for name in NODES:
+            group.start(name)
+        kids = {}
+        for role, args in (('echo', ['--echo']),
+                           ('vehicle', ['--vehicle', '--rate', str(rate_hz), '--seconds',
+                                        str(seconds + WARMUP_S + 3.0)])):
+            log = open(log_dir / f'{role}.log', 'wb')  # noqa: SIM115 - the child's
+            kids[role] = subprocess.Popen(me + args, stdout=log, stderr=subprocess.STDOUT,
+                                          stdin=subprocess.DEVNULL, start_new_session=True)
+            log.close()
+        try:
+            pids = {p.name: p.popen.pid for p in group.procs}
+            pids['echo'] = kids['echo'].pid
+            result = _probe(seconds, pids, kids['vehicle'])
+            group.check_alive()
+        finally:
+            for k in kids.values():
+                k.terminate()
+                k.wait(timeout=10)
+    return result
+
+
+def _table(rate_hz: float, r: dict) -> list[str]:
+    echo = r['echo']
+    rows = [f"### {rate_hz:g} Hz: {r['ticks']} ticks in {r['window_s']:.1f} s "
+            f"({r['ticks'] / r['window_s']:.1f}/s); echo floor median {echo['median_ms']:.2f} ms,"
+            f" p99 {echo['p99_ms']:.2f} ms", '',
+            '| node | CPU per tick (ms) | % of one core | answers/s | latency median (ms) | '
+            'p99 (ms) | median / echo | p99 / echo |', '|---|---:|---:|---:|---:|---:|---:|---:|']
+    for who in (*NODES, 'echo'):
+        n = r[who]
+        rows.append(f"| {who} | {n['cpu_ms_per_tick']:.3f} | {n['core_pct']:.1f} | "
+                    f"{n['answers_per_s']:.1f} | {n['median_ms']:.2f} | {n['p99_ms']:.2f} | "
+                    f"{n['median_ms'] / echo['median_ms']:.2f} | "
+                    f"{n['p99_ms'] / echo['p99_ms']:.2f} |")
+    rows.append('')
+    for who in NODES:
+        d = next((v for k, v in r['diagnostics'].items() if who in k), {})
+        ev = {k[6:]: v for k, v in d.items() if k.startswith('event.')}
+        rows.append(f"{who} /diagnostics events (whole run): "
+                    + (', '.join(f'{k} {v}' for k, v in sorted(ev.items())) or 'none'))
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog='bench_realclock', description=__doc__.split('\n')[0])
+    ap.add_argument('--rate', type=float, nargs='+', default=[500.0, 100.0])
+    ap.add_argument('--seconds', type=float, default=20.0)
+    ap.add_argument('--vehicle', action='store_true', help=argparse.SUPPRESS)
+    ap.add_argument('--echo', action='store_true', help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.vehicle:
+        return run_vehicle(args.rate[0], args.seconds)
+    if args.echo:
+        return run_echo()
+    from aerial_manipulator.dds import apply_dds_defaults
+    from aerial_manipulator.tools.procs import reserved_domain
+    apply_dds_defaults()
+    with reserved_domain(), tempfile.TemporaryDirectory(prefix='bench_realclock_') as tmp:
+        for rate in args.rate:
+            r = run_rate(rate, args.seconds, Path(tmp) / f'{rate:g}')
+            print('\n'.join(_table(rate, r)), flush=True)
+            print(flush=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
