@@ -27,6 +27,7 @@ class _Timer:
 class _Diag:
     def __init__(self) -> None:
         self.events: list[str] = []
+        self.values: dict[str, str] = {}
 
     def event(self, name: str) -> None:
         self.events.append(name)
@@ -209,6 +210,7 @@ def test_a_sample_older_than_the_augmentation_timeout_is_dropped_and_counted():
     m.add_primary(150 * MS, 'fresh')                # 50 ms old: answered
     m.add_aux('a', 150 * MS, 'a')
     assert [o[0] for o in out] == [150 * MS] and node.diag.events == ['stale']
+    assert node.diag.values['answered_age_max_ms'] == '50.000'
     node.clock = 20_000 * MS                        # 19.85 s behind: not on this clock
     m.add_primary(160 * MS, 'replayed')
     m.add_aux('a', 160 * MS, 'a')

@@ -158,10 +158,11 @@ def test_l1_node_empty_frame_accepted_wrong_frame_releases_the_tick_at_once(ros_
 
 def test_l1_node_held_back_answers_only_fresh_samples(ros_domain, tmp_path):
     """l1_node as a process behind the benchmark's vehicle (plain rclpy, wall-clock stamps,
-    500 Hz ± 30 %), stopped (SIGSTOP) for 0.3 s and continued: no answer reaches the probe
-    older than the augmentation timeout plus 50 ms (the hop and the probe's own wake-ups on a
-    loaded host; the node releases none older than 0.1 s), the samples it dropped are counted
-    on /diagnostics (stale, shed, match_overflow), and it answers again within 0.2 s."""
+    500 Hz ± 30 %), stopped (SIGSTOP) for 0.3 s and continued: none of the samples stamped in
+    the stop more than the augmentation timeout before SIGCONT is answered (by stamp, at the
+    probe: no probe delay enters), the oldest input the node answered in the whole run is
+    ≤ 0.1 s old (its /diagnostics), the samples it dropped are counted there (stale, shed,
+    match_overflow), and it answers again within 0.2 s of SIGCONT."""
     from diagnostic_msgs.msg import DiagnosticArray
 
     from aerial_manipulator.dds import apply_dds_defaults
@@ -196,11 +197,12 @@ def test_l1_node_held_back_answers_only_fresh_samples(ros_domain, tmp_path):
                        timeout_s=30.0, what='l1_node', group=group)
             vehicle = subprocess.Popen(
                 [sys.executable, bench_realclock.__file__, '--vehicle', '--rate', '500',
-                 '--seconds', '3'], env=env, stdin=subprocess.DEVNULL,
+                 '--seconds', '5'], env=env, stdin=subprocess.DEVNULL,
                 stdout=open(tmp_path / 'vehicle.log', 'wb'), stderr=subprocess.STDOUT)
-            wait_until(lambda: len(answers) > 200, spin=spin, timeout_s=30.0,
+            wait_until(lambda: len(answers) > 20, spin=spin, timeout_s=30.0,
                        what='l1_node answering', group=group)
             os.kill(proc.popen.pid, signal.SIGSTOP)
+            stopped = time.time_ns()
             end = time.monotonic() + 0.3
             while time.monotonic() < end:
                 spin(0.01)
@@ -219,11 +221,16 @@ def test_l1_node_held_back_answers_only_fresh_samples(ros_domain, tmp_path):
             rclpy.shutdown(context=ctx)
     ages = np.array([(r - s) * 1e-9 for r, s in answers])
     after = [(r, s) for r, s in answers if r > resumed]
+    stale_window = (stopped + 5_000_000, resumed - int(MAX_INPUT_AGE_S * 1e9) - 5_000_000)
+    stale_answered = [s for _, s in answers if stale_window[0] < s < stale_window[1]]
     dropped = {e: int(diag.get(f'event.{e}', '0')) for e in ('stale', 'shed', 'match_overflow')}
-    print(f'{len(answers)} answers; age at the probe max {ages.max() * 1e3:.1f} ms, median '
-          f'{np.median(ages) * 1e3:.2f} ms; first answer {(after[0][0] - resumed) * 1e-6:.1f} '
-          f'ms after SIGCONT; dropped {dropped}; events '
-          f'{ {k[6:]: v for k, v in diag.items() if k.startswith("event.")} }')
-    assert ages.max() <= MAX_INPUT_AGE_S + 0.05
+    node_max = float(diag['value.answered_age_max_ms'])
+    print(f'{len(answers)} answers; oldest input answered (node) {node_max:.1f} ms; age at the '
+          f'probe max {ages.max() * 1e3:.1f} ms, median {np.median(ages) * 1e3:.2f} ms; '
+          f'{len(stale_answered)} answered of those stamped in the stop more than 0.1 s before '
+          f'SIGCONT; first answer {(after[0][0] - resumed) * 1e-6:.1f} ms after SIGCONT; dropped '
+          f'{dropped}; events { {k[6:]: v for k, v in diag.items() if k.startswith("event.")} }')
+    assert node_max <= MAX_INPUT_AGE_S * 1e3
+    assert not stale_answered
     assert after and after[0][0] - resumed < 0.2e9
     assert sum(dropped.values()) >= 1

@@ -31,7 +31,8 @@ on ``/diagnostics``:
   superseded before it left (the stateful estimators take the longer interval next time);
 * ``stale`` — a sample older than :data:`MAX_INPUT_AGE_S` by the node clock when its turn
   comes: the firmware holds an augmentation for at most that long, so an answer to it would
-  be applied as current when it is not. Only stamps on the node's clock are aged: one more
+  be applied as current when it is not (the oldest input answered is reported as
+  ``value.answered_age_max_ms``). Only stamps on the node's clock are aged: one more
   than :data:`CLOCK_WINDOW_S` in the past (a bag replayed without ``--clock``, a test's
   synthetic stream) is not from a live source on that clock and is never called stale;
 * ``match_overflow`` — more than :data:`MAX_PENDING` samples waiting: the oldest is dropped
@@ -147,6 +148,7 @@ class StampMatcher:
         self._unread: set[str] = set()   # topics the node does not subscribe to now
         self._refused: dict[str, int] = {}   # topic: stamp of its latest refused sample
         self.max_age_ns = int(MAX_INPUT_AGE_S * 1e9)
+        self.answered_age_max_ns = 0   # the oldest input answered (value.answered_age_max_ms)
         if hasattr(node, 'matchers'):
             node.matchers.append(self)   # GraphNode routes refusals here (refuse)
 
@@ -238,9 +240,14 @@ class StampMatcher:
                 continue
             for t in waiting:
                 self.node.diag.event(f'timeout.{t}')
-            if self.max_age_ns < self.node.now_ns() - stamp < CLOCK_WINDOW_NS:
-                self._drop('stale')
-                continue
+            age = self.node.now_ns() - stamp
+            if age < CLOCK_WINDOW_NS:
+                if age > self.max_age_ns:
+                    self._drop('stale')
+                    continue
+                if age > self.answered_age_max_ns:
+                    self.answered_age_max_ns = age
+                    self.node.diag.values['answered_age_max_ms'] = f'{age * 1e-6:.3f}'
             self._release()
         if self._pending and not self._armed:
             self._timer.reset()
