@@ -156,6 +156,94 @@ def test_l1_node_empty_frame_accepted_wrong_frame_releases_the_tick_at_once(ros_
         h.close()
 
 
+def _ticks_accel(stamps):
+    """accel_estimator_node's inputs per tick: imu, the vehicle's moment and the applied
+    feedforward inside it (stamped alike)."""
+    out = []
+    for k, t in enumerate(stamps):
+        s = k * 0.002
+        out.append((t, {'imu': cv.imu_msg(t, (0.0, 0.0, 0.0, 1.0), (0.0, 0.3 * np.sin(5 * s), 0.0),
+                                          (0.0, 0.0, 9.81)),
+                        'control/moment': cv.wrench_msg(t, (0, 0, 0), (0.0, 1e-3 * np.sin(s), 0.0)),
+                        'control/feedforward_applied': cv.wrench_msg(
+                            t, (0, 0, 0), (0.0, 2e-4 * np.cos(s), 0.0))}))
+    return out
+
+
+def _ticks_feedforward(stamps):
+    """feedforward_node's inputs per tick (``match_command``: a command every tick, as the
+    lockstep mission sends): imu, arm/command, angular_acceleration."""
+    out = []
+    for k, t in enumerate(stamps):
+        s = k * 0.002
+        pitch = 0.05 * np.sin(2 * s)
+        out.append((t, {'imu': cv.imu_msg(t, euler_zyx_to_quat(0.0, pitch, 0.0),
+                                          (0.0, 0.1 * np.cos(2 * s), 0.0), (0.0, 0.0, 9.81)),
+                        'arm/command': cv.joint_state_msg(t, (-1.0 + 0.5 * np.sin(s), -0.5)),
+                        'angular_acceleration': cv.angular_accel_msg(
+                            t, (0.0, 0.2 * np.sin(3 * s), 0.0))}))
+    return out
+
+
+NODE_CASES = {
+    'accel_estimator_node': ('AccelEstimatorNode', _ticks_accel, 'angular_acceleration',
+                             {'match_timeout_s': 1.0}),
+    'feedforward_node': ('FeedforwardNode', _ticks_feedforward, 'control/feedforward',
+                         {'accel_timeout_s': 1.0, 'match_command': True}),
+}
+
+
+def _drive(ctx, name: str, ticks, *, reorder: bool) -> list[float]:
+    """Run node ``name`` on ``ticks``; in order (every input of a tick, imu last, the answer
+    awaited), or reordered (module doc of the l1 case: before/after/interleaved, every 7th
+    tick one auxiliary topic 15 ms late). Returns the y component of every answer."""
+    import importlib
+    cls_name, _, out_topic, params = NODE_CASES[name]
+    cls = getattr(importlib.import_module(f'aerial_manipulator.nodes.{name}'), cls_name)
+    out_type = type(cv.angular_accel_msg(1, (0, 0, 0))) if out_topic == 'angular_acceleration' \
+        else WrenchStamped
+    h = Harness(ctx, cls, {'diagnostics_period_s': 0.1, **params}, listen=[(out_type, out_topic)])
+    try:
+        topics = list(ticks[0][1])
+        for topic in topics:
+            h.publisher(type(ticks[0][1][topic]), topic,
+                        **({'qos': SENSOR_QOS} if topic in ('imu', 'angular_acceleration') else {}))
+        h.connect(topics, [out_topic])
+        values = []
+        for k, (t, msgs) in enumerate(ticks):
+            aux = [(tp, m) for tp, m in msgs.items() if tp != 'imu']
+            late = [aux.pop(k // 7 % len(aux))] if reorder and k % 7 == 3 else []
+            order = ({0: aux + [('imu', msgs['imu'])], 1: [('imu', msgs['imu'])] + aux,
+                      2: aux[:1] + [('imu', msgs['imu'])] + aux[1:]}[k % 3] if reorder
+                     else aux + [('imu', msgs['imu'])])
+            for topic, m in order:
+                h.send(topic, m)
+            if late:
+                _spin_for(h, 0.015)
+            out = h.step_for_stamp(late, out_topic, t)
+            values.append(out.accel.angular.y if out_topic == 'angular_acceleration'
+                          else out.wrench.torque.y)
+        ev = _events(h)
+        assert not [e for e in ev if e.startswith(('timeout', 'held', 'shed', 'stale'))], ev
+        return values
+    finally:
+        h.close()
+
+
+@pytest.mark.parametrize('name', list(NODE_CASES))
+def test_node_reordered_late_jittered_stream_equals_the_in_order_run(ros_context, name):
+    """accel_estimator_node and feedforward_node on jittered stamps with their auxiliary
+    topics before, after or around imu and one 15 ms late every 7th tick: every sample is
+    answered, and every answer equals the run on the same samples delivered in order (each
+    of which the nodes' own tests compare with the core)."""
+    ticks = NODE_CASES[name][1](_stamps(150, seed=2))
+    reordered = _drive(ros_context, name, ticks, reorder=True)
+    in_order = _drive(ros_context, name, ticks, reorder=False)
+    worst = float(np.max(np.abs(np.subtract(reordered, in_order))))
+    print(f'{name}: {len(ticks)} samples, max |reordered − in order| {worst:.2e}')
+    assert len(reordered) == len(ticks) and worst == 0.0
+
+
 def test_l1_node_held_back_answers_only_fresh_samples(ros_domain, tmp_path):
     """l1_node as a process behind the benchmark's vehicle (plain rclpy, wall-clock stamps,
     500 Hz ± 30 %), stopped (SIGSTOP) for 0.3 s and continued: none of the samples stamped in

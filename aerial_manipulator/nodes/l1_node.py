@@ -11,8 +11,9 @@ imu stamps, and publishes, stamped t, on reliable QoS:
 * ``control/l1`` (WrenchStamped, ``base_link``): torque = u_a, N·m;
 * ``l1/disturbance`` (WrenchStamped): torque = σ̂₁ per axis, N·m (the matched estimate).
 
-A vehicle sample that does not come within ``match_timeout_s`` is replaced by the last one
-received (``event.held.<topic>``). Under the geometric baseline the integrator topics are
+A vehicle sample that does not come within ``match_timeout_s``, or came and was refused
+(wrong frame, out of range: the tick leaves at once), is replaced by the last one received
+(``event.held.<topic>``). Behind, the node sheds stale samples (:mod:`.matching`). Under the geometric baseline the integrator topics are
 absent (no publisher, nothing received): there is no x_I1, x_I2 to predict with, so the node
 says so (log + ``/diagnostics`` warning) and publishes zero, as DESIGN.md asks. The design
 is checked at start-up (A_m Hurwitz, H₁ minimum-phase, C(s) stable): a failing one makes the
