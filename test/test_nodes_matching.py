@@ -39,6 +39,7 @@ class _Node:
     def __init__(self) -> None:
         self.now = 0
         self.clock = 0
+        self.sim_time = False
         self.publishers: dict[str, int] = {}
         self.queries: list[str] = []
         self.diag = _Diag()
@@ -49,6 +50,9 @@ class _Node:
 
     def now_ns(self) -> int:          # the node clock the stamps are on (ROS time)
         return self.clock
+
+    def clock_simulated(self) -> bool:
+        return self.sim_time
 
     def count_publishers(self, topic: str) -> int:
         self.queries.append(topic)
@@ -187,6 +191,14 @@ def test_a_node_behind_answers_the_newest_complete_sample_and_counts_the_shed():
     m.add_aux('a', 6 * MS, 'a6')
     assert [o[0] for o in out] == [6 * MS]
     assert node.diag.events.count('shed') == 2
+    node = _Node()                                  # under sim time every sample is answered
+    node.publishers, node.sim_time = {'a': 1}, True
+    m, out = _matcher(node, {'a': Need.SAME})
+    for k in (2, 4):
+        m.add_primary(k * MS, f'imu{k}')
+    m.buffers['a'].add(2 * MS, 'a2')
+    m.add_aux('a', 4 * MS, 'a4')
+    assert [o[0] for o in out] == [2 * MS, 4 * MS] and 'shed' not in node.diag.events
     # Need.BEFORE: the successor is complete once a sample at/after this one's stamp is in
     node = _Node()
     node.publishers = {'b': 1}
@@ -215,6 +227,10 @@ def test_a_sample_older_than_the_augmentation_timeout_is_dropped_and_counted():
     m.add_primary(160 * MS, 'replayed')
     m.add_aux('a', 160 * MS, 'a')
     assert [o[0] for o in out] == [150 * MS, 160 * MS]
+    node.sim_time, node.clock = True, 500 * MS        # sim time: the clock waits (lockstep)
+    m.add_primary(170 * MS, 'old, simulated')
+    m.add_aux('a', 170 * MS, 'a')
+    assert [o[0] for o in out] == [150 * MS, 160 * MS, 170 * MS]
 
 
 def test_overflow_drops_the_oldest_instead_of_answering_it_without_inputs():

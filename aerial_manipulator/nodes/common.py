@@ -207,6 +207,10 @@ class GraphNode(Node):
         few dozen times per control tick."""
         return self._clock.handle.get_now().nanoseconds
 
+    def clock_simulated(self) -> bool:
+        """True while the node clock is ``/clock`` (``use_sim_time``), not the system's."""
+        return self._clock.ros_time_is_active
+
     def steady_timer(self, period_s: float, callback, *, autostart: bool = True):
         """A wall-clock (steady) timer, independent of ``/clock``: for timeouts of a graph
         that may be in lockstep, where sim time stops while the simulator waits."""

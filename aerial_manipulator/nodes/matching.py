@@ -38,8 +38,10 @@ on ``/diagnostics``:
 * ``match_overflow`` — more than :data:`MAX_PENDING` samples waiting: the oldest is dropped
   (not computed with its inputs missing).
 
-In lockstep (sim time stops while the simulator waits for the answers) none of this happens:
-there is one pending sample at a time and its age is zero.
+Under simulated time (``use_sim_time`` with a ``/clock``) nothing is shed or called stale:
+there the clock waits for the graph (lockstep), and while a simulator runs ahead of a graph
+still discovering it, answering every sample in order is what makes two runs one; only a
+live clock can leave a node behind.
 
 It stops waiting for a topic without publishers, and after ``timeout_s`` of wall-clock
 (steady) time, so that a dead node delays the graph but cannot stall it; a sample resolved
@@ -235,13 +237,14 @@ class StampMatcher:
             expired = self.node.steady_ns() - arrived >= self.timeout_ns
             if waiting and not expired:
                 break
-            if len(self._pending) > 1 and self._complete(1):
+            live = not self.node.clock_simulated()
+            if live and len(self._pending) > 1 and self._complete(1):
                 self._drop('shed')          # superseded: its successor is complete too
                 continue
             for t in waiting:
                 self.node.diag.event(f'timeout.{t}')
             age = self.node.now_ns() - stamp
-            if age < CLOCK_WINDOW_NS:
+            if live and age < CLOCK_WINDOW_NS:
                 if age > self.max_age_ns:
                     self._drop('stale')
                     continue

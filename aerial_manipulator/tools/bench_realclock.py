@@ -24,7 +24,10 @@ time from /proc over the window / ticks published), % of one core, answers per s
 floor of the same run. Targets (issue 16): at 500 Hz ≥ 499 answers/s per node, latency median
 ≤ 2.5× and p99 ≤ 4× the echo floor, ≤ 25 % of one core per node; at 100 Hz the same ratios.
 
-``python -m aerial_manipulator.tools.bench_realclock [--rate 500 100] [--seconds 20]``
+First, per core (L1, complementary filter, feedforward with its servo estimator): the time
+per update on an exact 2 ms grid and on jittered stamps, same run (``--core``: only that).
+
+``python -m aerial_manipulator.tools.bench_realclock [--rate 500 100] [--seconds 20] [--core]``
 """
 from __future__ import annotations
 
@@ -239,6 +242,44 @@ def run_rate(rate_hz: float, seconds: float, log_dir: Path) -> dict:
     return result
 
 
+def core_cost(n: int = 5000, seed: int = 0) -> list[str]:
+    """Per-update time (µs, perf_counter around each call) of the control path's stateful
+    cores on 500 Hz stamps on an exact 2 ms grid and with ±30 % jitter, same run: the cost
+    must not depend on the stamps (item 1 of the issue)."""
+    from aerial_manipulator.control.feedforward import TorqueFeedforward
+    from aerial_manipulator.control.l1 import L1Augmentation
+    from aerial_manipulator.estimation.angular_acceleration import AngularAccelerationFilter
+    from aerial_manipulator.vehicle_config import load_vehicle_config
+    cfg = load_vehicle_config()
+    rng = np.random.default_rng(seed)
+    grids = {'exact grid': np.full(n, 0.002), 'jittered ±30 %': 0.002 * rng.uniform(0.7, 1.3, n)}
+    cores = {
+        'L1Augmentation.update': lambda: (L1Augmentation.from_config(cfg), lambda c, dt: c.update(
+            np.zeros((3, 4)), np.zeros(3), dt)),
+        'AngularAccelerationFilter.update': lambda: (AngularAccelerationFilter.from_config(cfg),
+                                                     lambda c, dt: c.update(np.zeros(3),
+                                                                            np.zeros(3), dt)),
+        'TorqueFeedforward.update': lambda: (TorqueFeedforward(cfg), lambda c, dt: c.update(
+            (0.3, 0.0), 0.0, 0.0, 0.0, dt)),
+    }
+    rows = ['| core | stamps | median (µs) | p99 (µs) | median / exact grid |',
+            '|---|---|---:|---:|---:|']
+    for name, make in cores.items():
+        base = None
+        for label, dts in grids.items():
+            core, step = make()
+            us = np.empty(n)
+            for i, dt in enumerate(dts):
+                t = time.perf_counter()
+                step(core, dt)
+                us[i] = (time.perf_counter() - t) * 1e6
+            med = float(np.median(us[n // 10:]))
+            base = base or med
+            rows.append(f'| {name} | {label} | {med:.1f} | '
+                        f'{np.percentile(us[n // 10:], 99):.1f} | {med / base:.2f} |')
+    return rows
+
+
 def _table(rate_hz: float, r: dict) -> list[str]:
     echo = r['echo']
     rows = [f"### {rate_hz:g} Hz: {r['ticks']} ticks in {r['window_s']:.1f} s "
@@ -257,7 +298,8 @@ def _table(rate_hz: float, r: dict) -> list[str]:
         d = next((v for k, v in r['diagnostics'].items() if who in k), {})
         ev = {k[6:]: v for k, v in d.items() if k.startswith('event.')}
         rows.append(f"{who} /diagnostics events (whole run): "
-                    + (', '.join(f'{k} {v}' for k, v in sorted(ev.items())) or 'none'))
+                    + (', '.join(f'{k} {v}' for k, v in sorted(ev.items())) or 'none')
+                    + f"; oldest input answered {d.get('value.answered_age_max_ms', '?')} ms")
     return rows
 
 
@@ -265,6 +307,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='bench_realclock', description=__doc__.split('\n')[0])
     ap.add_argument('--rate', type=float, nargs='+', default=[500.0, 100.0])
     ap.add_argument('--seconds', type=float, default=20.0)
+    ap.add_argument('--core', action='store_true',
+                    help='only the per-update cost of the cores, exact grid vs jittered stamps')
     ap.add_argument('--vehicle', action='store_true', help=argparse.SUPPRESS)
     ap.add_argument('--echo', action='store_true', help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -272,6 +316,10 @@ def main(argv=None) -> int:
         return run_vehicle(args.rate[0], args.seconds)
     if args.echo:
         return run_echo()
+    print('\n'.join(core_cost()), flush=True)
+    print(flush=True)
+    if args.core:
+        return 0
     from aerial_manipulator.dds import apply_dds_defaults
     from aerial_manipulator.tools.procs import reserved_domain
     apply_dds_defaults()
