@@ -3,7 +3,7 @@
 Subscribes ``imu`` (attitude, gyro) and the vehicle's ``control/attitude_reference``,
 ``control/rate_integral`` (x_I1) and ``control/attitude_integral`` (x_I2), all
 Vector3Stamped (roll, pitch, yaw components, ``base_link``). For each imu sample t it waits
-for the three vehicle samples stamped t (:mod:`.matching`), forms per axis
+for the three vehicle samples stamped t (:mod:`aerial_manipulator.runtime.matching`), forms per axis
 x = [angle (rad, ZYX Euler), body rate (rad/s, gyro), x_I1 (rad), x_I2 (rad·s)] and the
 reference r, runs :class:`~aerial_manipulator.control.l1.L1Augmentation` with dt from the
 imu stamps, and publishes, stamped t, on reliable QoS:
@@ -11,9 +11,11 @@ imu stamps, and publishes, stamped t, on reliable QoS:
 * ``control/l1`` (WrenchStamped, ``base_link``): torque = u_a, N·m;
 * ``l1/disturbance`` (WrenchStamped): torque = σ̂₁ per axis, N·m (the matched estimate).
 
-A vehicle sample that does not come within ``match_timeout_s`` is replaced by the last one
-received (``event.held.<topic>``). The design is checked at start-up (A_m Hurwitz, H₁
-minimum-phase, C(s) stable): a failing one makes the node refuse to start with the reason.
+A vehicle sample that does not come within ``match_timeout_s``, or came and was refused
+(wrong frame, out of range: the tick leaves at once), is replaced by the last one received
+(``event.held.<topic>``). Behind, the node sheds stale samples (:mod:`aerial_manipulator.runtime.matching`). The design
+is checked at start-up (A_m Hurwitz, H₁ minimum-phase, C(s) stable): a failing one makes the
+node refuse to start with the reason.
 
 **Form.** The node takes the form of what the vehicle publishes: integrator topics with a
 publisher → the PI form above; none (the geometric baseline publishes none) → the geometric
