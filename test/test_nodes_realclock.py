@@ -255,7 +255,7 @@ def test_l1_node_held_back_answers_only_fresh_samples(ros_domain, tmp_path):
 
     from aerial_manipulator.dds import apply_dds_defaults
     from aerial_manipulator.runtime.executor import LeanExecutor
-    from aerial_manipulator.tools import bench.realclock
+    from aerial_manipulator.bench import realclock as bench_realclock
     from aerial_manipulator.harness.procs import ProcessGroup, graph_ready, wait_until
     from conftest import child_env
     env = child_env()
@@ -284,7 +284,7 @@ def test_l1_node_held_back_answers_only_fresh_samples(ros_domain, tmp_path):
             wait_until(lambda: graph_ready(node, publishers={'control/l1': 1}), spin=spin,
                        timeout_s=30.0, what='l1_node', group=group)
             vehicle = subprocess.Popen(
-                [sys.executable, bench.realclock.__file__, '--vehicle', '--rate', '500',
+                [sys.executable, bench_realclock.__file__, '--vehicle', '--rate', '500',
                  '--seconds', '5'], env=env, stdin=subprocess.DEVNULL,
                 stdout=open(tmp_path / 'vehicle.log', 'wb'), stderr=subprocess.STDOUT)
             wait_until(lambda: len(answers) > 20, spin=spin, timeout_s=30.0,
