@@ -13,9 +13,18 @@ best-effort — the Vicon, which the bridge must turn into extpose through ``moc
 (Odometry: pose in ``world``, twist in ``base_link``) at ``truth_rate_hz``. Subscribes
 ``sim/payload`` (std_msgs/Float64, kg: the physical tip payload, unknown to the vehicle).
 Stamps are sim time. ``/diagnostics`` carries the link counters (malformed, unknown packets).
+
+``firmware: sitl`` puts the real Crazyflie firmware in the loop instead of the Python model:
+the node builds (cached) and starts the SITL executable and runs
+:class:`~aerial_manipulator.crazyflie.sitl_hub.SitlHub` over the same simulator — IMU at
+1 kHz, barometer, motor duties → rotor thrust, cflib's CRTP relayed on ``host``:``port`` — in
+wall time, with the same three outputs. The firmware's own supervisor, estimator and
+controllers then answer cflib. If the firmware process dies the node logs it and exits with
+status 3.
 """
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 
 from geometry_msgs.msg import PoseStamped
@@ -23,11 +32,17 @@ from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
+from pathlib import Path
+
+import rclpy
+
+from aerial_manipulator.crazyflie import sitl_build, sitl_protocol
 from aerial_manipulator.crazyflie.sim_backend import SimBackend
+from aerial_manipulator.crazyflie.sitl_hub import SitlHub
 from aerial_manipulator.crazyflie.virtual import DEFAULT_PORT, VirtualCrazyflie
 from aerial_manipulator.nodes import convert
 from aerial_manipulator.nodes.common import (COMMAND_QOS, SENSOR_QOS, SUBSCRIBE_ANY_QOS,
-                                             GraphNode, main_for)
+                                             GraphNode, run)
 from aerial_manipulator.nodes.params import NodeParams, param
 from aerial_manipulator.sim.config import load_sim_config
 from aerial_manipulator.sim.simulator import Simulator
@@ -54,12 +69,31 @@ class VirtualCrazyflieParams(NodeParams):
                                  'the origin) instead of landed and disarmed.', read_only=True)
     start_height_m: float = param(1.0, 'Hover height of start_airborne, m.', lo=0.1, hi=10.0,
                                   read_only=True)
+    firmware: str = param('model', "The vehicle's firmware: 'model' (the Python model) or "
+                          "'sitl' (the real Crazyflie firmware, built natively).",
+                          choices=('model', 'sitl'), read_only=True)
+    physics_port: int = param(0, 'sitl: UDP port of the firmware-physics link on 127.0.0.1; '
+                              '0 = any free one.', lo=0, hi=65535, read_only=True)
+    sitl_app: str = param('', "sitl: folder of the out-of-tree app compiled into the "
+                          "firmware; '' = the stock firmware.", read_only=True)
+    sitl_log: str = param('', "sitl: file for the firmware's console output; '' = none.",
+                          read_only=True)
+
+    def check(self) -> str | None:
+        if self.firmware == 'sitl' and self.start_airborne:
+            return ('start_airborne needs firmware: model (the SITL firmware calibrates its '
+                    'gyro on the ground)')
+        if self.firmware == 'model' and (self.sitl_app or self.physics_port):
+            return 'sitl_app / physics_port are for firmware: sitl'
+        return None
 
 
 class VirtualCrazyflieNode(GraphNode):
     """The simulator behind a virtual Crazyflie, plus the room's streams (module docstring)."""
 
     PARAMS = VirtualCrazyflieParams
+    #: Set (process-wide) to the firmware's exit code when the SITL firmware died.
+    firmware_exit: int | None = None
 
     def __init__(self, *, context=None, name: str = 'virtual_crazyflie', **kw) -> None:
         super().__init__(name, context=context, **kw)
@@ -71,11 +105,19 @@ class VirtualCrazyflieNode(GraphNode):
         self.pub_mocap = self.create_publisher(PoseStamped, 'mocap/pose', SENSOR_QOS)
         self.pub_truth = self.create_publisher(Odometry, 'sim/ground_truth', COMMAND_QOS)
         self.pub_clock = self.create_publisher(Clock, '/clock', COMMAND_QOS)
+        self.subscribe(Float64, 'sim/payload', self.on_payload,
+                       qos=SUBSCRIBE_ANY_QOS)   # matches either publisher's QoS
+        self.hub = self.vcf = self.backend = None
+        if prm.firmware == 'sitl':
+            self._start_sitl(sim)
+        else:
+            self._start_model(sim)
+
+    def _start_model(self, sim) -> None:
+        prm = self.params
         self.backend = SimBackend(sim, battery_v=prm.battery_v, on_mocap=self.publish_mocap,
                                   on_truth=self.publish_truth,
                                   truth_period_s=1.0 / prm.truth_rate_hz)
-        self.subscribe(Float64, 'sim/payload', self.on_payload,
-                       qos=SUBSCRIBE_ANY_QOS)   # matches either publisher's QoS
         self.vcf = VirtualCrazyflie(self.backend, host=prm.host, port=prm.port,
                                     real_time_factor=prm.real_time_factor,
                                     on_advance=self.publish_clock)
@@ -83,15 +125,44 @@ class VirtualCrazyflieNode(GraphNode):
         self.vcf.start()
         self.get_logger().info(f'virtual Crazyflie on {self.vcf.uri}')
 
+    def _start_sitl(self, sim) -> None:
+        prm = self.params
+        sysid = sitl_protocol.vehicle_sysid(self.vehicle)
+        app = Path(prm.sitl_app) if prm.sitl_app else None
+        self.get_logger().info('SITL firmware: building or taking it from the cache')
+        binary = sitl_build.sitl_binary(app, sysid=sysid)
+        self.hub = SitlHub(sim, binary, sysid, cflib_host=prm.host, cflib_port=prm.port,
+                           physics_port=prm.physics_port,
+                           log_path=Path(prm.sitl_log) if prm.sitl_log else None,
+                           on_mocap=self.publish_mocap, on_truth=self.publish_truth,
+                           truth_period_s=1.0 / prm.truth_rate_hz,
+                           on_advance=self.publish_clock, on_exit=self.on_firmware_exit)
+        self.hub.start()
+        self.create_timer(0.5, self.update_diagnostics)
+        self.get_logger().info(f'SITL firmware pid {self.hub.pid} ({binary}), physics on '
+                               f'udp port {self.hub.physics_port}')
+        if not self.hub.wait_ready(60.0):
+            raise sitl_build.SitlBuildError('the SITL firmware did not calibrate within 60 s')
+        self.get_logger().info(f'virtual Crazyflie (SITL firmware) on {self.hub.uri}')
+
+    def on_firmware_exit(self, code: int) -> None:
+        """The SITL process died (hub thread): say so and stop the node, status 3."""
+        VirtualCrazyflieNode.firmware_exit = code
+        self.get_logger().error(f'the SITL firmware (pid {self.hub.pid}) exited with status '
+                                f'{code}: the vehicle is gone, stopping')
+        rclpy.try_shutdown(context=self.context)
+
     def destroy_node(self) -> None:
-        self.vcf.stop()
+        for part in (self.vcf, self.hub):
+            if part is not None:
+                part.stop()
         super().destroy_node()
 
     def on_payload(self, msg: Float64) -> None:
         kg = float(msg.data)
         if not 0.0 <= kg <= 1.0:
             raise convert.RejectedMessage('out_of_range', f'sim/payload = {kg!r} kg')
-        self.backend.request_payload(kg)
+        (self.hub or self.backend).request_payload(kg)
         self.diag.values['payload_kg'] = f'{kg:.4f}'
 
     # --- called on the virtual Crazyflie's thread (quiet once the context is shut down) --
@@ -116,6 +187,15 @@ class VirtualCrazyflieNode(GraphNode):
             truth.body_rates))
 
     def update_diagnostics(self) -> None:
+        if self.hub is not None:
+            s = self.hub.stats
+            self.diag.values.update({
+                'uri': self.hub.uri, 'sim_time_s': f'{self.hub.sim.time_s:.3f}',
+                'firmware': 'sitl', 'firmware.pid': str(self.hub.pid),
+                'steps': str(s.steps), 'resyncs': str(s.resyncs),
+                'motor_packets': str(s.motor_packets), 'crtp.to_firmware': str(s.to_firmware),
+                'crtp.to_cflib': str(s.to_cflib), 'crtp.refused': str(s.refused)})
+            return
         s = self.vcf.stats
         self.diag.values.update({
             'uri': self.vcf.uri, 'sim_time_s': f'{self.backend.time_s():.3f}',
@@ -126,7 +206,15 @@ class VirtualCrazyflieNode(GraphNode):
             'extposes': str(self.backend.extposes)})
 
 
-main = main_for(VirtualCrazyflieNode, 'virtual_crazyflie')
+def main(args=None) -> None:
+    """The console script: exit status 3 when the SITL firmware died under the node."""
+    code = run([VirtualCrazyflieNode], args, prog='virtual_crazyflie')
+    if VirtualCrazyflieNode.firmware_exit is not None:
+        print(f'virtual_crazyflie: the SITL firmware exited with status '
+              f'{VirtualCrazyflieNode.firmware_exit}', file=sys.stderr, flush=True)
+        code = code or 3
+    sys.exit(code)
+
 
 if __name__ == '__main__':
     main()

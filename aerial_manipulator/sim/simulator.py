@@ -224,6 +224,24 @@ class Simulator:
                 self._capture_mocap(data)
         return out
 
+    def step_external(self, u_sq, *, motors_on: bool) -> StepOutput:
+        """One physics step flown by a firmware outside this object (the SITL firmware):
+        the IMU sample of the step's start (``imu``, one), then the plant advanced under the
+        squared rotor speed commands ``u_sq`` (4,), rad²/s² (M1..M4, through the motor lag),
+        the servos holding their command; Vicon poses that became due in ``mocap``. The
+        onboard model (``self.firmware``) and the radio model are not used."""
+        plant, data = self.plant, self.plant.data
+        t = data.time
+        out = StepOutput([self.imu.sample(t, self._sensordata)], [], [])
+        if self.mocap.out.next_s <= t + 1e-9:
+            out.mocap.extend(self.mocap.out.pop_due(t))
+        plant.set_rotor_commands(u_sq, motors_on=motors_on)
+        plant.step()
+        self._step_count += 1
+        if data.time + 1e-9 >= self.mocap.next_capture_s:
+            self._capture_mocap(data)
+        return out
+
     def _capture_mocap(self, data) -> None:
         x, y, z, qw, qx, qy, qz = data.qpos[0:7].tolist()
         self.mocap.capture(data.time, (x, y, z), (qx, qy, qz, qw))

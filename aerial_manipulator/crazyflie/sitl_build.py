@@ -1,0 +1,215 @@
+"""Build the Crazyflie firmware as a native Linux program (software in the loop), cached.
+
+The SITL fork of the firmware (``crazyflie-firmware-sitl-<commit>.tar.gz`` among the shared
+third-party archives) builds with plain CMake (``sitl_make/``, FreeRTOS' POSIX port) into one
+executable, ``cf2``, a UDP client of a physics process
+(:mod:`aerial_manipulator.crazyflie.sitl_hub`). :func:`sitl_binary` extracts the archive,
+optionally adds an out-of-tree app's C sources (``firmware/`` of this repository), runs
+``cmake`` and ``make cf2`` and returns the executable's path. The result lives in a cache
+directory keyed by the SHA-256 of the archive and of the app's files, so the first call costs
+the build (~15 s on two cores, up to a minute on a busy host) and every later one a hash; a
+file lock lets parallel callers (tests, nodes) share one build.
+
+Where things are found (environment variables override):
+
+* the archive: ``AERIAL_MANIPULATOR_THIRD_PARTY`` (a folder), else ``shared/third_party``
+  beside or above the package's checkout (``/work/shared/third_party`` for a worktree in
+  ``/work``);
+* the cache: ``AERIAL_MANIPULATOR_CACHE``, else ``~/.cache/aerial_manipulator``; builds go to
+  ``<cache>/sitl/<key>/``.
+
+Needs ``cmake``, ``make`` and a C compiler on ``PATH``; :func:`unavailable_reason` says which
+is missing (the tests skip with it), :class:`SitlBuildError` carries the failing command and
+the tail of its log.
+"""
+from __future__ import annotations
+
+import fcntl
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import re
+import tarfile
+from pathlib import Path
+
+from aerial_manipulator.errors import StartupError
+
+ARCHIVE_GLOB = 'crazyflie-firmware-sitl-*.tar.gz'
+_TREE = 'crazyflie-firmware-sitl'
+_TOOLS = ('cmake', 'make', 'cc')
+#: Changes this module makes to the tree (part of the cache key): see :func:`_patch_link`.
+PATCHES = ('socketlink-blocking-queue',)
+
+
+class SitlBuildError(StartupError):
+    """The SITL firmware could not be built: the message names the step and shows its log."""
+
+
+def unavailable_reason() -> str | None:
+    """Why a SITL build cannot be made here (missing tool or archive), or None."""
+    missing = [t for t in _TOOLS if shutil.which(t) is None]
+    if missing:
+        return f'no {", ".join(missing)} on PATH (needed to build the SITL firmware)'
+    try:
+        find_archive()
+    except SitlBuildError as exc:
+        return str(exc)
+    return None
+
+
+def find_archive() -> Path:
+    """The SITL archive (see the module docstring for where it is looked for)."""
+    env = os.environ.get('AERIAL_MANIPULATOR_THIRD_PARTY')
+    here = Path(__file__).resolve()
+    folders = [Path(env)] if env else [p / 'shared' / 'third_party' for p in here.parents]
+    for folder in folders:
+        found = sorted(folder.glob(ARCHIVE_GLOB)) if folder.is_dir() else []
+        if found:
+            return found[-1]
+    where = env or 'shared/third_party above ' + str(here.parent)
+    raise SitlBuildError(f'no {ARCHIVE_GLOB} in {where} '
+                         '(set AERIAL_MANIPULATOR_THIRD_PARTY to its folder)')
+
+
+def cache_root() -> Path:
+    """The project's build cache folder (see the module docstring)."""
+    env = os.environ.get('AERIAL_MANIPULATOR_CACHE')
+    return Path(env) if env else Path.home() / '.cache' / 'aerial_manipulator'
+
+
+def app_sources(app_dir: Path) -> list[Path]:
+    """The C sources and headers of an out-of-tree app folder, sorted (its ``src/``)."""
+    src = Path(app_dir) / 'src'
+    if not src.is_dir():
+        raise SitlBuildError(f'app folder {app_dir} has no src/ with the app\'s C files')
+    return sorted(p for p in src.rglob('*') if p.suffix in ('.c', '.h') and p.is_file())
+
+
+def build_key(archive: Path, app_dir: Path | None, sysid: dict | None = None) -> str:
+    """SHA-256 (first 16 hex digits) of the archive, the sysid defaults and the app's files
+    (names + bytes)."""
+    h = hashlib.sha256(Path(archive).read_bytes())
+    h.update(repr((PATCHES, sorted((sysid or {}).items()))).encode())
+    if app_dir is not None:
+        for f in app_sources(app_dir):
+            h.update(str(f.relative_to(app_dir)).encode() + b'\0' + f.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def sitl_binary(app_dir: Path | None = None, *, sysid: dict | None = None,
+                cache: Path | None = None, jobs: int = 2) -> Path:
+    """Path of the built ``cf2`` SITL executable (building it first when not cached).
+
+    ``app_dir``: an out-of-tree app (its ``src/*.c`` compiled into the firmware with
+    ``CONFIG_APP_ENABLE`` and the out-of-tree controller slot filled); None = stock firmware.
+    ``sysid``: start values of the ``quadSysId`` parameters (``armLength`` m,
+    ``thrustToTorque`` m, ``pwmToThrustA``/``B`` N: see
+    :func:`~aerial_manipulator.crazyflie.sitl_protocol.vehicle_sysid`), written into the
+    power distribution's initialisers; None keeps the fork's (a cf2's).
+    """
+    archive = find_archive()
+    app = Path(app_dir).resolve() if app_dir is not None else None
+    root = Path(cache) if cache is not None else cache_root()
+    out = root / 'sitl' / build_key(archive, app, sysid)
+    binary = out / 'build' / 'cf2'
+    if binary.is_file():
+        return binary
+    out.mkdir(parents=True, exist_ok=True)
+    with open(out / '.lock', 'w') as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)           # one builder; the others wait, then reuse
+        if not binary.is_file():
+            _build(archive, app, sysid, out, jobs)
+    return binary
+
+
+def _build(archive: Path, app: Path | None, sysid: dict | None, out: Path,
+           jobs: int) -> None:
+    tree = out / _TREE
+    if tree.exists():
+        shutil.rmtree(tree)                         # a half-extracted earlier attempt
+    with tarfile.open(archive) as tar:
+        tar.extractall(out, filter='tar')
+    if not (tree / 'sitl_make' / 'CMakeLists.txt').is_file():
+        raise SitlBuildError(f'{archive} has no {_TREE}/sitl_make/CMakeLists.txt')
+    _patch_link(tree / 'src' / 'hal' / 'src' / 'socketlink.c')
+    if sysid:
+        _set_sysid(tree / 'src' / 'modules' / 'src' / 'power_distribution_sitl.c', sysid)
+    if app is not None:
+        _add_app(tree, app)
+    # version.c is generated by the tree's template with "python"; made here with this
+    # interpreter so the build needs no "python" on PATH (the custom command then sees it)
+    _run([sys.executable, 'tools/make/versionTemplate.py', 'src/utils/src/version.vtpl',
+          'version.c'], tree, out / 'version.log')
+    build = out / 'build'
+    build.mkdir(exist_ok=True)
+    _run(['cmake', '-DCMAKE_BUILD_TYPE=Release', str(tree / 'sitl_make')], build,
+         out / 'cmake.log')
+    _run(['make', f'-j{int(jobs)}', 'cf2'], build, out / 'make.log')
+    if not (build / 'cf2').is_file():
+        raise SitlBuildError(f'make finished without {build / "cf2"}')
+
+
+def _patch_link(source: Path) -> None:
+    """Make the socket link lose nothing: its receive task hands each datagram to a 5-deep
+    queue without waiting, so on a busy host a burst of 1 kHz sensor packets fills it and a
+    ground request is dropped (cflib, which relies on the radio's acknowledged link, then
+    waits forever for the answer). The cf2's radio link retransmits until acknowledged; here
+    the task waits for room instead, the datagrams wait in the socket's buffer, in order."""
+    text = source.read_text()
+    old = 'xQueueSend(crtpPacketDelivery, &p, 0);'
+    if text.count(old) != 1:
+        raise SitlBuildError(f'{source.name}: expected one "{old}" to patch')
+    source.write_text(text.replace(old, 'xQueueSend(crtpPacketDelivery, &p, portMAX_DELAY);'))
+
+
+def _set_sysid(source: Path, sysid: dict) -> None:
+    """Replace the initialisers ``static float NAME = ...f;`` of the sysid parameters."""
+    text = source.read_text()
+    for name, value in sysid.items():
+        text, n = re.subn(rf'(static float {name} = )[^;]*;', rf'\g<1>{float(value)!r}f;',
+                          text)
+        if n != 1:
+            raise SitlBuildError(f'{source.name}: no single "static float {name} = ...;" '
+                                 f'to set (found {n})')
+    source.write_text(text)
+
+
+def _add_app(tree: Path, app: Path) -> None:
+    """Append the app's sources to the SITL target: its C files, its include folder, and the
+    switches the cf2 build's Kconfig would set (an app, an out-of-tree controller)."""
+    sources = [p for p in app_sources(app) if p.suffix == '.c']
+    includes = sorted({str(p.parent) for p in app_sources(app) if p.suffix == '.h'})
+    lines = ['', '# out-of-tree app added by aerial_manipulator.crazyflie.sitl_build',
+             'target_sources(cf2 PRIVATE', *[f'  {p}' for p in sources], ')',
+             'target_include_directories(cf2 PRIVATE', *[f'  {d}' for d in includes], ')',
+             'target_compile_definitions(cf2 PRIVATE CONFIG_APP_ENABLE=1 '
+             'CONFIG_APP_PRIORITY=0 CONFIG_APP_STACKSIZE=300 CONFIG_CONTROLLER_OOT=1)',
+             'target_sources(cf2 PRIVATE ${CF2_SITL_SRCS_DIR}/modules/src/app_handler.c)']
+    cmake = tree / 'sitl_make' / 'CMakeLists.txt'
+    cmake.write_text(cmake.read_text() + '\n'.join(lines) + '\n')
+
+
+def _run(argv: list[str], cwd: Path, log: Path) -> None:
+    with open(log, 'w') as fh:
+        res = subprocess.run(argv, cwd=cwd, stdout=fh, stderr=subprocess.STDOUT)
+    if res.returncode != 0:
+        tail = log.read_text(errors='replace').splitlines()[-25:]
+        raise SitlBuildError(f'{" ".join(argv)} (in {cwd}) exited {res.returncode}; '
+                             f'last lines of {log}:\n' + '\n'.join(tail))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m aerial_manipulator.crazyflie.sitl_build [APP_DIR]``: build, print the path."""
+    args = sys.argv[1:] if argv is None else argv
+    try:
+        print(sitl_binary(Path(args[0]) if args else None))
+    except SitlBuildError as exc:
+        print(f'sitl_build: {exc}', file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,272 @@
+"""The simulator as the physics of the real Crazyflie firmware (SITL), relaying cflib to it.
+
+:class:`SitlHub` starts the SITL executable (:mod:`~aerial_manipulator.crazyflie.sitl_build`)
+as a child process pointed at a UDP port of its own, answers its handshake and then, on one
+thread, in wall time at the physics rate (1 kHz):
+
+1. sends the IMU sample of the simulator's sensor model (noise, bias) quantised as the
+   protocol wants (:func:`~aerial_manipulator.crazyflie.sitl_protocol.encode_imu`) — each one
+   releases one stabilizer step of the firmware — and every ``baro_every`` steps the
+   barometer at the vehicle's height;
+2. advances the physics one step under the latest motor duties of the firmware, each turned
+   into rotor thrust by the vehicle's motor curve and into the squared speed command of the
+   plant (``u = f / k_F``, then the plant's motor lag);
+3. relays CRTP: datagrams from cflib (``udp://host:cflib_port``) go to the firmware, the
+   firmware's non-port-9 datagrams go back to the last cflib peer.
+
+The firmware runs on the wall clock (FreeRTOS' POSIX port), so the hub keeps the physics on
+it: a step is due every ``dt`` of wall time; when the host stalls the hub catches up at most
+``max_catch_up`` steps at once (a burst would overflow the firmware's 5-packet receive queue)
+and otherwise drops the lag (counted in :attr:`HubStats.resyncs`). Simulation time is
+therefore the number of IMU samples times ``dt``, as the firmware's stabilizer counts it.
+
+If the firmware process exits, :attr:`exit_code` is set and ``on_exit(code)`` is called from
+the hub's thread; the hub stops stepping. Its stdout/stderr go to ``log_path``.
+"""
+from __future__ import annotations
+
+import logging
+import select
+import socket
+import subprocess
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from aerial_manipulator.crazyflie import sitl_protocol as sp
+
+_log = logging.getLogger(__name__)
+
+
+@dataclass
+class HubStats:
+    """Counters of a hub (ints; read from any thread)."""
+
+    steps: int = 0
+    motor_packets: int = 0
+    to_firmware: int = 0
+    to_cflib: int = 0
+    dropped_before_ready: int = 0
+    refused: int = 0
+    resyncs: int = 0
+    calibrated: bool = False
+
+
+class SitlHub:
+    """Physics and CRTP relay for one SITL firmware process (module docstring).
+
+    Parameters
+    ----------
+    simulator : Simulator
+        Reset by the caller (landed, disarmed).
+    binary : Path
+        The SITL ``cf2`` executable.
+    sysid : dict
+        The vehicle's ``quadSysId`` values (its motor curve), as built into the binary.
+    cflib_host, cflib_port : str, int
+        Where cflib's ``udp://`` reaches the firmware; port 0 = a free one (:attr:`uri`).
+    physics_port : int
+        UDP port of the firmware ↔ physics link on 127.0.0.1; 0 = a free one.
+    on_mocap, on_truth, on_advance, on_exit : callable, optional
+        ``on_mocap(MocapPose)``, ``on_truth(GroundTruth)`` every ``truth_period_s`` of sim
+        time, ``on_advance(t_s)`` every ``advance_every`` steps, ``on_exit(returncode)``.
+    """
+
+    def __init__(self, simulator, binary: Path, sysid: dict, *, cflib_host: str = '127.0.0.1',
+                 cflib_port: int = 19850, physics_port: int = 0, log_path: Path | None = None,
+                 on_mocap: Callable | None = None, on_truth: Callable | None = None,
+                 truth_period_s: float = 0.01, on_advance: Callable | None = None,
+                 advance_every: int = 5, on_exit: Callable | None = None,
+                 baro_every: int = 10, max_catch_up: int = 3) -> None:
+        self.sim = simulator
+        self._binary, self._log_path = Path(binary), log_path
+        self._curve = sp.motor_curve(sysid)
+        self._k_f = simulator.vcfg.quadrotor.thrust_coefficient_n_per_rad2_s2
+        self._phys = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._phys.bind(('127.0.0.1', int(physics_port)))
+        self._cflib = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._cflib.bind((cflib_host, int(cflib_port)))
+        for s in (self._phys, self._cflib):
+            s.setblocking(False)
+        self._fw_addr = None
+        self._cflib_peer = None
+        self._u_sq = [0.0] * 4
+        self._pending_payload: float | None = None
+        self.motor_counts = (0, 0, 0, 0)
+        self._cb = (on_mocap, on_truth, on_advance, on_exit)
+        self._truth_period_s, self._next_truth = truth_period_s, 0.0
+        self._advance_every, self._baro_every = max(1, advance_every), max(1, baro_every)
+        self._max_catch_up = max(1, max_catch_up)
+        self._proc: subprocess.Popen | None = None
+        self._stop = threading.Event()
+        self.ready = threading.Event()
+        self.exit_code: int | None = None
+        self.stats = HubStats()
+        self._thread: threading.Thread | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def physics_port(self) -> int:
+        return self._phys.getsockname()[1]
+
+    @property
+    def uri(self) -> str:
+        host, port = self._cflib.getsockname()
+        return f'udp://{host}:{port}'
+
+    @property
+    def pid(self) -> int | None:
+        return None if self._proc is None else self._proc.pid
+
+    def start(self) -> 'SitlHub':
+        """Start the firmware process and the hub's thread; returns self."""
+        out = open(self._log_path, 'wb') if self._log_path else subprocess.DEVNULL
+        self._proc = subprocess.Popen([str(self._binary), str(self.physics_port), '127.0.0.1'],
+                                      stdout=out, stderr=subprocess.STDOUT,
+                                      stdin=subprocess.DEVNULL)
+        if out is not subprocess.DEVNULL:
+            out.close()
+        self._thread = threading.Thread(target=self._run, name='SitlHub', daemon=True)
+        self._thread.start()
+        return self
+
+    def request_payload(self, payload_kg: float) -> None:
+        """Set the physical tip payload (kg) before the next step — callable from any thread
+        (one float slot; the hub's thread applies it)."""
+        self._pending_payload = float(payload_kg)
+
+    def wait_ready(self, timeout_s: float = 30.0) -> bool:
+        """True once the firmware has shaken hands and found its gyro bias."""
+        return self.ready.wait(timeout_s)
+
+    def stop(self) -> None:
+        """Stop the thread, end the firmware process, close the sockets."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        if self._proc is not None and self._proc.poll() is None:
+            self._proc.terminate()
+            try:
+                self._proc.wait(timeout=3.0)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait()
+        self._phys.close()
+        self._cflib.close()
+
+    def __enter__(self) -> 'SitlHub':
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+    # ------------------------------------------------------------------ the loop
+    def _run(self) -> None:
+        dt = self.sim.dt
+        due = time.monotonic()
+        next_poll = due
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now >= next_poll:
+                next_poll = now + 0.05
+                if self._check_exit():
+                    return
+            if now < due or self._fw_addr is None:
+                self._receive(max(0.0, min(due - now, 0.01)))
+                continue
+            lag = int((now - due) / dt)
+            if lag > self._max_catch_up:
+                self.stats.resyncs += 1
+                due = now
+            for _ in range(min(lag + 1, self._max_catch_up)):
+                self._step()
+                due += dt
+            self._receive(0.0)
+
+    def _check_exit(self) -> bool:
+        code = self._proc.poll()
+        if code is None:
+            return False
+        self.exit_code = code
+        _log.error('SITL firmware (pid %d) exited with %d', self._proc.pid, code)
+        if self._cb[3] is not None:
+            self._cb[3](code)
+        return True
+
+    def _step(self) -> None:
+        on_mocap, on_truth, on_advance, _ = self._cb
+        sim = self.sim
+        if self._pending_payload is not None:
+            payload, self._pending_payload = self._pending_payload, None
+            sim.set_payload(payload)
+        on = any(self._u_sq)
+        out = sim.step_external(self._u_sq, motors_on=on)
+        imu = out.imu[0]
+        self._send_fw(sp.encode_imu(imu.accel, imu.gyro))
+        self.stats.steps += 1
+        k = self.stats.steps
+        if k % self._baro_every == 0:
+            self._send_fw(sp.encode_baro(float(sim.plant.data.qpos[2])))
+        if on_mocap is not None:
+            for pose in out.mocap:
+                on_mocap(pose)
+        if on_truth is not None and sim.time_s >= self._next_truth - 1e-9:
+            self._next_truth = max(self._next_truth + self._truth_period_s, sim.time_s)
+            on_truth(sim.ground_truth())
+        if on_advance is not None and k % self._advance_every == 0:
+            on_advance(sim.time_s)
+
+    def _send_fw(self, datagram: bytes) -> None:
+        try:
+            self._phys.sendto(datagram, self._fw_addr)
+        except OSError as exc:                       # the process is gone: _check_exit says
+            _log.debug('send to firmware failed: %s', exc)
+
+    def _receive(self, timeout_s: float) -> None:
+        ready, _, _ = select.select([self._phys, self._cflib], [], [], timeout_s)
+        for sock in ready:
+            while True:
+                try:
+                    data, peer = sock.recvfrom(64)
+                except (BlockingIOError, ConnectionError):
+                    break
+                if sock is self._phys:
+                    self._from_firmware(data, peer)
+                else:
+                    self._from_cflib(data, peer)
+
+    def _from_firmware(self, data: bytes, peer) -> None:
+        if data == sp.HANDSHAKE:
+            self._fw_addr = peer
+            self._phys.sendto(sp.HANDSHAKE, peer)
+            return
+        if sp.is_sim_packet(data):
+            counts = sp.decode_motors(data)
+            if counts is None:                       # the one-byte "gyro bias found"
+                self.stats.calibrated = True
+                self.ready.set()
+                return
+            self.motor_counts = counts
+            self.stats.motor_packets += 1
+            self._u_sq = [self._curve.thrust_n(c) / self._k_f for c in counts]
+            return
+        if self._cflib_peer is not None:
+            try:
+                self._cflib.sendto(data, self._cflib_peer)
+                self.stats.to_cflib += 1
+            except OSError as exc:
+                _log.debug('send to cflib failed: %s', exc)
+
+    def _from_cflib(self, data: bytes, peer) -> None:
+        self._cflib_peer = peer
+        if self._fw_addr is None or not self.ready.is_set():
+            self.stats.dropped_before_ready += 1
+            return
+        if not 1 <= len(data) <= 31 or sp.is_sim_packet(data):
+            self.stats.refused += 1                  # the ground may not inject sensors
+            return
+        self._send_fw(data)
+        self.stats.to_firmware += 1
+
