@@ -16,17 +16,20 @@ thread, in wall time at the physics rate (1 kHz):
 
 The firmware runs on the wall clock (FreeRTOS' POSIX port), so the hub keeps the physics on
 it: a step is due every ``dt`` of wall time; when the host stalls the hub catches up at most
-``max_catch_up`` steps at once (a burst would overflow the firmware's 5-packet receive queue)
-and otherwise drops the lag (counted in :attr:`HubStats.resyncs`). Simulation time is
+``max_catch_up`` steps at once (a burst of sensor packets queues ahead of the ground's
+CRTP in the firmware's 5-deep receive queue) and otherwise drops the lag (counted in :attr:`HubStats.resyncs`). Simulation time is
 therefore the number of IMU samples times ``dt``, as the firmware's stabilizer counts it.
 
-If the firmware process exits, :attr:`exit_code` is set and ``on_exit(code)`` is called from
-the hub's thread; the hub stops stepping. Its stdout/stderr go to ``log_path``.
+A firmware that has not calibrated ``start_timeout_s`` after its start is ended and started
+again (:attr:`HubStats.restarts`). If the firmware process exits, :attr:`exit_code` is set
+and ``on_exit(code)`` is called from the hub's thread; the hub stops stepping. Its
+stdout/stderr go to ``log_path``.
 """
 from __future__ import annotations
 
 import logging
 import select
+import shutil
 import socket
 import subprocess
 import threading
@@ -51,6 +54,7 @@ class HubStats:
     dropped_before_ready: int = 0
     refused: int = 0
     resyncs: int = 0
+    restarts: int = 0
     calibrated: bool = False
 
 
@@ -79,7 +83,8 @@ class SitlHub:
                  on_mocap: Callable | None = None, on_truth: Callable | None = None,
                  truth_period_s: float = 0.01, on_advance: Callable | None = None,
                  advance_every: int = 5, on_exit: Callable | None = None,
-                 baro_every: int = 10, max_catch_up: int = 3) -> None:
+                 baro_every: int = 10, max_catch_up: int = 3,
+                 start_timeout_s: float = 10.0) -> None:
         self.sim = simulator
         self._binary, self._log_path = Path(binary), log_path
         self._curve = sp.motor_curve(sysid)
@@ -100,6 +105,8 @@ class SitlHub:
         self._advance_every, self._baro_every = max(1, advance_every), max(1, baro_every)
         self._max_catch_up = max(1, max_catch_up)
         self._proc: subprocess.Popen | None = None
+        self._spawned_at = 0.0
+        self._start_timeout_s = float(start_timeout_s)
         self._stop = threading.Event()
         self.ready = threading.Event()
         self.exit_code: int | None = None
@@ -122,15 +129,31 @@ class SitlHub:
 
     def start(self) -> 'SitlHub':
         """Start the firmware process and the hub's thread; returns self."""
-        out = open(self._log_path, 'wb') if self._log_path else subprocess.DEVNULL
-        self._proc = subprocess.Popen([str(self._binary), str(self.physics_port), '127.0.0.1'],
-                                      stdout=out, stderr=subprocess.STDOUT,
-                                      stdin=subprocess.DEVNULL)
-        if out is not subprocess.DEVNULL:
-            out.close()
+        self._spawn()
         self._thread = threading.Thread(target=self._run, name='SitlHub', daemon=True)
         self._thread.start()
         return self
+
+    def _spawn(self) -> None:
+        out = open(self._log_path, 'ab') if self._log_path else subprocess.DEVNULL
+        argv = [str(self._binary), str(self.physics_port), '127.0.0.1']
+        if self._log_path and shutil.which('stdbuf'):
+            argv = ['stdbuf', '-oL', *argv]          # line-buffered: a killed run's log is whole
+        self._proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT,
+                                      stdin=subprocess.DEVNULL)
+        if out is not subprocess.DEVNULL:
+            out.close()
+        self._fw_addr = None
+        self._spawned_at = time.monotonic()
+
+    def _end_process(self) -> None:
+        if self._proc is not None and self._proc.poll() is None:
+            self._proc.terminate()
+            try:
+                self._proc.wait(timeout=3.0)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait()
 
     def request_payload(self, payload_kg: float) -> None:
         """Set the physical tip payload (kg) before the next step — callable from any thread
@@ -146,13 +169,7 @@ class SitlHub:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
-        if self._proc is not None and self._proc.poll() is None:
-            self._proc.terminate()
-            try:
-                self._proc.wait(timeout=3.0)
-            except subprocess.TimeoutExpired:
-                self._proc.kill()
-                self._proc.wait()
+        self._end_process()
         self._phys.close()
         self._cflib.close()
 
@@ -173,6 +190,8 @@ class SitlHub:
                 next_poll = now + 0.05
                 if self._check_exit():
                     return
+                if not self.ready.is_set() and now - self._spawned_at > self._start_timeout_s:
+                    self._restart()
             if now < due or self._fw_addr is None:
                 self._receive(max(0.0, min(due - now, 0.01)))
                 continue
@@ -184,6 +203,15 @@ class SitlHub:
                 self._step()
                 due += dt
             self._receive(0.0)
+
+    def _restart(self) -> None:
+        """A start that never calibrated (the fork's start-up now and then stalls before its
+        sensor task runs): end that process, start a fresh one on the same port."""
+        self.stats.restarts += 1
+        _log.warning('SITL firmware (pid %d) not calibrated after %.0f s: restarting it',
+                     self._proc.pid, self._start_timeout_s)
+        self._end_process()
+        self._spawn()
 
     def _check_exit(self) -> bool:
         code = self._proc.poll()
