@@ -39,8 +39,9 @@ from aerial_manipulator.errors import StartupError
 ARCHIVE_GLOB = 'crazyflie-firmware-sitl-*.tar.gz'
 _TREE = 'crazyflie-firmware-sitl'
 _TOOLS = ('cmake', 'make', 'cc')
-#: Changes this module makes to the tree (part of the cache key): see :func:`_patch_link`.
-PATCHES = ('socketlink-blocking-queue',)
+#: Changes this module makes to the tree (part of the cache key): :func:`_patch_link`,
+#: :func:`_patch_force_mode`.
+PATCHES = ('socketlink-blocking-queue', 'force-mode-distribution')
 
 
 class SitlBuildError(StartupError):
@@ -79,31 +80,54 @@ def cache_root() -> Path:
     return Path(env) if env else Path.home() / '.cache' / 'aerial_manipulator'
 
 
+#: The app's servo output for SITL builds (sends the pulses to the physics, see the file).
+SERVO_LINK_SOURCE = Path(__file__).resolve().parent / 'sitl_app' / 'am_servo_pwm_sitl_link.c'
+#: Force-included into the app's files: the names the fork spells differently (see the file).
+COMPAT_HEADER = SERVO_LINK_SOURCE.parent / 'am_sitl_compat.h'
+#: What the app's ``app-config`` switches on, as the SITL build's -D flags.
+APP_DEFINES = ('CONFIG_APP_ENABLE=1', 'CONFIG_APP_PRIORITY=1', 'CONFIG_APP_STACKSIZE=400',
+               'CONFIG_CONTROLLER_OOT=1')
+
+
 def app_sources(app_dir: Path) -> list[Path]:
-    """The C sources and headers of an out-of-tree app folder, sorted (its ``src/``)."""
-    src = Path(app_dir) / 'src'
-    if not src.is_dir():
-        raise SitlBuildError(f'app folder {app_dir} has no src/ with the app\'s C files')
-    return sorted(p for p in src.rglob('*') if p.suffix in ('.c', '.h') and p.is_file())
+    """The app's C files a SITL build compiles: ``AM_LAW_SOURCES`` and ``AM_APP_SOURCES`` of
+    its ``sources.mk``, and :data:`SERVO_LINK_SOURCE` in place of ``AM_SITL_SOURCES``."""
+    from aerial_manipulator.firmware_app.native import source_list
+    app_dir = Path(app_dir)
+    if not (app_dir / 'sources.mk').is_file():
+        raise SitlBuildError(f'app folder {app_dir} has no sources.mk')
+    names = source_list('AM_LAW_SOURCES', app_dir) + source_list('AM_APP_SOURCES', app_dir)
+    return [app_dir / n for n in names] + [SERVO_LINK_SOURCE]
 
 
-def build_key(archive: Path, app_dir: Path | None, sysid: dict | None = None) -> str:
-    """SHA-256 (first 16 hex digits) of the archive, the sysid defaults and the app's files
-    (names + bytes)."""
+def _app_header(app_dir: Path, vcfg) -> tuple[str, str, list[Path]]:
+    """(header file name, its text from the vehicle config, include folders) of the app."""
+    from aerial_manipulator.firmware_app.config_header import render_header
+    from aerial_manipulator.firmware_app.native import source_list
+    name = source_list('AM_CONFIG_HEADER', Path(app_dir))[0]
+    dirs = [Path(app_dir) / d for d in source_list('AM_INCLUDE_DIRS', Path(app_dir))]
+    return name, render_header(vcfg), dirs
+
+
+def build_key(archive: Path, app_dir: Path | None, sysid: dict | None = None,
+              header: str = '') -> str:
+    """SHA-256 (first 16 hex digits) of the archive, the patches, the sysid defaults, the
+    app's generated header and its C files (names + bytes)."""
     h = hashlib.sha256(Path(archive).read_bytes())
-    h.update(repr((PATCHES, sorted((sysid or {}).items()))).encode())
+    h.update(repr((PATCHES, sorted((sysid or {}).items()), header)).encode())
     if app_dir is not None:
-        for f in app_sources(app_dir):
-            h.update(str(f.relative_to(app_dir)).encode() + b'\0' + f.read_bytes())
+        for f in app_sources(app_dir) + sorted(Path(app_dir).rglob('*.h')) + [COMPAT_HEADER]:
+            h.update(f.name.encode() + b'\0' + f.read_bytes())
     return h.hexdigest()[:16]
 
 
-def sitl_binary(app_dir: Path | None = None, *, sysid: dict | None = None,
+def sitl_binary(app_dir: Path | None = None, *, sysid: dict | None = None, vcfg=None,
                 cache: Path | None = None, jobs: int = 2) -> Path:
     """Path of the built ``cf2`` SITL executable (building it first when not cached).
 
-    ``app_dir``: an out-of-tree app (its ``src/*.c`` compiled into the firmware with
-    ``CONFIG_APP_ENABLE`` and the out-of-tree controller slot filled); None = stock firmware.
+    ``app_dir``: the out-of-tree app (``firmware/``: :func:`app_sources`, its header rendered
+    from ``vcfg``, the vehicle config, compiled in with :data:`APP_DEFINES`); None = the
+    stock firmware.
     ``sysid``: start values of the ``quadSysId`` parameters (``armLength`` m,
     ``thrustToTorque`` m, ``pwmToThrustA``/``B`` N: see
     :func:`~aerial_manipulator.crazyflie.sitl_protocol.vehicle_sysid`), written into the
@@ -112,7 +136,12 @@ def sitl_binary(app_dir: Path | None = None, *, sysid: dict | None = None,
     archive = find_archive()
     app = Path(app_dir).resolve() if app_dir is not None else None
     root = Path(cache) if cache is not None else cache_root()
-    out = root / 'sitl' / build_key(archive, app, sysid)
+    header = None
+    if app is not None:
+        if vcfg is None:
+            raise SitlBuildError('an app build needs the vehicle config (vcfg) for its header')
+        header = _app_header(app, vcfg)
+    out = root / 'sitl' / build_key(archive, app, sysid, header[1] if header else '')
     binary = out / 'build' / 'cf2'
     if binary.is_file():
         return binary
@@ -120,11 +149,11 @@ def sitl_binary(app_dir: Path | None = None, *, sysid: dict | None = None,
     with open(out / '.lock', 'w') as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)           # one builder; the others wait, then reuse
         if not binary.is_file():
-            _build(archive, app, sysid, out, jobs)
+            _build(archive, app, header, sysid, out, jobs)
     return binary
 
 
-def _build(archive: Path, app: Path | None, sysid: dict | None, out: Path,
+def _build(archive: Path, app: Path | None, header, sysid: dict | None, out: Path,
            jobs: int) -> None:
     tree = out / _TREE
     if tree.exists():
@@ -134,10 +163,11 @@ def _build(archive: Path, app: Path | None, sysid: dict | None, out: Path,
     if not (tree / 'sitl_make' / 'CMakeLists.txt').is_file():
         raise SitlBuildError(f'{archive} has no {_TREE}/sitl_make/CMakeLists.txt')
     _patch_link(tree / 'src' / 'hal' / 'src' / 'socketlink.c')
+    _patch_force_mode(tree / 'src' / 'modules' / 'src' / 'power_distribution_sitl.c')
     if sysid:
         _set_sysid(tree / 'src' / 'modules' / 'src' / 'power_distribution_sitl.c', sysid)
     if app is not None:
-        _add_app(tree, app)
+        _add_app(tree, app, header, out / 'generated')
     # version.c is generated by the tree's template with "python"; made here with this
     # interpreter so the build needs no "python" on PATH (the custom command then sees it)
     _run([sys.executable, 'tools/make/versionTemplate.py', 'src/utils/src/version.vtpl',
@@ -164,6 +194,29 @@ def _patch_link(source: Path) -> None:
     source.write_text(text.replace(old, 'xQueueSend(crtpPacketDelivery, &p, portMAX_DELAY);'))
 
 
+def _patch_force_mode(source: Path) -> None:
+    """Give the fork's empty ``controlModeForce`` distribution a body (the app's controller
+    uses it): each normalised force n ∈ [0, 1] is a fraction of the motor's full-duty force
+    ``A + B``, turned into a duty by the same inversion of ``f = A p² + B p`` the fork uses
+    for force/torque (cf2 upstream sends ``n · 65535`` to motors whose counts are force)."""
+    text = source.read_text()
+    old = '  // Not implemented yet\n}'
+    if text.count(old) != 1:
+        raise SitlBuildError(f'{source.name}: expected one empty powerDistributionForce')
+    source.write_text(text.replace(old, _FORCE_BODY))
+
+
+_FORCE_BODY = '''  for (int i = 0; i < STABILIZER_NR_OF_MOTORS; i++) {
+    float n = control->normalizedForces[i];
+    n = n < 0.0f ? 0.0f : (n > 1.0f ? 1.0f : n);
+    const float f = n * (pwmToThrustA + pwmToThrustB);
+    const float pwm = (-pwmToThrustB + sqrtf(pwmToThrustB * pwmToThrustB
+                       + 4.0f * pwmToThrustA * f)) / (2.0f * pwmToThrustA);
+    motorThrustUncapped->list[i] = pwm * UINT16_MAX;
+  }
+}'''
+
+
 def _set_sysid(source: Path, sysid: dict) -> None:
     """Replace the initialisers ``static float NAME = ...f;`` of the sysid parameters."""
     text = source.read_text()
@@ -176,17 +229,20 @@ def _set_sysid(source: Path, sysid: dict) -> None:
     source.write_text(text)
 
 
-def _add_app(tree: Path, app: Path) -> None:
-    """Append the app's sources to the SITL target: its C files, its include folder, and the
-    switches the cf2 build's Kconfig would set (an app, an out-of-tree controller)."""
-    sources = [p for p in app_sources(app) if p.suffix == '.c']
-    includes = sorted({str(p.parent) for p in app_sources(app) if p.suffix == '.h'})
-    lines = ['', '# out-of-tree app added by aerial_manipulator.crazyflie.sitl_build',
-             'target_sources(cf2 PRIVATE', *[f'  {p}' for p in sources], ')',
-             'target_include_directories(cf2 PRIVATE', *[f'  {d}' for d in includes], ')',
-             'target_compile_definitions(cf2 PRIVATE CONFIG_APP_ENABLE=1 '
-             'CONFIG_APP_PRIORITY=0 CONFIG_APP_STACKSIZE=300 CONFIG_CONTROLLER_OOT=1)',
-             'target_sources(cf2 PRIVATE ${CF2_SITL_SRCS_DIR}/modules/src/app_handler.c)']
+def _add_app(tree: Path, app: Path, header, generated: Path) -> None:
+    """Append the app to the SITL target: its C files, include folders (the generated
+    header's among them) and the switches its ``app-config`` sets."""
+    name, text, dirs = header
+    generated.mkdir(parents=True, exist_ok=True)
+    (generated / name).write_text(text)
+    lines = ['', '# the vehicle app, added by aerial_manipulator.crazyflie.sitl_build',
+             'target_sources(cf2 PRIVATE', *[f'  {p}' for p in app_sources(app)],
+             '  ${CF2_SITL_SRCS_DIR}/modules/src/app_handler.c)',
+             'target_include_directories(cf2 PRIVATE', *[f'  {d}' for d in dirs],
+             f'  {generated})',
+             'target_compile_definitions(cf2 PRIVATE ' + ' '.join(APP_DEFINES) + ')',
+             'set_source_files_properties(' + ' '.join(str(p) for p in app_sources(app))
+             + f' PROPERTIES COMPILE_OPTIONS "-include;{COMPAT_HEADER}")']
     cmake = tree / 'sitl_make' / 'CMakeLists.txt'
     cmake.write_text(cmake.read_text() + '\n'.join(lines) + '\n')
 

@@ -10,7 +10,8 @@ thread, in wall time at the physics rate (1 kHz):
    barometer at the vehicle's height;
 2. advances the physics one step under the latest motor duties of the firmware, each turned
    into rotor thrust by the vehicle's motor curve and into the squared speed command of the
-   plant (``u = f / k_F``, then the plant's motor lag);
+   plant (``u = f / k_F``, then the plant's motor lag); the app's servo pulses (a SITL build
+   with the app) become the servos' commands;
 3. relays CRTP: datagrams from cflib (``udp://host:cflib_port``) go to the firmware, the
    firmware's non-port-9 datagrams go back to the last cflib peer.
 
@@ -100,6 +101,8 @@ class SitlHub:
         self._u_sq = [0.0] * 4
         self._pending_payload: float | None = None
         self.motor_counts = (0, 0, 0, 0)
+        self.servo_pulses = (0, 0)
+        self._servo_cmd = list(simulator.plant.servo_state.angle)   # the rest position
         self._cb = (on_mocap, on_truth, on_advance, on_exit)
         self._truth_period_s, self._next_truth = truth_period_s, 0.0
         self._advance_every, self._baro_every = max(1, advance_every), max(1, baro_every)
@@ -271,6 +274,10 @@ class SitlHub:
             self._phys.sendto(sp.HANDSHAKE, peer)
             return
         if sp.is_sim_packet(data):
+            pulses = sp.decode_servos(data)
+            if pulses is not None:
+                self._servo_command(pulses)
+                return
             counts = sp.decode_motors(data)
             if counts is None:                       # the one-byte "gyro bias found"
                 self.stats.calibrated = True
@@ -286,6 +293,14 @@ class SitlHub:
                 self.stats.to_cflib += 1
             except OSError as exc:
                 _log.debug('send to cflib failed: %s', exc)
+
+    def _servo_command(self, pulses) -> None:
+        """The app's servo pulses → the plant's servo commands (a servo not commanded yet
+        holds its angle)."""
+        self.servo_pulses = tuple(pulses)
+        angles = sp.servo_angles(pulses, self.sim.vcfg.servo_pwm)
+        self._servo_cmd = [c if a is None else a for c, a in zip(self._servo_cmd, angles)]
+        self.sim.plant.set_servo_commands(self._servo_cmd)
 
     def _from_cflib(self, data: bytes, peer) -> None:
         self._cflib_peer = peer

@@ -16,6 +16,9 @@ is a UDP client of the physics. One CRTP packet per datagram, header byte
   back-right, back-left, front-left — the order of :mod:`aerial_manipulator.model.mixing`),
   each a PWM duty ``count/65535``. A one-byte port-9 packet reports that the gyro bias was
   found (calibration done).
+* **servos**, firmware → physics, port 9 channel 1 (the hub's SITL build of the app:
+  ``sitl_app/am_servo_pwm_sitl_link.c``), 2 × uint16: the two servo pulses, µs, 0 = not
+  commanded yet; :func:`servo_angles` reads them back with the pulse law of ``servo_pwm``.
 * everything else is CRTP to and from the ground, which the physics relays to cflib.
 
 Motor curve
@@ -48,6 +51,8 @@ PWM_MAX = 65535
 _IMU = struct.Struct('<BB6h')
 _BARO = struct.Struct('<BB3f')
 _MOTORS = struct.Struct('<B4H')
+_SERVOS = struct.Struct('<B2H')
+SERVO_HEADER = SIM_HEADER | 1
 
 
 def _lsb(value: float, per_lsb: float) -> int:
@@ -96,6 +101,21 @@ def decode_motors(datagram: bytes) -> tuple[int, int, int, int] | None:
     if len(datagram) != _MOTORS.size or not is_sim_packet(datagram):
         return None
     return _MOTORS.unpack(datagram)[1:]
+
+
+def decode_servos(datagram: bytes) -> tuple[int, int] | None:
+    """The two servo pulses (µs) of a servo datagram, or None for any other datagram."""
+    if len(datagram) != _SERVOS.size or datagram[0] != SERVO_HEADER:
+        return None
+    return _SERVOS.unpack(datagram)[1:]
+
+
+def servo_angles(pulses_us, servo_pwm) -> list[float | None]:
+    """Commanded body-relative servo angles, rad, from the pulses: the inverse of
+    ``pulse = centre + gain · angle`` (``servo_pwm`` of the vehicle config); None for a
+    servo whose pulse is 0 (not commanded yet)."""
+    return [None if us == 0 else (us - c) / g for us, c, g in
+            zip(pulses_us, servo_pwm.centre_us, servo_pwm.gain_us_per_rad)]
 
 
 def encode_motors(counts) -> bytes:
