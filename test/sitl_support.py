@@ -72,3 +72,38 @@ class ExtposeFeeder:
             if pose is not None:
                 self._cf.extpos.send_extpose(*pose.position, *pose.quaternion)
             time.sleep(self._period)
+
+
+def app_binary():
+    """The SITL firmware with the vehicle app (``firmware/``), built once, cached."""
+    from aerial_manipulator.firmware_app.native import FIRMWARE_DIR
+    vcfg = load_vehicle_config()
+    sysid = sitl_protocol.vehicle_sysid(vcfg)
+    return sitl_build.sitl_binary(FIRMWARE_DIR, sysid=sysid, vcfg=vcfg)
+
+
+class Hover:
+    """Position setpoints (0, 0, ``z_m``, yaw 0) at 50 Hz from a thread until stopped: the
+    commander input a bridge would give, for plain-cflib flights."""
+
+    def __init__(self, cf, z_m: float) -> None:
+        self._cf, self._z = cf, z_m
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self.last_sent = None
+
+    def __enter__(self) -> 'Hover':
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+    def _run(self) -> None:
+        t0 = time.monotonic()
+        while not self._stop.is_set():
+            z = min(self._z, 0.2 + 0.5 * (time.monotonic() - t0))     # a 0.5 m/s climb
+            self._cf.commander.send_position_setpoint(0.0, 0.0, z, 0.0)
+            self.last_sent = time.monotonic()
+            time.sleep(0.02)

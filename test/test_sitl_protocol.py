@@ -40,6 +40,15 @@ def test_barometer_is_the_standard_atmosphere():
     assert sp.pressure_hpa(0.0) == pytest.approx(1013.25)
 
 
+def test_servo_pulses_read_back_as_the_commanded_angles():
+    pwm = load_vehicle_config().servo_pwm
+    d = struct.pack('<B2H', 0x91, 1500 + 143, 0)
+    angles = sp.servo_angles(sp.decode_servos(d), pwm)
+    # pulse = centre + gain · angle (servo_pwm): 143 µs at 286.5 µs/rad is 0.4991 rad
+    assert angles[0] == pytest.approx(143 / pwm.gain_us_per_rad[0]) and angles[1] is None
+    assert sp.decode_servos(sp.encode_motors((1, 2, 3, 4))) is None
+
+
 def test_motor_datagram_round_trip_and_the_calibration_notice():
     assert sp.decode_motors(sp.encode_motors((0, 1, 65535, 30000))) == (0, 1, 65535, 30000)
     assert sp.decode_motors(bytes([0x90, 1])) is None         # "gyro bias found"
@@ -76,7 +85,7 @@ def test_build_refuses_a_missing_archive_and_a_bad_app(tmp_path, monkeypatch):
     with pytest.raises(sitl_build.SitlBuildError, match='crazyflie-firmware-sitl-'):
         sitl_build.find_archive()
     assert 'crazyflie-firmware-sitl-' in sitl_build.unavailable_reason()
-    with pytest.raises(sitl_build.SitlBuildError, match='has no src/'):
+    with pytest.raises(sitl_build.SitlBuildError, match='has no sources.mk'):
         sitl_build.app_sources(tmp_path)
 
 
@@ -85,11 +94,16 @@ def test_build_key_follows_archive_sysid_and_app_files(tmp_path):
     archive.write_bytes(b'x')
     app = tmp_path / 'app'
     (app / 'src').mkdir(parents=True)
+    (app / 'sources.mk').write_text('AM_LAW_SOURCES := src/x.c\nAM_APP_SOURCES := src/y.c\n')
     (app / 'src' / 'x.c').write_text('int x;')
+    (app / 'src' / 'y.c').write_text('int y;')
+    assert [p.name for p in sitl_build.app_sources(app)] == [
+        'x.c', 'y.c', sitl_build.SERVO_LINK_SOURCE.name]
     k0 = sitl_build.build_key(archive, None)
     k1 = sitl_build.build_key(archive, None, {'armLength': 0.09})
     k2 = sitl_build.build_key(archive, app, {'armLength': 0.09})
-    (app / 'src' / 'x.c').write_text('int y;')
+    (app / 'src' / 'x.c').write_text('int z;')
     k3 = sitl_build.build_key(archive, app, {'armLength': 0.09})
-    assert len({k0, k1, k2, k3}) == 4
+    k4 = sitl_build.build_key(archive, app, {'armLength': 0.09}, header='#define A 1')
+    assert len({k0, k1, k2, k3, k4}) == 5
     assert sitl_build.build_key(archive, app, {'armLength': 0.09}) == k3
