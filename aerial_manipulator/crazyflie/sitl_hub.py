@@ -115,6 +115,7 @@ class SitlHub:
         self.exit_code: int | None = None
         self.stats = HubStats()
         self._thread: threading.Thread | None = None
+        self.native_id: int | None = None
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -184,6 +185,7 @@ class SitlHub:
 
     # ------------------------------------------------------------------ the loop
     def _run(self) -> None:
+        self.native_id = threading.get_native_id()   # the benchmark reads its CPU in /proc
         dt = self.sim.dt
         due = time.monotonic()
         next_poll = due
