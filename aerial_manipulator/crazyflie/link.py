@@ -168,6 +168,7 @@ class CrazyflieLink:
         cf.packet_received.add_callback(lambda pk: self._on_packet(cf))
         cf.appchannel.packet_received.add_callback(self._on_app_packet)
         cf.add_port_callback(p.Port.SUPERVISOR, self._on_supervisor)
+        cf.add_port_callback(p.Port.PLATFORM, self._on_platform)
         self._cf = cf
         self._last_rx = time.monotonic()
         cf.open_link(self.uri)
@@ -250,7 +251,7 @@ class CrazyflieLink:
         """
         from cflib.crazyflie.log import LogConfig
         confs = []
-        for block in self._plan:
+        for block in self._present_blocks(cf):
             conf = LogConfig(block.name, block.period_ms)
             for name, fetch in block.variables:
                 conf.add_variable(name, fetch)
@@ -263,6 +264,21 @@ class CrazyflieLink:
             time.sleep(0.005)
         for conf in confs:
             conf.start()                            # already added: a bare START (re-phase)
+
+    def _present_blocks(self, cf) -> list:
+        """The plan's blocks, less a slow block none of whose variables this vehicle has
+        (the battery on a firmware without ``pm``, as the SITL build): an event says so. A
+        fast variable missing still fails the connection (KeyError from cflib)."""
+        toc = cf.log.toc
+        blocks = []
+        for block in self._plan:
+            if block.name.startswith('slow') and all(
+                    toc.get_element_by_complete_name(n) is None for n, _ in block.variables):
+                self._event('log_block_skipped', f'{block.name}: the vehicle has none of '
+                            f'{[n for n, _ in block.variables]}')
+                continue
+            blocks.append(block)
+        return blocks
 
     def _teardown(self, *, clean: bool) -> None:
         self._connected.clear()
@@ -313,6 +329,23 @@ class CrazyflieLink:
         elif len(d) >= 3 and d[0] == (c.RESPONSE | c.GET_STATE_BITFIELD):
             self._bits = int.from_bytes(bytes(d[1:3]), 'little')
             self._bits_event.set()
+
+    def _on_platform(self, pk) -> None:
+        """The legacy arming answer (protocol < 12), platform command channel: upstream's
+        ``[REQUEST_ARMING, success, armed]``; the SITL fork echoes the 2-byte request
+        unprocessed (its supervisor arms by itself, ``supervisor.info`` says armed), read
+        as accepted with the requested state."""
+        d = pk.data
+        if pk.channel != p.PlatformChannel.COMMAND or not d or d[0] != \
+                p.PlatformCommand.REQUEST_ARMING:
+            return
+        if len(d) >= 3:
+            self._arm_reply = (bool(d[1]), bool(d[2]))
+        elif len(d) == 2:
+            self._arm_reply = (True, bool(d[1]))
+        else:
+            return
+        self._arm_event.set()
 
     def _make_log_cb(self, block: BlockPlan):
         def on_data(timestamp, data, conf) -> None:

@@ -159,6 +159,17 @@ class SitlHub:
                 self._proc.kill()
                 self._proc.wait()
 
+    def tap_truth(self, listener: Callable) -> None:
+        """Also call ``listener(GroundTruth)`` at every ground-truth sample (after
+        ``on_truth``), on the hub's thread — for recorders of a flight."""
+        on_mocap, on_truth, on_advance, on_exit = self._cb
+
+        def both(truth) -> None:
+            if on_truth is not None:
+                on_truth(truth)
+            listener(truth)
+        self._cb = (on_mocap, both, on_advance, on_exit)
+
     def request_payload(self, payload_kg: float) -> None:
         """Set the physical tip payload (kg) before the next step — callable from any thread
         (one float slot; the hub's thread applies it)."""

@@ -133,7 +133,7 @@ class VirtualCrazyflieNode(GraphNode):
         sysid = sitl_protocol.vehicle_sysid(self.vehicle)
         app = Path(prm.sitl_app) if prm.sitl_app else None
         self.get_logger().info('SITL firmware: building or taking it from the cache')
-        binary = sitl_build.sitl_binary(app, sysid=sysid)
+        binary = sitl_build.sitl_binary(app, sysid=sysid, vcfg=self.vehicle)
         self.hub = SitlHub(sim, binary, sysid, cflib_host=prm.host, cflib_port=prm.port,
                            physics_port=prm.physics_port,
                            log_path=Path(prm.sitl_log) if prm.sitl_log else None,
