@@ -30,6 +30,8 @@ setup(
     name=PACKAGE,
     version='0.1.0',
     packages=find_packages(exclude=['test']),
+    # C compiled into the SITL firmware build (crazyflie.sitl_build)
+    package_data={PACKAGE: ['crazyflie/sitl_app/*.c', 'crazyflie/sitl_app/*.h']},
     data_files=[
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),

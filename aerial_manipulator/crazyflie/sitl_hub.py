@@ -18,8 +18,9 @@ thread, in wall time at the physics rate (1 kHz):
 The firmware runs on the wall clock (FreeRTOS' POSIX port), so the hub keeps the physics on
 it: a step is due every ``dt`` of wall time; when the host stalls the hub catches up at most
 ``max_catch_up`` steps at once (a burst of sensor packets queues ahead of the ground's
-CRTP in the firmware's 5-deep receive queue) and otherwise drops the lag (counted in :attr:`HubStats.resyncs`). Simulation time is
-therefore the number of IMU samples times ``dt``, as the firmware's stabilizer counts it.
+CRTP in the firmware's 5-deep receive queue) and otherwise drops the lag (counted in
+:attr:`HubStats.resyncs`). Simulation time is therefore the number of IMU samples times
+``dt``, as the firmware's stabilizer counts it.
 
 A firmware that has not calibrated ``start_timeout_s`` after its start is ended and started
 again (:attr:`HubStats.restarts`). If the firmware process exits, :attr:`exit_code` is set

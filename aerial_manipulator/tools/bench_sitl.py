@@ -19,7 +19,6 @@ import argparse
 import os
 import statistics
 import tempfile
-import threading
 import time
 from pathlib import Path
 
@@ -65,6 +64,7 @@ class _Sampler:
 
 
 def _fly(hub, seconds: float, tmp: Path) -> tuple[str, str]:
+    from aerial_manipulator.tools.sitl_controllers import GroundDriver
     import cflib.crtp
     from cflib.crazyflie import Crazyflie
     from cflib.crazyflie.log import LogConfig
@@ -80,28 +80,14 @@ def _fly(hub, seconds: float, tmp: Path) -> tuple[str, str]:
             lambda ts, d, _: stamps.append((time.monotonic(), ts, d['stateEstimate.z'])))
         cf.log.add_config(lc)
         lc.start()
-        stop = threading.Event()
-
-        def feed() -> None:
-            n = 0
-            while not stop.is_set():
-                pose = hub.latest.get('pose')
-                if pose is not None:
-                    cf.extpos.send_extpose(*pose.position, *pose.quaternion)
-                if n % 2 == 0:
-                    cf.commander.send_position_setpoint(0.0, 0.0, 1.0, 0.0)
-                n += 1
-                time.sleep(0.01)
-        feeder = threading.Thread(target=feed, daemon=True)
-        feeder.start()
+        driver = GroundDriver(cf, lambda: hub.latest.get('pose'), (0.0, 0.0, 1.0)).start()
         time.sleep(1.0)
         cf.platform.send_arming_request(True)
         time.sleep(3.0)                                   # take off, settle
         sampler = _Sampler(hub)
         first = len(stamps)
         sampler.run(seconds)
-        stop.set()
-        feeder.join()
+        driver.stop()
         lc.stop()
     window = stamps[first:]
     rate = (window[-1][1] - window[0][1]) / 1000.0 / (window[-1][0] - window[0][0])

@@ -33,7 +33,7 @@ def _fly(controller: int, seconds: float, tmp: Path) -> dict:
     import cflib.crtp
     from cflib.crazyflie import Crazyflie
     from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
-    from aerial_manipulator.crazyflie import appchannel_packet as ap, sitl_build, sitl_protocol
+    from aerial_manipulator.crazyflie import sitl_build, sitl_protocol
     from aerial_manipulator.crazyflie.sitl_hub import SitlHub
     from aerial_manipulator.firmware_app.native import FIRMWARE_DIR
     from aerial_manipulator.model.rotation import quat_to_euler_zyx
@@ -61,32 +61,16 @@ def _fly(controller: int, seconds: float, tmp: Path) -> dict:
         cf.param.set_value('stabilizer.controller', controller)
         hover = sitl_protocol.motor_curve(sysid).count(vcfg.total_mass_kg * 9.80665 / 4)
         cf.param.set_value('posCtlPid.thrustBase', int(hover))
-        stop = threading.Event()
-
-        def drive() -> None:
-            seq = 0
-            while not stop.is_set():
-                pose = latest.get('pose')
-                if pose is not None:
-                    cf.extpos.send_extpose(*pose.position, *pose.quaternion)
-                if seq % 2 == 0:
-                    cf.commander.send_position_setpoint(*hold, 0.0)
-                    t = 0.0 if clock['t0'] is None else sim.time_s - clock['t0']
-                    cf.appchannel.send_packet(ap.encode_command(ap.AugmentationCommand(
-                        seq=(seq // 2) & 0xFFFF, torque_valid=False,
-                        servo_rad=tuple(scenario.arm(max(t, 0.0))))))
-                seq += 1
-                time.sleep(0.01)
-        driver = threading.Thread(target=drive, daemon=True)
-        driver.start()
+        t_of = lambda: 0.0 if clock['t0'] is None else sim.time_s - clock['t0']  # noqa: E731
+        driver = GroundDriver(cf, lambda: latest.get('pose'), hold,
+                              arm_of_t=lambda: tuple(scenario.arm(max(t_of(), 0.0)))).start()
         time.sleep(1.0)
         cf.platform.send_arming_request(True)
         time.sleep(6.0)                                 # take off (0.5 m/s) and settle
         hub.request_payload(scenario.payload_kg)
         clock['t0'] = sim.time_s
         time.sleep(seconds)
-        stop.set()
-        driver.join()
+        driver.stop()
     a = np.array([r for r in rows if r[0] <= seconds])
     pitch = np.degrees(np.abs(a[:, 5]))
     e_p = np.linalg.norm(a[:, 1:4] - hold, axis=1)
@@ -94,6 +78,42 @@ def _fly(controller: int, seconds: float, tmp: Path) -> dict:
     return {'peak_pitch_deg': float(pitch.max()), 'rms_pitch_deg': float(np.sqrt(np.mean(
         pitch ** 2))), 'peak_pos_m': float(e_p.max()), 'rms_pos_m': float(np.sqrt(np.mean(
             e_p ** 2))), 'lost': lost, 'resyncs': hub.stats.resyncs}
+
+
+class GroundDriver:
+    """What the bridge's baseline sends, from a thread: the newest Vicon pose
+    (``latest_pose()``) as extpose at 100 Hz, ``hold`` (m, world, yaw 0) as position
+    setpoints at 50 Hz and, with ``arm_of_t``, its servo angles as servo-only app packets at
+    50 Hz (no torque)."""
+
+    def __init__(self, cf, latest_pose, hold, *, arm_of_t=None) -> None:
+        self._cf, self._pose, self._hold, self._arm = cf, latest_pose, tuple(hold), arm_of_t
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def start(self) -> 'GroundDriver':
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+
+    def _run(self) -> None:
+        from aerial_manipulator.crazyflie import appchannel_packet as ap
+        n = 0
+        while not self._stop.is_set():
+            pose = self._pose()
+            if pose is not None:
+                self._cf.extpos.send_extpose(*pose.position, *pose.quaternion)
+            if n % 2 == 0:
+                self._cf.commander.send_position_setpoint(*self._hold, 0.0)
+                if self._arm is not None:
+                    self._cf.appchannel.send_packet(ap.encode_command(ap.AugmentationCommand(
+                        seq=(n // 2) & 0xFFFF, torque_valid=False,
+                        servo_rad=self._arm())))
+            n += 1
+            time.sleep(0.01)
 
 
 def _wait(hub) -> str:
