@@ -19,7 +19,7 @@ from aerial_manipulator.firmware_app.config_header import (config_values, header
                                                            render_header)
 from aerial_manipulator.sim.config import load_sim_config
 from aerial_manipulator.sim.firmware import Firmware
-from aerial_manipulator.sim.firmware_c import CFirmware
+from aerial_manipulator.sim.firmware_c import CFirmware, law_cycle
 from aerial_manipulator.model.rotation import euler_zyx_to_quat
 from aerial_manipulator.vehicle_config import load_vehicle_config
 
@@ -63,6 +63,15 @@ def test_changing_a_gain_in_the_yaml_changes_the_build(vcfg, tmp_path):
     changed = claw.CController(claw.load(path)).params
     assert changed.k_p1[1] == pytest.approx(0.02, rel=1e-7)
     assert claw.library_path(path) != claw.library_path()
+
+
+def test_the_simulated_c_takes_the_loaded_config_with_its_overrides():
+    """CFirmware builds the law from the VehicleConfig it is given (a mission's overrides
+    included), not from the file the config came from."""
+    over = load_vehicle_config(overrides={'manipulator': {'modelled_payload_kg': 0.025}})
+    fw = CFirmware(over, load_sim_config())
+    assert fw.claw.params.mass_kg == pytest.approx(over.total_mass_kg, rel=1e-7)
+    assert over.total_mass_kg == pytest.approx(load_vehicle_config().total_mass_kg + 0.025)
 
 
 def _pair(vcfg, controller):
@@ -155,7 +164,7 @@ def test_law_equals_the_model_on_a_flown_scenario(vcfg, monkeypatch):
     class Shadowed(Firmware):
         def __init__(self, v, s):
             super().__init__(v, s)
-            self.c = claw.CController(claw.load(), s.firmware.controller,
+            self.c = claw.CController(claw.load(v), s.firmware.controller,
                                       level_descent_m_s=s.firmware.level_descent_rate_m_s)
 
         def _reset_controllers(self):
@@ -164,10 +173,7 @@ def test_law_equals_the_model_on_a_flown_scenario(vcfg, monkeypatch):
                 self.c.reset()
 
         def _law(self, aug):
-            kind, a, b = self._setpoint if self.state != 'levelling' else ('level', (0,) * 3, 0)
-            out = self.c.cycle(kind, a, b, pos=self.kalman.p, vel=self.kalman.v,
-                               quat=self.mahony.quaternion, euler=self.mahony.euler(),
-                               gyro=self.gyro, aug=aug, cycle=self._tick - 1)
+            out = law_cycle(self, self.c, aug)
             super()._law(aug)
             e = np.abs(np.subtract(out.u_sq, self.u_sq)) / (np.abs(self.u_sq) + 1e5)
             worst['u_sq'] = max(worst['u_sq'], float(e.max()))
@@ -179,6 +185,7 @@ def test_law_equals_the_model_on_a_flown_scenario(vcfg, monkeypatch):
     traj = scenarios.run_scenario(vcfg, load_sim_config(),
                                   flight_test_scenario(duration_s=4.0, feedforward='full',
                                                        l1=True))
+    print(f'\nflown scenario, C vs model: {worst}')
     assert not traj.diverged and worst['ticks'] == 2000
     assert worst['u_sq'] < REL, worst          # relative to the rotor command (+ 1e5 floor)
     assert worst['moment'] < 20 * ABS_NM, worst  # moments ~0.1 N·m: 2e-6 N·m is 2e-5 rel
