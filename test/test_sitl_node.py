@@ -80,3 +80,18 @@ def test_sitl_node_publishes_the_room_serves_cflib_and_exits_3_when_the_firmware
         finally:
             ex.shutdown()
             probe.destroy_node()
+
+
+@pytest.mark.parametrize('overrides, words', [
+    ({'firmware': 'sitl', 'start_airborne': True}, 'start_airborne needs firmware: model'),
+    ({'sitl_app': '/somewhere'}, 'are for firmware: sitl'),
+    ({'firmware': 'beta'}, "one of \\['model', 'sitl'\\]")])
+def test_node_refuses_parameter_combinations_the_firmware_cannot_fly(ros_context, overrides,
+                                                                      words):
+    from rclpy.parameter import Parameter
+
+    from aerial_manipulator.errors import ConfigError
+    from aerial_manipulator.nodes.virtual_crazyflie_node import VirtualCrazyflieNode
+    with pytest.raises(ConfigError, match=words):
+        VirtualCrazyflieNode(context=ros_context, parameter_overrides=[
+            Parameter('port', value=0), *(Parameter(k, value=v) for k, v in overrides.items())])
