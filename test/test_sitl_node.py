@@ -64,8 +64,10 @@ def test_sitl_node_publishes_the_room_serves_cflib_and_exits_3_when_the_firmware
             wait_until(lambda: time.monotonic() > wall0 + 2.0, spin=spin, timeout_s=5.0,
                        what='two seconds', group=group)
             rtf = (got['clock'][-1] - sim0) / (time.monotonic() - wall0)
-            # wall time: the hub keeps sim time on the wall clock unless the host stalls it
-            assert 0.5 < rtf <= 1.05, rtf
+            # wall time: the hub never runs ahead of the wall clock (≤ 1.05: the 5 ms /clock
+            # period over 2 s) and falls behind only by the host's stalls (0.43 was the worst
+            # 1 s window of bench_sitl at load 14; 0.3 says it is stepping, not stopped)
+            assert 0.3 < rtf <= 1.05, rtf
             assert got['truth'] and all(abs(z - got['pose'][0]) < 0.01 for z in got['pose'])
             with SyncCrazyflie(uri, cf=Crazyflie(rw_cache=str(tmp_path / 'toc'))) as scf:
                 assert 'supervisor' in scf.cf.log.toc.toc

@@ -29,9 +29,11 @@ stdout/stderr go to ``log_path``.
 """
 from __future__ import annotations
 
+import ctypes
 import logging
 import select
 import shutil
+import signal
 import socket
 import subprocess
 import threading
@@ -58,6 +60,15 @@ class HubStats:
     resyncs: int = 0
     restarts: int = 0
     calibrated: bool = False
+
+
+def _die_with_parent() -> None:
+    """In the firmware's process before exec: SIGTERM it when the thread that started it ends
+    (Linux PR_SET_PDEATHSIG), so a killed node or test leaves no firmware running."""
+    try:
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGTERM, 0, 0, 0)
+    except OSError:
+        pass
 
 
 class SitlHub:
@@ -145,7 +156,7 @@ class SitlHub:
         if self._log_path and shutil.which('stdbuf'):
             argv = ['stdbuf', '-oL', *argv]          # line-buffered: a killed run's log is whole
         self._proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT,
-                                      stdin=subprocess.DEVNULL)
+                                      stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
         if out is not subprocess.DEVNULL:
             out.close()
         self._fw_addr = None

@@ -145,7 +145,9 @@ class VirtualCrazyflieNode(GraphNode):
         self.get_logger().info(f'SITL firmware pid {self.hub.pid} ({binary}), physics on '
                                f'udp port {self.hub.physics_port}')
         if not self.hub.wait_ready(60.0):
-            raise sitl_build.SitlBuildError('the SITL firmware did not calibrate within 60 s')
+            self.hub.stop()
+            raise sitl_build.SitlBuildError('the SITL firmware did not calibrate within 60 s '
+                                            f'({self.hub.stats})')
         self.get_logger().info(f'virtual Crazyflie (SITL firmware) on {self.hub.uri}')
 
     def on_firmware_exit(self, code: int) -> None:
