@@ -67,18 +67,20 @@ def test_step_response_matches_linear_closed_loop(cfg, axis, j_name, t_end):
 
 
 def test_printed_am22_would_not_match(cfg):
-    """With the thesis' printed A_m(2,2) = k_P1 k_D / J0 the prediction misses the response."""
+    """The flown step response tells the derived A_m(2,2) = k_P1 (k_D − 1)/J0 from the thesis'
+    printed k_P1 k_D / J0: the derived form predicts the flight within 1 % of the step, the
+    printed one misses it by more than 10 % (bound: 10× the derived form's bound; a printed
+    form that is unstable diverges from the flight and misses by far more)."""
     step = 0.2
     t, ang, _ = fly_attitude_step(cfg, step, 1, 1.5)
     g = PIGains.from_config(cfg).axis(1)
-    a_m, b_r, _ = closed_loop_matrices(cfg.quadrotor.inertia_kg_m2.yy, **g)
+    j0 = cfg.quadrotor.inertia_kg_m2.yy
+    a_m, b_r, _ = closed_loop_matrices(j0, **g)
     a_bad = a_m.copy()
-    a_bad[1, 1] = g['k_p1'] * g['k_d'] / cfg.quadrotor.inertia_kg_m2.yy
-    if np.all(np.linalg.eigvals(a_bad).real < 0):
-        pred = linear_step(a_bad, b_r, step, t)
-        assert np.max(np.abs(ang - pred)) > 0.1 * step
-    else:                                                 # printed form is not even stable
-        assert np.max(np.linalg.eigvals(a_bad).real) > 0
+    a_bad[1, 1] = g['k_p1'] * g['k_d'] / j0
+    assert a_bad[1, 1] != pytest.approx(a_m[1, 1], rel=0.1)     # the two forms differ here
+    assert np.max(np.abs(ang - linear_step(a_m, b_r, step, t))) < 0.01 * step
+    assert np.max(np.abs(ang - linear_step(a_bad, b_r, step, t))) > 0.1 * step
 
 
 def test_anti_windup_clamps_integrators(cfg):
