@@ -74,9 +74,42 @@ def test_continuous_design_is_the_observer():
     for i, tf in enumerate(designed(k_p, k_i)):
         s = 1j * np.array([0.3, 3.0, 30.0, 300.0])
         np.testing.assert_allclose(tf_obs[0, i](s), tf(s), rtol=1e-10)
-    # the two weights are complementary: s²/(…) + (K_P s + K_I)/(…) = 1
-    s = 1j * 7.0
-    assert (s * s + k_p * s + k_i) / (s * s + k_p * s + k_i) == pytest.approx(1.0)
+
+
+def test_observer_weights_are_complementary():
+    """The observer's two paths sum to one: H_model(s) + H_gyro(s)/s = 1 at every s, i.e. a
+    model acceleration that agrees with the gyro's derivative passes unchanged (thesis 3.5.1:
+    s²/(s² + K_P s + K_I) + (K_P s + K_I)/(s² + K_P s + K_I) = 1). Evaluated on the
+    project's (A, B, C, D) at frequencies over four decades; bound 1e-12 (round-off)."""
+    k_p, k_i = 35.0, 250.0
+    A, B, C, D = observer_matrices(k_p, k_i)
+    for w in (0.3, 3.0, 7.0, 30.0, 300.0):
+        s = 1j * w
+        h = C @ np.linalg.solve(s * np.eye(2) - A, B) + D              # (1, 2)
+        assert abs(h[0, 0] + h[0, 1] / s - 1.0) < 1e-12, w
+
+
+def test_filter_passes_a_consistent_acceleration(cfg):
+    """Gyro ω(t) = sin(2πft) on pitch and the moment J ω̇(t) of the same motion (single-axis,
+    no gyroscopic term): after the transient (5 time constants of K_P) the filter's estimate is
+    ω̇(t) to 1e-3 of its amplitude at 500 Hz (the first-order hold's error at f = 2 Hz is
+    ~(2πf dt)²/12 ≈ 1e-5; the bound leaves room, a wrong weight on either path misses by
+    tens of %)."""
+    k_p, k_i = cfg.estimator.k_p_1_s, cfg.estimator.k_i_1_s2
+    inertia = np.diag([2e-4, 3e-4, 5e-4])
+    filt = AngularAccelerationFilter(inertia, k_p, k_i)
+    dt, f = 0.002, 2.0
+    w = 2 * math.pi * f
+    filt.reset(np.zeros(3))
+    worst = 0.0
+    for k in range(1, 2000):
+        t = k * dt
+        gyro = np.array([0.0, math.sin(w * t), 0.0])
+        accel = w * math.cos(w * t)
+        got = filt.update(gyro, inertia @ np.array([0.0, accel, 0.0]), dt)
+        if t > 5.0 / k_p + 1.0:
+            worst = max(worst, abs(got[1] - accel))
+    assert worst < 1e-3 * w, worst / w
 
 
 @pytest.mark.parametrize('gains', [(40.0, 400.0), (40.0, 100.0), (10.0, 900.0),
