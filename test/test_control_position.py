@@ -114,3 +114,35 @@ def test_bad_inputs_are_named(cfg):
         loop.update(np.zeros(3), np.zeros(3), np.zeros(3), 0.0, math.nan, 0.01)
     with pytest.raises(InputError, match='dt must be > 0'):
         loop.update(np.zeros(3), np.zeros(3), np.zeros(3), 0.0, 0.0, -0.01)
+
+
+def test_unchecked_path_is_update(cfg):
+    """``update_unchecked`` (the path the simulated firmware flies, sim/firmware.py) equals
+    ``update`` step for step, integral included, over 2000 random steps that reach every
+    branch: errors inside and beyond the integration band, the integral clamp, the tilt
+    limit, the 0.1 g thrust floor and the thrust ceiling. Bound 1e-12 relative (the same
+    operations in another order of evaluation)."""
+    rng = np.random.default_rng(5)
+    checked, fast = PositionPI.from_config(cfg), PositionPI.from_config(cfg)
+    hit = {'band': 0, 'clamp': 0, 'tilt': 0, 'floor': 0, 'ceiling': 0}
+    for k in range(2000):
+        scale = 10.0 ** rng.uniform(-3, 1.5)          # errors from 1 mm to 30 m
+        pos_ref, pos = rng.normal(0, scale, 3), rng.normal(0, scale, 3)
+        vel = rng.normal(0, scale, 3)
+        yaw_ref, yaw = rng.uniform(-math.pi, math.pi, 2)
+        dt = rng.choice([0.01, 0.01, 0.02, 0.5])
+        t1, att1 = checked.update(pos_ref, pos, vel, yaw_ref, yaw, dt)
+        t2, att2 = fast.update_unchecked(pos_ref.tolist(), pos.tolist(), vel.tolist(),
+                                         float(yaw_ref), float(yaw), float(dt))
+        assert t2 == pytest.approx(t1, rel=1e-12, abs=1e-12), k
+        np.testing.assert_allclose(att2, att1, rtol=1e-12, atol=1e-12, err_msg=str(k))
+        np.testing.assert_allclose(fast.integral, checked.integral, rtol=1e-12, atol=1e-15)
+        e = pos_ref - pos
+        hit['band'] += bool(np.any(np.abs(e) > checked.integration_band_m))
+        hit['clamp'] += bool(np.any(np.abs(checked.integral) >= checked.integral_limit))
+        # the thrust's tilt from vertical: cos(tilt) = cos φ cos θ
+        hit['tilt'] += math.cos(att1[0]) * math.cos(att1[1]) <= \
+            math.cos(checked.tilt_limit_rad) + 1e-9
+        hit['floor'] += t1 < 0.2 * checked.mass_kg * checked.gravity
+        hit['ceiling'] += t1 == checked.max_thrust_n
+    assert all(n > 0 for n in hit.values()), hit
