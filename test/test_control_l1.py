@@ -287,8 +287,32 @@ def test_multi_axis_update_api(cfg):
         one.update({'roll': np.zeros(4)}, {'roll': 0.0}, 0.002)
     with pytest.raises(InputError, match='dt must be > 0'):
         one.update(states, np.zeros(3), 0.0)
-    # an off-nominal step is discretised for its own length
+    # an off-nominal step is discretised for its own length (the gain: the test below)
     assert np.all(np.isfinite(one.update(states, np.zeros(3), 0.0031)))
+
+
+@pytest.mark.parametrize('dt', [0.0005, 0.002, 0.0031, 0.02])
+def test_adaptation_gain_for_a_step_is_its_dead_beat_gain(pitch_design, dt):
+    """K(dt) = −[B_m B_um]⁻¹ Φ(dt)⁻¹ e^{A_m dt}, with Φ and e^{A_m dt} from scipy's expm of
+    the augmented matrix [[A_m, I], [0, 0]] (an independent route to ∫₀^dt e^{Aτ}dτ): equal to
+    1e-8 relative, dead-beat over that step (σ̂ = K x̃ applied for dt cancels the propagated
+    error to 1e-12), the design's own gain at T_s, and a different gain off it (a K that
+    ignores dt would fly a 3.1 ms step with the 2 ms gain: dead-beat misses by O(1))."""
+    d = pitch_design
+    b_all = np.hstack([d.b_m, d.b_um])
+    aug = np.zeros((8, 8))
+    aug[:4, :4], aug[:4, 4:] = d.a_m, np.eye(4)
+    e = scipy.linalg.expm(aug * dt)
+    e_at, phi = e[:4, :4], e[:4, 4:]
+    want = -np.linalg.solve(b_all, np.linalg.solve(phi, e_at))
+    got = d.adaptation_gain_for(dt)
+    np.testing.assert_allclose(got, want, rtol=1e-8, atol=1e-9 * np.abs(want).max())
+    x_tilde = np.array([0.01, -0.2, 0.003, 0.004])
+    np.testing.assert_allclose(e_at @ x_tilde + phi @ b_all @ (got @ x_tilde), 0.0, atol=1e-12)
+    if dt == d.t_s:
+        np.testing.assert_allclose(got, d.adaptation_gain, rtol=1e-12)
+    else:
+        assert np.max(np.abs(got - d.adaptation_gain)) > 1e-3 * np.abs(d.adaptation_gain).max()
 
 
 def test_payload_estimate_from_l1(cfg, pitch_design):
