@@ -21,7 +21,7 @@ from std_srvs.srv import SetBool, Trigger
 from aerial_manipulator.runtime.common import COMMAND_QOS, SENSOR_QOS
 from aerial_manipulator.runtime.convert import ns_to_stamp
 from aerial_manipulator.errors import ConfigError
-from aerial_manipulator.nodes.sim_node import SimNode
+from aerial_manipulator.nodes.sim_node import MAX_CATCH_UP, SimNode
 
 G = 9.80665
 
@@ -123,16 +123,25 @@ def test_payload_topic_changes_hover_thrust_by_its_weight(rig):
 
 
 def test_real_time_factor_one_follows_the_wall_clock(rig):
+    """real_time_factor 1 for a wall second: sim time never ahead of the wall clock (one tick
+    of slack), and not far behind it — at least half of the wall time since the node started
+    (its step costs ~1/45 of real time on CPU, bench_sim, so even a loaded host keeps up;
+    a simulator stepping once per timer wake-up or once a second falls far short), and
+    within a tick of the pacing reference right after a paced call."""
     ex, build = rig
     sim, _ = build(real_time_factor=1.0)
     t0 = time.perf_counter()
     end = t0 + 1.0
     while time.perf_counter() < end:
         ex.spin_once(timeout_sec=0.01)
+    sim._paced()                                   # the timer's callback, as it would run
+    now = time.perf_counter()
     sim_s = sim.tick * sim.period_ns * 1e-9
-    wall = time.perf_counter() - sim._wall0        # since the node started its clock
-    # Paced by the wall clock: never ahead of it (one tick of slack), and it did advance.
-    assert 0.0 < sim_s <= wall + 2 * sim.period_ns * 1e-9
+    period_s = sim.period_ns * 1e-9
+    wall = now - sim._wall0                        # since the pacing reference (slips moved it)
+    assert 0.0 < sim_s <= wall + 2 * period_s
+    assert sim_s >= wall - (MAX_CATCH_UP + 1) * period_s
+    assert sim_s >= 0.5 * (now - sim._wall_start), (sim_s, now - sim._wall_start)
 
 
 def test_paced_step_takes_the_answers_that_came_before_it(rig):
