@@ -19,53 +19,117 @@ def cfgs():
     return load_vehicle_config(), load_sim_config()
 
 
-def _assert_passes(result) -> None:
+# Each case's criteria, held here and not read from sim/faults.py: (check name, op, limit,
+# why). A bound loosened there, a check dropped or an empty list fails the comparison below.
+_HOLD_S = FailsafeParams().hold_s
+DROPOUT_LANDING = (
+    ('landing starts after loss', '<=', _HOLD_S + 0.05, 'the hold time, + 50 ms of ticks'),
+    ('peak tilt until touchdown', '<=', 2.0, 'a controlled descent stays near level'),
+    ('horizontal drift until touchdown', '<=', 0.10, 'lands where it was holding'),
+    ('touchdown descent speed', '<=', 0.5, 'a soft touchdown, not a drop'),
+    ('disarmed after touchdown', '<=', 1.0, 'motors off within a second on the ground'),
+    ('final height above gear', '<=', 0.01, 'on the floor, not hovering above it'))
+SHORT_DROPOUT = (
+    ('landings started', '<=', 0.0, 'a dropout under the hold time does not land'),
+    ('position error', '<=', 0.02, '0.8 s of dead reckoning: ½·b·t² is mm'),
+    ('peak tilt', '<=', 1.0, 'holding is level flight'))
+DEAD_RECKONING = (
+    ('altitude lost / ½·b_z·t²', '>=', 0.7, 'the drift is the accelerometer bias ...'),
+    ('altitude lost / ½·b_z·t²', '<=', 1.3, '... within 30 % of ½·b·t²'),
+    ('peak tilt', '<=', 1.0, 'attitude is held without mocap'))
+STOP_SETPOINTS = (
+    ('touchdown descent speed', '>=', 2.0, 'the policy this replaced drops the vehicle'),)
+SERVO_SATURATION = (
+    ('max |difference| to commands at the stops', '<=', 1e-12, 'clamped = commanded at the stop'),
+    ('joint beyond its stop', '<=', 0.01, 'the servo law never passes a stop'),
+    ('servo torque / limit', '<=', 1.0, 'within the servo\'s torque limit'),
+    ('peak pitch moment', '<=', 0.1, 'the stops bound the reaction moment'),
+    ('peak pitch', '<=', 30.0, 'still flying, not tumbling'))
+BATTERY_SAG = (
+    ('peak thrust / sagged limit', '<=', 0.5, 'half the sagged thrust left as margin'),
+    ('max |attitude difference| to nominal', '<=', 1e-3, 'unsaturated: the flight is nominal'))
+PAYLOAD = (
+    ('peak pitch', '<=', 15.0, 'the pick-up transient stays bounded'),
+    ('|mean σ̂| over the last second', '<=', 5e-4, 'released: L1 lets go of the payload'),
+    ('final |pitch|', '<=', 0.2, 'level again after the release'),
+    ('peak position error', '<=', 0.15, 'the height sag Δm g/(m k_P) is 5.8 cm at 25 g'))
+
+
+def source_loss(scfg):
+    """An augmentation source stops: zero within the firmware's timeout + the radio latency
+    (+ 10 ms, 5 ticks); the removal is one step of its last value (+ 1 mN·m, the baseline's
+    own change over a tick), nothing afterwards over twice it; the flight no worse than one
+    that never had the source (10 % + 0.5°) and back on its hold point within 10 cm."""
+    return (
+        ('zero after loss', '<=',
+         scfg.firmware.augmentation_timeout_s + scfg.radio.latency_s + 0.01, 'timeout'),
+        ('step at the timeout − |last value|', '<=', 1e-3, 'one step of the last value'),
+        ('largest tick-to-tick change after the loss − 2 × |last value|', '<=', 1e-3,
+         'no spike after the loss'),
+        ('peak pitch − never-had-it run', '<=', 0.5, 'no worse than never having it'),
+        ('final position error', '<=', 0.1, 'still holding'))
+
+
+def _assert_passes(result, criteria) -> None:
+    got = [(c.name, c.op, c.limit) for c in result.checks]
+    want = [(name, op, limit) for name, op, limit, _ in criteria]
+    assert len(got) == len(want) and want, f'{result.name}: checks {got}, expected {want}'
+    for (gn, go, gl), (wn, wo, wl) in zip(got, want):
+        assert (gn, go) == (wn, wo) and gl == pytest.approx(wl, rel=1e-12), \
+            f'{result.name}: check {gn!r} {go} {gl}, expected {wn!r} {wo} {wl}'
     failed = [str(c) for c in result.checks if not c.ok]
     assert not failed, f'{result.name}: {failed} ({result.outcome})'
 
 
 def test_mocap_dropout_lands(cfgs):
-    _assert_passes(faults.case_mocap_dropout_landing(*cfgs))
+    _assert_passes(faults.case_mocap_dropout_landing(*cfgs), DROPOUT_LANDING)
 
 
 def test_short_dropout_holds(cfgs):
-    _assert_passes(faults.case_mocap_short_dropout(*cfgs))
+    _assert_passes(faults.case_mocap_short_dropout(*cfgs), SHORT_DROPOUT)
 
 
 def test_dead_reckoning_drift_is_the_accelerometer_bias(cfgs):
-    _assert_passes(faults.case_mocap_dead_reckoning(*cfgs))
+    _assert_passes(faults.case_mocap_dead_reckoning(*cfgs), DEAD_RECKONING)
 
 
 def test_stopping_setpoints_drops_the_vehicle(cfgs):
-    _assert_passes(faults.case_mocap_stop_setpoints(*cfgs))
+    _assert_passes(faults.case_mocap_stop_setpoints(*cfgs), STOP_SETPOINTS)
 
 
 def test_servo_commands_beyond_the_stops_are_clamped(cfgs):
-    _assert_passes(faults.case_servo_saturation(*cfgs))
+    _assert_passes(faults.case_servo_saturation(*cfgs), SERVO_SATURATION)
 
 
 def test_battery_sag_keeps_thrust_margin(cfgs):
-    _assert_passes(faults.case_battery_sag(*cfgs))
+    _assert_passes(faults.case_battery_sag(*cfgs), BATTERY_SAG)
 
 
 def test_payload_pick_up_and_release(cfgs):
-    _assert_passes(faults.case_payload(*cfgs))
+    _assert_passes(faults.case_payload(*cfgs), PAYLOAD)
 
 
 def test_thesis_payload_pick_up(cfgs):
-    _assert_passes(faults.case_thesis_payload(*cfgs))
+    _assert_passes(faults.case_thesis_payload(*cfgs), PAYLOAD)
 
 
 def test_l1_loss_times_out_to_baseline(cfgs):
-    _assert_passes(faults.case_l1_loss(*cfgs))
+    _assert_passes(faults.case_l1_loss(*cfgs), source_loss(cfgs[1]))
 
 
 def test_ff_loss_times_out_to_baseline(cfgs):
-    _assert_passes(faults.case_ff_loss(*cfgs))
+    _assert_passes(faults.case_ff_loss(*cfgs), source_loss(cfgs[1]))
 
 
 def test_ff_loss_with_arm_extended(cfgs):
-    _assert_passes(faults.case_ff_loss_arm_extended(*cfgs))
+    _assert_passes(faults.case_ff_loss_arm_extended(*cfgs), source_loss(cfgs[1]))
+
+
+def test_a_result_without_checks_does_not_pass():
+    """An empty criteria list is refused, not passed vacuously."""
+    empty = faults.FaultResult('x', 'x', 'x', (), 'x')
+    with pytest.raises(AssertionError):
+        _assert_passes(empty, ())
 
 
 # ------------------------------------------------------------------- the policy by itself

@@ -15,6 +15,9 @@ L1 on pitch, the graph co-located with the vehicle (``tap='vehicle'``).
 
 Mocap loss: the ground's policy is :class:`~aerial_manipulator.sim.failsafe.MocapFailsafe`
 (hold 1 s, then a controlled landing); the cases below show why and that the firmware flies it.
+
+Over 400 lines: the runner and the eleven cases, each case a short function beside the criterion
+it states.
 """
 from __future__ import annotations
 
@@ -208,7 +211,8 @@ class FaultResult:
 
     @property
     def passed(self) -> bool:
-        return all(c.ok for c in self.checks)
+        """Every check holds; a result without checks has shown nothing and does not pass."""
+        return bool(self.checks) and all(c.ok for c in self.checks)
 
 
 def _deg(x) -> float:
@@ -393,8 +397,8 @@ def _source_loss(vcfg, scfg, source: str, t_kill: float) -> FaultResult:
                     timeout + scfg.radio.latency_s + 0.01, 's'),
               Check('step at the timeout − |last value|', step - removed, '<=',
                     STEP_SLACK_NM, 'N·m'),
-              Check('largest tick-to-tick change after the loss', largest, '<=',
-                    SPIKE_FACTOR * removed + STEP_SLACK_NM, 'N·m'),
+              Check(f'largest tick-to-tick change after the loss − {SPIKE_FACTOR:g} × |last '
+                    'value|', largest - SPIKE_FACTOR * removed, '<=', STEP_SLACK_NM, 'N·m'),
               Check('peak pitch − never-had-it run', peak - 1.1 * peak_ref, '<=', 0.5, 'deg'),
               Check('final position error', float(np.linalg.norm(rec.position[-1] - HOLD_M)),
                     '<=', 0.1, 'm'))
