@@ -12,8 +12,8 @@ a second; sim_node feeds it 500 times. The sim_node flights therefore run at
 ``control_rate_hz`` 100 (:data:`LOG_RATE_HZ`), and what is compared is the transport — CRTP
 over UDP through cflib, the bridge, the vehicle app — not the rate. Measured (``-s`` prints
 it): sim_node at 100 Hz 5.18 (23.23° / 4.48°; lockstep, the same every run), the bridge
-5.12–5.15 on a quiet host and 3.65 once in a CI run on a noisy one (the bridge flies in real
-time: a host that stalls its processes costs it benefit), so a bridge pair outside the bound
+5.08–5.15 on a quiet host, less on a loaded one (the bridge flies in real time: a host that
+stalls its processes costs it benefit), so a bridge pair outside the bound
 is flown once more and the second must be inside (both printed). At sim_node's 500 Hz the
 benefit is 6.4, which the 100 Hz link does not reach.
 

@@ -1,4 +1,4 @@
-"""Faults over the ROS graph (issue 8.3): nodes killed mid-flight, a node restarted, arming.
+"""Faults over the ROS graph: nodes killed mid-flight, a node restarted, arming.
 
 One lockstep flight (module fixture, private DDS domain): ``sim_node`` runs in this process
 (so every tick's firmware state can be read), the ground nodes run as processes from their
@@ -115,8 +115,8 @@ def _fly(ex, sim: SimNode, flight: Flight, group: ProcessGroup, procs: dict) -> 
                                           params={'use_sim_time': True, **NODE_PARAMS[name]})
             flight.events[f'{action} {name}'] = t
     # The restarted l1_node needs wall seconds to start and discover the vehicle while the
-    # lockstep sim goes on without it (a CI run: its first answer at 3.2 s of sim time, past
-    # END): fly on, recorded apart, until its torque is applied (20 s at most).
+    # lockstep sim goes on without it (its first answer can come after END): fly on, recorded
+    # apart, until its torque is applied (20 s at most).
     t_restart = flight.events['start l1_node']
     deadline = time.monotonic() + 20.0
     while time.monotonic() < deadline and not any(

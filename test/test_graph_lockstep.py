@@ -122,8 +122,8 @@ def test_the_hold_names_only_what_sim_node_publishes(ros_context):
 def test_the_hold_counts_a_recorder_that_subscribes_later(ros_context):
     """A bag recorder subscribes a topic once it sees it published, after sim_node starts:
     the hold wants one more subscription on each sim topic it records, so its subscription
-    cannot stand in for a graph node's that is still unmatched (a CI run flew apart from the
-    in-process one that way). Nothing subscribed here: the counts are the recorder's."""
+    cannot stand in for a graph node's that is still unmatched (the run would then differ from
+    the in-process one). Nothing subscribed here: the counts are the recorder's."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
 

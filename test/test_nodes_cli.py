@@ -85,7 +85,7 @@ def test_every_node_runs_under_a_namespace_with_params(ros_context):
 def _call(node, cli, request, *, attempts: int = 3, timeout_s: float = 5.0):
     """The service's answer to ``request``, sent again if none comes within ``timeout_s``:
     ``wait_for_service`` sees the server before its reply path has matched this client, and
-    a request sent in between is answered into the void (a CI run lost one for 10 s). The
+    a request sent in between is answered into the void. The
     requests here are idempotent."""
     for _ in range(attempts):
         fut = cli.call_async(request)

@@ -418,8 +418,8 @@ def test_what_a_timer_publishes_is_delivered_in_the_same_executor_pass(ros_conte
 
 def test_composed_lockstep_delivers_every_vicon_pose(ros_context):
     """sim_node steps the next lockstep tick after what is queued, not ahead of it: stepping
-    inside the answer's callback left the poses it publishes after the imu queued for good
-    (a review: 239 of 239 undelivered after 500 ticks)."""
+    inside the answer's callback would leave the poses it publishes after the imu queued for
+    good."""
     from rclpy.parameter import Parameter
 
     from aerial_manipulator.runtime import registry

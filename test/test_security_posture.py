@@ -1,4 +1,4 @@
-"""Security posture (issue 8.5): what SROS2 does with these wheels, and the bench defaults.
+"""Security posture: what SROS2 does with these wheels, and the bench defaults.
 
 The PyPI Fast DDS (ros-fastrtps 2.14.5) is built without ``-DSECURITY=ON``: asking rclpy for
 an enclave makes node creation fail with "doesn't have the security libraries". That is the

@@ -3,17 +3,16 @@
 Deterministic (seed 0), so the numbers are fair to assert. Each test states the target, what
 this vehicle (config/vehicle.yaml as committed) and this plant give, and the margin kept.
 
-Design basis behind the numbers (the earlier misses and what fixed them, measured):
-the servos hold the arm rigid, so every attitude loop moves the whole vehicle — 5.94e-4
+Design basis behind the numbers: the servos hold the arm rigid, so every attitude loop moves the whole vehicle — 5.94e-4
 kg·m² on pitch with the arm hanging (2.2× the airframe's I_yy), 1.6e-3 with a 25 g tip
-payload (model.vehicle_inertia). The PI rate loop and the geometric K_R, K_Ω are now designed
+payload (model.vehicle_inertia). The PI rate loop and the geometric K_R, K_Ω are designed
 on that inertia (control.sizing, vehicle.yaml comments), the PI clamps hold 1.5× the arm +
 25 g at full reach, the L1's J_0 sits at the geometric centre of the inertia range with a
 50 rad/s, 3rd-order C(s) chosen by the loop's delay margin (control.l1_margins), and the
 chapter-5 runs use the feedforward's specific-force gravity reference (scenarios
 .GRAVITY_REFERENCE; the thesis' world form adds a spurious +G·θ stiffness in free flight).
-With the airframe-only tunes: swing 8.7×, pick-up lost control with ff and with ff + L1,
-geometric full compensation 0.37 m.
+Tuned on the airframe's inertia alone the same loops miss the targets (swing 8.7×, pick-up
+lost control with ff and with ff + L1, geometric full compensation 0.37 m).
 """
 import dataclasses
 

@@ -140,7 +140,7 @@ def test_split_loop_is_the_single_host_loop(split_runs, ff):
     rows = [(j, by_stamp[int(round(t * 100))]) for j, t in enumerate(d['t'])
             if int(round(t * 100)) in by_stamp]
     # The run stops at stop_s: the very last sample's answer can be cut off by the stop
-    # (seen once in CI: u_ff 0 at the final row only), so it is not compared.
+    # (u_ff 0 at the final row only), so it is not compared.
     rows = rows[:-1]
     assert len(rows) >= 150
     j, i = np.array(rows).T

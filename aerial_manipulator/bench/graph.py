@@ -26,7 +26,7 @@ Measured in one run, on this machine, and printed (nothing asserted):
 4. ``--profile``: the composed lockstep loop in this process under cProfile (top functions),
    then each node's callback time per tick, not profiled (``--profile-only``: just that).
 
-Targets (issue 5): zero drops; latency median ≤ 1 ms and p99 ≤ 3 ms across processes,
+Targets: zero drops; latency median ≤ 1 ms and p99 ≤ 3 ms across processes,
 median ≤ 0.5 ms composed; lockstep real-time factor ≥ 2 across processes, ≥ 5 composed.
 """
 from __future__ import annotations

@@ -31,7 +31,7 @@ from aerial_manipulator.sim.simulator import Simulator
 from aerial_manipulator.vehicle_config import load_vehicle_config
 
 STEPS_PER_S = 1000
-TARGET_RT = 100.0   # issue 4: real-time factor of the simulator layer (3)
+TARGET_RT = 100.0   # target real-time factor of the simulator layer (3)
 
 
 def _bare(plant: Plant):
@@ -118,7 +118,7 @@ def main(argv: list[str] | None = None) -> int:
               f'{cmed:12.4f} {cp99:8.4f} {1.0 / cmed:7.1f} {cmed / base[1]:7.2f}')
         rt[name] = (1.0 / med, 1.0 / cmed)
     wall_rt, cpu_rt = rt[cases[2][0]]
-    print(f'issue 4 target >= {TARGET_RT:.0f}x real time with firmware and sensors: '
+    print(f'target >= {TARGET_RT:.0f}x real time with firmware and sensors: '
           f'{wall_rt:.1f}x wall, {cpu_rt:.1f}x CPU ({"met" if wall_rt >= TARGET_RT else "missed"})')
     print(f'load average {_load()}')
     if args.profile:

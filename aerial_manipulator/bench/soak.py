@@ -19,7 +19,7 @@ means nothing on the control path was lost.
 
 With ``--wall-limit-s`` the run stops early at that wall time (the machine may not reach 30
 simulated minutes); the report says how far it got and at which rate. The summary goes to
-``--out`` (``soak.md``) for the README.
+``--out`` (``soak.md``; the summary in docs/soak.md).
 """
 from __future__ import annotations
 

@@ -447,11 +447,9 @@ def hold_matched(node: Node, spin, *, settle_s: float = 0.3, timeout_s: float = 
     bag recorder's: it subscribes a topic once it has seen it published, so after sim_node
     starts). In lockstep a subscriber matched after the first tick misses the ticks before
     it, and the run is not the one the in-process graph flies: sim_node then holds its first
-    tick until every one has matched. With the 1.5 s wall hold alone, one of three CI runs
-    of the processes graph left the in-process one within its first 10 ms; without the
-    recorder's share, the recorder's subscription could make up a count while a graph
-    node's was still unmatched (a CI run: accel_estimator_node missed the held first tick,
-    the vehicle moved 5e-9 m apart from the in-process run at its second sample)."""
+    tick until every one has matched. A wall-clock hold alone does not guarantee that; and
+    without the recorder's share, the recorder's subscription could make up a count while a
+    graph node's was still unmatched, so that node would miss the held first tick."""
     ns = node.get_namespace().rstrip('/')
     counts, since = None, time.perf_counter()
     start = since

@@ -130,8 +130,8 @@ class Relay:
     def _read(self, sock: socket.socket) -> None:
         """Drain ``sock``; each frame's delay counts from when it was read, never earlier: a
         frame that arrived while this loop ran (or while the process was descheduled after
-        ``select``) would otherwise be due up to that long too soon — a CI run measured a
-        3.8 ms one-way delay through an 8 ± 3 ms relay."""
+        ``select``) would otherwise be due up to that long too soon, and the relay's
+        delay would be shorter than the one asked for."""
         d = self.dirs[sock]
         for _ in range(256):
             try:

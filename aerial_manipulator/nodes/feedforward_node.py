@@ -21,8 +21,7 @@ latest one received (a held set-point) — or, with ``match_command`` (lockstep 
 sim_node's mission publishes a command stamped t_k every tick), the latest stamped before t,
 waited for like θ̈ (:data:`~.matching.Need.BEFORE`): over DDS the command of t_k and the imu
 of t_{k+1} travel on different topics, and a command that came after its imu sample, or not
-at all (the subscription was best-effort; matched, it is reliable), made the same run differ
-(u_ff by 1.7e-8 N·m at 0.56 s, growing; once in a CI run of the two-host test). The servo
+at all, would make the same run differ (so the matched subscription is reliable). The servo
 estimator is stepped by the imu stamps' dt. After a gap longer than ``max_gap_s`` the servo
 estimate restarts at the command (settled: the servo reaches a set-point within ~0.3 s).
 

@@ -33,7 +33,8 @@ Callback groups are not consulted: on one thread nothing runs concurrently, whic
 MutuallyExclusive group guarantees and all a Reentrant one could get. Exceptions from a
 callback propagate out of ``spin_once`` as they do from rclpy's executor.
 
-Measured (``bench_graph``; both executors in the same run) in the README and issue 5's note.
+Measured by ``python -m aerial_manipulator.bench.graph`` (both executors in the same run):
+docs/performance.md; the reason it exists, in figures: docs/architecture.md.
 """
 from __future__ import annotations
 

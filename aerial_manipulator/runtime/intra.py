@@ -379,10 +379,9 @@ class IntraProcessBus:
     def call_soon(self, fn: Callable[[], None]) -> None:
         """From a callback the drain is running: call ``fn`` once everything queued before
         has been delivered (in this drain), not ahead of it as what the callback publishes
-        would be. sim_node steps the next lockstep tick this way: stepping inside the
-        answer's callback put the next tick ahead of what was left of this one, every tick,
-        and the Vicon poses published after the imu were never delivered (a review found
-        239 of 239 still queued after 500 ticks)."""
+        would be. sim_node steps the next lockstep tick this way: stepped inside the
+        answer's callback, the next tick would go ahead of what is left of this one, every
+        tick, and the Vicon poses published after the imu would never be delivered."""
         self._queue.append((None, fn, 0))
 
     def after_callback(self, callback) -> None:

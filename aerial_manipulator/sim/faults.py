@@ -1,4 +1,4 @@
-"""Fault cases in closed-loop simulation (issue 8.3), each with a stated pass criterion.
+"""Fault cases in closed-loop simulation, each with a stated pass criterion.
 
 ROS-free: the :class:`~aerial_manipulator.sim.simulator.Simulator` (plant, firmware with its
 supervisor, sensors, radio) and the :class:`~aerial_manipulator.sim.graph.InProcessGraph`
@@ -432,8 +432,8 @@ def case_ff_loss_arm_extended(vcfg, scfg) -> FaultResult:
 def case_thesis_payload(vcfg, scfg) -> FaultResult:
     """The thesis' 25 g picked up with the links at −45° (5.3a). The unmodelled weight pulls
     the vehicle down by Δm g / (m k_P,z) before the position integrator acts
-    (:func:`~aerial_manipulator.control.sizing.height_sag_m`): 5.8 cm with the committed
-    k_P,z = 16; the earlier 4 gave 23 cm and missed the 0.15 m bound (0.21 m measured)."""
+    (:func:`~aerial_manipulator.control.sizing.height_sag_m`): 5.8 cm with k_P,z = 16, inside
+    the 0.15 m bound (k_P,z = 4 would sag 23 cm)."""
     return case_payload(vcfg, scfg, kg=0.025, angle_rad=-math.pi / 4)
 
 

@@ -6,7 +6,7 @@
     design all         (all three)
 
 Each writes its PNG / Markdown to ``--out`` (default ``out/design/``), a ``summary.md`` with
-the headline numbers, and prints the summary. The README's figures are
+the headline numbers, and prints the summary. The docs' figures are
 ``design all --out docs/figures``.
 """
 from __future__ import annotations
