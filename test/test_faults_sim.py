@@ -1,4 +1,4 @@
-"""Headless fault cases (issue 8.3): each case's pass criterion, asserted check by check.
+"""Headless fault cases: each case's pass criterion, asserted check by check.
 
 The cases, their criteria and the reasoning behind them are in
 :mod:`aerial_manipulator.sim.faults` (and the mocap-loss policy in
@@ -11,7 +11,9 @@ import pytest
 from aerial_manipulator.sim import faults
 from aerial_manipulator.sim.config import load_sim_config
 from aerial_manipulator.sim.failsafe import FailsafeParams, MocapFailsafe
+from aerial_manipulator.tools import faults_table
 from aerial_manipulator.vehicle_config import load_vehicle_config
+from conftest import REPO
 
 
 @pytest.fixture(scope='module')
@@ -79,6 +81,11 @@ def _assert_passes(result, criteria) -> None:
             f'{result.name}: check {gn!r} {go} {gl}, expected {wn!r} {wo} {wl}'
     failed = [str(c) for c in result.checks if not c.ok]
     assert not failed, f'{result.name}: {failed} ({result.outcome})'
+    if criteria:      # docs/reliability.md quotes what the table generator prints for it
+        row = faults_table.headless_rows([result])[0]
+        assert row in (REPO / 'docs' / 'reliability.md').read_text(), \
+            f'docs/reliability.md is stale for {result.name!r}: python -m ' \
+            'aerial_manipulator.tools.faults_table --write'
 
 
 def test_mocap_dropout_lands(cfgs):
@@ -162,9 +169,9 @@ def test_failsafe_disarms_at_the_floor_when_touchdown_is_not_seen():
 
 
 def test_failsafe_floor_fallback_waits_for_a_lagging_descent_to_come_down():
-    """The floor timer alone disarmed a vehicle whose descent lagged the ramp, in the air
-    (a CI run of the bridge failsafe test: 0.1-0.2 m up). It now waits for the estimate to be
-    low, and disarms regardless ``floor_backstop_s`` later."""
+    """The floor timer alone would disarm a vehicle whose descent lags the ramp while it is
+    still in the air: the failsafe waits for the estimate to be low, and disarms regardless
+    ``floor_backstop_s`` later."""
     p = FailsafeParams(hold_s=0.1, land_rate_m_s=1.0, touchdown_confirm_s=0.5, floor_m=-0.5,
                        floor_disarm_below_m=0.25, floor_backstop_s=2.0)
     fs = MocapFailsafe(p)

@@ -1,9 +1,9 @@
-"""The README stays true: its two quick-start commands, CI's command, the parameter table."""
+"""The README stays true: its two quick-start commands and CI's command (the rest of the
+README and docs/: test_docs.py)."""
 from __future__ import annotations
 
 import re
 
-from aerial_manipulator.tools import readme_tables
 from conftest import REPO
 
 
@@ -20,10 +20,3 @@ def test_quick_start_is_two_commands_and_ci_runs_the_second():
     ci = [ln for ln in (REPO / '.ci' / 'run').read_text().splitlines()
           if ln.strip() and not ln.lstrip().startswith(('#', 'set ', 'cd '))]
     assert ci[-1].strip() == cmds[1]
-
-
-def test_parameter_table_matches_the_code():
-    text = (REPO / 'README.md').read_text()
-    block = text.split(readme_tables.BEGIN, 1)[1].split(readme_tables.END, 1)[0]
-    assert block.strip() == readme_tables.table().strip(), \
-        'README parameter table is stale: python -m aerial_manipulator.tools.readme_tables --write'

@@ -1,10 +1,11 @@
-"""The README's node-parameter table, generated from the nodes' own parameter dataclasses.
+"""The node-parameter table of ``docs/parameters.md``, generated from the nodes' own parameter
+dataclasses.
 
     python -m aerial_manipulator.tools.readme_tables            # print the table
-    python -m aerial_manipulator.tools.readme_tables --write    # replace it in README.md
+    python -m aerial_manipulator.tools.readme_tables --write    # replace it in docs/parameters.md
 
 The table lives between ``<!-- params:begin -->`` and ``<!-- params:end -->``;
-``test/test_readme.py`` fails when it no longer matches the code.
+``test/test_docs.py`` fails when it no longer matches the code.
 """
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ import sys
 from pathlib import Path
 
 BEGIN, END = '<!-- params:begin -->', '<!-- params:end -->'
+DOC = Path(__file__).resolve().parents[2] / 'docs' / 'parameters.md'
 # Executable → 'module:Class' of every node with a parameter dataclass (PARAMS).
 NODE_CLASSES = {
     'mocap_node': 'aerial_manipulator.nodes.mocap_node:MocapNode',
@@ -69,7 +71,7 @@ def table() -> str:
 def replace_in(text: str, new_table: str) -> str:
     """``text`` with the block between the markers replaced by ``new_table``."""
     if BEGIN not in text or END not in text:
-        raise ValueError(f'README has no {BEGIN} ... {END} block')
+        raise ValueError(f'no {BEGIN} ... {END} block to replace')
     head, rest = text.split(BEGIN, 1)
     _, tail = rest.split(END, 1)
     return f'{head}{BEGIN}\n{new_table}\n{END}{tail}'
@@ -77,14 +79,14 @@ def replace_in(text: str, new_table: str) -> str:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--write', action='store_true', help='replace the table in README.md')
-    ap.add_argument('--readme', default=str(Path(__file__).resolve().parents[2] / 'README.md'))
+    ap.add_argument('--write', action='store_true', help='replace the table in docs/parameters.md')
+    ap.add_argument('--doc', default=str(DOC))
     args = ap.parse_args(argv)
     t = table()
     if not args.write:
         print(t)
         return 0
-    p = Path(args.readme)
+    p = Path(args.doc)
     p.write_text(replace_in(p.read_text(), t))
     print(f'updated {p}', file=sys.stderr)
     return 0
