@@ -15,7 +15,8 @@ from conftest import REPO
 PAGES = [REPO / 'README.md', *sorted((REPO / 'docs').glob('*.md'))]
 #: Programs a page may name that are not this package's: the system's and ROS' own.
 FOREIGN = {'python', 'python3', 'colcon', 'ros2', 'source', 'taskset', 'ip', 'pip', 'git',
-           'fast-discovery-server', 'cd', 'export', 'sudo', 'tc'}
+           'fast-discovery-server', 'cd', 'export', 'sudo', 'tc',
+           'cfloader'}   # cfloader: Bitcraze's flasher, from cfclient (not a dependency)
 
 
 def _console_scripts() -> set[str]:
