@@ -137,14 +137,22 @@ geometric:
   #   with the arm reaching roll J drops to 2.7e-4: 39 rad/s, 34 deg, 15 ms);
   # * pitch (J does not change as a straight arm swings) K_R/J = 218, K_Omega/J = 45.5:
   #   35 rad/s, PM 37 deg, delay margin 19 ms (with a 25 g payload, 1.6e-3: 16 rad/s, 50 deg).
-  #   The stiffer pitch loop is what holds the 5 cm target against the feedforward's
-  #   residual (it arrives over the radio: 100 Hz logs + 4 ms each way);
+  #   The stiffer pitch loop is what keeps the full compensation's position error small
+  #   against the feedforward's residual (it arrives over the radio: 100 Hz logs + 4 ms
+  #   each way);
   # * yaw K_R/I = 60, K_Omega/I = 15 on I_zz = 5.2e-4 (the hanging arm adds nothing).
-  # Position gains scale with mass (0.264 kg total): x/y omega 3 rad/s, zeta 0.9
-  # (K_x = m 3^2, K_v = m 2 0.9 3), ~12x below the pitch loop; z omega 2.5 rad/s.
+  # Position gains scale with mass (0.264 kg total): x/y omega 1.8 rad/s, zeta 0.9
+  # (K_x = m 1.8^2, K_v = m 2 0.9 1.8), ~19x below the pitch loop; z omega 2.5 rad/s.
+  # CALIBRATED to thesis 5.2 (docs/thesis_ch5.md): with no integral term the arm's static
+  # moment tau leaves the position offset e = g tau / ((K_R/J) J omega^2); "with the
+  # manipulator fully extended ... the translation exceeds 0.5 m" needs omega <~ 2 with this
+  # arm (omega 3 gave 0.24 m, 2 gave 0.50, 1.8 gives 0.61). The Crazyflie's controller_lee
+  # default is omega 2.6 (Kpos_P 7 /s^2). A modelled payload rescales K_x, K_v by mass and
+  # K_R by inertia, K_Omega kept (control.sizing.modelled_payload_scale): with 25 g the
+  # pitch loop has crossover 18.6 rad/s, PM 28 deg, delay margin 26 ms.
   rate_hz: 500.0
-  k_x_n_per_m: [2.38, 2.38, 1.65]
-  k_v_n_s_per_m: [1.43, 1.43, 1.19]
+  k_x_n_per_m: [0.855, 0.855, 1.65]
+  k_v_n_s_per_m: [0.855, 0.855, 1.19]
   k_r_nm_per_rad: [0.0713, 0.1296, 0.0312]
   k_omega_nm_s_per_rad: [0.01485, 0.027, 0.0078]
 

@@ -74,6 +74,31 @@ def test_geometric_gains_on_the_whole_vehicle_inertia(cfg):
     assert roll['phase_margin_deg'] >= 30.0
 
 
+def test_modelled_payload_rescales_the_geometric_gains(cfg):
+    """With 25 g modelled, GeometricController.from_config scales K_x, K_v by the mass
+    (0.289 / 0.264 kg) and K_R by the design inertia (pitch 1.605e-3 / 5.94e-4 = 2.70), K_Ω
+    kept; the pitch loop on that inertia then has PM 28.0° and a 26.3 ms delay margin
+    (bounds ≥ 25°, ≥ 19 ms: the no-payload design's delay margin). Without a payload the
+    gains are the yaml's."""
+    import dataclasses
+    from aerial_manipulator.control.geometric import GeometricController
+    from aerial_manipulator.control.sizing import geometric_margins, modelled_payload_scale
+    pay = dataclasses.replace(cfg, manipulator=dataclasses.replace(
+        cfg.manipulator, modelled_payload_kg=0.025))
+    m_ratio, j_ratio = modelled_payload_scale(pay)
+    assert m_ratio == pytest.approx(pay.total_mass_kg / cfg.total_mass_kg, rel=1e-12)
+    assert j_ratio[1] == pytest.approx(design_inertia(pay)[1] / design_inertia(cfg)[1], rel=1e-12)
+    g = cfg.geometric
+    bare, heavy = GeometricController.from_config(cfg).gains, GeometricController.from_config(pay).gains
+    assert bare.k_r.tolist() == list(g.k_r_nm_per_rad) and bare.k_x.tolist() == list(g.k_x_n_per_m)
+    assert heavy.k_x.tolist() == pytest.approx([k * m_ratio for k in g.k_x_n_per_m])
+    assert heavy.k_r.tolist() == pytest.approx([k * r for k, r in zip(g.k_r_nm_per_rad, j_ratio)])
+    assert heavy.k_omega.tolist() == list(g.k_omega_nm_s_per_rad)
+    m = geometric_margins(design_inertia(pay)[1], heavy.k_r[1], heavy.k_omega[1],
+                          tau_s=cfg.quadrotor.motor_time_constant_s)
+    assert m['phase_margin_deg'] >= 25.0 and m['delay_margin_s'] >= 0.019, m
+
+
 def test_position_z_integral_holds_the_design_payload_with_margin(cfg):
     """m k_I,z L_z = 0.40 N ≥ 1.5 × the 25 g payload's weight (0.245 N): the clamp is not
     what lets an unmodelled payload sag (its integration band is, see the report)."""

@@ -152,11 +152,16 @@ class GeometricController:
     @classmethod
     def from_config(cls, cfg, mass_kg: float | None = None,
                     inertia=None) -> 'GeometricController':
-        """Gains from ``cfg.geometric``; m default ``cfg.total_mass_kg``, 𝓘 default the
-        airframe's; thrust limit the four rotors at full speed."""
+        """Gains from ``cfg.geometric``, rescaled for the modelled payload (K_x, K_v by mass,
+        K_R by design inertia, K_Ω kept: :func:`~aerial_manipulator.control.sizing.
+        modelled_payload_scale`; unchanged without one); m default ``cfg.total_mass_kg``,
+        𝓘 default the airframe's; thrust limit the four rotors at full speed."""
+        from aerial_manipulator.control.sizing import modelled_payload_scale
         g = cfg.geometric
-        gains = GeometricGains(*(np.array(v, dtype=float) for v in (
-            g.k_x_n_per_m, g.k_v_n_s_per_m, g.k_r_nm_per_rad, g.k_omega_nm_s_per_rad)))
+        m_ratio, j_ratio = modelled_payload_scale(cfg)
+        gains = GeometricGains(*(np.array(v, dtype=float) * k for v, k in (
+            (g.k_x_n_per_m, m_ratio), (g.k_v_n_s_per_m, m_ratio),
+            (g.k_r_nm_per_rad, j_ratio), (g.k_omega_nm_s_per_rad, 1.0))))
         return cls(gains, mass_kg=cfg.total_mass_kg if mass_kg is None else mass_kg,
                    inertia=cfg.quadrotor.inertia_kg_m2.matrix() if inertia is None else inertia,
                    max_thrust_n=4.0 * cfg.quadrotor.max_rotor_thrust_n)

@@ -73,6 +73,33 @@ def design_inertia(cfg) -> np.ndarray:
     return np.diag(vehicle_inertia(cfg, (0.0, 0.0))).copy()
 
 
+def modelled_payload_scale(cfg) -> tuple[float, np.ndarray]:
+    """How the geometric gains follow a modelled payload: (m / m_0, J / J_0 per axis).
+
+    ``vehicle.yaml``'s geometric gains are designed on the build without a payload (total
+    mass m_0, design inertia J_0 of :func:`design_inertia`). A payload the controllers know
+    (``manipulator.modelled_payload_kg``) is part of the plant they are designed on:
+
+    * K_x, K_v scale with m, so the position loop's ω and ζ stay as designed;
+    * K_R scales with J, so the attitude stiffness K_R/J — the attitude error per N·m of
+      arm moment, relative to the inertia — stays as designed. Unscaled, the arm + 25 g
+      reaching horizontally (0.079 N·m) needs sin e_R = 0.61 of the no-payload
+      K_R = 0.13 N·m/rad; e_R's moment is at most K_R, and the vehicle is lost;
+    * K_Ω is kept: with full feedforward the arm's inertia is cancelled (eq. 3.3 on inertial
+      angles) and the loop's high-frequency gain K_Ω/J meets the airframe's inertia alone;
+      scaled by 2.7 with K_R it is unstable there. With 25 g: pitch crossover 18.6 rad/s,
+      PM 28°, delay margin 26 ms (the no-payload design: 35 rad/s, 37°, 19 ms).
+
+    The caller applies the ratios (:meth:`~aerial_manipulator.control.geometric.
+    GeometricController.from_config`); with no modelled payload both are 1.
+    """
+    import dataclasses
+    bare = dataclasses.replace(cfg, manipulator=dataclasses.replace(
+        cfg.manipulator, modelled_payload_kg=0.0))
+    m_ratio = cfg.total_mass_kg / bare.total_mass_kg
+    return m_ratio, design_inertia(cfg) / design_inertia(bare)
+
+
 def worst_static_moment_nm(cfg, payload_kg: float = DESIGN_PAYLOAD_KG) -> float:
     """Arm + tip payload reaching horizontally, vehicle level: the largest |τ_m|, N·m."""
     return static_arm_moment_nm(cfg, (math.pi / 2, math.pi / 2), payload_kg)

@@ -260,20 +260,42 @@ def fig53_scenarios() -> list[Scenario]:
 
 
 FLIGHT_TEST_PROFILE = ((2.0, -math.pi / 2, 1.0), (6.0, math.pi / 2, 1.0), (10.0, 0.0, 1.0))
+#: The 5.2 trials' manipulator command (figs 5.4/5.7/5.10/5.13/5.16; both links, body-relative
+#: rad, (t0 s, target, move s) cosine moves): hanging, fully forward (reaching horizontally,
+#: the largest static moment) held 5 s, a 1 s swing to fully backward held 5 s, back to
+#: hanging, forward again for 3 s, hanging at the end; 24 s.
+TRIAL_PROFILE = ((2.0, -math.pi / 2, 1.0), (8.0, math.pi / 2, 1.0), (14.0, 0.0, 1.0),
+                 (17.0, -math.pi / 2, 1.0), (20.0, 0.0, 1.0))
+#: The last trial's faster manoeuvre (fig. 5.19, "high angular velocity and acceleration"):
+#: after reaching forward, four full swings of 0.5 s each (peak link rate 9.9 rad/s, at the
+#: servos' top speed; 1 s moves peak at 4.9), then hanging; 24 s.
+FAST_TRIAL_PROFILE = ((2.0, -math.pi / 2, 1.0), (6.0, math.pi / 2, 0.5),
+                      (9.0, -math.pi / 2, 0.5), (12.0, math.pi / 2, 0.5),
+                      (15.0, -math.pi / 2, 0.5), (19.0, 0.0, 1.0))
+TRIAL_S = 24.0
+#: The 5.2 trials fly as the thesis did: "While the motion capture camera system can return
+#: orientation of objects in the arena, these measurements were not used" (5.2.1). The
+#: onboard attitude is the Crazyflie's sensfusion6 alone (gyro + accelerometer, Kp 0.4,
+#: Ki 0.001, its defaults); the Vicon positions still correct the position filter.
+NO_VICON_ATTITUDE = {'firmware': {'mocap_attitude_gain_1_s': 0.0, 'mahony_kp_1_s': 0.4,
+                                  'mahony_ki_1_s2': 0.001}}
 
 
 def flight_test_scenarios() -> list[Scenario]:
     """5.2 (figs 5.4–5.21) in simulation: geometric baseline holding 1 m above the origin,
-    both links on the same command (hang → forward → backward → hang, 1 s moves), fed by
-    the radio-side graph (100 Hz logs, link latency); baseline / static / full compensation,
-    without and with a 25 g *modelled* payload."""
-    prof = waypoint_profile(0.0, FLIGHT_TEST_PROFILE)
+    both links on the same command (:data:`TRIAL_PROFILE`, the last trial
+    :data:`FAST_TRIAL_PROFILE`), fed by the radio-side graph (100 Hz logs, link latency), no
+    Vicon attitude (:data:`NO_VICON_ATTITUDE`); baseline / static / full compensation,
+    without and with a 25 g *modelled* payload, in the thesis' order."""
     runs = []
     for payload in (0.0, PAYLOAD_KG):
         for label, ff in (('baseline', 'off'), ('static', 'static'), ('full', 'full')):
             tag = 'payload' if payload else 'no payload'
-            runs.append(Scenario(f'5.2 flight, {label}, {tag}', 12.0, prof,
+            fast = payload and ff == 'full'
+            prof = waypoint_profile(0.0, FAST_TRIAL_PROFILE if fast else TRIAL_PROFILE)
+            runs.append(Scenario(f'5.2 flight, {label}, {tag}', TRIAL_S, prof,
                                  controller='geometric', setpoint='position', feedforward=ff,
                                  payload_kg=payload, modelled_payload_kg=payload, tap='logs',
-                                 gravity_reference=GRAVITY_REFERENCE))
+                                 gravity_reference=GRAVITY_REFERENCE,
+                                 sim_overrides=NO_VICON_ATTITUDE))
     return runs
