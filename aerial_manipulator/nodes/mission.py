@@ -16,10 +16,16 @@ from __future__ import annotations
 
 import math
 
+import dataclasses
+
+from aerial_manipulator.sim import programme
 from aerial_manipulator.sim.scenarios import Scenario, swing_profile, waypoint_profile
 
-#: Names accepted by sim_node's ``mission`` parameter.
-MISSIONS = ('none', 'hover', 'flight_test', 'payload_swing')
+#: Names accepted by sim_node's ``mission`` parameter: these, and the segments of the
+#: thesis' flight programme (:data:`aerial_manipulator.sim.programme.MISSIONS`: ``takeoff``,
+#: ``trial1`` … ``trial6``, ``l1_pickup``, ``land``), each flown as its scenario defines it
+#: (its own duration, payload and modelled payload).
+MISSIONS = ('none', 'hover', 'flight_test', 'payload_swing') + programme.MISSIONS
 #: The flight test's hover point, m (world): 1 m above the origin (thesis 5.2).
 FLIGHT_TEST_HOLD_M = (0.0, 0.0, 1.0)
 #: Its unmodelled payload at the end effector, kg (thesis 5.1.3 / 5.2: 25 g).
@@ -84,4 +90,16 @@ def mission_scenario(name: str, *, duration_s: float, payload_kg: float) -> Scen
         return flight_test_scenario(duration_s=duration_s, payload_kg=payload_kg)
     if name == 'payload_swing':
         return payload_swing_scenario(duration_s=duration_s, payload_kg=payload_kg)
+    found = programme.programme_scenario(name)
+    if found is not None:
+        return found
     raise ValueError(f'mission must be one of {list(MISSIONS)}, got {name!r}')
+
+
+def mission_vehicle(vcfg, scenario: Scenario):
+    """The vehicle build the firmware flies ``scenario`` with: ``vcfg`` with the scenario's
+    modelled payload (kg) when it has one, as the headless run does."""
+    if scenario.modelled_payload_kg == vcfg.manipulator.modelled_payload_kg:
+        return vcfg
+    return dataclasses.replace(vcfg, manipulator=dataclasses.replace(
+        vcfg.manipulator, modelled_payload_kg=scenario.modelled_payload_kg))

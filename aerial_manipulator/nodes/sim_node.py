@@ -80,7 +80,8 @@ from aerial_manipulator.nodes import convert as cv
 from aerial_manipulator.nodes.common import (COMMAND_QOS, SENSOR_QOS, SUBSCRIBE_ANY_QOS,
                                              SUBSCRIBE_RELIABLE_QOS, GraphNode, main_for)
 from aerial_manipulator.nodes.lockstep import LockstepGate
-from aerial_manipulator.nodes.mission import MISSIONS, mission_scenario
+from aerial_manipulator.nodes.mission import MISSIONS, mission_scenario, mission_vehicle
+from aerial_manipulator.sim.scenarios import start as start_scenario, touchdown_detector
 from aerial_manipulator.nodes.params import NodeParams, param
 from aerial_manipulator.sim.config import default_sim_config_path, load_sim_config
 from aerial_manipulator.sim.simulator import Simulator
@@ -223,10 +224,19 @@ class SimNode(GraphNode):
                           self.scenario.sim_overrides)
         scfg = load_sim_config(p.sim_config or default_sim_config_path(), overrides=over)
         self._steps = self._steps_per_tick(scfg, p.control_rate_hz)
-        self.sim = Simulator(self.vehicle, scfg, seed=p.seed, payload_kg=p.payload_mass)
+        vehicle, payload = self.vehicle, p.payload_mass
+        self._touchdown = None
+        if self.scenario is not None:   # its modelled payload (the firmware's), its pick-up
+            vehicle = mission_vehicle(self.vehicle, self.scenario)
+            payload = self.scenario.payload_kg if self.scenario.payload_time_s <= 0.0 else 0.0
+        self.sim = Simulator(vehicle, scfg, seed=p.seed, payload_kg=payload)
         if self.scenario is not None:
-            self.sim.reset(airborne=p.start_airborne, position=self.scenario.hold,
-                           arm_angles=self.scenario.arm(0.0))
+            if self.scenario.start_landed:
+                start_scenario(self.sim, self.scenario)
+            else:
+                self.sim.reset(airborne=p.start_airborne, position=self.scenario.hold,
+                               arm_angles=self.scenario.arm(0.0))
+            self._touchdown = touchdown_detector(self.sim, self.scenario)
 
     @staticmethod
     def _steps_per_tick(scfg, rate_hz: float) -> int:
@@ -413,13 +423,17 @@ class SimNode(GraphNode):
         cmd = sc.arm(t)
         if self.tick % round(0.01 * 1e9 / self.period_ns) == 0:   # 100 Hz to the vehicle
             self.sim.set_arm_command(cmd, t)
+            hold = sc.setpoint_at(t)
             if sc.setpoint == 'position':
-                self.sim.set_position_setpoint(sc.hold, 0.0, t)
+                self.sim.set_position_setpoint(hold, 0.0, t)
                 if stamp_ns > 0:
-                    self.pub_cmd_pose.publish(cv.pose_cdr(stamp_ns, sc.hold,
+                    self.pub_cmd_pose.publish(cv.pose_cdr(stamp_ns, hold,
                                                           (0.0, 0.0, 0.0, 1.0)))
             else:   # zero attitude reference, altitude hold (the thesis' 5.1 simulations)
-                self.sim.set_attitude_setpoint((0.0, 0.0, 0.0), sc.hold[2], t)
+                self.sim.set_attitude_setpoint((0.0, 0.0, 0.0), hold[2], t)
+            td = self._touchdown   # the ground station disarms once landed
+            if td is not None and not td.done and td.update(t, self.sim.ground_truth().position[2]):
+                self.sim.arm(False)
         if stamp_ns > 0:   # a zero stamp is "unstamped" to the graph
             self.pub_arm_cmd.publish(cv.joint_state_cdr(stamp_ns, cmd))
         if sc.payload_kg > 0.0 and abs(t - sc.payload_time_s) < 0.5 * self.period_ns * 1e-9:

@@ -67,6 +67,10 @@ class Scenario:
     ``payload_kg`` is physical, added at ``payload_time_s``; ``modelled_payload_kg`` is what
     the feedforward (and geometric mass) believe. ``gravity_reference`` is the feedforward's
     gravity form ('world' the thesis', 'specific_force'); ``l1_inertia`` the L1's J_0 basis.
+    ``start_landed``: start on the ground, disarmed, and arm at t = 0 (else hovering at
+    ``hold``); ``hold_profile(t) -> (x, y, z)`` m moves the setpoint (default ``hold``);
+    ``disarm_on_touchdown``: disarm once :class:`~aerial_manipulator.sim.programme.Touchdown`
+    sees the vehicle on its gear (:mod:`aerial_manipulator.sim.programme`).
     """
 
     name: str
@@ -87,13 +91,21 @@ class Scenario:
     metric_window_s: tuple = (0.0, math.inf)
     sim_overrides: dict = field(default_factory=dict)
     seed: int = 0
+    start_landed: bool = False
+    hold_profile: Callable | None = None
+    disarm_on_touchdown: bool = False
+
+    def setpoint_at(self, t: float) -> tuple:
+        """The position setpoint at ``t`` s, m (world)."""
+        return self.hold if self.hold_profile is None else tuple(self.hold_profile(t))
 
 
 @dataclass
 class Trajectory:
     """Samples at 100 Hz: t (s), position/position_ref (m, world), rpy/rpy_ref (rad, truth and
     onboard reference), arm_command/arm_angles (rad, body-relative), u_ff, u_l1 and
-    pitch_moment (N·m), thrust (N). Arrays, one row per sample."""
+    pitch_moment (N·m), thrust (N), motors_on (bool; None where not recorded). Arrays, one
+    row per sample."""
 
     name: str
     t: np.ndarray
@@ -109,6 +121,7 @@ class Trajectory:
     thrust: np.ndarray
     window: tuple = (0.0, math.inf)
     diverged: bool = False
+    motors_on: np.ndarray | None = None
 
 
 def _configs(vcfg, scfg, sc: Scenario):
@@ -129,9 +142,25 @@ def _as_mapping(cfg) -> dict:
 
 def _send_setpoint(sim, sc: Scenario, t: float) -> None:
     if sc.setpoint == 'position':
-        sim.set_position_setpoint(sc.hold, 0.0, t)
+        sim.set_position_setpoint(sc.setpoint_at(t), 0.0, t)
     else:
-        sim.set_attitude_setpoint((0.0, 0.0, 0.0), sc.hold[2], t)
+        sim.set_attitude_setpoint((0.0, 0.0, 0.0), sc.setpoint_at(t)[2], t)
+
+
+def start(sim, sc: Scenario) -> None:
+    """Put ``sim`` in the scenario's start state: hovering at ``hold``, or landed at its
+    (x, y) and armed (the ground station's arm call at t = 0)."""
+    sim.reset(airborne=not sc.start_landed, position=sc.hold, arm_angles=sc.arm(0.0))
+    if sc.start_landed:
+        sim.arm(True)
+
+
+def touchdown_detector(sim, sc: Scenario):
+    """The scenario's :class:`~aerial_manipulator.sim.programme.Touchdown`, or None."""
+    if not sc.disarm_on_touchdown:
+        return None
+    from aerial_manipulator.sim.programme import Touchdown
+    return Touchdown(sim.scfg.physics.landing_gear_height_m)
 
 
 def run_scenario(vcfg, scfg, sc: Scenario) -> Trajectory:
@@ -139,7 +168,8 @@ def run_scenario(vcfg, scfg, sc: Scenario) -> Trajectory:
     v, s = _configs(vcfg, scfg, sc)
     sim = Simulator(v, s, seed=sc.seed)
     arm0 = sc.arm(0.0)
-    sim.reset(airborne=True, position=sc.hold, arm_angles=arm0)
+    start(sim, sc)
+    touchdown = touchdown_detector(sim, sc)
     graph = InProcessGraph(v, feedforward=sc.feedforward, l1=sc.l1, tap=sc.tap,
                            inertial_gravity=sc.inertial_gravity,
                            gravity_reference=sc.gravity_reference, l1_inertia=sc.l1_inertia)
@@ -158,6 +188,9 @@ def run_scenario(vcfg, scfg, sc: Scenario) -> Trajectory:
             sim.set_arm_command(cmd, t)
             _send_setpoint(sim, sc, t)
             rows.append(_row(sim, sc, cmd, graph))
+            if touchdown is not None and not touchdown.done:
+                if touchdown.update(t, sim.ground_truth().position[2]):
+                    sim.arm(False)
         out = sim.step(sub)
         graph.process(sim, out, cmd)
     traj = _trajectory(sc, rows)
@@ -170,15 +203,15 @@ def _row(sim, sc: Scenario, cmd, graph) -> list:
     fw = sim.firmware
     rpy = quat_to_euler_zyx(g.quaternion)
     ref = fw.attitude_ref
-    return [g.stamp, *g.position, *sc.hold, *rpy, *ref, *cmd, *g.arm_angles, graph.u_ff,
-            graph.u_l1[1], fw.moment[1], fw.thrust_n]
+    return [g.stamp, *g.position, *sc.setpoint_at(g.stamp), *rpy, *ref, *cmd, *g.arm_angles,
+            graph.u_ff, graph.u_l1[1], fw.moment[1], fw.thrust_n, float(fw.motors_on())]
 
 
 def _trajectory(sc: Scenario, rows) -> Trajectory:
     a = np.array(rows, dtype=float)
     return Trajectory(sc.name, a[:, 0], a[:, 1:4], a[:, 4:7], a[:, 7:10], a[:, 10:13],
                       a[:, 13:15], a[:, 15:17], a[:, 17], a[:, 18], a[:, 19], a[:, 20],
-                      sc.metric_window_s)
+                      sc.metric_window_s, motors_on=a[:, 21] > 0.5)
 
 
 def metrics(traj: Trajectory, window: tuple | None = None) -> dict:

@@ -54,11 +54,22 @@ RECORD_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
 
 @dataclass(frozen=True)
 class Configuration:
-    """Which ground-side algorithms run: feedforward mode and whether L1 runs."""
+    """Which ground-side algorithms run: feedforward mode and whether L1 runs; the payload
+    the feedforward models (kg, ``None``: the node's default, the vehicle config's) and its
+    gravity form (``None``: the node's default)."""
 
     name: str
     feedforward: str
     l1: bool
+    payload_mass: float | None = None
+    gravity_reference: str | None = None
+
+    @classmethod
+    def of(cls, scenario) -> 'Configuration':
+        """The ground side a headless :class:`~aerial_manipulator.sim.scenarios.Scenario`
+        runs in-process: its feedforward mode, L1, modelled payload and gravity form."""
+        return cls(scenario.name, scenario.feedforward, scenario.l1,
+                   float(scenario.modelled_payload_kg), scenario.gravity_reference)
 
 
 CONFIGURATIONS = (Configuration('baseline', 'off', False),
@@ -123,9 +134,14 @@ def node_params(cfg: Configuration, *, lockstep_timeout_s: float | None) -> dict
     # lockstep: the arm command of the tick before each imu sample, waited for (determinism)
     ff_wait = ({'accel_timeout_s': wait['match_timeout_s'], 'match_command': True}
                if wait else {})
+    ff = {**common, 'mode': cfg.feedforward, **ff_wait}
+    if cfg.payload_mass is not None:
+        ff['payload_mass'] = float(cfg.payload_mass)
+    if cfg.gravity_reference is not None:
+        ff['gravity_reference'] = cfg.gravity_reference
     out = {'mocap_node': dict(common),
            'accel_estimator_node': {**common, **wait},
-           'feedforward_node': {**common, 'mode': cfg.feedforward, **ff_wait}}
+           'feedforward_node': ff}
     if cfg.l1:
         out['l1_node'] = {**common, **wait}
     return out
@@ -210,7 +226,7 @@ class TrajectoryTap:
     def trajectory(self, name: str, hold, window=(0.0, math.inf), *,
                    until_s: float = math.inf) -> Trajectory:
         """The joined samples at the ground truth's stamps up to ``until_s`` (absent answers
-        count as 0). Pass the run's stop: the graph flies on while the recorder drains, and
+        count as 0); ``hold`` the position setpoint, m, or a function of t (s) giving it. Pass the run's stop: the graph flies on while the recorder drains, and
         how far depends on the host (two main-job runs: to 4.20 s and 4.28 s of a 4 s
         mission, 5.219° vs 5.171° RMS over a window open at the end)."""
         d = self.data
@@ -227,7 +243,8 @@ class TrajectoryTap:
         for s in stamps:
             pos, rpy = d['sim/ground_truth'][s]
             thrust, moment = get('control/moment', 'moment', s)
-            rows.append([s * 1e-9, *pos, *hold, *rpy,
+            ref = hold(s * 1e-9) if callable(hold) else hold
+            rows.append([s * 1e-9, *pos, *ref, *rpy,
                          *get('control/attitude_reference', 'ref', s),
                          *get('arm/command', 'cmd', s), *get('sim/arm_joint_states', 'joints', s),
                          d['control/feedforward'].get(s, 0.0), d['control/l1'].get(s, 0.0),
@@ -239,7 +256,7 @@ class TrajectoryTap:
                 col[:ok[0]] = col[ok[0]]
         return Trajectory(name, a[:, 0], a[:, 1:4], a[:, 4:7], a[:, 7:10], a[:, 10:13],
                           a[:, 13:15], a[:, 15:17], a[:, 17], a[:, 18], a[:, 19], a[:, 20],
-                          tuple(window))
+                          tuple(window), motors_on=a[:, 20] > 0.0)   # thrust 0: motors off
 
 
 def _truth(msg):
@@ -263,9 +280,10 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         composed: bool = False, bag: bool = False, lockstep_timeout_s: float = 1.0,
         progress: Callable[[str], None] | None = None, start_timeout_s: float = 60.0,
         mission: str = 'flight_test', stop_s: float | None = None,
-        control_rate_hz: float | None = None) -> RunResult:
+        control_rate_hz: float | None = None, stop_on_crash: bool = True) -> RunResult:
     """Fly ``mission`` (a sim_node mission) with ``cfg`` (see the module doc); return its result.
 
+    ``stop_on_crash`` False flies on near the floor (take-off, landing).
     ``control_rate_hz`` sets sim_node's rate of the vehicle topics and lockstep ticks (default
     its own, 500 Hz): 100 Hz is what a Crazyflie's log blocks deliver to the ground.
 
@@ -302,7 +320,7 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         shown = 0.0
         polled = 0.0
         moving = _Moving()
-        while tap.last_truth_s < stop_s - 1e-6 and not tap.crashed:
+        while tap.last_truth_s < stop_s - 1e-6 and not (stop_on_crash and tap.crashed):
             group.check_alive()
             spin(0.05)
             moving.see(tap.last_truth_s)
@@ -324,7 +342,8 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         node.destroy_node()
     traj = _trajectory(tap, cfg, mission, duration_s, payload_kg, stop_s)
     return RunResult(cfg, traj, wall, tap.last_truth_s, group.log_dir,
-                     out_dir / 'bag' if bag else None, counts, crashed=tap.crashed,
+                     out_dir / 'bag' if bag else None, counts,
+                     crashed=stop_on_crash and tap.crashed,
                      moving=moved, answers=tap.answers())
 
 
@@ -332,7 +351,9 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
                    stop_s: float | None = None, seed: int = 0,
                    payload_kg: float = FLIGHT_TEST_PAYLOAD_KG,
                    lockstep_timeout_s: float = 1.0, mission: str = 'flight_test',
-                   executor: str = 'single', intra_process: bool | None = None) -> RunResult:
+                   executor: str = 'single', intra_process: bool | None = None,
+                   control_rate_hz: float | None = None,
+                   stop_on_crash: bool = True) -> RunResult:
     """The same run with every node built in this process on one executor (``context``
     private, e.g. a test's): what ``composed`` does, without a child process. Names are in
     the context's namespace (``rclpy.init(args=[..., '-r', '__ns:=/cf1'])`` sets one);
@@ -344,7 +365,8 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
     is opt-in). ``intra_process``: messages between the graph's nodes skip DDS, as in
     ``composed`` (:mod:`aerial_manipulator.nodes.intra`; the tap still subscribes over DDS);
     default on with the lean executor only, as ``composed`` does (rclpy's executors take one
-    message per subscription per wake-up, and the tap fell behind the in-process graph)."""
+    message per subscription per wake-up, and the tap fell behind the in-process graph).
+    ``control_rate_hz`` and ``stop_on_crash`` as :func:`fly`."""
     from aerial_manipulator.nodes import registry
     stop_s = duration_s if stop_s is None else stop_s
     params = node_params(cfg, lockstep_timeout_s=lockstep_timeout_s)
@@ -352,6 +374,8 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
     params['sim_node'] = sim_params(duration_s=duration_s, seed=seed, payload_kg=payload_kg,
                                     expect=expect, lockstep_timeout_s=lockstep_timeout_s,
                                     mission=mission)
+    if control_rate_hz is not None:
+        params['sim_node']['control_rate_hz'] = float(control_rate_hz)
     ex = _executor(executor, context)
     if intra_process is None:
         intra_process = executor == 'lean'
@@ -367,7 +391,7 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
         for n in nodes:
             ex.add_node(n)
         t0 = time.perf_counter()
-        while tap.last_truth_s < stop_s - 1e-6 and not tap.crashed:
+        while tap.last_truth_s < stop_s - 1e-6 and not (stop_on_crash and tap.crashed):
             ex.spin_once(timeout_sec=0.1)
         wall = time.perf_counter() - t0
         # the answers to the last truth sample may still be queued (the graph flies on)
@@ -377,8 +401,8 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
         for n in nodes:
             n.destroy_node()
     traj = _trajectory(tap, cfg, mission, duration_s, payload_kg, stop_s)
-    return RunResult(cfg, traj, wall, tap.last_truth_s, Path('.'), crashed=tap.crashed,
-                     answers=tap.answers())
+    return RunResult(cfg, traj, wall, tap.last_truth_s, Path('.'),
+                     crashed=stop_on_crash and tap.crashed, answers=tap.answers())
 
 
 def _executor(kind: str, context):
@@ -393,7 +417,7 @@ def _executor(kind: str, context):
 def _trajectory(tap: TrajectoryTap, cfg: Configuration, mission: str, duration_s: float,
                 payload_kg: float, stop_s: float) -> Trajectory:
     sc = mission_scenario(mission, duration_s=duration_s, payload_kg=payload_kg)
-    return tap.trajectory(cfg.name, sc.hold, sc.metric_window_s, until_s=stop_s)
+    return tap.trajectory(cfg.name, sc.setpoint_at, sc.metric_window_s, until_s=stop_s)
 
 
 def start_graph(group: ProcessGroup, params: dict, sp: dict, *, namespace: str,

@@ -1,10 +1,19 @@
-"""Main job (``flight``, the README's first command): the simulated flight test over ROS 2.
+"""Main job (``flight``, the README's first command): the thesis' flight programme over ROS 2.
 
-For each configuration — baseline, + feedforward, + feedforward + L1 — it starts the graph
+By default it flies chapter 5 as a programme (:mod:`aerial_manipulator.tools.flight_programme`):
+take-off from the ground to a hover 1 m above the origin, the six trials of 5.2 (geometric
+baseline; no compensation, static, full; without and with a 25 g modelled payload; both
+links on one command, 24 s each, the last faster), the unknown-payload L1 trial of 5.1.3,
+landing and disarm — each segment through the ROS graph in lockstep (one ``composed``
+process unless ``--processes``), recorded to a bag, beside the same scenario headless; a
+progress line per segment, ``OUT/programme.md`` and a three-panel figure per segment.
+
+``--swing`` flies the earlier flight test instead: for each configuration — baseline,
++ feedforward, + feedforward + L1 — it starts the graph
 launch-free (:mod:`aerial_manipulator.tools.graph_run`): ``mocap_node``,
 ``accel_estimator_node``, ``feedforward_node`` (``mode:=off`` for the baseline, ``full``
 otherwise) and, with L1, ``l1_node``, each its own process from its console script, then
-``sim_node`` in lockstep flying the thesis' flight test (hover 1 m above the origin, both links
+``sim_node`` in lockstep flying the swing test (hover 1 m above the origin, both links
 swinging on the same command, a 25 g payload the controllers do not know). Each run is
 recorded to a rosbag2 bag (mcap). Then it prints the comparison table (peak / RMS pitch and
 position error, peak torque — :func:`aerial_manipulator.sim.scenarios.markdown_table`),
@@ -12,7 +21,8 @@ writes it to ``OUT/table.md`` beside the headless reference table of the same sc
 and draws the runs overlaid (``OUT/flight.png`` from the bags with
 :func:`aerial_manipulator.tools.bag_figures.plot_runs`).
 
-    flight [--duration S] [--out DIR] [--composed] [--no-bag] [--seed N]
+    flight [--out DIR] [--processes] [--no-bag] [--seed N]      # the programme
+    flight --swing [--duration S] [--out DIR] [--composed] [--no-bag] [--seed N]
     flight --vehicles N            # a fleet /cf1 … /cfN, one shared /clock, lockstep
     flight --demo feedforward      # the arm's feedforward torque over a 1 s swing, no ROS
 """
@@ -136,6 +146,30 @@ def flight(args) -> int:
     return 0
 
 
+def programme_job(args) -> int:
+    """The flight programme (module doc) in a reserved DDS domain."""
+    import rclpy
+    from rclpy.context import Context
+
+    from aerial_manipulator.tools import flight_programme
+    from aerial_manipulator.tools.procs import reserved_domain
+    t0 = time.perf_counter()
+    args.out.mkdir(parents=True, exist_ok=True)
+    _print('flight programme (thesis ch. 5): take-off, six 5.2 trials, the 5.1.3 L1 trial, '
+           'landing; lockstep, ' + ('one composed process' if args.composed
+                                    else 'separate processes'))
+    with reserved_domain(args.domain_id) as did:
+        ctx = Context()
+        apply_dds_defaults()
+        rclpy.init(context=ctx, domain_id=did)
+        try:
+            rc = flight_programme.run(args, ctx, _print)
+        finally:
+            rclpy.shutdown(context=ctx)
+    _print(f'({time.perf_counter() - t0:.0f} s in all)')
+    return rc
+
+
 def fly_fleet_job(args) -> int:
     """``--vehicles N``: N vehicles at once, each with its own ground nodes (feedforward +
     L1) under its namespace, the thesis' flight test with the 25 g payload on every one."""
@@ -199,7 +233,11 @@ def main(argv=None) -> int:
                     help='sim seconds per configuration (>= 4)')
     ap.add_argument('--out', type=Path, default=Path('out/flight'))
     ap.add_argument('--composed', action='store_true',
-                    help='run the whole graph in one process (the composed executable)')
+                    help='--swing: run the whole graph in one process (the composed executable)')
+    ap.add_argument('--processes', action='store_true',
+                    help='programme: every node its own process (default one composed process)')
+    ap.add_argument('--swing', action='store_true',
+                    help='fly the swing flight test (three configurations) instead')
     ap.add_argument('--no-bag', action='store_true', help='do not record bags')
     ap.add_argument('--seed', type=int, default=0)
     ap.add_argument('--domain-id', type=int, default=None,
@@ -217,7 +255,12 @@ def main(argv=None) -> int:
         return demo_feedforward(args)
     if args.vehicles > 1:
         return fly_fleet_job(args)
-    return flight(args)
+    if args.swing:
+        return flight(args)
+    if args.out == Path('out/flight'):
+        args.out = Path('out/programme')
+    args.composed = not args.processes
+    return programme_job(args)
 
 
 if __name__ == '__main__':

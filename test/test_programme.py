@@ -1,0 +1,108 @@
+"""The flight programme (sim.programme): take-off and landing headless, and its segments
+through the ROS graph (sim_node flying the mission, all nodes in this process, lockstep)
+against the headless runs of the same scenarios."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from aerial_manipulator.sim import programme as pg
+from aerial_manipulator.sim.config import load_sim_config
+from aerial_manipulator.sim.scenarios import metrics, run_scenario
+from aerial_manipulator.tools.graph_run import Configuration, fly_in_process
+from aerial_manipulator.vehicle_config import load_vehicle_config
+
+_CACHE: dict = {}
+
+
+def _landed() -> float:
+    return load_sim_config().physics.landing_gear_height_m
+
+
+def _headless(mission: str):
+    if mission not in _CACHE:
+        sc = pg.programme_scenario(mission, _landed())
+        _CACHE[mission] = run_scenario(load_vehicle_config(), load_sim_config(), sc)
+    return _CACHE[mission]
+
+
+def _at(headless, t):
+    """Headless rows at the ROS trajectory's times (both at 100 Hz on the same grid; the
+    graph's first sample is at 10 ms)."""
+    idx = np.round(t / 0.01).astype(int)
+    idx = idx[idx < len(headless.t)]
+    assert np.allclose(headless.t[idx], t[:len(idx)], atol=1e-9)
+    return idx
+
+
+def _ros(ctx, mission: str, stop_s: float | None = None):
+    seg = {s.mission: s for s in pg.programme(_landed())}[mission]
+    return fly_in_process(Configuration.of(seg.scenario), context=ctx,
+                          duration_s=seg.scenario.duration_s, stop_s=stop_s, mission=mission,
+                          payload_kg=seg.scenario.payload_kg,
+                          control_rate_hz=seg.control_rate_hz, stop_on_crash=False).trajectory
+
+
+def test_programme_order():
+    """Take-off, the six 5.2 trials in the thesis' order, the 5.1.3 L1 trial, landing."""
+    segs = pg.programme()
+    assert [s.mission for s in segs] == ['takeoff'] + [f'trial{i}' for i in range(1, 7)] + [
+        'l1_pickup', 'land']
+    assert segs[7].scenario.l1 and segs[7].scenario.payload_kg == 0.025
+    assert segs[7].scenario.modelled_payload_kg == 0.0 and segs[7].scenario.payload_time_s > 0
+
+
+def test_takeoff_from_rest_to_hover_within_5_s_without_overshoot():
+    """From rest on the ground (disarmed, t = 0) to within 5 cm of 1 m: measured 4.04 s, no
+    overshoot (0.000 m). Bounds: ≤ 5 s, overshoot ≤ 0.2 m; flown without tipping (|pitch|
+    error < 1°, measured 0.10°)."""
+    tr = _headless('takeoff')
+    m = pg.takeoff_metrics(tr)
+    assert not tr.motors_on[0] and tr.motors_on[-1]
+    assert tr.position[0, 2] == pytest.approx(_landed(), abs=1e-3)
+    assert m['time_to_hover_s'] <= 5.0 and m['overshoot_m'] <= 0.2, m
+    assert metrics(tr)['peak_pitch_error_deg'] < 1.0, metrics(tr)
+
+
+def test_landing_touchdown_slow_and_disarmed_within_1_s():
+    """From the hover: touchdown at 0.146 m/s, disarmed 0.21 s later, motors off to the end.
+    Bounds: ≤ 0.5 m/s, ≤ 1 s."""
+    tr = _headless('land')
+    m = pg.landing_metrics(tr, _landed())
+    assert m['touchdown_speed_m_s'] <= 0.5 and m['disarm_delay_s'] <= 1.0, m
+    off = np.flatnonzero(~tr.motors_on)
+    assert off.size and not tr.motors_on[off[0]:].any()
+    assert abs(tr.position[-1, 2] - _landed()) < 0.005
+
+
+def test_touchdown_needs_the_height_held():
+    td = pg.Touchdown(0.05)
+    assert not td.update(0.0, 0.055) and not td.update(0.1, 0.07)   # bounced up: restarts
+    assert not td.update(0.2, 0.05) and not td.update(0.35, 0.05)
+    assert td.update(0.4, 0.05)
+
+
+def test_landing_over_the_graph_equals_the_headless_landing(ros_context):
+    """sim_node flies the landing mission (its own touchdown check disarms): the truth is the
+    headless run's to 1e-9 m (no feedforward answer is used: the arm hangs), and the motors
+    go off within 1 s of touchdown."""
+    ros = _ros(ros_context, 'land')
+    head = _headless('land')
+    idx = _at(head, ros.t)
+    assert len(idx) >= 690
+    np.testing.assert_allclose(ros.position[:len(idx)], head.position[idx], rtol=0, atol=1e-9)
+    m = pg.landing_metrics(ros, _landed())
+    assert m['touchdown_speed_m_s'] <= 0.5 and m['disarm_delay_s'] <= 1.0, m
+
+
+def test_baseline_trial_with_payload_over_the_graph_equals_the_headless_trial(ros_context):
+    """Trial 4 (geometric baseline, 25 g modelled: the firmware's gains rescaled by sim_node
+    from the mission as headless) through the graph, the first 10 s (the arm reaches forward
+    at 2 s and swings back at 8 s): truth equal to 1e-9 m and rad."""
+    ros = _ros(ros_context, 'trial4', stop_s=10.0)
+    head = _headless('trial4')
+    idx = _at(head, ros.t)
+    assert len(idx) >= 990
+    n = len(idx)
+    np.testing.assert_allclose(ros.position[:n], head.position[idx], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(ros.rpy[:n], head.rpy[idx], rtol=0, atol=1e-9)
