@@ -106,3 +106,19 @@ def test_baseline_trial_with_payload_over_the_graph_equals_the_headless_trial(ro
     n = len(idx)
     np.testing.assert_allclose(ros.position[:n], head.position[idx], rtol=0, atol=1e-9)
     np.testing.assert_allclose(ros.rpy[:n], head.rpy[idx], rtol=0, atol=1e-9)
+
+
+def test_report_and_figure_of_the_programme(tmp_path):
+    """The main job's report lists the trial metrics and the take-off / landing checks, and
+    each segment's figure is a three-panel PNG (headless trajectories stand in for the ROS
+    ones here: the writer takes any Trajectory)."""
+    from aerial_manipulator.tools.flight_programme import SegmentResult, report, write_figure
+    segs = {s.mission: s for s in pg.programme(_landed())}
+    results = [SegmentResult(segs[m], _headless(m), _headless(m), 0.0, None)
+               for m in ('takeoff', 'land')]
+    text = report(results)
+    assert '| take-off | ROS | time to hover ±5 cm (s) | 4.04 |' in text, text
+    assert '| landing | headless | disarmed after touchdown (s) | 0.21 |' in text, text
+    png = tmp_path / 'land.png'
+    write_figure(results[1], png)
+    assert png.read_bytes()[:8] == b'\x89PNG\r\n\x1a\n' and png.stat().st_size > 20_000

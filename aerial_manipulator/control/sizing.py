@@ -197,6 +197,15 @@ def report(cfg) -> str:
         lines.append(f'geometric {name:20s}: crossover {m["crossover_rad_s"]:.1f} rad/s, '
                      f'PM {m["phase_margin_deg"]:.1f} deg, delay margin '
                      f'{m["delay_margin_s"] * 1e3:.1f} ms')
+    import dataclasses
+    pay = dataclasses.replace(cfg, manipulator=dataclasses.replace(
+        cfg.manipulator, modelled_payload_kg=DESIGN_PAYLOAD_KG))
+    _, ratio = modelled_payload_scale(pay)
+    m = geometric_margins(design_inertia(pay)[1], geo.k_r_nm_per_rad[1] * ratio[1],
+                          geo.k_omega_nm_s_per_rad[1], tau_s=tau)
+    lines.append(f'geometric pitch, {DESIGN_PAYLOAD_KG * 1e3:.0f} g modelled (K_R x '
+                 f'{ratio[1]:.2f}): crossover {m["crossover_rad_s"]:.1f} rad/s, PM '
+                 f'{m["phase_margin_deg"]:.1f} deg, delay margin {m["delay_margin_s"] * 1e3:.1f} ms')
     lines.append(f'worst static moment {worst_static_moment_nm(cfg):.4f} N m; x {CLAMP_MARGIN}'
                  f' needs L1 = {rate_integral_limit(cfg):.3f} rad (configured '
                  f'{b.rate_integral_limit[1]}), authority {integrator_authority_nm(cfg):.4f} N m')

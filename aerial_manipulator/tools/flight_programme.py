@@ -121,13 +121,17 @@ def write_figure(res: SegmentResult, path: Path) -> None:
     ax[1].plot(tr.t, np.degrees(tr.rpy[:, 1]), label='θ, ROS graph')
     ax[1].plot(ref.t, np.degrees(ref.rpy[:, 1]), ':', color='0.4', label='θ, headless')
     ax[1].set(ylabel='pitch (deg)', title='pitch response')
-    for i, axis in enumerate('xyz'):
-        ax[2].plot(tr.t, tr.position[:, i] - tr.position_ref[:, i], label=f'{axis} error')
-    big = int(np.argmax(np.max(np.abs(ref.position - ref.position_ref), axis=0)))
-    ax[2].plot(ref.t, ref.position[:, big] - ref.position_ref[:, big], ':', color='0.4',
-               label=f'{"xyz"[big]} error, headless')
-    ax[2].set(xlabel='time (s)', ylabel='position error (m)',
-              title='translation response (truth − setpoint)')
+    sc = res.segment.scenario
+    if sc.start_landed or sc.disarm_on_touchdown:
+        _height_panel(ax[2], tr, ref)
+    else:
+        for i, axis in enumerate('xyz'):
+            ax[2].plot(tr.t, tr.position[:, i] - tr.position_ref[:, i], label=f'{axis} error')
+        big = int(np.argmax(np.max(np.abs(ref.position - ref.position_ref), axis=0)))
+        ax[2].plot(ref.t, ref.position[:, big] - ref.position_ref[:, big], ':', color='0.4',
+                   label=f'{"xyz"[big]} error, headless')
+        ax[2].set(ylabel='position error (m)', title='translation response (truth − setpoint)')
+    ax[2].set(xlabel='time (s)')
     for a in ax:
         a.grid(True)
         a.legend(fontsize=8, loc='best')
@@ -135,6 +139,17 @@ def write_figure(res: SegmentResult, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def _height_panel(ax, tr, ref) -> None:
+    """Take-off / landing: height against its setpoint, and where the motors were on."""
+    ax.plot(tr.t, tr.position_ref[:, 2], 'k--', label='z setpoint')
+    ax.plot(tr.t, tr.position[:, 2], label='z, ROS graph')
+    ax.plot(ref.t, ref.position[:, 2], ':', color='0.4', label='z, headless')
+    if tr.motors_on is not None:
+        ax.fill_between(tr.t, 0.0, 1.1, where=~tr.motors_on, color='0.85',
+                        label='motors off (ROS)')
+    ax.set(ylabel='height (m)', title='translation response (height)')
 
 
 def run(args, ctx, progress: Callable[[str], None]) -> int:
