@@ -108,12 +108,34 @@ def main_job_table(text: str) -> str:
     return text.split(FLIGHT_BEGIN, 1)[1].split(FLIGHT_END, 1)[0].strip()
 
 
-def test_readme_quotes_the_results_main_job_table():
-    """README and docs/results.md show one main-job table (test_main_job.py holds the one in
-    docs/results.md against a run of ``run.py flight``)."""
-    readme = main_job_table((REPO / 'README.md').read_text())
-    results = main_job_table((REPO / 'docs' / 'results.md').read_text())
-    assert readme == results
+PROGRAMME_BEGIN, PROGRAMME_END = '<!-- programme:begin -->', '<!-- programme:end -->'
+
+
+def table_rows(table_md: str) -> dict[str, list[float]]:
+    """The numeric cells of each row of a Markdown table, by its first cell."""
+    rows = {}
+    for line in table_md.splitlines():
+        cells = [c.strip() for c in line.strip().strip('|').split('|')]
+        if len(cells) > 1 and all(re.fullmatch(r'-?[\d.]+', c) for c in cells[1:]):
+            rows[cells[0]] = [float(c) for c in cells[1:]]
+    return rows
+
+
+def programme_table(text: str) -> dict[str, list[float]]:
+    """The main job's (the flight programme's) ROS table as the README quotes it."""
+    assert PROGRAMME_BEGIN in text and PROGRAMME_END in text, 'no programme table'
+    return table_rows(text.split(PROGRAMME_BEGIN, 1)[1].split(PROGRAMME_END, 1)[0])
+
+
+def test_readme_quotes_the_programme_table_of_thesis_ch5():
+    """The README's programme rows are docs/thesis_ch5.md's ROS columns (peak / RMS pitch,
+    peak / RMS position), segment by segment; test_main_job.py holds them against a run."""
+    readme = programme_table((REPO / 'README.md').read_text())
+    ch5 = table_rows((REPO / 'docs' / 'thesis_ch5.md').read_text())
+    assert len(readme) == 7, readme
+    for name, row in readme.items():
+        assert name in ch5, (name, sorted(ch5))
+        assert ch5[name][:4] == row, (name, ch5[name], row)
 
 
 def test_pages_exist_and_readme_is_a_page_not_a_notebook():

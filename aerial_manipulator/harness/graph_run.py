@@ -57,11 +57,22 @@ RECORD_QOS = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
 
 @dataclass(frozen=True)
 class Configuration:
-    """Which ground-side algorithms run: feedforward mode and whether L1 runs."""
+    """Which ground-side algorithms run: feedforward mode and whether L1 runs; the payload
+    the feedforward models (kg, ``None``: the node's default, the vehicle config's) and its
+    gravity form (``None``: the node's default)."""
 
     name: str
     feedforward: str
     l1: bool
+    payload_mass: float | None = None
+    gravity_reference: str | None = None
+
+    @classmethod
+    def of(cls, scenario) -> 'Configuration':
+        """The ground side a headless :class:`~aerial_manipulator.sim.scenarios.Scenario`
+        runs in-process: its feedforward mode, L1, modelled payload and gravity form."""
+        return cls(scenario.name, scenario.feedforward, scenario.l1,
+                   float(scenario.modelled_payload_kg), scenario.gravity_reference)
 
 
 CONFIGURATIONS = (Configuration('baseline', 'off', False),
@@ -126,9 +137,14 @@ def node_params(cfg: Configuration, *, lockstep_timeout_s: float | None) -> dict
     # lockstep: the arm command of the tick before each imu sample, waited for (determinism)
     ff_wait = ({'accel_timeout_s': wait['match_timeout_s'], 'match_command': True}
                if wait else {})
+    ff = {**common, 'mode': cfg.feedforward, **ff_wait}
+    if cfg.payload_mass is not None:
+        ff['payload_mass'] = float(cfg.payload_mass)
+    if cfg.gravity_reference is not None:
+        ff['gravity_reference'] = cfg.gravity_reference
     out = {'mocap_node': dict(common),
            'accel_estimator_node': {**common, **wait},
-           'feedforward_node': {**common, 'mode': cfg.feedforward, **ff_wait}}
+           'feedforward_node': ff}
     if cfg.l1:
         out['l1_node'] = {**common, **wait}
     return out
@@ -213,7 +229,7 @@ class TrajectoryTap:
     def trajectory(self, name: str, hold, window=(0.0, math.inf), *,
                    until_s: float = math.inf) -> Trajectory:
         """The joined samples at the ground truth's stamps up to ``until_s`` (absent answers
-        count as 0). Pass the run's stop: the graph flies on while the recorder drains, and
+        count as 0); ``hold`` the position setpoint, m, or a function of t (s) giving it. Pass the run's stop: the graph flies on while the recorder drains, and
         how far depends on the host (two main-job runs: to 4.20 s and 4.28 s of a 4 s
         mission, 5.219° vs 5.171° RMS over a window open at the end)."""
         d = self.data
@@ -230,7 +246,8 @@ class TrajectoryTap:
         for s in stamps:
             pos, rpy = d['sim/ground_truth'][s]
             thrust, moment = get('control/moment', 'moment', s)
-            rows.append([s * 1e-9, *pos, *hold, *rpy,
+            ref = hold(s * 1e-9) if callable(hold) else hold
+            rows.append([s * 1e-9, *pos, *ref, *rpy,
                          *get('control/attitude_reference', 'ref', s),
                          *get('arm/command', 'cmd', s), *get('sim/arm_joint_states', 'joints', s),
                          d['control/feedforward'].get(s, 0.0), d['control/l1'].get(s, 0.0),
@@ -242,7 +259,7 @@ class TrajectoryTap:
                 col[:ok[0]] = col[ok[0]]
         return Trajectory(name, a[:, 0], a[:, 1:4], a[:, 4:7], a[:, 7:10], a[:, 10:13],
                           a[:, 13:15], a[:, 15:17], a[:, 17], a[:, 18], a[:, 19], a[:, 20],
-                          tuple(window))
+                          tuple(window), motors_on=a[:, 20] > 0.0)   # thrust 0: motors off
 
 
 def _truth(msg):
@@ -266,9 +283,10 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         composed: bool = False, bag: bool = False, lockstep_timeout_s: float = 1.0,
         progress: Callable[[str], None] | None = None, start_timeout_s: float = 60.0,
         mission: str = 'flight_test', stop_s: float | None = None,
-        control_rate_hz: float | None = None) -> RunResult:
+        control_rate_hz: float | None = None, stop_on_crash: bool = True) -> RunResult:
     """Fly ``mission`` (a sim_node mission) with ``cfg`` (see the module doc); return its result.
 
+    ``stop_on_crash`` False flies on near the floor (take-off, landing).
     ``control_rate_hz`` sets sim_node's rate of the vehicle topics and lockstep ticks (default
     its own, 500 Hz): 100 Hz is what a Crazyflie's log blocks deliver to the ground.
 
@@ -298,14 +316,17 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
                         start_hold_s=START_HOLD_S)
         if control_rate_hz is not None:
             sp['control_rate_hz'] = float(control_rate_hz)
+        sc = mission_scenario(mission, duration_s=duration_s, payload_kg=payload_kg)
+        topics = sim_topics(sc.controller if sc is not None else 'pi')
         start_graph(group, params, sp, namespace=namespace, composed=composed, node=node,
-                    spin=spin, timeout_s=start_timeout_s,
-                    later=() if recorder is None else recorded_sim_topics(recorder, node))
+                    spin=spin, timeout_s=start_timeout_s, topics=topics,
+                    later=() if recorder is None else recorded_sim_topics(recorder, node,
+                                                                          topics))
         t0 = time.perf_counter()
         shown = 0.0
         polled = 0.0
         moving = _Moving()
-        while tap.last_truth_s < stop_s - 1e-6 and not tap.crashed:
+        while tap.last_truth_s < stop_s - 1e-6 and not (stop_on_crash and tap.crashed):
             group.check_alive()
             spin(0.05)
             moving.see(tap.last_truth_s)
@@ -327,7 +348,8 @@ def fly(cfg: Configuration, *, context, out_dir: Path, duration_s: float = 6.0,
         node.destroy_node()
     traj = _trajectory(tap, cfg, mission, duration_s, payload_kg, stop_s)
     return RunResult(cfg, traj, wall, tap.last_truth_s, group.log_dir,
-                     out_dir / 'bag' if bag else None, counts, crashed=tap.crashed,
+                     out_dir / 'bag' if bag else None, counts,
+                     crashed=stop_on_crash and tap.crashed,
                      moving=moved, answers=tap.answers())
 
 
@@ -335,7 +357,9 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
                    stop_s: float | None = None, seed: int = 0,
                    payload_kg: float = FLIGHT_TEST_PAYLOAD_KG,
                    lockstep_timeout_s: float = 1.0, mission: str = 'flight_test',
-                   executor: str = 'single', intra_process: bool | None = None) -> RunResult:
+                   executor: str = 'single', intra_process: bool | None = None,
+                   control_rate_hz: float | None = None,
+                   stop_on_crash: bool = True) -> RunResult:
     """The same run with every node built in this process on one executor (``context``
     private, e.g. a test's): what ``composed`` does, without a child process. Names are in
     the context's namespace (``rclpy.init(args=[..., '-r', '__ns:=/cf1'])`` sets one);
@@ -347,7 +371,8 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
     is opt-in). ``intra_process``: messages between the graph's nodes skip DDS, as in
     ``composed`` (:mod:`aerial_manipulator.runtime.intra`; the tap still subscribes over DDS);
     default on with the lean executor only, as ``composed`` does (rclpy's executors take one
-    message per subscription per wake-up, and the tap fell behind the in-process graph)."""
+    message per subscription per wake-up, and the tap fell behind the in-process graph).
+    ``control_rate_hz`` and ``stop_on_crash`` as :func:`fly`."""
     from aerial_manipulator.runtime import registry
     stop_s = duration_s if stop_s is None else stop_s
     params = node_params(cfg, lockstep_timeout_s=lockstep_timeout_s)
@@ -355,6 +380,8 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
     params['sim_node'] = sim_params(duration_s=duration_s, seed=seed, payload_kg=payload_kg,
                                     expect=expect, lockstep_timeout_s=lockstep_timeout_s,
                                     mission=mission)
+    if control_rate_hz is not None:
+        params['sim_node']['control_rate_hz'] = float(control_rate_hz)
     ex = _executor(executor, context)
     if intra_process is None:
         intra_process = executor == 'lean'
@@ -370,7 +397,7 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
         for n in nodes:
             ex.add_node(n)
         t0 = time.perf_counter()
-        while tap.last_truth_s < stop_s - 1e-6 and not tap.crashed:
+        while tap.last_truth_s < stop_s - 1e-6 and not (stop_on_crash and tap.crashed):
             ex.spin_once(timeout_sec=0.1)
         wall = time.perf_counter() - t0
         # the answers to the last truth sample may still be queued (the graph flies on)
@@ -380,8 +407,8 @@ def fly_in_process(cfg: Configuration, *, context, duration_s: float = 6.0,
         for n in nodes:
             n.destroy_node()
     traj = _trajectory(tap, cfg, mission, duration_s, payload_kg, stop_s)
-    return RunResult(cfg, traj, wall, tap.last_truth_s, Path('.'), crashed=tap.crashed,
-                     answers=tap.answers())
+    return RunResult(cfg, traj, wall, tap.last_truth_s, Path('.'),
+                     crashed=stop_on_crash and tap.crashed, answers=tap.answers())
 
 
 def _executor(kind: str, context):
@@ -396,22 +423,23 @@ def _executor(kind: str, context):
 def _trajectory(tap: TrajectoryTap, cfg: Configuration, mission: str, duration_s: float,
                 payload_kg: float, stop_s: float) -> Trajectory:
     sc = mission_scenario(mission, duration_s=duration_s, payload_kg=payload_kg)
-    return tap.trajectory(cfg.name, sc.hold, sc.metric_window_s, until_s=stop_s)
+    return tap.trajectory(cfg.name, sc.setpoint_at, sc.metric_window_s, until_s=stop_s)
 
 
 def start_graph(group: ProcessGroup, params: dict, sp: dict, *, namespace: str,
                 composed: bool, node: Node, spin, timeout_s: float,
-                later: Iterable[str] = ()) -> None:
+                later: Iterable[str] = (), topics: Iterable[str] = None) -> None:
     """Start the ground nodes (``params``) and sim_node (``sp``) in ``group``: in one
     ``composed`` process, or each in its own with sim_node last, once the others are up;
     ``node`` (this process', spun by ``spin``) watches the graph come up, and sim_node holds
     its first tick for the subscribers ``node`` sees and one more on each topic of ``later``
-    (a recorder that subscribes once sim_node publishes: :func:`hold_matched`)."""
+    (a recorder that subscribes once sim_node publishes: :func:`hold_matched`); ``topics`` are
+    the ones sim_node publishes (default :data:`SIM_TOPICS`; :func:`sim_topics`)."""
     pubs = {'angular_acceleration': 1, 'control/feedforward': 1, 'odom': 1}
     if 'l1_node' in params:
         pubs['control/l1'] = 1
     if composed:      # the graph's own subscriptions are in the process: this one's tap
-        sp = {**sp, 'start_hold_matched': hold_matched(node, spin, later=later)}
+        sp = {**sp, 'start_hold_matched': hold_matched(node, spin, later=later, topics=topics)}
         sections = {**params, 'sim_node': sp}
         path = node_sections_file(group.log_dir / 'composed.yaml', sections)
         group.start('composed', name='composed', args=['--nodes', ','.join(sections)],
@@ -426,7 +454,7 @@ def start_graph(group: ProcessGroup, params: dict, sp: dict, *, namespace: str,
     wait_until(lambda: graph_ready(node, publishers=pubs, subscribers=subs), spin=spin,
                timeout_s=timeout_s, what=f'the graph ({sorted(pubs)})', group=group)
     if not composed:
-        sp = {**sp, 'start_hold_matched': hold_matched(node, spin, later=later)}
+        sp = {**sp, 'start_hold_matched': hold_matched(node, spin, later=later, topics=topics)}
         group.start('sim_node', namespace=namespace, params=sp)
 
 
@@ -435,12 +463,22 @@ def start_graph(group: ProcessGroup, params: dict, sp: dict, *, namespace: str,
 SIM_TOPICS = ('imu', 'control/moment', 'control/feedforward_applied',
               'control/attitude_reference', 'control/rate_integral', 'control/attitude_integral',
               'arm/command', 'cmd/pose', 'mocap/pose', 'sim/ground_truth', 'sim/arm_joint_states')
+#: The baseline integrators x_I1, x_I2: published only under the PI cascade, which owns them.
+INTEGRATOR_TOPICS = ('control/rate_integral', 'control/attitude_integral')
 #: Those it publishes best-effort (the rest reliable; the test checks this too).
 BEST_EFFORT_SIM_TOPICS = ('imu', 'mocap/pose')
 
 
+def sim_topics(controller: str) -> tuple[str, ...]:
+    """:data:`SIM_TOPICS` as sim_node publishes them under the firmware's ``controller``
+    (``'pi'`` | ``'geometric'``): the integrator topics only under the PI cascade."""
+    if controller == 'pi':
+        return SIM_TOPICS
+    return tuple(t for t in SIM_TOPICS if t not in INTEGRATOR_TOPICS)
+
+
 def hold_matched(node: Node, spin, *, settle_s: float = 0.3, timeout_s: float = 5.0,
-                 later: Iterable[str] = ()) -> str:
+                 later: Iterable[str] = (), topics: Iterable[str] = None) -> str:
     """sim_node's ``start_hold_matched`` for the graph ``node`` sees before sim_node starts:
     each of :data:`SIM_TOPICS` with the subscribers it has (this process' tap included), once
     the counts stayed the same for ``settle_s``, plus one for each topic in ``later`` (the
@@ -449,12 +487,14 @@ def hold_matched(node: Node, spin, *, settle_s: float = 0.3, timeout_s: float = 
     it, and the run is not the one the in-process graph flies: sim_node then holds its first
     tick until every one has matched. A wall-clock hold alone does not guarantee that; and
     without the recorder's share, the recorder's subscription could make up a count while a
-    graph node's was still unmatched, so that node would miss the held first tick."""
+    graph node's was still unmatched, so that node would miss the held first tick.
+    ``topics``: those sim_node publishes (default :data:`SIM_TOPICS`)."""
     ns = node.get_namespace().rstrip('/')
+    topics = SIM_TOPICS if topics is None else tuple(topics)
     counts, since = None, time.perf_counter()
     start = since
     while True:
-        now = {t: _compatible_subscribers(node, f'{ns}/{t}') for t in SIM_TOPICS}
+        now = {t: _compatible_subscribers(node, f'{ns}/{t}') for t in topics}
         if now != counts:
             counts, since = now, time.perf_counter()
         elif time.perf_counter() - since >= settle_s or time.perf_counter() - start > timeout_s:
@@ -481,10 +521,11 @@ def _compatible_subscribers(node: Node, topic: str) -> int:
     return n
 
 
-def recorded_sim_topics(recorder, node: Node) -> list[str]:
-    """The :data:`SIM_TOPICS` ``recorder`` will subscribe once sim_node publishes them."""
+def recorded_sim_topics(recorder, node: Node, topics: Iterable[str] = SIM_TOPICS) -> list[str]:
+    """The ``topics`` of sim_node (default :data:`SIM_TOPICS`) ``recorder`` will subscribe
+    once sim_node publishes them."""
     ns, wanted = node.get_namespace().rstrip('/'), recorder.wanted   # None: every topic
-    return [t for t in SIM_TOPICS if wanted is None or f'{ns}/{t}' in wanted]
+    return [t for t in topics if wanted is None or f'{ns}/{t}' in wanted]
 
 
 def _start_recorder(node: Node, bag_dir: Path):
