@@ -23,6 +23,7 @@ EXECUTABLES = {
     'flight': 'tools.main_job',
     'reproduce': 'tools.reproduce',
     'design': 'tools.design_cli',
+    'mocap_source': 'nodes.mocap_source_node',
 }
 
 setup(
@@ -33,6 +34,7 @@ setup(
         ('share/ament_index/resource_index/packages', [f'resource/{PACKAGE}']),
         (f'share/{PACKAGE}', ['package.xml']),
         (f'share/{PACKAGE}/config', glob('config/*.yaml')),
+        (f'share/{PACKAGE}/urdf', glob('urdf/*.urdf')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -54,6 +54,7 @@ def test_colcon_layout(colcon_install: Path):
     assert (share / 'aerial_manipulator' / 'package.xml').is_file()
     for cfg in sorted((REPO / 'config').glob('*.yaml')):
         assert (share / 'aerial_manipulator' / 'config' / cfg.name).is_file(), cfg.name
+    assert (share / 'aerial_manipulator' / 'urdf' / 'aerial_manipulator.urdf').is_file()
 
 
 def test_installed_executable_runs_with_sourced_environment(colcon_install: Path):

@@ -1,6 +1,7 @@
 """``mocap_node``: Vicon pose → checked, filtered ``odom`` (nav_msgs/Odometry).
 
-Subscribes ``mocap/pose`` (PoseStamped, ``world``, best-effort); publishes ``odom`` at the
+Subscribes ``mocap/pose`` (PoseStamped in ``world_frame_id``, default ``world``, best-effort:
+another mocap driver's frame, e.g. ``mocap``, is taken as the world frame); publishes ``odom`` at the
 input rate (best-effort, a sensor stream): pose in ``world`` (position from the
 constant-velocity Kalman filter of :mod:`aerial_manipulator.estimation.mocap`, attitude the
 normalised Vicon quaternion), twist in ``base_link`` (linear velocity rotated into the body;
@@ -59,6 +60,9 @@ class MocapNodeParams(NodeParams):
                                  lo=0.01, hi=60.0)
     stale_rate_hz: float = param(10.0, 'Rate of held-pose odom during a dropout, Hz.',
                                  lo=0.1, hi=1000.0)
+    world_frame_id: str = param(
+        'world', 'header.frame_id of mocap/pose taken as the world frame (e.g. mocap for '
+        'motion_capture_tracking); odom is published in world.', read_only=True)
 
     def check(self) -> str | None:
         if self.reset_after_s < self.stale_after_s:
@@ -97,7 +101,8 @@ class MocapNode(GraphNode):
         self._stale_timer.reset()
 
     def on_pose(self, data: bytes) -> None:
-        pose = convert.pose_from_cdr(data, quat_tolerance=self.params.quaternion_tolerance)
+        pose = convert.pose_from_cdr(data, frame=self.params.world_frame_id,
+                                     quat_tolerance=self.params.quaternion_tolerance)
         self.check_stamp('mocap/pose', pose.stamp_ns)
         est = self.filter.update(pose.stamp_ns * 1e-9, pose.position, pose.quaternion)
         if isinstance(est, MocapRejection):
