@@ -24,6 +24,7 @@ EXECUTABLES = {
     'reproduce': 'tools.reproduce',
     'design': 'tools.design_cli',
     'mocap_source': 'nodes.mocap_source_node',
+    'am_param': 'tools.am_param',
 }
 
 setup(
