@@ -191,7 +191,7 @@ def test_malformed_and_unknown_packets_are_counted_and_ignored(vehicle):
                                                bytes((6, 42, errno.ENOENT)))
         info = _ask(sock, p.packet(p.Port.PARAM, 0, bytes((p.TocCommand.GET_INFO_V2,))))
         count, crc = struct.unpack_from('<HI', info, 2)
-        assert count == 4 and crc == p.toc_crc(p.Port.PARAM, vcf.services.param_toc)
+        assert count == 5 and crc == p.toc_crc(p.Port.PARAM, vcf.services.param_toc)  # amapp.version too
     finally:
         sock.close()
 

@@ -77,12 +77,15 @@ class CrazyflieLink:
     notify : callable, optional
         Called (no arguments, from cflib's or the manager's thread) after anything is queued,
         e.g. a ROS guard condition's ``trigger`` so the node drains at once.
+    check_vehicle : callable, optional
+        ``check_vehicle(cf) -> str`` once the TOCs are in, before logging starts: a non-empty
+        answer (e.g. :func:`~.link_status.app_version_problem`) fails the attempt with it.
     """
 
     def __init__(self, uri: str, plan: list[BlockPlan], *, cache_dir: str | None = None,
                  link_timeout_s: float = 0.5, connect_timeout_s: float = 30.0,
                  backoff_initial_s: float = 0.2, backoff_max_s: float = 2.0,
-                 notify=None) -> None:
+                 notify=None, check_vehicle=None) -> None:
         import cflib.crtp
         cflib.crtp.init_drivers()
         self.uri = uri
@@ -107,6 +110,7 @@ class CrazyflieLink:
         self._thread: threading.Thread | None = None
         self._notify = notify or (lambda: None)
         self._unlocked = False
+        self._check_vehicle = check_vehicle
 
     def _event(self, kind: str, detail: str = '') -> None:
         self.events.put(LinkEvent(kind, detail))
@@ -175,6 +179,12 @@ class CrazyflieLink:
         if why:
             self.status.last_error = why.splitlines()[0] if why else 'connect failed'
             self._event('connect_failed', self.status.last_error)
+            self._teardown(clean=False)
+            return False
+        problem = self._check_vehicle(cf) if self._check_vehicle is not None else ''
+        if problem:
+            self.status.last_error = problem
+            self._event('connect_failed', problem)
             self._teardown(clean=False)
             return False
         try:

@@ -27,6 +27,7 @@ from typing import Callable
 
 import numpy as np
 
+from aerial_manipulator.crazyflie.appchannel_packet import VERSION
 from aerial_manipulator.crazyflie.backend import LogVariable, ParamVariable, Setpoint
 from aerial_manipulator.crazyflie.log_plan import FAST_GROUPS, SLOW_GROUPS
 from aerial_manipulator.crazyflie.protocol import SupervisorBit
@@ -42,7 +43,8 @@ _UINT16_LOGS = (('supervisor', 'info'), ('amctl', 'seq'))
 _PARAMS = (ParamVariable('amapp', 'timeoutMs', 'uint16_t'),
            ParamVariable('amapp', 'servoMaxRad', 'float'),
            ParamVariable('stabilizer', 'controller', 'uint8_t', read_only=True),
-           ParamVariable('pm', 'lowVoltage', 'float'))
+           ParamVariable('pm', 'lowVoltage', 'float'),
+           ParamVariable('amapp', 'version', 'uint8_t', read_only=True))
 
 
 def _log_names() -> list[tuple[str, str]]:
@@ -62,11 +64,14 @@ class SimBackend:
     on_mocap, on_truth : callable, optional
         ``on_mocap(MocapPose)`` for every Vicon pose that became due; ``on_truth(GroundTruth)``
         every ``truth_period_s`` of sim time.
+    app_version : int or None
+        The app's ``amapp.version`` param (default the packet VERSION); None leaves the
+        param out, as a firmware built without the app (``link_status`` tests).
     """
 
     def __init__(self, simulator, *, battery_v: float = 11.1,
                  on_mocap: Callable | None = None, on_truth: Callable | None = None,
-                 truth_period_s: float = 0.01) -> None:
+                 truth_period_s: float = 0.01, app_version: int | None = VERSION) -> None:
         self.sim = simulator
         fw = simulator.firmware
         self._firmware_mocap = fw.on_mocap
@@ -75,12 +80,12 @@ class SimBackend:
         self.log_variables = [LogVariable(g, n, 'uint16_t' if (g, n) in _UINT16_LOGS
                                           else 'float') for g, n in names]
         self._log_index = {f'{g}.{n}': i for i, (g, n) in enumerate(names)}
-        self.param_variables = list(_PARAMS)
+        self.param_variables = list(_PARAMS if app_version is not None else _PARAMS[:-1])
         timeout_s = simulator.scfg.firmware.augmentation_timeout_s
         self.app = AugmentationReceiver(timeout_s=timeout_s)
         self._params = [round(timeout_s * 1000.0), math.pi,
                         0.0 if fw.controller == 'pi' else 1.0,
-                        3.2 * simulator.vcfg.quadrotor.battery.cells]
+                        3.2 * simulator.vcfg.quadrotor.battery.cells, app_version]
         self._battery_v = battery_v
         self._forwarded_torque = np.zeros(3)
         self._on_mocap, self._on_truth = on_mocap, on_truth

@@ -35,7 +35,13 @@ touchdown (the estimated descent stalled for ``odom_loss_touchdown_s``) → setp
 the bridge disarms through the supervisor. (Stopping the setpoints instead would let the
 vehicle's supervisor level and then cut the motors 2 s later, in mid-air.) Diagnostics:
 ``failsafe.state`` (idle, nominal, holding, landing, landed), events ``failsafe_*`` and
-``cmd_pose_refused``. Link loss → reconnect with backoff in the background, diagnostics saying
+``cmd_pose_refused``. First contact (:mod:`~aerial_manipulator.crazyflie.link_status`): a malformed ``uri``
+refuses to start (exit 2); a missing Crazyradio, a vehicle that does not answer and a
+firmware without this package's app (``amapp.version`` absent or not
+:data:`~aerial_manipulator.crazyflie.appchannel_packet.VERSION`) each log one line (what, why,
+what to do) when the kind of failure changes, are counted on ``/diagnostics``
+(``link.problem``, ``link.failed.<kind>``) and retried with back-off; cflib's stacks stay off
+the console. Link loss → reconnect with backoff in the background, diagnostics saying
 so; the thrust-lock zero setpoint on the first connect only, and only if the supervisor
 answers that the vehicle is not flying (``link.thrust_lock``: the zero setpoint is a thrust
 command, it would cut a flying vehicle's motors).
@@ -54,9 +60,10 @@ from aerial_manipulator.crazyflie import appchannel_packet as ap
 from aerial_manipulator.crazyflie.bridge_logic import (AugmentationMixer, RateGate,
                                                        SentFeedforward, SetpointGuard,
                                                        VehicleClock, vehicle_values)
+from aerial_manipulator.crazyflie import link_status
 from aerial_manipulator.crazyflie.link import CrazyflieLink
 from aerial_manipulator.crazyflie.log_plan import bridge_plan
-from aerial_manipulator.errors import InputError
+from aerial_manipulator.errors import ConfigError, InputError
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.nodes import convert
 from aerial_manipulator.nodes.common import COMMAND_QOS, SENSOR_QOS, GraphNode, main_for
@@ -124,6 +131,7 @@ class BridgeNode(GraphNode):
     def __init__(self, *, context=None, name: str = 'bridge_node', **kw) -> None:
         super().__init__(name, context=context, **kw)
         prm = self.params
+        self.first_contact = self._first_contact(prm.uri)
         self.mixer = AugmentationMixer(torque_timeout_s=prm.torque_timeout_s)
         self.guard = SetpointGuard(odom_timeout_s=prm.odom_timeout_s, failsafe=FailsafeParams(
             hold_s=prm.odom_loss_hold_s, land_rate_m_s=prm.odom_loss_land_rate_m_s,
@@ -145,12 +153,22 @@ class BridgeNode(GraphNode):
         self.link = CrazyflieLink(
             prm.uri, bridge_plan(rate_hz=prm.log_rate_hz, battery_rate_hz=prm.battery_rate_hz),
             cache_dir=cache, link_timeout_s=prm.link_timeout_s,
-            backoff_initial_s=prm.reconnect_backoff_s, notify=self._wake.trigger)
+            backoff_initial_s=prm.reconnect_backoff_s, notify=self._wake.trigger,
+            check_vehicle=link_status.app_version_problem)
         self.diag.warning = f'connecting to {prm.uri}'
         self.create_timer(1.0 / prm.setpoint_rate_hz, self.send_setpoint)
         self.create_timer(1.0 / prm.app_rate_hz, self.send_app_heartbeat)
         self.create_timer(0.5, self.update_diagnostics)
         self.link.start()
+
+    @staticmethod
+    def _first_contact(uri: str) -> link_status.FirstContact:
+        """Refuse a malformed URI; cflib's stacks off the console (:mod:`.link_status`)."""
+        problem = link_status.uri_problem(uri)
+        if problem:
+            raise ConfigError(problem)
+        link_status.quiet_cflib()
+        return link_status.FirstContact(uri)
 
     def destroy_node(self) -> None:
         self.link.stop()
@@ -300,6 +318,7 @@ class BridgeNode(GraphNode):
     def on_link_event(self, event) -> None:
         self.diag.event(f'link_{event.kind}')
         if event.kind == 'connected':
+            self.first_contact.connected()
             self.clock.reset()
             self.diag.warning = ''
             self._advertise(True)
@@ -309,7 +328,10 @@ class BridgeNode(GraphNode):
             self.diag.warning = f'link lost ({event.detail}); reconnecting'
             self.warn(f'link lost: {event.detail}; reconnecting with backoff')
         else:
+            line = self.first_contact.failed(event.detail)
             self.diag.warning = f'connect failed ({event.detail}); retrying'
+            if line:                                # said once per kind of failure
+                self.get_logger().warning(f'{line}; retrying with back-off')
 
     def _advertise(self, up: bool) -> None:
         for srv in self._services:
@@ -347,7 +369,10 @@ class BridgeNode(GraphNode):
             'augmentation.stale_drops': str(self.mixer.stale_drops),
             'setpoint.active': str(self.guard.target is not None and
                                    self._failsafe_state != 'landed'),
-            'failsafe.state': self._failsafe_state, 'link.thrust_lock': s.thrust_lock})
+            'failsafe.state': self._failsafe_state, 'link.thrust_lock': s.thrust_lock,
+            'link.problem': self.first_contact.kind or 'none'})
+        for kind, n in self.first_contact.counts.items():
+            self.diag.values[f'link.failed.{kind}'] = str(n)
         for block, n in s.block_samples.items():
             self.diag.values[f'log.{block}.samples'] = str(n)
         if self._rtt_ms:

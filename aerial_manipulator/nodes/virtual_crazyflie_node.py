@@ -23,6 +23,7 @@ from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
+from aerial_manipulator.crazyflie.appchannel_packet import VERSION
 from aerial_manipulator.crazyflie.sim_backend import SimBackend
 from aerial_manipulator.crazyflie.virtual import DEFAULT_PORT, VirtualCrazyflie
 from aerial_manipulator.nodes import convert
@@ -54,6 +55,8 @@ class VirtualCrazyflieParams(NodeParams):
                                  'the origin) instead of landed and disarmed.', read_only=True)
     start_height_m: float = param(1.0, 'Hover height of start_airborne, m.', lo=0.1, hi=10.0,
                                   read_only=True)
+    app_version: int = param(VERSION, "The firmware app's amapp.version param; -1 = absent "
+                             '(a firmware without the app).', lo=-1, hi=255, read_only=True)
 
 
 class VirtualCrazyflieNode(GraphNode):
@@ -73,7 +76,8 @@ class VirtualCrazyflieNode(GraphNode):
         self.pub_clock = self.create_publisher(Clock, '/clock', COMMAND_QOS)
         self.backend = SimBackend(sim, battery_v=prm.battery_v, on_mocap=self.publish_mocap,
                                   on_truth=self.publish_truth,
-                                  truth_period_s=1.0 / prm.truth_rate_hz)
+                                  truth_period_s=1.0 / prm.truth_rate_hz,
+                                  app_version=None if prm.app_version < 0 else prm.app_version)
         self.subscribe(Float64, 'sim/payload', self.on_payload,
                        qos=SUBSCRIBE_ANY_QOS)   # matches either publisher's QoS
         self.vcf = VirtualCrazyflie(self.backend, host=prm.host, port=prm.port,
