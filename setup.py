@@ -25,6 +25,7 @@ EXECUTABLES = {
     'design': 'tools.design_cli',
     'mocap_source': 'nodes.mocap_source_node',
     'am_param': 'tools.am_param',
+    'live_view': 'tools.live_view',
 }
 
 setup(
