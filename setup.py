@@ -26,6 +26,7 @@ EXECUTABLES = {
     'mocap_source': 'nodes.mocap_source_node',
     'am_param': 'tools.am_param',
     'live_view': 'tools.live_view',
+    'preflight': 'tools.preflight',
 }
 
 setup(
