@@ -171,3 +171,21 @@ def test_series_resample_window_and_restart():
     assert not none.any() and 'u_a' in s.missing() and 'u_ff' not in s.missing()
     s.add_message('control/feedforward', wrench(10.0, 0.5))
     assert s.counts()['u_ff'] == 1
+
+
+def test_flight_live_serves_the_page_for_the_job(ros_domain, tmp_path, chromium):
+    """``flight --live``'s helper: live_view as a child on the job's domain, its URL
+    answered while it runs, exit 0 at the end of the job."""
+    import urllib.request
+
+    from aerial_manipulator.tools.live_view import in_background
+    from aerial_manipulator.tools.main_job import main
+    port = _free_port()
+    with in_background(NS, port, tmp_path / 'live_view.log') as url:
+        assert url == f'http://127.0.0.1:{port}/'
+        with urllib.request.urlopen(url, timeout=30) as page:
+            assert page.status == 200 and b'<html' in page.read().lower()
+    assert 'Server stopped' in (tmp_path / 'live_view.log').read_text()
+    with pytest.raises(SystemExit) as exc:
+        main(['--help'])
+    assert exc.value.code == 0

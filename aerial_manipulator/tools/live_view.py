@@ -16,7 +16,11 @@ Units on the page: degrees for angles, cm for the position error, N·m for torqu
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
+import re
+import signal
+import subprocess
 import sys
 import threading
 import time
@@ -214,7 +218,6 @@ def serve(args, stop: threading.Event) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    import signal
     import tempfile
     argv = sys.argv[1:] if argv is None else argv
     ros_args = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []
@@ -238,6 +241,33 @@ def main(argv: list[str] | None = None) -> int:
             return serve(args, stop)
     finally:
         rclpy.try_shutdown()
+
+
+@contextlib.contextmanager
+def in_background(namespace: str, port: int, log_path: Path, *, timeout_s: float = 60.0):
+    """``live_view --namespace NS --port PORT`` as a child (its output in ``log_path``) for the
+    ``with`` block; yields its URL. For ``flight --live``: the child inherits the job's
+    ``ROS_DOMAIN_ID``."""
+    from aerial_manipulator.tools.procs import find_executable
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(log_path, 'w') as log:
+        proc = subprocess.Popen([find_executable('live_view'), '--namespace', namespace,
+                                 '--port', str(port)], stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL)
+    try:
+        end = time.monotonic() + timeout_s
+        while not (m := re.search(r'live_view: (http://\S+)', log_path.read_text())):
+            if proc.poll() is not None or time.monotonic() > end:
+                raise RuntimeError(f'live_view did not start: {log_path.read_text()[-500:]}')
+            time.sleep(0.1)
+        yield m[1]
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
 
 
 if __name__ == '__main__':

@@ -43,7 +43,7 @@ def run_flights(args) -> list:
 
     from aerial_manipulator.tools.graph_run import CONFIGURATIONS, fly
     from aerial_manipulator.tools.procs import reserved_domain
-    with reserved_domain(args.domain_id) as did:
+    with reserved_domain(args.domain_id) as did, _live(args):
         ctx = Context()
         apply_dds_defaults()
         rclpy.init(context=ctx, domain_id=did)
@@ -52,6 +52,21 @@ def run_flights(args) -> list:
             return _fly_all(args, ctx, CONFIGURATIONS, fly)
         finally:
             rclpy.shutdown(context=ctx)
+
+
+def _live(args):
+    """``--live``: live_view of /cf1 for the job's flights (a child on the job's domain)."""
+    import contextlib
+    if not getattr(args, 'live', False):
+        return contextlib.nullcontext()
+    from aerial_manipulator.tools.live_view import in_background
+
+    @contextlib.contextmanager
+    def serving():
+        with in_background('/cf1', args.live_port, args.out / 'live_view.log') as url:
+            _print(f'    live view: {url} (each configuration flies on /cf1 in turn)')
+            yield
+    return serving()
 
 
 def _fly_all(args, ctx, configurations, fly) -> list:
@@ -206,6 +221,9 @@ def main(argv=None) -> int:
                     help='DDS domain (default: ROS_DOMAIN_ID, else a free one)')
     ap.add_argument('--vehicles', type=int, default=1,
                     help='fly a fleet of N vehicles /cf1 … /cfN (feedforward + L1 each)')
+    ap.add_argument('--live', action='store_true',
+                    help='watch the flights in the browser (live_view, http://127.0.0.1:8080)')
+    ap.add_argument('--live-port', type=int, default=8080, help='port of --live')
     ap.add_argument('--demo', choices=('feedforward',), default=None,
                     help='run a demo instead of the flight')
     args = ap.parse_args(argv)
