@@ -25,6 +25,10 @@ EXECUTABLES = {
     'reproduce': 'tools.reproduce',
     'design': 'tools.design_cli',
     'batch_flights': 'tools.batch_flights',
+    'mocap_source': 'nodes.mocap_source_node',
+    'am_param': 'tools.am_param',
+    'live_view': 'tools.live_view',
+    'preflight': 'tools.preflight',
 }
 
 setup(
@@ -42,6 +46,7 @@ setup(
            [f for f in glob(f'{d}/*') if os.path.isfile(f) and not f.endswith('.o')])
           for d in ('firmware', 'firmware/src/law', 'firmware/src/app', 'firmware/host',
                     'firmware/tools')),
+        (f'share/{PACKAGE}/urdf', glob('urdf/*.urdf')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

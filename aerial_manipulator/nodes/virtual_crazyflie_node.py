@@ -26,17 +26,16 @@ from __future__ import annotations
 
 import sys
 from dataclasses import dataclass
+from pathlib import Path
 
+import rclpy
 from geometry_msgs.msg import PoseStamped
 from nav_msgs.msg import Odometry
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Float64
 
-from pathlib import Path
-
-import rclpy
-
 from aerial_manipulator.crazyflie import sitl_build, sitl_protocol
+from aerial_manipulator.crazyflie.appchannel_packet import VERSION
 from aerial_manipulator.crazyflie.sim_backend import SimBackend
 from aerial_manipulator.crazyflie.sitl_hub import SitlHub
 from aerial_manipulator.crazyflie.virtual import DEFAULT_PORT, VirtualCrazyflie
@@ -71,6 +70,9 @@ class VirtualCrazyflieParams(NodeParams):
                                  'the origin) instead of landed and disarmed.', read_only=True)
     start_height_m: float = param(1.0, 'Hover height of start_airborne, m.', lo=0.1, hi=10.0,
                                   read_only=True)
+    app_version: int = param(VERSION, "The firmware app's amapp.version param; -1 = absent "
+                             '(a firmware without the app).', lo=-1, hi=255, read_only=True)
+
     firmware: str = param('model', "The vehicle's firmware: 'model' (the Python model) or "
                           "'sitl' (the real Crazyflie firmware, built natively).",
                           choices=('model', 'sitl'), read_only=True)
@@ -120,7 +122,8 @@ class VirtualCrazyflieNode(GraphNode):
         prm = self.params
         self.backend = SimBackend(sim, battery_v=prm.battery_v, on_mocap=self.publish_mocap,
                                   on_truth=self.publish_truth,
-                                  truth_period_s=1.0 / prm.truth_rate_hz)
+                                  truth_period_s=1.0 / prm.truth_rate_hz,
+                                  app_version=None if prm.app_version < 0 else prm.app_version)
         self.vcf = VirtualCrazyflie(self.backend, host=prm.host, port=prm.port,
                                     real_time_factor=prm.real_time_factor,
                                     on_advance=self.publish_clock)
