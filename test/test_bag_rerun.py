@@ -25,6 +25,7 @@ from sensor_msgs.msg import Imu, JointState
 from aerial_manipulator.bag.reader import read_topics, stamps_ns, to_array
 from aerial_manipulator.bag.rerun import Rerun, load_inputs, write_csv
 from aerial_manipulator.bag.rerun_cli import overrides_from_sets
+from aerial_manipulator.runtime.matching import CLOCK_WINDOW_S
 from aerial_manipulator.runtime import convert
 from aerial_manipulator.nodes.accel_estimator_node import AccelEstimatorNode
 from aerial_manipulator.nodes.feedforward_node import FeedforwardNode
@@ -147,8 +148,10 @@ def _fly(domain: int, tmp_path) -> dict[str, dict[int, np.ndarray]]:
         end = time.monotonic() + 0.6   # past the nodes' 0.2 s publisher-count cache
         _spin_until(g.ex, lambda: time.monotonic() > end, 'settling')
         # Stamps in the past: lockstep runs faster than the flight's own clock, and the
-        # nodes refuse stamps more than 0.5 s ahead of theirs.
-        t0 = time.time_ns() - int(2 * TICKS * PERIOD_S * 1e9)
+        # nodes refuse stamps more than 0.5 s ahead of theirs. Further back than the nodes'
+        # clock window: a replayed stream, not a live source, so no sample is aged out as
+        # stale however long a loaded machine takes (runtime.matching, CLOCK_WINDOW_S).
+        t0 = time.time_ns() - int((CLOCK_WINDOW_S + 2 * TICKS * PERIOD_S + 5.0) * 1e9)
         for k in range(TICKS):
             g.step(k, t0 + int(k * PERIOD_S * 1e9))
         wait_acked([*g.pubs.values(), g.command])
