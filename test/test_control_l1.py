@@ -429,3 +429,36 @@ def test_discretisation_count_does_not_grow_with_distinct_dt(cfg):
           f'start-up, {builds} after 4000 updates, {ax.table.builds} after 20 000')
     assert ax.table.grid.quantum_s == pytest.approx(t_s / 20)
     assert prefill == 40 and builds - prefill <= 2 and ax.table.builds == builds
+
+
+def test_intervals_beyond_the_prefill_cost_no_matrix_exponential(cfg, monkeypatch):
+    """A 100 Hz stream on the 2 ms design (±30 % jitter, every 50th tick 5 ms late) and the
+    longer intervals a node leaves behind when it sheds samples (every 37th 2–10 ticks long):
+    all beyond the start-up prefill (m > 40 quanta), so the step table builds while running.
+    Counted, not timed: ``scipy.linalg.expm`` is called 0 times after start-up (each build
+    used to call it three times, ~0.5 ms on a quiet host and 10–100× that on a loaded one:
+    sample_grid module doc), a build forms at most 3 × 13 matrix products (13 binary powers
+    up to 1 s of 100 µs quanta), and u_a equals a twin whose table builds every entry with
+    expm (the exact ZOH of the same grid intervals) within 1e-9 of the largest |u_a|."""
+    rng = np.random.default_rng(5)
+    dt = 0.01 * rng.uniform(0.7, 1.3, 3000)
+    dt[::50] += 0.005
+    dt[::37] = 0.01 * rng.integers(2, 11, dt[::37].size)
+    fast = L1Augmentation.from_config(cfg).axes['pitch']
+    exact = L1Augmentation.from_config(cfg).axes['pitch']
+    exact.table = StepTable(SampleGrid(fast.design.t_s, 1.0), exact._discretise)
+    prefill, calls, real = fast.table.builds, [], scipy.linalg.expm
+    monkeypatch.setattr(scipy.linalg, 'expm', lambda a: calls.append(1) or real(a))
+    states = rng.normal(0.0, 0.05, (dt.size, 4))
+    u_fast = np.array([fast.step(x, 0.01, d) for x, d in zip(states, dt)])
+    expm_calls = len(calls)
+    u_exact = np.array([exact.step(x, 0.01, d) for x, d in zip(states, dt)])
+    built = fast.table.builds - prefill
+    err = np.max(np.abs(u_fast - u_exact)) / np.max(np.abs(u_exact))
+    print(f'{built} builds at run time, {expm_calls} expm calls (the exact twin: '
+          f'{len(calls) - expm_calls}); max |Δu_a| {err:.1e} of max |u_a|')
+    assert built >= 100 and expm_calls == 0 and len(calls) - expm_calls >= 3 * built
+    assert err < 1e-9
+    products = sum(p.products for p in fast._powers)
+    print(f'{products / (built + prefill):.1f} matrix products a build')
+    assert products <= 3 * 13 * (built + prefill)

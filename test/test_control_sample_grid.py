@@ -3,8 +3,9 @@
 step table builds once per step count."""
 import numpy as np
 import pytest
+import scipy.linalg
 
-from aerial_manipulator.control.sample_grid import SampleGrid, StepTable
+from aerial_manipulator.control.sample_grid import GridPowers, SampleGrid, StepTable
 from aerial_manipulator.errors import InputError
 
 
@@ -48,3 +49,28 @@ def test_step_table_builds_once_per_count():
         table.advance(dt)
     assert table.builds == len(table) == len(seen) == 2     # 20 and 21 quanta
     assert sorted(seen) == [0.002, pytest.approx(0.0021)]
+
+
+def test_grid_powers_equal_expm_at_every_step_count():
+    """e^{G m q} from the binary powers against scipy's expm(G m q) (the closed form) for the
+    ZOH block of a lightly damped 2nd-order system (20 rad/s, ζ 0.2) at every m in 1 … 2000
+    and 300 random m up to 10 000 (1 s of 100 µs quanta): within 1e-12 entry by entry
+    (absolute for entries below 1, relative above), and at most bit_length(m) − 1 products
+    for each m."""
+    a = np.array([[0.0, 1.0, 0.0], [-400.0, -8.0, 1.0], [0.0, 0.0, 0.0]])
+    powers = GridPowers(a, 1e-4, 10_000)
+    ms = np.concatenate([np.arange(1, 2001), np.random.default_rng(2).integers(2001, 10_001, 300)])
+    worst = 0.0
+    for m in ms:
+        before = powers.products
+        e = powers.exp(int(m))
+        x = scipy.linalg.expm(a * (m * 1e-4))
+        worst = max(worst, float(np.max(np.abs(e - x) / np.maximum(1.0, np.abs(x)))))
+        assert powers.products - before <= int(m).bit_length() - 1
+    print(f'worst deviation from expm over {ms.size} step counts: {worst:.1e}')
+    assert worst < 1e-12
+    for bad in (0, 10_001):
+        with pytest.raises(InputError, match='m must be'):
+            powers.exp(bad)
+    with pytest.raises(InputError, match='square'):
+        GridPowers(np.ones((2, 3)), 1e-4, 10)

@@ -37,8 +37,11 @@ vehicle's stamps are not on a grid (jitter, gaps, 100 Hz log blocks on a 500 Hz 
 Δ is therefore taken on the grid of :mod:`.sample_grid`: m = round((t_i − τ_{i−1})/q) quanta
 q = T_s/20 (100 µs at 500 Hz), the predictor clock τ carried so that τ_i − t_i ∈ ±q/2 never
 accumulates, and steps 1–3 use the exact ZOH matrices of Δ_q = m q, built once per m
-(:class:`~.sample_grid.StepTable`; the three matrix exponentials of one build cost ~0.5 ms,
-a look-up < 1 µs; intervals up to :data:`PREFILL_PERIODS` T_s are built at start-up). The cost per update is then the same for any stamp pattern; a stream on
+(:class:`~.sample_grid.StepTable`; intervals up to :data:`PREFILL_PERIODS` T_s at start-up, a
+look-up < 1 µs). An interval first met while running (a 100 Hz stream, the longer interval
+after a shed sample) is built from the binary powers of :class:`~.sample_grid.GridPowers`:
+≤ 13 products of the three ZOH block matrices and two 4×4 solves (~0.1–0.3 ms), no matrix
+exponential, whatever m. The cost per update is then bounded for any stamp pattern; a stream on
 an exact grid of T_s multiples (sim_node, the bridge's 10 ms) has Δ_q = Δ: the law is the
 exact one. *Accuracy cost* on irregular stamps, to first order, per sample (ε = τ − t ∈ ±q/2,
 δ = Δ_q − Δ = ε_i − ε_{i−1} ∈ ±q): x̂ is the prediction for τ_i compared with x measured at
@@ -67,7 +70,7 @@ from aerial_manipulator.checks import finite_array, finite_scalar, positive_scal
 from aerial_manipulator.control.l1_design import (C_M, L1Design, closed_loop_matrices,
                                                   design_l1_axis, zoh_matrices)
 from aerial_manipulator.control.pi_baseline import AXES, PIGains
-from aerial_manipulator.control.sample_grid import SampleGrid, StepTable
+from aerial_manipulator.control.sample_grid import GridPowers, SampleGrid, StepTable
 from aerial_manipulator.control.sizing import DESIGN_PAYLOAD_KG
 from aerial_manipulator.errors import InputError
 from aerial_manipulator.model.manipulator import ArmModel, ArmParams
@@ -78,8 +81,8 @@ __all__ = ['C_M', 'L1Axis', 'L1Augmentation', 'L1Design', 'PayloadEstimate', 'Pa
 
 #: Longest interval an update accepts, s (:meth:`L1Augmentation.update`).
 MAX_DT_S = 1.0
-#: Intervals up to this many T_s are discretised at start-up (40 builds, ~20 ms an axis): a
-#: jittered stream and its 2× gaps never build at run time.
+#: Intervals up to this many T_s are discretised at start-up (40 builds): a jittered 500 Hz
+#: stream and its 2× gaps never build at run time; longer intervals build on first use.
 PREFILL_PERIODS = 2
 
 
@@ -103,6 +106,28 @@ class _Discrete(NamedTuple):
     fu_b: np.ndarray
 
 
+def _generators(g: L1Design) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The ZOH block generators [[A, B], [0, 0]] of the predictor (B = [predictor input | I],
+    so that its exponential also holds Φ(Δ) = ∫₀^Δ e^{A_m τ}dτ), the matched and the
+    unmatched filter."""
+    n = g.a_m.shape[0]
+    out = []
+    for a, b in ((g.a_m, np.hstack([g.predictor_input, np.eye(n)])),
+                 (g.matched_filter.a, g.matched_filter.b),
+                 (g.unmatched_filter.a, g.unmatched_filter.b)):
+        k = a.shape[0] + b.shape[1]
+        blk = np.zeros((k, k))
+        blk[:a.shape[0], :a.shape[0]] = a
+        blk[:a.shape[0], a.shape[0]:] = b
+        out.append(blk)
+    return tuple(out)
+
+
+def _split(e: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(e^{AΔ}, ∫₀^Δ e^{Aτ}dτ B) from the block exponential of an n-state system."""
+    return e[:n, :n], e[:n, n:]
+
+
 class L1Axis:
     """The L1 augmentation of one axis: predictor, adaptation, filter (module doc, steps 1–3)."""
 
@@ -117,9 +142,11 @@ class L1Axis:
                                                  * design.filter_bandwidth_rad_s)
         self._fm_c = design.matched_filter.c[0]
         self._fu_c = design.unmatched_filter.c[0]
-        self.table = StepTable(SampleGrid(design.t_s, max(MAX_DT_S, design.t_s)),
-                               self._discretise)
-        self.table.prefill(PREFILL_PERIODS * self.table.grid.steps_per_period)
+        grid = SampleGrid(design.t_s, max(MAX_DT_S, design.t_s))
+        self._powers = tuple(GridPowers(g, grid.quantum_s, grid.max_steps)
+                             for g in _generators(design))
+        self.table = StepTable(grid, self._discretise_on_grid)
+        self.table.prefill(PREFILL_PERIODS * grid.steps_per_period)
         self.reset()
 
     def reset(self) -> None:
@@ -135,16 +162,38 @@ class L1Axis:
         self._last = self.table.get(self.table.grid.steps_per_period)
 
     def _discretise(self, dt: float) -> _Discrete:
-        """Every matrix of one step of ``dt`` s (three matrix exponentials): built once per
-        grid interval by :attr:`table`."""
+        """Every matrix of one step of any ``dt`` s (three matrix exponentials): the exact
+        reference the grid's steps are compared with."""
         g = self.design
         a, b = zoh_matrices(g.a_m, g.predictor_input, dt)
         fm = g.matched_filter.zoh(dt)
         fu = g.unmatched_filter.zoh(dt)
+        gain = g.adaptation_gain if dt == g.t_s else g.adaptation_gain_for(dt)
+        return self._step_of(dt, a, b, gain, (fm.a, fm.b), (fu.a, fu.b))
+
+    def _discretise_on_grid(self, dt: float) -> _Discrete:
+        """The same matrices for a grid interval ``dt`` = m q (built once per m by
+        :attr:`table`) from the binary powers of :class:`~.sample_grid.GridPowers`: no matrix
+        exponential, a cost bounded whatever m (module doc, *irregular stamps*)."""
+        g, grid = self.design, self.table.grid
+        m = int(round(dt / grid.quantum_s))
+        pred, fm, fu = (p.exp(m) for p in self._powers)
+        n, n_in = g.a_m.shape[0], g.predictor_input.shape[1]
+        a, b, phi = pred[:n, :n], pred[:n, n:n + n_in], pred[:n, n + n_in:]
+        if dt == g.t_s:
+            gain = g.adaptation_gain
+        else:
+            gain = -np.linalg.solve(np.hstack([g.b_m, g.b_um]), np.linalg.solve(phi, a))
+        return self._step_of(dt, a, b, gain, _split(fm, g.matched_filter.a.shape[0]),
+                             _split(fu, g.unmatched_filter.a.shape[0]))
+
+    def _step_of(self, dt, a, b, gain, fm, fu) -> _Discrete:
+        """A :class:`_Discrete` from e^{A_m Δ}, its input matrix, K(Δ) and the filters'
+        (a, b) pairs."""
+        g = self.design
         b_all = np.hstack([g.b_m, g.b_um])
         unbias = np.linalg.solve(b_all, np.linalg.solve(a, b_all))
-        gain = g.adaptation_gain if dt == g.t_s else g.adaptation_gain_for(dt)
-        return _Discrete(a, b, gain, unbias, fm.a, fm.b[:, 0], fu.a, fu.b)
+        return _Discrete(a, b, gain, unbias, fm[0], fm[1][:, 0], fu[0], fu[1])
 
     def step(self, x: np.ndarray, r: float, dt: float) -> float:
         """Advance over ``dt`` s (on the sample grid: module doc, *irregular stamps*) to the

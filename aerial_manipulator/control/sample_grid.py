@@ -34,6 +34,21 @@ off by O(|Δ_q − Δ_i|/Δ_i) ≤ q/Δ_i relative. With the default q = T_s/:da
 that is ≤ 5 % at Δ = T_s, less at longer intervals, and nothing on an exact grid of T_s
 multiples: there Δ_q = Δ and the law is the exact ZOH one.
 
+Building an entry without a matrix exponential
+----------------------------------------------
+Intervals a stream visits beyond the start-up prefill (a 100 Hz stream on a 2 ms design, the
+longer interval after a shed or stale sample) are built while the node runs, so a build must
+be cheap and its cost must not depend on m. :class:`GridPowers` gives the ZOH block
+exponential of m quanta from factors kept since start-up: powers of one matrix commute, so
+
+.. math:: e^{G m q} = \\prod_{k:\\ \\text{bit } k \\text{ of } m} e^{G 2^k q}
+
+exactly in exact arithmetic, with ⌈log₂(M + 1)⌉ factors e^{G 2^k q} (``scipy.linalg.expm``,
+once each) and at most that many n×n products per m, whatever m; round-off adds ~n ε per
+product (measured: within 3e-14 of ``expm`` up to m = 10 000, ``test_control_sample_grid.py``).
+scipy's ``expm`` at run time was the cost to avoid: ~0.5 ms for the three of one build on a
+quiet host, and 10–100× that with OpenBLAS' threads on a loaded one.
+
 Memory: one table entry per distinct m visited; a stream with ±30 % jitter visits ~13 per
 T_s, a 100 Hz stream on a 2 ms design one more band around m = 5 · STEPS_PER_PERIOD.
 ROS-free; units seconds.
@@ -42,6 +57,9 @@ from __future__ import annotations
 
 import math
 from typing import Callable, Generic, TypeVar
+
+import numpy as np
+import scipy.linalg
 
 from aerial_manipulator.errors import InputError
 
@@ -139,3 +157,48 @@ class StepTable(Generic[T]):
     def advance(self, dt: float) -> T:
         """:meth:`SampleGrid.steps` then :meth:`get`: the entry for the next interval ``dt``."""
         return self.get(self.grid.steps(dt))
+
+
+class GridPowers:
+    """e^{G m q} for every whole m in 1 … ``max_steps`` from the binary powers e^{G 2^k q}
+    (module doc, *building an entry*).
+
+    Parameters
+    ----------
+    generator : (n, n) array_like
+        G (per second), e.g. the ZOH block [[A, B], [0, 0]].
+    quantum_s : float
+        q, s (> 0).
+    max_steps : int
+        Largest m asked for (≥ 1).
+
+    ``products`` counts the matrix products :meth:`exp` has formed: the run-time cost.
+    """
+
+    def __init__(self, generator, quantum_s: float, max_steps: int) -> None:
+        g = np.asarray(generator, dtype=float)
+        if g.ndim != 2 or g.shape[0] != g.shape[1] or not np.all(np.isfinite(g)):
+            raise InputError(f'generator must be a finite square matrix, got shape {g.shape}')
+        if not (math.isfinite(quantum_s) and quantum_s > 0.0):
+            raise InputError(f'quantum_s must be > 0 s, got {quantum_s!r}')
+        if int(max_steps) < 1:
+            raise InputError(f'max_steps must be >= 1, got {max_steps!r}')
+        self.max_steps = int(max_steps)
+        self._factors = [scipy.linalg.expm(g * (quantum_s * 2 ** k))
+                         for k in range(self.max_steps.bit_length())]
+        self.products = 0
+
+    def exp(self, m: int) -> np.ndarray:
+        """e^{G m q} (a new array), m in 1 … ``max_steps``."""
+        m = int(m)
+        if not 1 <= m <= self.max_steps:
+            raise InputError(f'm must be in 1 … {self.max_steps}, got {m}')
+        out = None
+        for k, factor in enumerate(self._factors):
+            if m >> k & 1:
+                if out is None:
+                    out = factor.copy()
+                else:
+                    out = out @ factor
+                    self.products += 1
+        return out
