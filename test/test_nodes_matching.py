@@ -242,3 +242,28 @@ def test_overflow_drops_the_oldest_instead_of_answering_it_without_inputs():
     assert out == [] and node.diag.events.count('match_overflow') == 2
     m.add_aux('a', 3 * MS, 'a3')
     assert [o[0] for o in out] == [3 * MS]
+
+
+def test_an_answer_of_the_graph_is_waited_for_only_under_simulated_time():
+    """``control/feedforward`` for accel_estimator_node (the graph's answer to tick k−1):
+    on a live clock tick k leaves when its other inputs are in, matched with the latest
+    answer that has arrived before t and no timeout counted; under simulated time it waits
+    for the answer to k−1 as any Need.BEFORE topic does (lockstep determinism)."""
+    for sim_time in (False, True):
+        node = _Node()
+        node.sim_time = sim_time
+        node.publishers = {'moment': 1, 'ff': 1}
+        m, out = _matcher(node, {'moment': Need.SAME, 'ff': Need.BEFORE}, answers=('ff',))
+        m.add_aux('ff', 1 * MS, 'ff1')
+        m.add_primary(2 * MS, 'imu2')
+        m.add_aux('moment', 2 * MS, 'm2')
+        m.add_primary(4 * MS, 'imu4')
+        m.add_aux('moment', 4 * MS, 'm4')          # ff's answer to 2 ms not in yet
+        if sim_time:
+            assert [o[0] for o in out] == [2 * MS]   # 4 ms waits for ff stamped >= 2 ms
+            m.add_aux('ff', 3 * MS, 'ff3')
+        assert [(o[0], o[2]['ff']) for o in out] == [
+            (2 * MS, (1 * MS, 'ff1')), (4 * MS, (3 * MS, 'ff3') if sim_time else (1 * MS, 'ff1'))]
+        assert not [e for e in node.diag.events if e.startswith('timeout')]
+    with pytest.raises(ValueError, match='answers'):
+        _matcher(_Node(), {'ff': Need.BEFORE}, answers=('other',))

@@ -34,7 +34,9 @@ like the moment, where the vehicle publishes it (``sim_node`` does: the radio de
 feedforward by a tick or two, and subtracting a different one than the firmware added
 re-opens the u_ff → θ̈̂ → u_ff loop, which then diverges under the payload scenario); else
 the latest ``control/feedforward`` stamped before that moment — the answer to an earlier
-tick. What is used is waited for (:mod:`.matching`) so lockstep runs stay deterministic;
+tick. What is used is waited for (:mod:`.matching`) so lockstep runs stay deterministic,
+except ``control/feedforward`` on a live clock: it is the graph's own answer to an earlier
+tick, matched from what has arrived, never waited for (the matcher's ``answers``);
 ``control/feedforward`` is not waited for while ``control/feedforward_applied`` has a
 publisher (it is not used then, and waiting would tie the estimate of tick k to the graph's
 answer to tick k−1: at 500 Hz on the wall clock one slow round trip then delays every tick
@@ -106,7 +108,8 @@ class AccelEstimatorNode(GraphNode):
         self.matcher = StampMatcher(self, {MOMENT: need, FEEDFORWARD: Need.BEFORE,
                                            APPLIED: need},
                                     self.on_matched, timeout_s=self.params.match_timeout_s,
-                                    substitutes={FEEDFORWARD: APPLIED})
+                                    substitutes={FEEDFORWARD: APPLIED},
+                                    answers=(FEEDFORWARD,))
         self.subscribe(Imu, 'imu', self.on_imu, nominal_rate_hz=1000.0, stale_after_s=0.1,
                        raw=True)
         for topic in (MOMENT, APPLIED):

@@ -18,6 +18,15 @@ topic is not waited for (``accel_estimator_node`` reads ``control/feedforward`` 
 the vehicle does not publish ``control/feedforward_applied``; waiting for both would chain
 the estimate of tick k to the graph's own answer to tick k−1).
 
+A topic may be an *answer of the graph* (``answers``): a node's output to an earlier primary
+sample (``control/feedforward`` for ``accel_estimator_node``, whose answer to tick k−1 waits
+for this node's own answer to k−1). Under simulated time it is waited for like any other
+(lockstep stays deterministic); under a live clock it is matched from what has arrived and
+never waited for: waiting would make every tick wait out one round trip through two other
+processes, which at 500 Hz is about a period, so one slow trip delays every tick after it
+(the matcher then falls behind and its timeouts become the latency). The firmware itself
+applies whichever answer it last received, so the latest one in is also the one in force.
+
 A topic whose sample was refused (:meth:`StampMatcher.refuse`: a wrong frame, a value out of
 range) counts as delivered up to that stamp: the sample it would have completed is released
 at once, with that topic missing (the node's fallback), instead of waiting out the timeout
@@ -126,13 +135,19 @@ class StampMatcher:
     substitutes : dict, optional
         Auxiliary topic → the topic that replaces it: not waited for while that one has
         publishers (still buffered and matched).
+    answers : iterable of str, optional
+        Auxiliary topics that are the graph's own answers to earlier primaries: waited for
+        only under simulated time (module doc).
     """
 
     def __init__(self, node, needs: dict[str, Need], on_ready: Callable, *,
                  timeout_s: float, primary_topic: str = 'imu',
-                 substitutes: dict[str, str] | None = None) -> None:
+                 substitutes: dict[str, str] | None = None, answers=()) -> None:
         self.node = node
         self.substitutes = dict(substitutes or {})
+        self.answers = frozenset(answers)
+        if not self.answers <= set(needs):
+            raise ValueError(f'answers {sorted(self.answers - set(needs))}: not auxiliary topics')
         for t, sub in self.substitutes.items():
             if t not in needs or sub not in needs:
                 raise ValueError(f'substitute {t} -> {sub}: both must be auxiliary topics')
@@ -210,6 +225,8 @@ class StampMatcher:
         """True while ``topic`` may still deliver what sample ``stamp_ns`` (whose predecessor
         is ``prev_stamp``) needs."""
         if topic in self._unread:
+            return False
+        if topic in self.answers and not self.node.clock_simulated():
             return False
         sub = self.substitutes.get(topic)
         if sub is not None and self._publishers(sub) > 0:
