@@ -40,6 +40,17 @@ from aerial_manipulator.harness.procs import ProcessError, ProcessGroup, graph_r
 LAST_DIAGNOSTICS: dict[str, str] = {}
 
 
+def rows_trajectory(rows, name: str, hold, t0: float) -> Trajectory:
+    """A :class:`Trajectory` from recorder rows of 17 columns (stamp s, position 3, rpy 3,
+    rpy reference 3, arm command 2, arm angles 2, augmentation, moment, thrust), the time
+    axis from ``t0``, the reference ``hold`` throughout."""
+    a = np.array(rows, dtype=float).reshape(-1, 17)
+    n = len(a)
+    return Trajectory(name, a[:, 0] - t0, a[:, 1:4], np.tile(hold, (n, 1)), a[:, 4:7],
+                      a[:, 7:10], a[:, 10:12], a[:, 12:14], a[:, 14], np.zeros(n),
+                      a[:, 15], a[:, 16])
+
+
 class _Recorder:
     """Truth and firmware state at every ground-truth sample (sim thread → list)."""
 
@@ -62,11 +73,7 @@ class _Recorder:
         backend._on_truth = on_truth
 
     def trajectory(self, name: str, hold, t0: float) -> Trajectory:
-        a = np.array(self.rows, dtype=float).reshape(-1, 17)
-        n = len(a)
-        return Trajectory(name, a[:, 0] - t0, a[:, 1:4], np.tile(hold, (n, 1)), a[:, 4:7],
-                          a[:, 7:10], a[:, 10:12], a[:, 12:14], a[:, 14], np.zeros(n),
-                          a[:, 15], a[:, 16])
+        return rows_trajectory(self.rows, name, hold, t0)
 
 
 def _ground_params(feedforward: str, l1: bool) -> dict[str, dict]:
@@ -78,15 +85,17 @@ def _ground_params(feedforward: str, l1: bool) -> dict[str, dict]:
     return out
 
 
-def _arm(probe: Node, spin, group: ProcessGroup) -> None:
-    """Arm through the bridge's ``arm`` service (the supervisor's arming request)."""
+def _arm(probe: Node, spin, group: ProcessGroup, on: bool = True) -> str:
+    """Arm (or disarm) through the bridge's ``arm`` service (the supervisor's arming
+    request); the bridge's reply message."""
     client = probe.create_client(SetBool, 'arm')
     wait_until(client.service_is_ready, spin=spin, timeout_s=30.0, what='the arm service',
                group=group)
-    future = client.call_async(SetBool.Request(data=True))
+    future = client.call_async(SetBool.Request(data=on))
     wait_until(future.done, spin=spin, timeout_s=15.0, what='arming', group=group)
     if not future.result().success:
-        raise ProcessError(f'arming refused: {future.result().message}')
+        raise ProcessError(f'arm({on}) refused: {future.result().message}')
+    return future.result().message
 
 
 def fly_bridge(*, context, out_dir: Path, feedforward: str, l1: bool, duration_s: float = 6.0,

@@ -25,7 +25,6 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_srvs.srv import SetBool
 
 from aerial_manipulator.firmware_app.native import FIRMWARE_DIR
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
@@ -35,7 +34,7 @@ from aerial_manipulator.sim.mission import FLIGHT_TEST_PAYLOAD_KG, flight_test_s
 from aerial_manipulator.nodes.virtual_crazyflie_node import VirtualCrazyflieNode
 from aerial_manipulator.sim.scenarios import Trajectory
 from aerial_manipulator.harness.procs import ProcessError, ProcessGroup, graph_ready, wait_until
-from crazyflie_flight import _ground_params
+from crazyflie_flight import _arm, _ground_params, rows_trajectory
 
 
 #: The facts of the last :func:`fly_bridge_sitl` (also after a failure): the 10 Hz trace of
@@ -67,22 +66,7 @@ class _Recorder:
                               0.0])
 
     def trajectory(self, name: str, hold, t0: float) -> Trajectory:
-        a = np.array(self.rows, dtype=float).reshape(-1, 17)
-        n = len(a)
-        return Trajectory(name, a[:, 0] - t0, a[:, 1:4], np.tile(hold, (n, 1)), a[:, 4:7],
-                          a[:, 7:10], a[:, 10:12], a[:, 12:14], a[:, 14], np.zeros(n),
-                          a[:, 15], a[:, 16])
-
-
-def _call_arm(probe, spin, group, on: bool) -> str:
-    client = probe.create_client(SetBool, 'arm')
-    wait_until(client.service_is_ready, spin=spin, timeout_s=30.0, what='the arm service',
-               group=group)
-    future = client.call_async(SetBool.Request(data=on))
-    wait_until(future.done, spin=spin, timeout_s=15.0, what='arming', group=group)
-    if not future.result().success:
-        raise ProcessError(f'arm({on}) refused: {future.result().message}')
-    return future.result().message
+        return rows_trajectory(self.rows, name, hold, t0)
 
 
 def _kill_bridge(hub, bridge, group: ProcessGroup, spin, watch_s: float = 4.0) -> dict:
@@ -96,6 +80,7 @@ def _kill_bridge(hub, bridge, group: ProcessGroup, spin, watch_s: float = 4.0) -
     end = time.monotonic() + 0.5               # the link's traffic before the kill
     while time.monotonic() < end:
         spin(0.01)
+    z_at_kill = float(hub.sim.ground_truth().position[2])
     bridge.popen.kill()
     group.procs.remove(bridge)
     end = time.monotonic() + watch_s
@@ -106,7 +91,7 @@ def _kill_bridge(hub, bridge, group: ProcessGroup, spin, watch_s: float = 4.0) -
     t_last = a[last][0]
     descent = next(t for t, _, _, vz in a[last:] if vz < -0.1)
     off = next(t for t, _, on, _ in a[last:] if not on)
-    return {'t_last_packet_s': t_last, 'descent_after_s': descent - t_last,
+    return {'z_at_kill_m': z_at_kill, 't_last_packet_s': t_last, 'descent_after_s': descent - t_last,
             'motors_off_after_s': off - t_last, 'motors_on_before_off': all(
                 on for t, _, on, _ in a[last:] if t < off - 0.02)}
 
@@ -189,7 +174,7 @@ def fly_bridge_sitl(*, context, out_dir: Path, feedforward: str, l1: bool,
                 spin(0.01)
                 trace(what)
 
-        facts['arm'] = _call_arm(probe, spin, group, True)
+        facts['arm'] = _arm(probe, spin, group, True)
         run_for(3.0, what='taking off')
         wait_until(lambda: (command(0.0), trace('climbing'), z() > hold[2] - 0.15)[2],
                    spin=spin, timeout_s=20.0, what='the take-off to the hold point', group=group)
@@ -215,7 +200,7 @@ def fly_bridge_sitl(*, context, out_dir: Path, feedforward: str, l1: bool,
             return duration_s
         run_for(hold[2] / LAND_RATE_M_S + 2.0, landing_t, what='landing')
         facts['landed_z_m'] = z()
-        facts['disarm'] = _call_arm(probe, spin, group, False)
+        facts['disarm'] = _arm(probe, spin, group, False)
         facts['hub'] = str(hub.stats)
     finally:
         group.stop()

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 import pytest
 
+from aerial_manipulator.harness.procs import ProcessError
 from aerial_manipulator.sim.config import load_sim_config
-from sitl_flight import fly_bridge_sitl
+from sitl_flight import LAST_FACTS, fly_bridge_sitl
 from sitl_support import needs_sitl
 
 pytestmark = [needs_sitl, pytest.mark.slow]
@@ -21,17 +22,30 @@ def test_bridge_killed_mid_hover_the_firmware_descends_and_stops_its_motors(ros_
     """SIGKILL of ``bridge_node`` at hover: no setpoint reaches the firmware any more, and its
     own supervisor (the app's level-and-descend, then the stop) acts on its timeouts, the
     model's 0.5 s and 2 s (``config/sim.yaml`` firmware). Timed from the hub's side at
-    every 10 ms ground-truth sample, from the last CRTP packet of the ground."""
-    _, facts = fly_bridge_sitl(context=ros_context, out_dir=tmp_path, feedforward='off',
-                               l1=False, kill_bridge=True)
+    every 10 ms ground-truth sample, from the last CRTP packet of the ground. On a loaded
+    host the ground graph's odometry can stall during the take-off (docs/sitl.md) and the
+    bridge's failsafe keeps the vehicle down: that flight is flown once more."""
+    for attempt in range(2):        # a second flight only if the first never reached hover
+        try:
+            _, facts = fly_bridge_sitl(context=ros_context, out_dir=tmp_path / str(attempt),
+                                       feedforward='off', l1=False, kill_bridge=True)
+            break
+        except ProcessError as exc:
+            if attempt or 'take-off' not in str(exc):
+                raise
+            print(f'no hover on the first flight ({exc}); trace {LAST_FACTS.get("trace")}')
     print(f"bridge killed: descent (v_z < -0.1 m/s) after {facts['descent_after_s']:.3f} s, "
           f"motors off after {facts['motors_off_after_s']:.3f} s")
+    assert facts['z_at_kill_m'] > 0.8, facts       # hovering (not in a failsafe landing)
     fw = load_sim_config().firmware
     # lower bounds: the last packet may be an extpose up to a setpoint period (50 ms) after
-    # the last setpoint; upper: the firmware's ticks run up to 10 % slow of the wall clock
-    # under load (docs/sitl.md), plus for the descent the time to reach 0.1 m/s (< 0.25 s)
+    # the last setpoint. Upper: the firmware's ticks run slow of the wall clock under load
+    # (0.896 s/s measured, docs/sitl.md: x 1.12), the last setpoint may wait in the
+    # firmware's socket queue behind the sensor stream (the link patch: + 0.1 s), and for
+    # the descent the time to reach 0.1 m/s (+ 0.25 s)
+    stretch, queue_s = 1.12, 0.1
     assert fw.setpoint_timeout_s - 0.05 < facts['descent_after_s'] \
-        < fw.setpoint_timeout_s * 1.1 + 0.25
+        < fw.setpoint_timeout_s * stretch + queue_s + 0.25
     assert fw.motors_off_timeout_s - 0.05 < facts['motors_off_after_s'] \
-        < fw.motors_off_timeout_s * 1.1
+        < fw.motors_off_timeout_s * stretch + queue_s
     assert facts['motors_on_before_off']        # it descended under power, then stopped
