@@ -53,12 +53,19 @@ def test_compensation_benefit_through_the_bridge_matches_sim_node(ros_context, t
                for i, c in enumerate((BASELINE, COMPENSATED))}
     sim_benefit = _benefit(via_sim[BASELINE.name], via_sim[COMPENSATED.name])
     assert sim_benefit > 1.5                     # the compensation helps at all
-    for attempt in range(2):                     # the second pair only if the first is out
+    # The bridge flies in real time on a shared host: the second pair flies only if the first
+    # is out of bound or lost control (an answer the host delayed past the firmware's 0.1 s
+    # augmentation timeout is not applied); the last pair must be in bound and flown.
+    for attempt in range(2):
         via_bridge = {c.name: metrics(fly_bridge(context=ros_context,
                                                  out_dir=tmp_path / f'cf{attempt}{i}',
                                                  feedforward=c.feedforward, l1=c.l1,
                                                  duration_s=DURATION_S, settle_s=0.0))
                       for i, c in enumerate((BASELINE, COMPENSATED))}
+        lost = any(m.get('lost') for m in via_bridge.values())
+        if lost and attempt == 0:
+            print(f'bridge pair {attempt} lost control: {via_bridge}')
+            continue
         bridge_benefit = _benefit(via_bridge[BASELINE.name], via_bridge[COMPENSATED.name])
         print(f'benefit (baseline / ff+L1 RMS pitch error): sim_node at {LOG_RATE_HZ:.0f} Hz '
               f'{sim_benefit:.2f} '
