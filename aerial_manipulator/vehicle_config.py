@@ -10,6 +10,9 @@ Units are SI and in the key names. Angles are rad. The inertia convention is the
            -I_{xz} & 0 & I_{zz} \\end{bmatrix}, \\qquad I_{xz} = \\int x z \\, dm
 
 which is the form under which the thesis' pitch equation (3.5.1) keeps its ``+I_xz (r^2 - p^2)``.
+
+Over 400 lines: one dataclass per YAML section, all in one file, so the whole build's schema
+is read in one place.
 """
 from __future__ import annotations
 

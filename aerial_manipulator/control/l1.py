@@ -58,6 +58,9 @@ is not known yet.)
 The output is a body moment (u_φ, u_θ, u_ψ), N·m, zero on axes not configured, to be added to
 the baseline moment before mixing. Cross-coupling (I_xz, gyroscopic terms) is not in the
 per-axis model: it is part of what σ̂ absorbs.
+
+Over 400 lines: the per-axis law and the payload estimate built on its σ̂ share the
+axis state and its derivation.
 """
 from __future__ import annotations
 

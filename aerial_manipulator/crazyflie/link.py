@@ -12,6 +12,9 @@ Link loss is declared when cflib reports it or when nothing arrived for ``link_t
 cflib's ``close_link`` zero-thrust setpoint (that would stop the motors of a vehicle whose
 link only stalled) and reconnects with exponential backoff, downloading the TOCs from the
 cache directory when their CRC matches.
+
+Over 400 lines: the connection's life (connect, TOCs, log blocks, the vehicle check, loss and
+reconnection) shares one manager thread's state; split, it would be passed between modules.
 """
 from __future__ import annotations
 
