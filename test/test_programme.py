@@ -35,9 +35,9 @@ def _at(headless, t):
     return idx
 
 
-def _ros(ctx, mission: str, stop_s: float | None = None):
+def _ros(ctx, mission: str, stop_s: float | None = None, executor: str = 'single'):
     seg = {s.mission: s for s in pg.programme(_landed())}[mission]
-    return fly_in_process(Configuration.of(seg.scenario), context=ctx,
+    return fly_in_process(Configuration.of(seg.scenario), context=ctx, executor=executor,
                           duration_s=seg.scenario.duration_s, stop_s=stop_s, mission=mission,
                           payload_kg=seg.scenario.payload_kg,
                           control_rate_hz=seg.control_rate_hz, stop_on_crash=False).trajectory
@@ -106,6 +106,27 @@ def test_baseline_trial_with_payload_over_the_graph_equals_the_headless_trial(ro
     n = len(idx)
     np.testing.assert_allclose(ros.position[:n], head.position[idx], rtol=0, atol=1e-9)
     np.testing.assert_allclose(ros.rpy[:n], head.rpy[idx], rtol=0, atol=1e-9)
+
+
+def test_all_six_trials_over_the_graph_within_10_percent_of_headless(ros_context):
+    """The six 5.2 trials through the graph (sim_node at the logs' 100 Hz, feedforward_node
+    matching each sample with the mission's command of its tick; all nodes in this process,
+    lockstep, the lean executor and in-process delivery as ``composed``) against the
+    headless runs: RMS pitch error and peak position error each within 10 % (the flight
+    table's tolerance). Measured: the baselines equal; static and full 0.96-0.99x on RMS
+    pitch, 0.955-0.978x on peak position (ROS lower: sim_node publishes the log samples at
+    once, the headless graph hears them after the 4 ms downlink)."""
+    bad = []
+    for i in range(1, 7):
+        ros = metrics(_ros(ros_context, f'trial{i}', executor='lean'))
+        head = metrics(_headless(f'trial{i}'))
+        for key in ('rms_pitch_error_deg', 'peak_position_error_m'):
+            ratio = ros[key] / head[key]
+            print(f'trial{i} {key}: ROS {ros[key]:.4f} headless {head[key]:.4f} ({ratio:.3f})')
+            if not 0.9 <= ratio <= 1.1:
+                bad.append(f'trial{i} {key}: ROS {ros[key]:.4f} vs {head[key]:.4f}')
+        assert not ros['lost'], f'trial{i}'
+    assert not bad, bad
 
 
 def test_report_and_figure_of_the_programme(tmp_path):

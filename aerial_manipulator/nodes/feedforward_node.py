@@ -26,10 +26,11 @@ as ``event.accel_fallback``. Zero rather than a backward difference of the gyro:
 difference amplifies gyro noise by 1/dt (thesis fig. 3.3) straight into the torque, while
 zero only drops the M·θ̈ coupling term, which is small and bounded. The arm command is the
 latest one received (a held set-point) — or, with ``match_command`` (lockstep runs, where
-sim_node's mission publishes a command stamped t_k every tick), the latest stamped before t,
-waited for like θ̈ (:data:`~.matching.Need.BEFORE`): over DDS the command of t_k and the imu
-of t_{k+1} travel on different topics, and a command that came after its imu sample, or not
-at all, would make the same run differ (so the matched subscription is reliable). The servo
+sim_node's mission publishes a command stamped t_k every tick, before that tick's samples),
+the latest stamped at or before t, waited for like θ̈ (:data:`~.matching.Need.UP_TO`): the
+command a real ground station holds when the sample of t reaches it. Over DDS the command
+and the imu travel on different topics, and a command that came after its imu sample, or
+not at all, would make the same run differ (so the matched subscription is reliable). The servo
 estimator is stepped by the imu stamps' dt. After a gap longer than ``max_gap_s`` the servo
 estimate restarts at the command (settled: the servo reaches a set-point within ~0.3 s).
 
@@ -80,9 +81,9 @@ class FeedforwardParams(NodeParams):
                                    'accelerometer).', choices=GRAVITY_REFERENCES)
     max_gap_s: float = param(0.5, 'A longer gap between imu samples restarts the servo '
                              'estimate at the command, s.', lo=0.001, hi=1.0)
-    match_command: bool = param(False, 'Use the arm command stamped before each imu sample, '
-                                'waited for (lockstep: a command every tick); off: the '
-                                'latest received.', read_only=True)
+    match_command: bool = param(False, 'Use the arm command stamped at or before each imu '
+                                'sample, waited for (lockstep: a command every tick); off: '
+                                'the latest received.', read_only=True)
     follow_payload_estimate: bool = param(
         False, 'Model payload_mass + the l1/payload_mass estimate (geometric L1), reached at '
         '0.05 kg/s, whenever its 1-sigma is at most follow_max_sigma_kg.', read_only=True)
@@ -109,7 +110,7 @@ class FeedforwardNode(GraphNode):
         self.pub_js = self.create_publisher(JointState, 'arm/joint_states', COMMAND_QOS)
         needs = {ACCEL: Need.SAME}
         if self.params.match_command:
-            needs[COMMAND] = Need.BEFORE
+            needs[COMMAND] = Need.UP_TO
         self.matcher = StampMatcher(self, needs, self.on_matched,
                                     timeout_s=self.params.accel_timeout_s)
         # matched commands are waited for: reliable, so a lost one is sent again (the

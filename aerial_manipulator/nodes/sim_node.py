@@ -48,7 +48,8 @@ the subscriptions it has and wants (every ``lockstep_timeout_s``; ``value.hold.w
 ``/diagnostics``).
 
 Missions (``mission``): :mod:`aerial_manipulator.sim.mission`. A mission owns the commands:
-sim_node then publishes ``cmd/pose`` / ``arm/command`` itself and does not subscribe to them.
+sim_node then publishes ``cmd/pose`` / ``arm/command`` itself (those of tick t stamped t,
+before the samples of t) and does not subscribe to them.
 ``/clock`` goes out at ``clock_rate_hz`` (100 Hz; the graph's nodes are driven by their inputs,
 not by timers, and each ``/clock`` costs every ``use_sim_time`` node a callback).
 
@@ -196,6 +197,7 @@ class SimNode(GraphNode):
         self._last_aug_ns = {'ff': -1, 'l1': -1}
         self._pending_mocap = ()
         self._advance_due = False   # a step queued behind the in-process deliveries
+        self._arm_cmd_cdr = None    # the mission's latest arm/command (the held first tick's)
         self._make_io()
         self._expect = [self.resolve_topic_name(t.strip())
                         for t in p.lockstep_expect.split(',') if t.strip()]
@@ -218,7 +220,8 @@ class SimNode(GraphNode):
             self.steady_timer(min(p.lockstep_timeout_s, 0.2), self._watchdog)
         else:
             self.steady_timer(self.period_ns * 1e-9 / p.real_time_factor, self._paced)
-        self._step_and_publish()   # the first published tick is t_1 (a zero stamp is invalid)
+        self._mission_commands()   # t = 0: to the vehicle only (a zero stamp is invalid)
+        self._step_and_publish()   # the first published tick is t_1
 
     # ------------------------------------------------------------------ set-up
     def _build_simulator(self, p: SimNodeParams) -> None:
@@ -345,7 +348,7 @@ class SimNode(GraphNode):
 
     # ------------------------------------------------------------------ ticking
     def _advance(self) -> None:
-        """Close the open tick: mission commands at t_k, physics to t_{k+1}, publish it."""
+        """Close the open tick t_k: physics to t_{k+1}, its mission commands, publish it."""
         self._advance_due = False
         if self._started:
             self._step_and_publish()
@@ -359,9 +362,12 @@ class SimNode(GraphNode):
         self._advance()
 
     def _step_and_publish(self) -> None:
-        self._mission_commands()
+        """Step to the next tick t, then the mission's commands of t (to the vehicle, and
+        ``arm/command`` stamped t), then the samples of t: the graph answering the samples of
+        t knows the command the ground station issued at t, as a real one would."""
         self._pending_mocap = self.sim.step(self._steps).mocap
         self.tick += 1
+        self._mission_commands()
         self._publish_tick()
 
     def _publish_tick(self) -> None:
@@ -396,8 +402,10 @@ class SimNode(GraphNode):
                 self._started = True
                 if self.gate.complete():
                     self._kick.reset()
-            else:
-                self._publish_samples(first)   # late subscribers get the first tick again
+            else:   # late subscribers get the first tick again, its command first
+                if self._arm_cmd_cdr is not None:
+                    self.pub_arm_cmd.publish(self._arm_cmd_cdr)
+                self._publish_samples(first)
             return
         sent = self._sent_at.get(self.tick * self.period_ns)
         if sent is not None and time.perf_counter() - sent > self.params.lockstep_timeout_s:
@@ -446,7 +454,8 @@ class SimNode(GraphNode):
             if td is not None and not td.done and td.update(t, self.sim.ground_truth().position[2]):
                 self.sim.arm(False)
         if stamp_ns > 0:   # a zero stamp is "unstamped" to the graph
-            self.pub_arm_cmd.publish(cv.joint_state_cdr(stamp_ns, cmd))
+            self._arm_cmd_cdr = cv.joint_state_cdr(stamp_ns, cmd)
+            self.pub_arm_cmd.publish(self._arm_cmd_cdr)
         if sc.payload_kg > 0.0 and abs(t - sc.payload_time_s) < 0.5 * self.period_ns * 1e-9:
             self.sim.set_payload(sc.payload_kg)
 

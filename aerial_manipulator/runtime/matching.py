@@ -11,7 +11,11 @@ auxiliary topic has delivered what the sample needs:
 * ``Need.BEFORE`` — the latest auxiliary sample stamped before t, which is final once one
   stamped at or after the previous primary stamp has arrived (``control/moment`` and
   ``control/feedforward`` for ``accel_estimator_node``: the moment that acted over the
-  interval ending at t).
+  interval ending at t);
+* ``Need.UP_TO`` — the latest auxiliary sample stamped at or before t, final once one
+  stamped at or after t has arrived (``arm/command`` for ``feedforward_node`` in lockstep:
+  the command the ground station has issued by the sample's time, as a real ground station
+  holds its own latest command when a log block arrives).
 
 A topic may name a *substitute* (``substitutes``): while the substitute has publishers the
 topic is not waited for (``accel_estimator_node`` reads ``control/feedforward`` only when
@@ -77,6 +81,7 @@ CLOCK_WINDOW_NS = int(CLOCK_WINDOW_S * 1e9)
 class Need(enum.Enum):
     SAME = 'same'
     BEFORE = 'before'
+    UP_TO = 'up_to'
 
 
 class StampBuffer:
@@ -218,7 +223,7 @@ class StampMatcher:
         refused = self._refused.get(topic)
         if refused is not None and (latest is None or refused > latest):
             latest = refused
-        if self.needs[topic] is Need.SAME:
+        if self.needs[topic] is not Need.BEFORE:   # SAME, UP_TO: one stamped at or after t
             done = latest is not None and latest >= stamp_ns
         else:
             done = prev_stamp is None or (latest is not None and latest >= prev_stamp)
@@ -275,7 +280,7 @@ class StampMatcher:
                 v = buf.exact(stamp)
                 hit = (stamp, v) if v is not None else None
             else:
-                hit = buf.last_before(stamp)
+                hit = buf.last_before(stamp, inclusive=need is Need.UP_TO)
             matched[t] = hit
             if hit is None:
                 missing.append(t)
