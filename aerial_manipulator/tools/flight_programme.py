@@ -4,12 +4,14 @@ For each segment of :func:`aerial_manipulator.sim.programme.programme` — take-
 5.2 trials, the 5.1.3 L1 pick-up, landing — it starts the graph in lockstep
 (:func:`aerial_manipulator.harness.graph_run.fly`: ``sim_node`` flying the segment's mission,
 ``feedforward_node`` with the trial's mode, modelled payload and gravity form, ``l1_node``
-for the L1 trial), records it to a bag, flies the same scenario headless
-(:func:`aerial_manipulator.sim.scenarios.run_scenario`, the reference the chapter-5 tests
-assert) and prints one progress line. Then it writes ``OUT/programme.md`` (the metrics
-table, ROS and headless side by side, and the take-off / landing checks) and one
-three-panel figure per segment, ``OUT/<mission>.png``, in the thesis' panel order:
-manipulator command, pitch response, translation response.
+for the L1 trial), records it to a bag, and prints one progress line beside the same
+scenario flown headless (:func:`aerial_manipulator.sim.scenarios.run_scenario`, the
+reference the chapter-5 tests assert). The headless references and the figures are made in
+one worker process while the graph flies: they need nothing of the graph but its
+trajectory, and the graph's lockstep leaves a core partly idle. Then it writes
+``OUT/programme.md`` (the metrics table, ROS and headless side by side, and the take-off /
+landing checks) and one three-panel figure per segment, ``OUT/<mission>.png``, in the
+thesis' panel order: manipulator command, pitch response, translation response.
 """
 from __future__ import annotations
 
@@ -31,20 +33,24 @@ class SegmentResult:
     segment: pg.Segment
     ros: object
     headless: object
-    wall_s: float
+    wall_s: float   # the graph run's
     bag_dir: Path | None
+    figure: object = None   # the figure being drawn by the pool (a Future of figure_job)
 
 
-def fly_programme(args, ctx, progress: Callable[[str], None]) -> list[SegmentResult]:
+def fly_programme(args, ctx, progress: Callable[[str], None], pool=None) -> list[SegmentResult]:
     """Fly every segment, or those of ``args.segments`` (``args``: out, seed, composed, no_bag,
-    segments: a tuple of mission names or None for all); ``ctx`` an rclpy Context."""
-    from aerial_manipulator.sim.config import load_sim_config
+    segments: a tuple of mission names or None for all); ``ctx`` an rclpy Context.
+
+    The headless references are flown by ``pool`` (a ``concurrent.futures`` executor, e.g.
+    :func:`reference_pool`'s worker process) while the graph flies, all submitted first and
+    collected segment by segment, and each segment's figure is drawn there as soon as both
+    runs are in (``SegmentResult.figure``); without a pool, references here after each
+    graph run and no figures."""
     from aerial_manipulator.harness.graph_run import Configuration, fly
-    from aerial_manipulator.vehicle_config import load_vehicle_config
-    v, s = load_vehicle_config(), load_sim_config()
-    segs = pg.programme(s.physics.landing_gear_height_m)
-    if getattr(args, 'segments', None):
-        segs = [seg for seg in segs if seg.mission in args.segments]
+    segs = _segments(args)
+    refs = {seg.mission: pool.submit(headless_reference, seg.mission, args.seed)
+            for seg in segs} if pool is not None else {}
     out = []
     for i, seg in enumerate(segs, 1):
         sc = dataclasses.replace(seg.scenario, seed=args.seed)
@@ -53,12 +59,44 @@ def fly_programme(args, ctx, progress: Callable[[str], None]) -> list[SegmentRes
                 duration_s=sc.duration_s, seed=args.seed, payload_kg=sc.payload_kg,
                 composed=args.composed, bag=not args.no_bag, mission=seg.mission,
                 control_rate_hz=seg.control_rate_hz, stop_on_crash=False)
-        ref = run_scenario(v, s, sc)
-        res = SegmentResult(seg, r.trajectory, ref, time.perf_counter() - t0, r.bag_dir)
-        progress(f'[{i}/{len(segs)}] {seg.mission:9s} {sc.name}: {r.sim_s:.1f} s of sim time in '
-                 f'{res.wall_s:.1f} s; {_summary(res)}')
+        t1 = time.perf_counter()
+        ref, ref_s = (refs[seg.mission].result() if refs
+                      else headless_reference(seg.mission, args.seed))
+        res = SegmentResult(seg, r.trajectory, ref, t1 - t0, r.bag_dir)
+        waited = time.perf_counter() - t1
+        if pool is not None:
+            res.figure = pool.submit(figure_job, seg.mission, res.ros, ref,
+                                     args.out / f'{seg.mission}.png')
+        progress(f'[{i}/{len(segs)}] {seg.mission:9s} {sc.name}: {r.sim_s:.1f} s of sim time '
+                 f'in {res.wall_s:.1f} s (headless {ref_s:.1f} s'
+                 + (f', waited {waited:.1f} s' if refs else '') + f'); {_summary(res)}')
         out.append(res)
     return out
+
+
+def _segments(args) -> list[pg.Segment]:
+    segs = pg.programme(_landed_z())
+    if getattr(args, 'segments', None):
+        segs = [seg for seg in segs if seg.mission in args.segments]
+    return segs
+
+
+def headless_reference(mission: str, seed: int) -> tuple[object, float]:
+    """The programme segment ``mission`` flown headless with seed ``seed``: its Trajectory
+    and the wall seconds it took (picklable arguments: a worker process can run it)."""
+    from aerial_manipulator.sim.config import load_sim_config
+    from aerial_manipulator.vehicle_config import load_vehicle_config
+    t0 = time.perf_counter()
+    sc = dataclasses.replace(pg.programme_scenario(mission, _landed_z()), seed=seed)
+    return run_scenario(load_vehicle_config(), load_sim_config(), sc), time.perf_counter() - t0
+
+
+def reference_pool():
+    """One worker process (spawned: this process has rclpy and DDS threads running) for the
+    headless references and the figures, beside the graph's own processes."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+    return ProcessPoolExecutor(max_workers=1, mp_context=multiprocessing.get_context('spawn'))
 
 
 def _summary(res: SegmentResult) -> str:
@@ -155,13 +193,27 @@ def _height_panel(ax, tr, ref) -> None:
     ax.set(ylabel='height (m)', title='translation response (height)')
 
 
+def figure_job(mission: str, ros, headless, path: Path) -> float:
+    """:func:`write_figure` for segment ``mission`` (picklable arguments, for the worker);
+    returns its wall seconds."""
+    t0 = time.perf_counter()
+    seg = {s.mission: s for s in pg.programme(_landed_z())}[mission]
+    write_figure(SegmentResult(seg, ros, headless, 0.0, None), path)
+    return time.perf_counter() - t0
+
+
 def run(args, ctx, progress: Callable[[str], None]) -> int:
-    """Fly the programme, write the report and figures; 0 unless a trial lost control."""
-    results = fly_programme(args, ctx, progress)
-    text = report(results)
-    (args.out / 'programme.md').write_text(text)
-    for r in results:
-        write_figure(r, args.out / f'{r.segment.mission}.png')
+    """Fly the programme, write the report and figures; 0 unless a trial lost control.
+    The headless references and the figures are made in a worker process while the graph
+    flies (:func:`reference_pool`)."""
+    with reference_pool() as pool:
+        results = fly_programme(args, ctx, progress, pool)
+        t0 = time.perf_counter()
+        text = report(results)
+        (args.out / 'programme.md').write_text(text)
+        drawn = sum(r.figure.result() for r in results)
+    progress(f'figures: {drawn:.1f} s of drawing in the worker, '
+             f'{time.perf_counter() - t0:.1f} s waited for them at the end')
     progress('\n' + text)
     lost = [r.segment.mission for r in results
             if not r.segment.scenario.start_landed and not r.segment.scenario.disarm_on_touchdown
@@ -171,4 +223,3 @@ def run(args, ctx, progress: Callable[[str], None]) -> int:
     progress(f'wrote {args.out / "programme.md"}, {len(results)} figures '
              f'{args.out}/<segment>.png' + ('' if args.no_bag else f', bags {args.out}/*/bag'))
     return 1 if lost else 0
-
