@@ -1,6 +1,7 @@
 """The main job as a user runs it: ``python3 run.py flight`` (README's first command), real
 runs checked by what they write — the flight programme (some of its segments: the whole
-programme takes ~5 minutes here) and the three-configuration swing test (``--swing``)."""
+programme takes ~2 minutes here, docs/thesis_ch5.md) and the three-configuration swing test
+(``--swing``)."""
 from __future__ import annotations
 
 import re
