@@ -90,6 +90,22 @@ def test_same_waits_for_the_sample_stamped_t_and_before_for_the_latest_before_t(
     assert out[1][2] == {'a': (4 * MS, 'a4'), 'b': (3 * MS, 'b3')} and out[1][3] == []
 
 
+def test_up_to_waits_for_a_sample_at_or_after_t_and_takes_the_latest_at_or_before_t():
+    """Need.UP_TO (feedforward_node's lockstep arm command): the command stamped t itself
+    when it comes, and a sample stamped 1 ms before t is not enough to release t."""
+    node = _Node()
+    node.publishers = {'cmd': 1}
+    m, out = _matcher(node, {'cmd': Need.UP_TO})
+    m.add_aux('cmd', 1 * MS, 'c1')
+    m.add_primary(2 * MS, 'imu2')
+    assert out == []                               # c(2) may still come
+    m.add_aux('cmd', 2 * MS, 'c2')
+    assert out == [(2 * MS, 'imu2', {'cmd': (2 * MS, 'c2')}, [])]
+    m.add_primary(4 * MS, 'imu4')
+    m.add_aux('cmd', 5 * MS, 'c5')                 # past t: the latest at or before t is final
+    assert out[1] == (4 * MS, 'imu4', {'cmd': (2 * MS, 'c2')}, [])
+
+
 def test_a_topic_without_publishers_is_not_waited_for():
     node = _Node()
     m, out = _matcher(node, {'a': Need.SAME})
