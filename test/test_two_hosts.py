@@ -102,13 +102,21 @@ def test_dds_latency_through_the_relay_is_the_added_delay(tmp_path, ros_domain):
 
 # ---------------------------------------------------------------------- the split closed loop
 def _headless(feedforward: str):
+    """The mission headless, its in-process graph given the arm command of each tick's own
+    time, as feedforward_node gets it in lockstep (sim_node publishes the command of t
+    before the samples of t); run_scenario's graph takes the one of the tick before (2 ms)."""
+    from aerial_manipulator.sim.graph import InProcessGraph
     from aerial_manipulator.sim.mission import flight_test_scenario
     from aerial_manipulator.sim.config import default_sim_config_path, load_sim_config
     from aerial_manipulator.sim.scenarios import run_scenario
     from aerial_manipulator.vehicle_config import load_vehicle_config
-    return run_scenario(load_vehicle_config(), load_sim_config(default_sim_config_path()),
-                        flight_test_scenario(duration_s=4.0, feedforward=feedforward,
-                                             payload_kg=0.0))
+    sc = flight_test_scenario(duration_s=4.0, feedforward=feedforward, payload_kg=0.0)
+
+    class CommandAtTick(InProcessGraph):
+        def process(self, sim, out, arm_command) -> None:
+            super().process(sim, out, sc.arm(sim.time_s))
+    return run_scenario(load_vehicle_config(), load_sim_config(default_sim_config_path()), sc,
+                        graph_factory=CommandAtTick)
 
 
 @pytest.fixture(scope='module')
