@@ -13,8 +13,7 @@ file lock lets parallel callers (tests, nodes) share one build.
 Where things are found (environment variables override):
 
 * the archive: ``AERIAL_MANIPULATOR_THIRD_PARTY`` (a folder), else ``shared/third_party``
-  beside or above the package's checkout (``/work/shared/third_party`` for a worktree in
-  ``/work``);
+  beside or above the package's checkout;
 * the cache: ``AERIAL_MANIPULATOR_CACHE``, else ``~/.cache/aerial_manipulator``; builds go to
   ``<cache>/sitl/<key>/``.
 
