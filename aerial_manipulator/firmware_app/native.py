@@ -52,24 +52,29 @@ def compiler() -> str:
     return cc
 
 
-def build_library(vehicle=None, *, out_dir: str | os.PathLike | None = None) -> Path:
+def build_library(vehicle=None, *, out_dir: str | os.PathLike | None = None,
+                  name: str = 'amlaw', extra_sources=(), extra_flags=(),
+                  extra_inputs=()) -> Path:
     """Compile the law with the header of ``vehicle`` — a loaded
     :class:`~aerial_manipulator.vehicle_config.VehicleConfig` (overrides included), a YAML
     path, or None for config/vehicle.yaml; returns the shared library's path (cached by
-    content)."""
+    content). A library that links the law into more host code (the compiled simulator loop)
+    names itself ``name`` and adds ``extra_sources`` (paths under firmware/), compiler/linker
+    ``extra_flags`` and ``extra_inputs`` (files its build depends on, hashed into the key)."""
     cfg = vehicle if hasattr(vehicle, 'baseline_pi') else load_vehicle_config(vehicle)
     header = render_header(cfg)
     sources = [FIRMWARE_DIR / s for s in source_list('AM_LAW_SOURCES')]
-    sources += [FIRMWARE_DIR / s for s in HOST_SOURCES]
+    sources += [FIRMWARE_DIR / s for s in (*HOST_SOURCES, *extra_sources)]
     includes = [FIRMWARE_DIR / d for d in source_list('AM_INCLUDE_DIRS')]
     cc = compiler()
     digest = hashlib.sha256(header.encode())
-    digest.update(' '.join((cc,) + CFLAGS).encode())
-    for path in sorted(sources) + sorted(p for d in includes for p in d.glob('*.h')):
+    digest.update(' '.join((cc,) + CFLAGS + tuple(extra_flags)).encode())
+    inputs = sorted(p for d in includes for p in d.glob('*.h')) + [Path(p) for p in extra_inputs]
+    for path in sorted(sources) + inputs:
         digest.update(path.name.encode() + path.read_bytes())
     key = digest.hexdigest()[:16]
     out = Path(out_dir) if out_dir is not None else cache_dir() / 'native'
-    lib = out / f'libamlaw-{key}.so'
+    lib = out / f'lib{name}-{key}.so'
     if lib.exists():
         return lib
     out.mkdir(parents=True, exist_ok=True)
@@ -77,7 +82,7 @@ def build_library(vehicle=None, *, out_dir: str | os.PathLike | None = None) -> 
         (Path(tmp) / 'am_vehicle_config.h').write_text(header)
         target = Path(tmp) / lib.name
         cmd = [cc, *CFLAGS, *(f'-I{d}' for d in includes), f'-I{tmp}',
-               *map(str, sources), '-lm', '-o', str(target)]
+               *map(str, sources), *extra_flags, '-lm', '-o', str(target)]
         done = subprocess.run(cmd, capture_output=True, text=True)
         if done.returncode != 0:
             raise ConfigError(f'host build of the firmware law failed ({" ".join(cmd)}):\n'

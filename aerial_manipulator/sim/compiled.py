@@ -1,0 +1,409 @@
+"""The simulator with its whole vehicle loop compiled (``firmware_impl='compiled'``).
+
+:class:`CompiledSimulator` is a :class:`~aerial_manipulator.sim.simulator.Simulator` — same
+API, same behaviour — whose :meth:`step` runs ``firmware/host/am_sim_loop.c``
+(:mod:`.loop_native`) for all ``n`` physics steps in one call: radio uplink delivery, Vicon
+poses, IMU samples, the onboard estimator, the supervisor and the C law of ``firmware/src/law``
+at 500 Hz (the ``firmware_impl='c'`` model: float32 law, double estimator), motor lag, servo
+law, 100 Hz logs into the downlink, ``mj_step`` and the Vicon capture. Python acts only between
+calls: commands go into the C uplink (``set_*``), and the call's IMU samples, delivered poses
+and delivered logs come back as lazy sequences (an item becomes an
+:class:`~.sensors.ImuSample` / :class:`~.sensors.MocapPose` / :class:`~.firmware.Telemetry`
+when read).
+
+Reference: ``Simulator(..., firmware_impl='c')`` flies the same models in Python; the noise
+comes from the same seeded streams (``SeedSequence(seed).spawn(2)``, drawn by numpy in the
+same 4096-row blocks and handed to the loop), so the same seed and commands give the same
+trajectory (test/test_sim_compiled.py bounds the difference).
+
+:meth:`step_external` (a firmware outside the simulator, SITL) is not offered: use
+``firmware_impl`` 'python'.
+"""
+from __future__ import annotations
+
+import ctypes as C
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from aerial_manipulator.checks import finite_scalar
+from aerial_manipulator.errors import ConfigError, InputError
+from aerial_manipulator.firmware_app import claw
+from aerial_manipulator.model.manipulator import GRAVITY_M_S2
+from aerial_manipulator.sim import loop_native as native
+from aerial_manipulator.sim.firmware import STATES, Telemetry
+from aerial_manipulator.sim.physics import Plant
+from aerial_manipulator.sim.sensors import Imu, ImuSample, MocapPose
+from aerial_manipulator.sim.simulator import Simulator, StepOutput, _finite_floats
+
+BLOCK = 4096        # noise rows per draw, as sensors.NoiseBlock
+CAPACITY = 4096     # rows of each output buffer
+_KINDS = {'position': 0, 'attitude': 1, 'arm': 2, 'ff': 3, 'l1': 4}
+
+
+class _Rows(Sequence):
+    """Rows of floats shown as objects built on access (``make(row)``)."""
+
+    __slots__ = ('_rows', '_make')
+
+    def __init__(self, rows: list, make) -> None:
+        self._rows, self._make = rows, make
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self._make(r) for r in self._rows[i]]
+        return self._make(self._rows[i])
+
+    def __iter__(self):
+        return map(self._make, self._rows)
+
+    def __repr__(self) -> str:
+        return repr(list(self))
+
+
+def _imu(r) -> ImuSample:
+    return ImuSample(r[0], (r[1], r[2], r[3]), (r[4], r[5], r[6]))
+
+
+def _pose(r) -> MocapPose:
+    return MocapPose(r[0], (r[1], r[2], r[3]), (r[4], r[5], r[6], r[7]))
+
+
+def _telemetry(r) -> Telemetry:
+    v = [tuple(r[i:i + 3]) for i in range(8, 26, 3)]
+    return Telemetry(r[0], tuple(r[1:4]), tuple(r[4:8]), *v, r[26], tuple(r[27:30]),
+                     tuple(r[30:33]), tuple(r[33:36]), tuple(r[36:39]), STATES[int(r[39])])
+
+
+def _view(ctx, name: str) -> np.ndarray:
+    return np.ctypeslib.as_array(getattr(ctx, name))
+
+
+class _ViewAttr:
+    """A plant attribute kept in the loop's context: reads give a live numpy view, writes
+    copy the values in (so :class:`Plant`'s own code works on the loop's state)."""
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.field = {'rotor_speed': 'rotor_speed', '_rotor_cmd': 'rotor_cmd',
+                      '_servo_angle': 'servo_angle', '_servo_rate': 'servo_rate',
+                      '_servo_cmd': 'servo_cmd'}[name]
+
+    def __get__(self, obj, owner=None):
+        return self if obj is None else obj._views[self.field]
+
+    def __set__(self, obj, value) -> None:
+        obj._views[self.field][:] = value
+
+
+class LoopPlant(Plant):
+    """:class:`Plant` whose rotor, servo and divergence state live in the loop's context."""
+
+    rotor_speed = _ViewAttr()
+    _rotor_cmd = _ViewAttr()
+    _servo_angle = _ViewAttr()
+    _servo_rate = _ViewAttr()
+    _servo_cmd = _ViewAttr()
+
+    def __init__(self, ctx, vcfg, scfg, *, payload_kg: float = 0.0) -> None:
+        self._ctx = ctx
+        self._views = {n: _view(ctx, n) for n in ('rotor_speed', 'rotor_cmd', 'servo_angle',
+                                                  'servo_rate', 'servo_cmd')}
+        super().__init__(vcfg, scfg, payload_kg=payload_kg)
+
+    @property
+    def motors_on(self) -> bool:
+        return bool(self._ctx.motors_on)
+
+    @motors_on.setter
+    def motors_on(self, on: bool) -> None:
+        self._ctx.motors_on = int(bool(on))
+
+    @property
+    def _diverged(self) -> bool:
+        return bool(self._ctx.diverged)
+
+    @_diverged.setter
+    def _diverged(self, value: bool) -> None:
+        self._ctx.diverged = int(bool(value))
+
+    @property
+    def diverged_at_s(self):
+        return self._ctx.diverged_at if self._ctx.diverged else None
+
+    @diverged_at_s.setter
+    def diverged_at_s(self, value) -> None:
+        self._ctx.diverged_at = math.nan if value is None else float(value)
+
+
+class LoopFirmware:
+    """The onboard firmware of the compiled loop, with the attributes and methods of
+    :class:`~aerial_manipulator.sim.firmware.Firmware` that callers read (its state lives in
+    the loop's context; times are sim time, s)."""
+
+    def __init__(self, lib, ctx, vcfg, scfg) -> None:
+        self._lib, self._ctx = lib, ctx
+        self._addr = C.addressof(ctx)
+        self.vcfg, self.fw = vcfg, scfg.firmware
+        self.controller = self.fw.controller
+        self._row = (C.c_double * native.TEL)()
+        self._v = {n: _view(ctx, n) for n in ('attitude_ref', 'moment', 'augmentation',
+                                              'feedforward', 'gyro', 'accel', 'arm_command',
+                                              'u_sq', 'kal_p', 'kal_v')}
+
+    # ------------------------------------------------------------------ state
+    @property
+    def state(self) -> str:
+        """Supervisor state, one of :data:`~aerial_manipulator.sim.firmware.STATES`."""
+        return STATES[self._ctx.state]
+
+    def motors_on(self) -> bool:
+        """True in the states that spin the motors."""
+        return self._ctx.state in (2, 3)
+
+    def _t(self, name: str) -> tuple:
+        return tuple(self._v[name].tolist())
+
+    attitude_ref = property(lambda self: self._t('attitude_ref'), doc='rad')
+    moment = property(lambda self: self._t('moment'), doc='N·m, body, augmentation included')
+    augmentation = property(lambda self: self._t('augmentation'), doc='N·m, body')
+    feedforward = property(lambda self: self._t('feedforward'), doc="N·m, body ('ff' part)")
+    gyro = property(lambda self: self._t('gyro'), doc='rad/s, body, as measured')
+    accel = property(lambda self: self._t('accel'), doc='m/s², body, as measured')
+    arm_command = property(lambda self: self._t('arm_command'), doc='rad, body-relative')
+    thrust_n = property(lambda self: self._ctx.thrust_n, doc='N')
+    u_sq = property(lambda self: self._v['u_sq'].tolist(), doc='rad²/s², M1..M4')
+    ignored_arm_commands = property(lambda self: self._ctx.ignored_arm_commands)
+
+    def integrators(self) -> tuple[tuple, tuple]:
+        """(x_I1 rad, x_I2 rad·s) per axis of the C law's attitude cascade, eq. 3.1."""
+        law = self._ctx.law
+        return tuple(law.x_i1), tuple(law.x_i2)
+
+    def telemetry(self, time_s: float) -> Telemetry:
+        """The current log sample."""
+        self._lib.am_sim_telemetry(self._addr, time_s, self._row)
+        return _telemetry(list(self._row))
+
+    def servo_command(self, time_s: float):
+        """Servo commands in force (the last received, held for ``arm_command_timeout_s``)."""
+        if time_s - self._ctx.arm_command_time > self.fw.arm_command_timeout_s:
+            return (0.0, 0.0)
+        return self.arm_command
+
+    # --------------------------------------------------------------- commands
+    def reset(self, *, position=(0.0, 0.0, 0.0), quaternion=(0.0, 0.0, 0.0, 1.0),
+              arm_command=(0.0, 0.0)) -> None:
+        """Power-on: disarmed, estimators at the given pose, controllers zeroed."""
+        self._lib.am_sim_fw_reset(C.byref(self._ctx), native.D3(*position),
+                                  (C.c_double * 4)(*quaternion), (C.c_double * 2)(*arm_command))
+
+    def arm(self, on: bool) -> None:
+        """Arm (→ ``idle``) or disarm; ignored for a vehicle whose motors run (Firmware.arm)."""
+        if on and self.motors_on():
+            return
+        self._ctx.state = 1 if on else 0
+
+    def emergency_stop(self) -> None:
+        """Motors off, latched until ``arm(True)``."""
+        self._ctx.state = STATES.index('stopped')
+
+    def _deliver(self, kind: str, time_s: float, a, b: float = 0.0) -> None:
+        a = tuple(map(float, a)) + (0.0,) * (3 - len(a))
+        self._lib.am_sim_deliver(C.byref(self._ctx), _KINDS[kind], float(time_s),
+                                 native.D3(*a), float(b))
+
+    def receive_position_setpoint(self, time_s: float, position, yaw_rad: float) -> None:
+        self._deliver('position', time_s, position, yaw_rad)
+
+    def receive_attitude_setpoint(self, time_s: float, attitude_rad, z_m: float) -> None:
+        self._deliver('attitude', time_s, attitude_rad, z_m)
+
+    def receive_arm_command(self, time_s: float, angles) -> None:
+        self._deliver('arm', time_s, angles)
+
+    def receive_augmentation(self, time_s: float, torque_nm, source: str) -> None:
+        self._deliver(source, time_s, torque_nm)
+
+
+class CompiledSimulator(Simulator):
+    """See the module doc; constructor as :class:`Simulator` (no ``firmware_impl``)."""
+
+    def __init__(self, vehicle_cfg, sim_cfg, *, seed: int = 0,
+                 payload_kg: float = 0.0) -> None:
+        self.vcfg, self.scfg = vehicle_cfg, sim_cfg
+        self.seed = int(seed)
+        self._lib = native.load(vehicle_cfg)
+        self._ctx = native.SimCtx()
+        self._addr = C.addressof(self._ctx)
+        self.plant = LoopPlant(self._ctx, vehicle_cfg, sim_cfg, payload_kg=payload_kg)
+        self.firmware = LoopFirmware(self._lib, self._ctx, vehicle_cfg, sim_cfg)
+        self.dt = self.plant.dt
+        self._imu_every = round(1.0 / (sim_cfg.imu.rate_hz * self.dt))
+        self._ctrl_every = max(1, round(1.0 / (vehicle_cfg.baseline_pi.rate_hz * self.dt)))
+        self._log_every = max(1, round(1.0 / (sim_cfg.radio.log_rate_hz * self.dt)))
+        self._sensordata = self.plant.data.sensordata
+        self._buffers()
+        self._constants()
+        self._run, self._put = self._lib.am_sim_run, self._lib.am_sim_put
+        self._counts = _view(self._ctx, 'counts')
+        self.reset()
+
+    def _buffers(self) -> None:
+        c = self._ctx
+        self._noise = (np.zeros((BLOCK, 6)), np.zeros((BLOCK, 6)))
+        self._out = (np.zeros((CAPACITY, native.IMU)), np.zeros((CAPACITY, native.POSE)),
+                     np.zeros((CAPACITY, native.TEL)))
+        ptr = C.POINTER(C.c_double)
+        c.imu_noise, c.mocap_noise = (a.ctypes.data_as(ptr) for a in self._noise)
+        c.imu_out, c.mocap_out, c.log_out = (a.ctypes.data_as(ptr) for a in self._out)
+        c.out_cap = CAPACITY
+        c.m, c.d = self.plant.model._address, self.plant.data._address
+
+    def _constants(self) -> None:
+        """The configs' numbers, computed by the same expressions as the Python models."""
+        c, s, p, fw = self._ctx, self.scfg, self.plant, self.scfg.firmware
+        c.dt, c.lag, c.k_f, c.w_min, c.w_max = p.dt, p._lag, p._k_f, p._w_min, p._w_max
+        sp = p._servo_params
+        c.servo_lead, c.servo_kv, c.servo_kp = p._servo_lead, sp.k_vis_1_s, sp.k_p_1_s2
+        c.servo_tc, c.servo_ta = sp.control_saturation_rad_s2, sp.torque_saturation_rad_s2
+        for i, (lo, hi) in enumerate(p._servo_limits):
+            c.servo_lo[i], c.servo_hi[i] = lo, hi
+        imu = Imu(s.imu, np.random.default_rng(0))     # its constants only
+        c.imu_period, c.imu_sg, c.imu_sa = imu.period_s, imu._sg, imu._sa
+        c.imu_bg[:], c.imu_ba[:] = imu._bg, imu._ba
+        m = s.mocap
+        windows = list(zip(m.dropout_starts_s, m.dropout_durations_s))
+        self._check_fits(windows)
+        c.mocap_period, c.mocap_sp, c.mocap_sr = 1.0 / m.rate_hz, m.position_noise_m, \
+            m.attitude_noise_rad
+        c.mocap_latency, c.n_windows = float(m.latency_s), len(windows)
+        for i, (start, dur) in enumerate(windows):
+            c.drop_lo[i], c.drop_hi[i] = start, start + dur
+        c.radio_latency = float(s.radio.latency_s)
+        c.mahony_kp, c.mahony_ki = fw.mahony_kp_1_s, fw.mahony_ki_1_s2
+        c.mocap_gain = fw.mocap_attitude_gain_1_s
+        q, dt = fw.kalman_accel_noise_m_s2 ** 2, imu.period_s
+        c.kf_h2, c.kf_q4, c.kf_q3, c.kf_q2 = (0.5 * dt * dt, 0.25 * q * dt ** 4,
+                                              0.5 * q * dt ** 3, q * dt * dt)
+        c.kf_rp = fw.kalman_position_noise_m ** 2
+        c.setpoint_timeout, c.motors_off_timeout = fw.setpoint_timeout_s, fw.motors_off_timeout_s
+        c.arm_timeout, c.gravity = fw.arm_command_timeout_s, GRAVITY_M_S2
+        c.imu_every, c.ctrl_every, c.log_every = (self._imu_every, self._ctrl_every,
+                                                  self._log_every)
+        c.controller = claw.CONTROLLERS[fw.controller]
+        self._lib.am_params_default(C.byref(c.law_params))
+        c.law_params.level_descent_m_s = fw.level_descent_rate_m_s
+        for rx in c.rx:   # CFirmware's holds: am_rx_init(100 ms), then the configured timeout
+            self._lib.am_rx_init(C.byref(rx), 100)
+            rx.timeout_us = int(round(fw.augmentation_timeout_s * 1000.0 * 1000.0))
+
+    def _check_fits(self, windows) -> None:
+        s = self.scfg
+        if len(windows) > native.WINDOWS:
+            raise ConfigError(f'mocap: the compiled loop takes at most {native.WINDOWS} dropout '
+                              f'windows, got {len(windows)}')
+        for name, n in (('mocap.latency_s x mocap.rate_hz', s.mocap.latency_s * s.mocap.rate_hz),
+                        ('radio.latency_s x radio.log_rate_hz',
+                         s.radio.latency_s * s.radio.log_rate_hz)):
+            if n + 2 >= native.QUEUE:
+                raise ConfigError(f'{name} = {n:g} samples in flight: the compiled loop '
+                                  f'queues fewer than {native.QUEUE - 2}')
+
+    # ------------------------------------------------------------ lifecycle
+    def reset(self, **kwargs) -> None:
+        """As :meth:`Simulator.reset` (fresh noise streams, queues and Vicon schedule)."""
+        c = self._ctx
+        c.up_head = c.up_count = c.mo_head = c.mo_count = c.dn_head = c.dn_count = 0
+        c.mocap_k, c.mocap_next, c.step_count = 0, 0.0, 0
+        c.imu_noise_rows = c.imu_noise_pos = c.mocap_noise_rows = c.mocap_noise_pos = 0
+        seqs = np.random.SeedSequence(self.seed).spawn(2)
+        self._rngs = (np.random.default_rng(seqs[0]), np.random.default_rng(seqs[1]))
+        super().reset(**kwargs)
+
+    # ------------------------------------------------------------- commands
+    def _send(self, kind: str, a, b: float) -> None:
+        if self._put(self._addr, _KINDS[kind], self.plant.data.time, *a, b) < 0:
+            raise InputError(f'{native.UPLINK} commands are already in flight on the radio '
+                             'uplink: step the simulator before sending more')
+
+    def set_position_setpoint(self, position, yaw_rad: float, stamp: float) -> None:
+        p = _finite_floats('position', position, 3)
+        y = finite_scalar('yaw_rad', yaw_rad)
+        finite_scalar('stamp', stamp)
+        self._send('position', p, y)
+
+    def set_attitude_setpoint(self, attitude_rad, z_m: float, stamp: float) -> None:
+        a = _finite_floats('attitude_rad', attitude_rad, 3)
+        z = finite_scalar('z_m', z_m)
+        finite_scalar('stamp', stamp)
+        self._send('attitude', a, z)
+
+    def set_arm_command(self, angles, stamp: float) -> None:
+        a = _finite_floats('angles', angles, 2)
+        finite_scalar('stamp', stamp)
+        self._send('arm', a + (0.0,), 0.0)
+
+    def set_augmentation(self, torque_nm, stamp: float, source: str = 'ff') -> None:
+        if source not in ('ff', 'l1'):
+            raise InputError(f"source must be 'ff' or 'l1', got {source!r}")
+        t = _finite_floats('torque_nm', torque_nm, 3)
+        finite_scalar('stamp', stamp)
+        self._send(source, t, 0.0)
+
+    # ------------------------------------------------------------------ step
+    def step(self, n: int = 1) -> StepOutput:
+        """Advance ``n`` physics steps in the compiled loop (see :meth:`Simulator.step`)."""
+        n = int(n)
+        done = self._run(self._addr, n)
+        if done == n:
+            ni, nm, nl, _ = self._counts.tolist()
+            imu, poses, logs = self._out
+            return StepOutput(_Rows(imu[:ni].tolist(), _imu) if ni else [],
+                              _Rows(poses[:nm].tolist(), _pose) if nm else [],
+                              _Rows(logs[:nl].tolist(), _telemetry) if nl else [])
+        return self._step_slow(n, done)
+
+    def _step_slow(self, n: int, done: int) -> StepOutput:
+        """The steps left after a call that stopped early: refill the noise, keep going."""
+        rows = ([], [], [])
+        while True:
+            counts = self._counts.tolist()
+            for acc, buf, k in zip(rows, self._out, counts[:3]):
+                acc.extend(buf[:k].tolist())
+            if done >= n:
+                break
+            refilled = self._refill()
+            if not refilled and counts[3] == 0:
+                raise RuntimeError('the compiled loop made no progress (a queue is full)')
+            done += self._run(self._addr, n - done)
+        return StepOutput(_Rows(rows[0], _imu), _Rows(rows[1], _pose),
+                          _Rows(rows[2], _telemetry))
+
+    def _refill(self) -> bool:
+        """Draw the next noise block of each exhausted stream (as NoiseBlock does)."""
+        c, any_ = self._ctx, False
+        for name, buf, rng in zip(('imu', 'mocap'), self._noise, self._rngs):
+            if getattr(c, f'{name}_noise_pos') >= getattr(c, f'{name}_noise_rows'):
+                buf[:] = rng.standard_normal((BLOCK, 6))
+                setattr(c, f'{name}_noise_rows', BLOCK)
+                setattr(c, f'{name}_noise_pos', 0)
+                any_ = True
+        return any_
+
+    def step_external(self, u_sq, *, motors_on: bool) -> StepOutput:
+        raise ConfigError("step_external (a firmware outside the simulator) needs "
+                          "firmware_impl 'python' or 'c', not 'compiled'")
+
+
+def make_simulator(vehicle_cfg, sim_cfg, *, seed: int = 0, payload_kg: float = 0.0,
+                   firmware_impl: str = 'python') -> Simulator:
+    """A :class:`Simulator` flying ``firmware_impl`` 'python' or 'c', or the
+    :class:`CompiledSimulator` for 'compiled'."""
+    if firmware_impl == 'compiled':
+        return CompiledSimulator(vehicle_cfg, sim_cfg, seed=seed, payload_kg=payload_kg)
+    return Simulator(vehicle_cfg, sim_cfg, seed=seed, payload_kg=payload_kg,
+                     firmware_impl=firmware_impl)
