@@ -37,6 +37,7 @@ import mujoco
 import numpy as np
 
 from aerial_manipulator.sim import accuracy
+from aerial_manipulator.sim.compiled import CompiledSimulator
 from aerial_manipulator.sim.config import load_sim_config
 from aerial_manipulator.sim.graph import InProcessGraph
 from aerial_manipulator.sim.physics import Plant
@@ -45,6 +46,7 @@ from aerial_manipulator.vehicle_config import load_vehicle_config, merge
 
 SIM_RATIO_TARGET = 1.5      # simulator / bare mj_step of the same model
 STEP_RATIO_TARGET = 2.0     # committed bare step / fastest passing setting's bare step
+COMPILED = 'simulator, compiled loop'
 
 
 def _bare(plant: Plant):
@@ -108,6 +110,9 @@ def _cases(vcfg, scfg) -> dict:
     sim = Simulator(vcfg, scfg, seed=0)
     sim.reset(airborne=True)
     cases['simulator (firmware+sensors)'] = _simulator(sim, None)
+    sim_c = CompiledSimulator(vcfg, scfg, seed=0)
+    sim_c.reset(airborne=True)
+    cases[COMPILED] = _simulator(sim_c, None)
     sim_g = Simulator(vcfg, scfg, seed=0)
     sim_g.reset(airborne=True)
     graph = InProcessGraph(vcfg, feedforward='full', l1=True)
@@ -171,6 +176,9 @@ def _ratios(res: dict, passing: dict, committed: str) -> None:
     r1 = sim / bare
     print(f'simulator (firmware+sensors) / bare mj_step: {r1:.2f}  '
           f'(target <= {SIM_RATIO_TARGET}: {"met" if r1 <= SIM_RATIO_TARGET else "missed"})')
+    rc = med[COMPILED] / bare
+    print(f'{COMPILED} / bare mj_step: {rc:.2f}  '
+          f'(target <= {SIM_RATIO_TARGET}: {"met" if rc <= SIM_RATIO_TARGET else "missed"})')
     ok = [k for k, (p, _w) in passing.items() if p]
     if ok:
         fastest = min(ok, key=med.get)
@@ -183,7 +191,8 @@ def _ratios(res: dict, passing: dict, committed: str) -> None:
     print(f'in-process graph share of simulator + graph: {(simg - sim) / simg:.0%} '
           f'({(simg - sim) * 1e3:.2f} ms CPU per sim-s)')
     print(f'real-time factors (CPU): bare {1 / bare:.0f}x, plant {1 / med["plant"]:.0f}x, '
-          f'simulator {1 / sim:.0f}x, with graph {1 / simg:.0f}x')
+          f'simulator {1 / sim:.0f}x, compiled {1 / med[COMPILED]:.0f}x, '
+          f'with graph {1 / simg:.0f}x')
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -22,8 +22,6 @@ trajectory (test/test_sim_compiled.py bounds the difference).
 from __future__ import annotations
 
 import ctypes as C
-import math
-from collections.abc import Sequence
 
 import numpy as np
 
@@ -32,201 +30,13 @@ from aerial_manipulator.errors import ConfigError, InputError
 from aerial_manipulator.firmware_app import claw
 from aerial_manipulator.model.manipulator import GRAVITY_M_S2
 from aerial_manipulator.sim import loop_native as native
-from aerial_manipulator.sim.firmware import STATES, Telemetry
-from aerial_manipulator.sim.physics import Plant
-from aerial_manipulator.sim.sensors import Imu, ImuSample, MocapPose
+from aerial_manipulator.sim.loop_state import (KINDS, LoopFirmware, LoopPlant, Rows,
+                                               imu_sample, pose, telemetry)
+from aerial_manipulator.sim.sensors import Imu
 from aerial_manipulator.sim.simulator import Simulator, StepOutput, _finite_floats
 
 BLOCK = 4096        # noise rows per draw, as sensors.NoiseBlock
 CAPACITY = 4096     # rows of each output buffer
-_KINDS = {'position': 0, 'attitude': 1, 'arm': 2, 'ff': 3, 'l1': 4}
-
-
-class _Rows(Sequence):
-    """Rows of floats shown as objects built on access (``make(row)``)."""
-
-    __slots__ = ('_rows', '_make')
-
-    def __init__(self, rows: list, make) -> None:
-        self._rows, self._make = rows, make
-
-    def __len__(self) -> int:
-        return len(self._rows)
-
-    def __getitem__(self, i):
-        if isinstance(i, slice):
-            return [self._make(r) for r in self._rows[i]]
-        return self._make(self._rows[i])
-
-    def __iter__(self):
-        return map(self._make, self._rows)
-
-    def __repr__(self) -> str:
-        return repr(list(self))
-
-
-def _imu(r) -> ImuSample:
-    return ImuSample(r[0], (r[1], r[2], r[3]), (r[4], r[5], r[6]))
-
-
-def _pose(r) -> MocapPose:
-    return MocapPose(r[0], (r[1], r[2], r[3]), (r[4], r[5], r[6], r[7]))
-
-
-def _telemetry(r) -> Telemetry:
-    v = [tuple(r[i:i + 3]) for i in range(8, 26, 3)]
-    return Telemetry(r[0], tuple(r[1:4]), tuple(r[4:8]), *v, r[26], tuple(r[27:30]),
-                     tuple(r[30:33]), tuple(r[33:36]), tuple(r[36:39]), STATES[int(r[39])])
-
-
-def _view(ctx, name: str) -> np.ndarray:
-    return np.ctypeslib.as_array(getattr(ctx, name))
-
-
-class _ViewAttr:
-    """A plant attribute kept in the loop's context: reads give a live numpy view, writes
-    copy the values in (so :class:`Plant`'s own code works on the loop's state)."""
-
-    def __set_name__(self, owner, name: str) -> None:
-        self.field = {'rotor_speed': 'rotor_speed', '_rotor_cmd': 'rotor_cmd',
-                      '_servo_angle': 'servo_angle', '_servo_rate': 'servo_rate',
-                      '_servo_cmd': 'servo_cmd'}[name]
-
-    def __get__(self, obj, owner=None):
-        return self if obj is None else obj._views[self.field]
-
-    def __set__(self, obj, value) -> None:
-        obj._views[self.field][:] = value
-
-
-class LoopPlant(Plant):
-    """:class:`Plant` whose rotor, servo and divergence state live in the loop's context."""
-
-    rotor_speed = _ViewAttr()
-    _rotor_cmd = _ViewAttr()
-    _servo_angle = _ViewAttr()
-    _servo_rate = _ViewAttr()
-    _servo_cmd = _ViewAttr()
-
-    def __init__(self, ctx, vcfg, scfg, *, payload_kg: float = 0.0) -> None:
-        self._ctx = ctx
-        self._views = {n: _view(ctx, n) for n in ('rotor_speed', 'rotor_cmd', 'servo_angle',
-                                                  'servo_rate', 'servo_cmd')}
-        super().__init__(vcfg, scfg, payload_kg=payload_kg)
-
-    @property
-    def motors_on(self) -> bool:
-        return bool(self._ctx.motors_on)
-
-    @motors_on.setter
-    def motors_on(self, on: bool) -> None:
-        self._ctx.motors_on = int(bool(on))
-
-    @property
-    def _diverged(self) -> bool:
-        return bool(self._ctx.diverged)
-
-    @_diverged.setter
-    def _diverged(self, value: bool) -> None:
-        self._ctx.diverged = int(bool(value))
-
-    @property
-    def diverged_at_s(self):
-        return self._ctx.diverged_at if self._ctx.diverged else None
-
-    @diverged_at_s.setter
-    def diverged_at_s(self, value) -> None:
-        self._ctx.diverged_at = math.nan if value is None else float(value)
-
-
-class LoopFirmware:
-    """The onboard firmware of the compiled loop, with the attributes and methods of
-    :class:`~aerial_manipulator.sim.firmware.Firmware` that callers read (its state lives in
-    the loop's context; times are sim time, s)."""
-
-    def __init__(self, lib, ctx, vcfg, scfg) -> None:
-        self._lib, self._ctx = lib, ctx
-        self._addr = C.addressof(ctx)
-        self.vcfg, self.fw = vcfg, scfg.firmware
-        self.controller = self.fw.controller
-        self._row = (C.c_double * native.TEL)()
-        self._v = {n: _view(ctx, n) for n in ('attitude_ref', 'moment', 'augmentation',
-                                              'feedforward', 'gyro', 'accel', 'arm_command',
-                                              'u_sq', 'kal_p', 'kal_v')}
-
-    # ------------------------------------------------------------------ state
-    @property
-    def state(self) -> str:
-        """Supervisor state, one of :data:`~aerial_manipulator.sim.firmware.STATES`."""
-        return STATES[self._ctx.state]
-
-    def motors_on(self) -> bool:
-        """True in the states that spin the motors."""
-        return self._ctx.state in (2, 3)
-
-    def _t(self, name: str) -> tuple:
-        return tuple(self._v[name].tolist())
-
-    attitude_ref = property(lambda self: self._t('attitude_ref'), doc='rad')
-    moment = property(lambda self: self._t('moment'), doc='N·m, body, augmentation included')
-    augmentation = property(lambda self: self._t('augmentation'), doc='N·m, body')
-    feedforward = property(lambda self: self._t('feedforward'), doc="N·m, body ('ff' part)")
-    gyro = property(lambda self: self._t('gyro'), doc='rad/s, body, as measured')
-    accel = property(lambda self: self._t('accel'), doc='m/s², body, as measured')
-    arm_command = property(lambda self: self._t('arm_command'), doc='rad, body-relative')
-    thrust_n = property(lambda self: self._ctx.thrust_n, doc='N')
-    u_sq = property(lambda self: self._v['u_sq'].tolist(), doc='rad²/s², M1..M4')
-    ignored_arm_commands = property(lambda self: self._ctx.ignored_arm_commands)
-
-    def integrators(self) -> tuple[tuple, tuple]:
-        """(x_I1 rad, x_I2 rad·s) per axis of the C law's attitude cascade, eq. 3.1."""
-        law = self._ctx.law
-        return tuple(law.x_i1), tuple(law.x_i2)
-
-    def telemetry(self, time_s: float) -> Telemetry:
-        """The current log sample."""
-        self._lib.am_sim_telemetry(self._addr, time_s, self._row)
-        return _telemetry(list(self._row))
-
-    def servo_command(self, time_s: float):
-        """Servo commands in force (the last received, held for ``arm_command_timeout_s``)."""
-        if time_s - self._ctx.arm_command_time > self.fw.arm_command_timeout_s:
-            return (0.0, 0.0)
-        return self.arm_command
-
-    # --------------------------------------------------------------- commands
-    def reset(self, *, position=(0.0, 0.0, 0.0), quaternion=(0.0, 0.0, 0.0, 1.0),
-              arm_command=(0.0, 0.0)) -> None:
-        """Power-on: disarmed, estimators at the given pose, controllers zeroed."""
-        self._lib.am_sim_fw_reset(C.byref(self._ctx), native.D3(*position),
-                                  (C.c_double * 4)(*quaternion), (C.c_double * 2)(*arm_command))
-
-    def arm(self, on: bool) -> None:
-        """Arm (→ ``idle``) or disarm; ignored for a vehicle whose motors run (Firmware.arm)."""
-        if on and self.motors_on():
-            return
-        self._ctx.state = 1 if on else 0
-
-    def emergency_stop(self) -> None:
-        """Motors off, latched until ``arm(True)``."""
-        self._ctx.state = STATES.index('stopped')
-
-    def _deliver(self, kind: str, time_s: float, a, b: float = 0.0) -> None:
-        a = tuple(map(float, a)) + (0.0,) * (3 - len(a))
-        self._lib.am_sim_deliver(C.byref(self._ctx), _KINDS[kind], float(time_s),
-                                 native.D3(*a), float(b))
-
-    def receive_position_setpoint(self, time_s: float, position, yaw_rad: float) -> None:
-        self._deliver('position', time_s, position, yaw_rad)
-
-    def receive_attitude_setpoint(self, time_s: float, attitude_rad, z_m: float) -> None:
-        self._deliver('attitude', time_s, attitude_rad, z_m)
-
-    def receive_arm_command(self, time_s: float, angles) -> None:
-        self._deliver('arm', time_s, angles)
-
-    def receive_augmentation(self, time_s: float, torque_nm, source: str) -> None:
-        self._deliver(source, time_s, torque_nm)
 
 
 class CompiledSimulator(Simulator):
@@ -248,8 +58,9 @@ class CompiledSimulator(Simulator):
         self._sensordata = self.plant.data.sensordata
         self._buffers()
         self._constants()
-        self._run, self._put = self._lib.am_sim_run, self._lib.am_sim_put
-        self._counts = _view(self._ctx, 'counts')
+        self._run, self._put = native.hot_calls(vehicle_cfg)
+        self._time = C.c_double.from_address(self.plant.data._address
+                                             + self._lib.data_time_offset)
         self.reset()
 
     def _buffers(self) -> None:
@@ -324,9 +135,14 @@ class CompiledSimulator(Simulator):
         self._rngs = (np.random.default_rng(seqs[0]), np.random.default_rng(seqs[1]))
         super().reset(**kwargs)
 
+    @property
+    def time_s(self) -> float:
+        """Simulation time, s (read from the MjData in place)."""
+        return self._time.value
+
     # ------------------------------------------------------------- commands
     def _send(self, kind: str, a, b: float) -> None:
-        if self._put(self._addr, _KINDS[kind], self.plant.data.time, *a, b) < 0:
+        if self._put(self._addr, KINDS[kind], *a, b) < 0:
             raise InputError(f'{native.UPLINK} commands are already in flight on the radio '
                              'uplink: step the simulator before sending more')
 
@@ -358,30 +174,28 @@ class CompiledSimulator(Simulator):
     def step(self, n: int = 1) -> StepOutput:
         """Advance ``n`` physics steps in the compiled loop (see :meth:`Simulator.step`)."""
         n = int(n)
-        done = self._run(self._addr, n)
+        done, ni, nm, nl = self._run(self._addr, n)
         if done == n:
-            ni, nm, nl, _ = self._counts.tolist()
             imu, poses, logs = self._out
-            return StepOutput(_Rows(imu[:ni].tolist(), _imu) if ni else [],
-                              _Rows(poses[:nm].tolist(), _pose) if nm else [],
-                              _Rows(logs[:nl].tolist(), _telemetry) if nl else [])
-        return self._step_slow(n, done)
+            return StepOutput(Rows(imu[:ni].copy(), imu_sample) if ni else [],
+                              Rows(poses[:nm].copy(), pose) if nm else [],
+                              Rows(logs[:nl].copy(), telemetry) if nl else [])
+        return self._step_slow(n, done, (ni, nm, nl))
 
-    def _step_slow(self, n: int, done: int) -> StepOutput:
+    def _step_slow(self, n: int, done: int, counts: tuple) -> StepOutput:
         """The steps left after a call that stopped early: refill the noise, keep going."""
-        rows = ([], [], [])
+        rows, last = ([], [], []), done
         while True:
-            counts = self._counts.tolist()
-            for acc, buf, k in zip(rows, self._out, counts[:3]):
-                acc.extend(buf[:k].tolist())
+            for acc, buf, k in zip(rows, self._out, counts):
+                acc.append(buf[:k].copy())
             if done >= n:
                 break
-            refilled = self._refill()
-            if not refilled and counts[3] == 0:
+            if not self._refill() and last == 0:
                 raise RuntimeError('the compiled loop made no progress (a queue is full)')
-            done += self._run(self._addr, n - done)
-        return StepOutput(_Rows(rows[0], _imu), _Rows(rows[1], _pose),
-                          _Rows(rows[2], _telemetry))
+            last, *counts = self._run(self._addr, n - done)
+            done += last
+        return StepOutput(*(Rows(np.concatenate(r), f)
+                            for r, f in zip(rows, (imu_sample, pose, telemetry))))
 
     def _refill(self) -> bool:
         """Draw the next noise block of each exhausted stream (as NoiseBlock does)."""

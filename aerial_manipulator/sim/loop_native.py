@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import ctypes as C
 import functools
+import importlib.machinery
+import importlib.util
+import sysconfig
 from pathlib import Path
 
 import mujoco
@@ -77,23 +80,34 @@ def _mujoco_paths() -> tuple[Path, Path]:
     return root / 'include', libs[-1]
 
 
+def python_include() -> Path | None:
+    """This interpreter's C headers (``Python.h``), or None when they are not installed."""
+    inc = Path(sysconfig.get_paths()['include'])
+    return inc if (inc / 'Python.h').is_file() else None
+
+
 def library_path(vehicle) -> Path:
-    """The loop library for ``vehicle`` (a VehicleConfig), built if needed."""
+    """The loop library for ``vehicle`` (a VehicleConfig), built if needed; with the CPython
+    entry points of ``am_sim_py.c`` when this interpreter's headers are installed."""
     include, lib = _mujoco_paths()
-    flags = (f'-isystem{include}', f'-I{FIRMWARE_DIR / "host"}', str(lib),
-             f'-Wl,-rpath,{lib.parent}')
-    return build_library(vehicle, name='amsim', extra_sources=('host/am_sim_loop.c',),
-                         extra_flags=flags,
+    sources, flags = ['host/am_sim_loop.c'], [f'-isystem{include}', f'-I{FIRMWARE_DIR / "host"}']
+    py = python_include()
+    if py is not None:
+        sources.append('host/am_sim_py.c')
+        flags.append(f'-isystem{py}')
+    flags += [str(lib), f'-Wl,-rpath,{lib.parent}']
+    return build_library(vehicle, name='amsim', extra_sources=tuple(sources),
+                         extra_flags=tuple(flags),
                          extra_inputs=(FIRMWARE_DIR / 'host' / 'am_sim_loop.h',))
 
 
 def _declare(lib) -> None:
     ctx, d3 = _P(SimCtx), D * 3
     sig = {
-        'am_sim_abi': (None, [C.c_uint64 * 6]),
+        'am_sim_abi': (None, [C.c_uint64 * 7]),
         'am_sim_fw_reset': (None, [ctx, d3, D * 4, D * 2]),
         'am_sim_deliver': (None, [ctx, I32, D, d3, D]),
-        'am_sim_put': (I32, [C.c_void_p, I32, D, D, D, D, D]),
+        'am_sim_put_now': (I32, [C.c_void_p, I32, D, D, D, D]),
         'am_sim_telemetry': (None, [C.c_void_p, D, _P(D)]),
         'am_sim_run': (I64, [C.c_void_p, I64]),
         'am_params_default': (None, [_P(claw.AmParams)]),
@@ -108,12 +122,13 @@ def _declare(lib) -> None:
 def _load_path(path: str):
     lib = C.CDLL(path)
     _declare(lib)
-    got = (C.c_uint64 * 6)()
+    got = (C.c_uint64 * 7)()
     lib.am_sim_abi(got)
+    lib.data_time_offset = got[6]
     want = (C.sizeof(SimCtx), SimCtx.law_params.offset, SimCtx.rx.offset, SimCtx.up_due.offset,
             SimCtx.counts.offset, SimCtx.d.offset)
-    if tuple(got) != want:
-        raise ConfigError(f'{path}: am_sim_t layout (size, offsets) {tuple(got)} in C, '
+    if tuple(got)[:6] != want:
+        raise ConfigError(f'{path}: am_sim_t layout (size, offsets) {tuple(got)[:6]} in C, '
                           f'{want} in the binding')
     return lib
 
@@ -121,3 +136,31 @@ def _load_path(path: str):
 def load(vehicle):
     """The loaded loop library for ``vehicle``, built if needed."""
     return _load_path(str(library_path(vehicle)))
+
+
+@functools.lru_cache(maxsize=8)
+def _module(path: str):
+    spec = importlib.util.spec_from_file_location(
+        '_amsim', path, loader=importlib.machinery.ExtensionFileLoader('_amsim', path))
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def hot_calls(vehicle) -> tuple:
+    """``(run, put)`` for the loop of ``vehicle``: ``run(addr, n)`` → (steps done, IMU rows,
+    pose rows, log rows) and ``put(addr, kind, a0, a1, a2, b)`` → 0, or -1 when the uplink
+    is full (sent at the data's time). The CPython entry points when built, else ctypes."""
+    path = str(library_path(vehicle))
+    lib = _load_path(path)
+    if python_include() is not None:
+        mod = _module(path)
+        return mod.run, mod.put
+    def run(addr: int, n: int) -> tuple:
+        done = lib.am_sim_run(addr, n)
+        ctx = SimCtx.from_address(addr)
+        return (done, *ctx.counts[:3])
+
+    def put(addr: int, kind: int, a0: float, a1: float, a2: float, b: float) -> int:
+        return lib.am_sim_put_now(addr, kind, a0, a1, a2, b)
+    return run, put

@@ -22,8 +22,8 @@ from typing import Callable
 import numpy as np
 
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
+from aerial_manipulator.sim.compiled import make_simulator
 from aerial_manipulator.sim.graph import InProcessGraph
-from aerial_manipulator.sim.simulator import Simulator
 
 ArmProfile = Callable[[float], tuple[float, float]]
 #: The in-process graph is called every 2 ms of sim time (its 500 Hz tick); arm command,
@@ -169,11 +169,12 @@ def touchdown_detector(sim, sc: Scenario):
 def run_scenario(vcfg, scfg, sc: Scenario, *, firmware_impl: str = 'python',
                  graph_factory=InProcessGraph) -> Trajectory:
     """Fly ``sc`` from a hover at ``sc.hold`` and return its :class:`Trajectory`.
-    ``firmware_impl`` 'c' flies the vehicle app's compiled law (:mod:`.firmware_c`);
+    ``firmware_impl`` 'c' flies the vehicle app's compiled law (:mod:`.firmware_c`),
+    'compiled' the same with the whole vehicle loop compiled (:mod:`.compiled`);
     ``graph_factory(vcfg, **options)`` builds the ground side (default the
     :class:`InProcessGraph`; :mod:`.l1_geometric_flight` passes the geometric L1's)."""
     v, s = _configs(vcfg, scfg, sc)
-    sim = Simulator(v, s, seed=sc.seed, firmware_impl=firmware_impl)
+    sim = make_simulator(v, s, seed=sc.seed, firmware_impl=firmware_impl)
     arm0 = sc.arm(0.0)
     start(sim, sc)
     touchdown = touchdown_detector(sim, sc)

@@ -11,13 +11,14 @@
 #include <stddef.h>
 #include <string.h>
 
-void am_sim_abi(uint64_t out[6]) {
+void am_sim_abi(uint64_t out[7]) {
   out[0] = sizeof(am_sim_t);
   out[1] = offsetof(am_sim_t, law_params);
   out[2] = offsetof(am_sim_t, rx);
   out[3] = offsetof(am_sim_t, up_due);
   out[4] = offsetof(am_sim_t, counts);
   out[5] = offsetof(am_sim_t, d);
+  out[6] = offsetof(mjData, time);
 }
 
 static int motors_on(int32_t state) {
@@ -239,6 +240,10 @@ int32_t am_sim_put(am_sim_t *s, int32_t kind, double t, double a0, double a1, do
   s->up_b[i] = b;
   s->up_count++;
   return 0;
+}
+
+int32_t am_sim_put_now(am_sim_t *s, int32_t kind, double a0, double a1, double a2, double b) {
+  return am_sim_put(s, kind, s->d->time, a0, a1, a2, b);
 }
 
 /* Firmware.on_imu */

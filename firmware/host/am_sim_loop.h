@@ -82,8 +82,9 @@ typedef struct {
   mjData *d;
 } am_sim_t;
 
-/* sizeof(am_sim_t) and the offsets of a few fields, for the binding's layout check. */
-void am_sim_abi(uint64_t out[6]);
+/* sizeof(am_sim_t) and the offsets of a few fields, for the binding's layout check; last the
+ * offset of mjData.time (the binding reads the simulation time without a bindings call). */
+void am_sim_abi(uint64_t out[7]);
 /* Firmware power-on (Firmware.reset): disarmed, estimator at pos (3) / quat (x, y, z, w). */
 void am_sim_fw_reset(am_sim_t *s, const double pos[3], const double quat[4],
                      const double arm[2]);
@@ -92,6 +93,8 @@ void am_sim_deliver(am_sim_t *s, int32_t kind, double t, const double a[3], doub
 /* Queue a command sent at t (delivered radio_latency later); -1 when the uplink is full. */
 int32_t am_sim_put(am_sim_t *s, int32_t kind, double t, double a0, double a1, double a2,
                    double b);
+/* am_sim_put at the data's time. */
+int32_t am_sim_put_now(am_sim_t *s, int32_t kind, double a0, double a1, double a2, double b);
 /* The log row of now (Firmware.telemetry). */
 void am_sim_telemetry(const am_sim_t *s, double t, double row[AM_SIM_TEL]);
 /* Advance up to n physics steps; returns the steps done (fewer only when a noise buffer ran
