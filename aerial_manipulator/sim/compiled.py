@@ -30,8 +30,8 @@ from aerial_manipulator.errors import ConfigError, InputError
 from aerial_manipulator.firmware_app import claw
 from aerial_manipulator.model.manipulator import GRAVITY_M_S2
 from aerial_manipulator.sim import loop_native as native
-from aerial_manipulator.sim.loop_state import (KINDS, LoopFirmware, LoopPlant, Rows,
-                                               imu_sample, pose, telemetry)
+from aerial_manipulator.sim.loop_state import (IMU_ROWS, KINDS, LOG_ROWS, POSE_ROWS,
+                                               LoopFirmware, LoopPlant, Rows)
 from aerial_manipulator.sim.sensors import Imu
 from aerial_manipulator.sim.simulator import Simulator, StepOutput, _finite_floats
 
@@ -174,28 +174,27 @@ class CompiledSimulator(Simulator):
     def step(self, n: int = 1) -> StepOutput:
         """Advance ``n`` physics steps in the compiled loop (see :meth:`Simulator.step`)."""
         n = int(n)
-        done, ni, nm, nl = self._run(self._addr, n)
+        done, imu, poses, logs = self._run(self._addr, n)
         if done == n:
-            imu, poses, logs = self._out
-            return StepOutput(Rows(imu[:ni].copy(), imu_sample) if ni else [],
-                              Rows(poses[:nm].copy(), pose) if nm else [],
-                              Rows(logs[:nl].copy(), telemetry) if nl else [])
-        return self._step_slow(n, done, (ni, nm, nl))
+            return StepOutput(Rows(imu, IMU_ROWS) if imu else [],
+                              Rows(poses, POSE_ROWS) if poses else [],
+                              Rows(logs, LOG_ROWS) if logs else [])
+        return self._step_slow(n, done, [imu, poses, logs])
 
-    def _step_slow(self, n: int, done: int, counts: tuple) -> StepOutput:
+    def _step_slow(self, n: int, done: int, rows: list) -> StepOutput:
         """The steps left after a call that stopped early: refill the noise, keep going."""
-        rows, last = ([], [], []), done
+        parts, last = [[], [], []], done
         while True:
-            for acc, buf, k in zip(rows, self._out, counts):
-                acc.append(buf[:k].copy())
+            for acc, data in zip(parts, rows):
+                acc.append(data or b'')
             if done >= n:
                 break
             if not self._refill() and last == 0:
                 raise RuntimeError('the compiled loop made no progress (a queue is full)')
-            last, *counts = self._run(self._addr, n - done)
+            last, *rows = self._run(self._addr, n - done)
             done += last
-        return StepOutput(*(Rows(np.concatenate(r), f)
-                            for r, f in zip(rows, (imu_sample, pose, telemetry))))
+        return StepOutput(*(Rows(b''.join(p), kind)
+                            for p, kind in zip(parts, (IMU_ROWS, POSE_ROWS, LOG_ROWS))))
 
     def _refill(self) -> bool:
         """Draw the next noise block of each exhausted stream (as NoiseBlock does)."""

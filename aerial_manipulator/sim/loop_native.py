@@ -148,18 +148,25 @@ def _module(path: str):
 
 
 def hot_calls(vehicle) -> tuple:
-    """``(run, put)`` for the loop of ``vehicle``: ``run(addr, n)`` → (steps done, IMU rows,
-    pose rows, log rows) and ``put(addr, kind, a0, a1, a2, b)`` → 0, or -1 when the uplink
-    is full (sent at the data's time). The CPython entry points when built, else ctypes."""
+    """``(run, put)`` for the loop of ``vehicle``: ``run(addr, n)`` → (steps done, then the
+    IMU / pose / log rows of the call, each the bytes of its doubles or None when there are
+    none) and ``put(addr, kind, a0, a1, a2, b)`` → 0, or -1 when the uplink is full (sent at
+    the data's time). The CPython entry points when built, else ctypes."""
     path = str(library_path(vehicle))
     lib = _load_path(path)
     if python_include() is not None:
         mod = _module(path)
         return mod.run, mod.put
+    size = C.sizeof(D)
+
     def run(addr: int, n: int) -> tuple:
         done = lib.am_sim_run(addr, n)
         ctx = SimCtx.from_address(addr)
-        return (done, *ctx.counts[:3])
+        out = [done]
+        for buf, k, width in zip((ctx.imu_out, ctx.mocap_out, ctx.log_out), ctx.counts[:3],
+                                 (IMU, POSE, TEL)):
+            out.append(C.string_at(buf, k * width * size) if k else None)
+        return tuple(out)
 
     def put(addr: int, kind: int, a0: float, a1: float, a2: float, b: float) -> int:
         return lib.am_sim_put_now(addr, kind, a0, a1, a2, b)

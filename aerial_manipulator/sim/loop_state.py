@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import ctypes as C
 import math
+import struct
 from collections.abc import Sequence
 
 import numpy as np
@@ -27,23 +28,28 @@ KINDS = {'position': 0, 'attitude': 1, 'arm': 2, 'ff': 3, 'l1': 4}   # am_sim_lo
 
 
 class Rows(Sequence):
-    """Rows of a float array shown as objects built on access (``make(row as a list)``)."""
+    """Rows of doubles (``bytes``) shown as objects built on access; ``kind`` is one of
+    :data:`IMU_ROWS`, :data:`POSE_ROWS`, :data:`LOG_ROWS` (row layout, object maker)."""
 
-    __slots__ = ('_rows', '_make')
+    __slots__ = ('_data', '_fmt', '_make')
 
-    def __init__(self, rows: np.ndarray, make) -> None:
-        self._rows, self._make = rows, make
+    def __init__(self, data: bytes, kind: tuple) -> None:
+        self._data = data
+        self._fmt, self._make = kind
 
     def __len__(self) -> int:
-        return len(self._rows)
+        return len(self._data) // self._fmt.size
 
     def __getitem__(self, i):
         if isinstance(i, slice):
-            return [self._make(r) for r in self._rows[i].tolist()]
-        return self._make(self._rows[i].tolist())
+            return [self[k] for k in range(*i.indices(len(self)))]
+        n = len(self)
+        if not -n <= i < n:
+            raise IndexError(f'row {i} of {n}')
+        return self._make(self._fmt.unpack_from(self._data, (i % n) * self._fmt.size))
 
     def __iter__(self):
-        return map(self._make, self._rows.tolist())
+        return map(self._make, self._fmt.iter_unpack(self._data))
 
     def __repr__(self) -> str:
         return repr(list(self))
@@ -61,6 +67,11 @@ def telemetry(r) -> Telemetry:
     v = [tuple(r[i:i + 3]) for i in range(8, 26, 3)]
     return Telemetry(r[0], tuple(r[1:4]), tuple(r[4:8]), *v, r[26], tuple(r[27:30]),
                      tuple(r[30:33]), tuple(r[33:36]), tuple(r[36:39]), STATES[int(r[39])])
+
+
+IMU_ROWS = (struct.Struct(f'={native.IMU}d'), imu_sample)
+POSE_ROWS = (struct.Struct(f'={native.POSE}d'), pose)
+LOG_ROWS = (struct.Struct(f'={native.TEL}d'), telemetry)
 
 
 def view(ctx, name: str) -> np.ndarray:
@@ -170,7 +181,7 @@ class LoopFirmware:
     def telemetry(self, time_s: float) -> Telemetry:
         """The current log sample."""
         self._lib.am_sim_telemetry(self._addr, time_s, self._row)
-        return telemetry(list(self._row))
+        return telemetry(tuple(self._row))
 
     def servo_command(self, time_s: float):
         """Servo commands in force (the last received, held for ``arm_command_timeout_s``)."""

@@ -9,7 +9,7 @@
  * numbers directly (~0.1 us). Everything else is bound with ctypes
  * (aerial_manipulator.sim.loop_native), from the same shared object.
  *
- *   run(addr, n) -> (steps done, IMU rows, pose rows, log rows)      am_sim_run
+ *   run(addr, n) -> (steps done, IMU, pose, log rows as bytes of doubles or None)  am_sim_run
  *   put(addr, kind, a0, a1, a2, b) -> 0 | -1 (uplink full)           am_sim_put_now
  */
 #define PY_SSIZE_T_CLEAN
@@ -25,6 +25,13 @@ static am_sim_t *ctx_of(PyObject *addr) {
   return s;
 }
 
+static PyObject *rows(const double *buf, int64_t n, int width) {
+  if (n == 0) {
+    Py_RETURN_NONE;
+  }
+  return PyBytes_FromStringAndSize((const char *)buf, (Py_ssize_t)(n * width * sizeof(double)));
+}
+
 static PyObject *py_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
   if (nargs != 2) {
@@ -37,8 +44,16 @@ static PyObject *py_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     return NULL;
   }
   const int64_t done = am_sim_run(s, n);
-  return Py_BuildValue("(LLLL)", (long long)done, (long long)s->counts[0],
-                       (long long)s->counts[1], (long long)s->counts[2]);
+  PyObject *imu = rows(s->imu_out, s->counts[0], AM_SIM_IMU);
+  PyObject *poses = rows(s->mocap_out, s->counts[1], AM_SIM_POSE);
+  PyObject *logs = rows(s->log_out, s->counts[2], AM_SIM_TEL);
+  if (imu == NULL || poses == NULL || logs == NULL) {
+    Py_XDECREF(imu);
+    Py_XDECREF(poses);
+    Py_XDECREF(logs);
+    return NULL;
+  }
+  return Py_BuildValue("(LNNN)", (long long)done, imu, poses, logs);
 }
 
 static PyObject *py_put(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
