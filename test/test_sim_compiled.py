@@ -162,3 +162,33 @@ def test_a_config_the_loop_cannot_queue_is_refused(cfg):
         'dropout_starts_s': [float(i) for i in range(17)], 'dropout_durations_s': [0.1] * 17}}))
     with pytest.raises(ConfigError, match='dropout'):
         CompiledSimulator(v, s)
+
+
+def test_the_ctypes_calls_fly_as_the_fast_calls(cfg):
+    """Without Python's headers the loop is driven through ctypes: the same run."""
+    from aerial_manipulator.sim import loop_native
+
+    def fly(fast):
+        sim = CompiledSimulator(*cfg, seed=2)
+        sim._run, sim._put = loop_native.hot_calls(cfg[0], fast=fast)
+        sim.reset(airborne=True)
+        logs = []
+        for _ in range(30):
+            sim.set_position_setpoint((0.1, 0.0, 1.0), 0.0, sim.time_s)
+            logs += list(sim.step(10).logs)
+        return sim.ground_truth(), logs
+    assert fly(False) == fly(True)
+
+
+def test_a_steps_rows_index_like_a_list(cfg):
+    sim = CompiledSimulator(*cfg)
+    sim.reset(airborne=True)
+    out = sim.step(25)
+    imu = list(out.imu)
+    assert len(out.imu) == 25 and out.imu[-1] == imu[-1] and out.imu[3:5] == imu[3:5]
+    assert [s.stamp for s in imu] == pytest.approx([k * sim.dt for k in range(25)], abs=1e-12)
+    with pytest.raises(IndexError):
+        out.imu[25]
+    # logs taken at 0, 10, 20 ms, delivered 4 ms later: all by the last step's 24 ms
+    assert [t.stamp for t in out.logs] == pytest.approx([0.0, 0.01, 0.02], abs=1e-12)
+    assert out.logs[0].state == 'flying'

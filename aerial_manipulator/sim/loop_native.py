@@ -147,14 +147,17 @@ def _module(path: str):
     return mod
 
 
-def hot_calls(vehicle) -> tuple:
+def hot_calls(vehicle, *, fast: bool | None = None) -> tuple:
     """``(run, put)`` for the loop of ``vehicle``: ``run(addr, n)`` → (steps done, then the
     IMU / pose / log rows of the call, each the bytes of its doubles or None when there are
     none) and ``put(addr, kind, a0, a1, a2, b)`` → 0, or -1 when the uplink is full (sent at
-    the data's time). The CPython entry points when built, else ctypes."""
+    the data's time). The CPython entry points when built (``fast`` None: when this
+    interpreter's headers are installed), else (or with ``fast=False``) ctypes."""
     path = str(library_path(vehicle))
     lib = _load_path(path)
-    if python_include() is not None:
+    if fast is None:
+        fast = python_include() is not None
+    if fast:
         mod = _module(path)
         return mod.run, mod.put
     size = C.sizeof(D)
