@@ -35,6 +35,10 @@ from aerial_manipulator.sim.loop_state import (IMU_ROWS, KINDS, LOG_ROWS, POSE_R
 from aerial_manipulator.sim.sensors import Imu
 from aerial_manipulator.sim.simulator import Simulator, StepOutput, _finite_floats
 
+_PAD = {2: (0.0,), 3: ()}
+_NAMES = {'position': 'position', 'attitude': 'attitude_rad', 'arm': 'angles', 'ff': 'torque_nm',
+          'l1': 'torque_nm'}
+_new = tuple.__new__
 BLOCK = 4096        # noise rows per draw, as sensors.NoiseBlock
 CAPACITY = 4096     # rows of each output buffer
 
@@ -141,44 +145,48 @@ class CompiledSimulator(Simulator):
         return self._time.value
 
     # ------------------------------------------------------------- commands
-    def _send(self, kind: str, a, b: float) -> None:
-        if self._put(self._addr, KINDS[kind], *a, b) < 0:
+    def _send(self, kind: str, value, n: int, b, b_name: str | None, stamp) -> None:
+        """Queue a command on the uplink. Plain tuples and lists of numbers go straight to C
+        (which refuses a non-finite number); anything else, or a refusal, takes the
+        :class:`Simulator`'s checks, which raise the InputError naming the argument."""
+        code = -2
+        if type(value) in (tuple, list) and len(value) == n:
+            try:
+                code = self._put(self._addr, KINDS[kind], *value, *_PAD[n], b, stamp)
+            except TypeError:
+                pass
+        if code == -2:
+            a = _finite_floats(_NAMES[kind], value, n)
+            b = finite_scalar(b_name, b) if b_name else 0.0
+            code = self._put(self._addr, KINDS[kind], *a, *_PAD[n], b,
+                             finite_scalar('stamp', stamp))
+        if code < 0:
             raise InputError(f'{native.UPLINK} commands are already in flight on the radio '
                              'uplink: step the simulator before sending more')
 
     def set_position_setpoint(self, position, yaw_rad: float, stamp: float) -> None:
-        p = _finite_floats('position', position, 3)
-        y = finite_scalar('yaw_rad', yaw_rad)
-        finite_scalar('stamp', stamp)
-        self._send('position', p, y)
+        self._send('position', position, 3, yaw_rad, 'yaw_rad', stamp)
 
     def set_attitude_setpoint(self, attitude_rad, z_m: float, stamp: float) -> None:
-        a = _finite_floats('attitude_rad', attitude_rad, 3)
-        z = finite_scalar('z_m', z_m)
-        finite_scalar('stamp', stamp)
-        self._send('attitude', a, z)
+        self._send('attitude', attitude_rad, 3, z_m, 'z_m', stamp)
 
     def set_arm_command(self, angles, stamp: float) -> None:
-        a = _finite_floats('angles', angles, 2)
-        finite_scalar('stamp', stamp)
-        self._send('arm', a + (0.0,), 0.0)
+        self._send('arm', angles, 2, 0.0, None, stamp)
 
     def set_augmentation(self, torque_nm, stamp: float, source: str = 'ff') -> None:
         if source not in ('ff', 'l1'):
             raise InputError(f"source must be 'ff' or 'l1', got {source!r}")
-        t = _finite_floats('torque_nm', torque_nm, 3)
-        finite_scalar('stamp', stamp)
-        self._send(source, t, 0.0)
+        self._send(source, torque_nm, 3, 0.0, None, stamp)
 
     # ------------------------------------------------------------------ step
     def step(self, n: int = 1) -> StepOutput:
         """Advance ``n`` physics steps in the compiled loop (see :meth:`Simulator.step`)."""
         n = int(n)
         done, imu, poses, logs = self._run(self._addr, n)
-        if done == n:
-            return StepOutput(Rows(imu, IMU_ROWS) if imu else [],
-                              Rows(poses, POSE_ROWS) if poses else [],
-                              Rows(logs, LOG_ROWS) if logs else [])
+        if done == n:   # (tuple.__new__: a NamedTuple's own __new__ is a Python frame)
+            return _new(StepOutput, (Rows(imu, IMU_ROWS) if imu else [],
+                                     Rows(poses, POSE_ROWS) if poses else [],
+                                     Rows(logs, LOG_ROWS) if logs else []))
         return self._step_slow(n, done, [imu, poses, logs])
 
     def _step_slow(self, n: int, done: int, rows: list) -> StepOutput:

@@ -107,7 +107,7 @@ def _declare(lib) -> None:
         'am_sim_abi': (None, [C.c_uint64 * 7]),
         'am_sim_fw_reset': (None, [ctx, d3, D * 4, D * 2]),
         'am_sim_deliver': (None, [ctx, I32, D, d3, D]),
-        'am_sim_put_now': (I32, [C.c_void_p, I32, D, D, D, D]),
+        'am_sim_put_now': (I32, [C.c_void_p, I32, D, D, D, D, D]),
         'am_sim_telemetry': (None, [C.c_void_p, D, _P(D)]),
         'am_sim_run': (I64, [C.c_void_p, I64]),
         'am_params_default': (None, [_P(claw.AmParams)]),
@@ -150,8 +150,9 @@ def _module(path: str):
 def hot_calls(vehicle, *, fast: bool | None = None) -> tuple:
     """``(run, put)`` for the loop of ``vehicle``: ``run(addr, n)`` → (steps done, then the
     IMU / pose / log rows of the call, each the bytes of its doubles or None when there are
-    none) and ``put(addr, kind, a0, a1, a2, b)`` → 0, or -1 when the uplink is full (sent at
-    the data's time). The CPython entry points when built (``fast`` None: when this
+    none) and ``put(addr, kind, a0, a1, a2, b, stamp)`` → 0, -1 when the uplink is full, -2
+    (nothing sent) when a number is not finite; sent at the data's time; TypeError for a
+    non-number. The CPython entry points when built (``fast`` None: when this
     interpreter's headers are installed), else (or with ``fast=False``) ctypes."""
     path = str(library_path(vehicle))
     lib = _load_path(path)
@@ -171,6 +172,9 @@ def hot_calls(vehicle, *, fast: bool | None = None) -> tuple:
             out.append(C.string_at(buf, k * width * size) if k else None)
         return tuple(out)
 
-    def put(addr: int, kind: int, a0: float, a1: float, a2: float, b: float) -> int:
-        return lib.am_sim_put_now(addr, kind, a0, a1, a2, b)
+    def put(addr: int, kind: int, a0, a1, a2, b, stamp) -> int:
+        try:
+            return lib.am_sim_put_now(addr, kind, a0, a1, a2, b, stamp)
+        except C.ArgumentError as exc:     # as PyFloat_AsDouble in the CPython entry point
+            raise TypeError(str(exc)) from exc
     return run, put

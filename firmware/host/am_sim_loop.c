@@ -242,7 +242,11 @@ int32_t am_sim_put(am_sim_t *s, int32_t kind, double t, double a0, double a1, do
   return 0;
 }
 
-int32_t am_sim_put_now(am_sim_t *s, int32_t kind, double a0, double a1, double a2, double b) {
+int32_t am_sim_put_now(am_sim_t *s, int32_t kind, double a0, double a1, double a2, double b,
+                       double stamp) {
+  if (!isfinite(a0) || !isfinite(a1) || !isfinite(a2) || !isfinite(b) || !isfinite(stamp)) {
+    return -2;
+  }
   return am_sim_put(s, kind, s->d->time, a0, a1, a2, b);
 }
 

@@ -93,8 +93,10 @@ void am_sim_deliver(am_sim_t *s, int32_t kind, double t, const double a[3], doub
 /* Queue a command sent at t (delivered radio_latency later); -1 when the uplink is full. */
 int32_t am_sim_put(am_sim_t *s, int32_t kind, double t, double a0, double a1, double a2,
                    double b);
-/* am_sim_put at the data's time. */
-int32_t am_sim_put_now(am_sim_t *s, int32_t kind, double a0, double a1, double a2, double b);
+/* am_sim_put at the data's time, after checking that a, b and the command's stamp are
+ * finite: -2 (nothing queued) when one is not. */
+int32_t am_sim_put_now(am_sim_t *s, int32_t kind, double a0, double a1, double a2, double b,
+                       double stamp);
 /* The log row of now (Firmware.telemetry). */
 void am_sim_telemetry(const am_sim_t *s, double t, double row[AM_SIM_TEL]);
 /* Advance up to n physics steps; returns the steps done (fewer only when a noise buffer ran

@@ -10,7 +10,7 @@
  * (aerial_manipulator.sim.loop_native), from the same shared object.
  *
  *   run(addr, n) -> (steps done, IMU, pose, log rows as bytes of doubles or None)  am_sim_run
- *   put(addr, kind, a0, a1, a2, b) -> 0 | -1 (uplink full)           am_sim_put_now
+ *   put(addr, kind, a0, a1, a2, b, stamp) -> 0 | -1 | -2              am_sim_put_now
  */
 #define PY_SSIZE_T_CLEAN
 #include <Python.h>
@@ -58,20 +58,20 @@ static PyObject *py_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 
 static PyObject *py_put(PyObject *self, PyObject *const *args, Py_ssize_t nargs) {
   (void)self;
-  if (nargs != 6) {
-    PyErr_SetString(PyExc_TypeError, "put(addr, kind, a0, a1, a2, b)");
+  if (nargs != 7) {
+    PyErr_SetString(PyExc_TypeError, "put(addr, kind, a0, a1, a2, b, stamp)");
     return NULL;
   }
   am_sim_t *s = ctx_of(args[0]);
   const long kind = PyLong_AsLong(args[1]);
-  double v[4];
-  for (int i = 0; i < 4; i++) {
+  double v[5];
+  for (int i = 0; i < 5; i++) {
     v[i] = PyFloat_AsDouble(args[2 + i]);
   }
   if (s == NULL || PyErr_Occurred()) {
     return NULL;
   }
-  return PyLong_FromLong(am_sim_put_now(s, (int32_t)kind, v[0], v[1], v[2], v[3]));
+  return PyLong_FromLong(am_sim_put_now(s, (int32_t)kind, v[0], v[1], v[2], v[3], v[4]));
 }
 
 static PyMethodDef methods[] = {
