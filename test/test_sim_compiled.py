@@ -149,6 +149,17 @@ def test_bad_input_is_refused_with_its_name(cfg):
         sim.set_arm_command((0.0,), 0.0)
     with pytest.raises(InputError, match='source'):
         sim.set_augmentation((0.0, 0.0, 0.0), 0.0, source='xx')
+    with pytest.raises(InputError, match='yaw_rad'):
+        sim.set_position_setpoint((0.0, 0.0, 1.0), math.inf, 0.0)
+    with pytest.raises(InputError, match='stamp'):
+        sim.set_arm_command([0.1, 0.1], math.nan)
+    with pytest.raises(InputError, match='angles'):
+        sim.set_arm_command(np.zeros((2, 1)), 0.0)
+    with pytest.raises(InputError, match='torque_nm'):
+        sim.set_augmentation((0.0, None, 0.0), 0.0)
+    sim.set_arm_command(np.array([0.1, 0.2]), 0.0)             # as the Python Simulator takes
+    sim.set_attitude_setpoint(('0.1', 0, 0), 1.0, 0.0)
+    assert sim._ctx.up_count == 2                               # the refused ones never queued
     with pytest.raises(InputError, match='uplink'):
         for _ in range(2000):
             sim.set_arm_command((0.0, 0.0), 0.0)
