@@ -6,7 +6,8 @@ owns the clock, pushes commands in, calls :meth:`Simulator.step`, and publishes 
 API
 ---
 ``sim = Simulator(vehicle_cfg, sim_cfg, seed=0, payload_kg=0.0, firmware_impl='python')``
-(``firmware_impl='c'``: the vehicle app's compiled C law, :mod:`.firmware_c`)
+(``firmware_impl='c'``: the vehicle app's compiled C law, :mod:`.firmware_c`; the whole
+vehicle loop compiled, many steps per call: :class:`~.compiled.CompiledSimulator`)
     Builds everything; starts landed and disarmed at the origin (``reset()``).
 ``sim.reset(*, airborne=False, position=(0, 0, 1), arm_angles=(0, 0))``
     Landed, or ``airborne=True``: hovering at ``position``, armed with that position setpoint,
