@@ -96,7 +96,12 @@ def _declare(lib) -> None:
         'am_servo_params_default': (None, [_P(AmServoParams)]),
         'am_servo_pulse_us': (C.c_uint16, [_P(AmServoParams), C.c_int, C.c_float]),
     }
-    for name, (res, args) in sig.items():
+    declare(lib, sig)
+
+
+def declare(lib, signatures: dict) -> None:
+    """Set ``restype`` / ``argtypes`` of each ``name: (restype, [argtypes])`` of ``lib``."""
+    for name, (res, args) in signatures.items():
         fn = getattr(lib, name)
         fn.restype, fn.argtypes = res, args
 

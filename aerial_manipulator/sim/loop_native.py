@@ -113,9 +113,7 @@ def _declare(lib) -> None:
         'am_params_default': (None, [_P(claw.AmParams)]),
         'am_rx_init': (None, [_P(claw.AmRx), C.c_uint32]),
     }
-    for name, (res, args) in sig.items():
-        fn = getattr(lib, name)
-        fn.restype, fn.argtypes = res, args
+    claw.declare(lib, sig)
 
 
 @functools.lru_cache(maxsize=8)
