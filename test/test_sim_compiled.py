@@ -72,7 +72,7 @@ def _script(sim) -> list:
     """Every supervisor path: landed + armed take-off, a 0.5 s radio silence (levelling), 2 s
     more (timeout, motors off), a new setpoint, attitude mode, emergency stop and re-arm,
     arm commands while disarmed, a payload pick-up; one call of 5000 steps (past a noise
-    block). Records the firmware state, truth and everything the steps returned."""
+    block and the output buffers). Records the firmware state, truth and everything the steps returned."""
     rec = []
 
     def run(n):
@@ -107,8 +107,8 @@ def _script(sim) -> list:
 
 def test_every_supervisor_path_and_a_long_call_match(cfg):
     v, s = cfg
-    s = sim_config_from_mapping(merge(S._as_mapping(s), {'mocap': {
-        'dropout_starts_s': [0.3], 'dropout_durations_s': [0.2]}}))
+    s = sim_config_from_mapping(merge(S._as_mapping(s), {'mocap': {   # 1 kHz: past 2 blocks
+        'rate_hz': 1000.0, 'dropout_starts_s': [0.3], 'dropout_durations_s': [0.2]}}))
     ref = _script(make_simulator(v, s, seed=7, firmware_impl='c'))
     got = _script(make_simulator(v, s, seed=7, firmware_impl='compiled'))
     states = [r[0] for r in ref]

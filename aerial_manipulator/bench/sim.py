@@ -7,14 +7,16 @@ drifts over all cases alike): bare ``mj_step`` of the model with each MuJoCo int
 1 ms (:data:`~aerial_manipulator.sim.accuracy.CANDIDATES`); the plant with the committed
 settings (rotor lag + servo law + ``mj_step``); the :class:`Simulator` (plant, firmware at
 500/100 Hz, IMU, Vicon, radio queues, 100 Hz logs) hovering with the arm swinging and
-setpoints at 100 Hz; the same plus the in-process graph (feedforward + angular acceleration
-+ L1). Times are this thread's CPU time (``time.thread_time``; a loaded, shared machine
+setpoints at 100 Hz; the same flight in the compiled vehicle loop
+(:class:`~aerial_manipulator.sim.compiled.CompiledSimulator`); the Python one plus the
+in-process graph (feedforward + angular acceleration + L1). Times are this thread's CPU time (``time.thread_time``; a loaded, shared machine
 inflates it far less than wall time), wall time beside it; median and p99 per simulated
 second.
 
 Printed ratios (medians of CPU time):
 
-* simulator (firmware + sensors) / bare ``mj_step`` of the same model — target ≤ 1.5;
+* simulator (firmware + sensors) / bare ``mj_step`` of the same model, for the Python loop
+  and for the compiled loop — target ≤ 1.5;
 * bare ``mj_step`` of the committed setting / that of the fastest setting passing the
   accuracy test (:mod:`aerial_manipulator.sim.accuracy`, run here unless ``--no-accuracy``)
   — target ≤ 2;
