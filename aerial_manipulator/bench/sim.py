@@ -9,9 +9,9 @@ settings (rotor lag + servo law + ``mj_step``); the :class:`Simulator` (plant, f
 500/100 Hz, IMU, Vicon, radio queues, 100 Hz logs) hovering with the arm swinging and
 setpoints at 100 Hz; the same flight in the compiled vehicle loop
 (:class:`~aerial_manipulator.sim.compiled.CompiledSimulator`); the Python one plus the
-in-process graph (feedforward + angular acceleration + L1). Times are this thread's CPU time (``time.thread_time``; a loaded, shared machine
-inflates it far less than wall time), wall time beside it; median and p99 per simulated
-second.
+in-process graph (feedforward + angular acceleration + L1). Times are this thread's CPU
+time (``time.thread_time``; a loaded, shared machine inflates it far less than wall time),
+wall time beside it; median and p99 per simulated second.
 
 Printed ratios (medians of CPU time):
 
