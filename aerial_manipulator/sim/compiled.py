@@ -38,6 +38,7 @@ from aerial_manipulator.sim.simulator import Simulator, StepOutput, _finite_floa
 _PAD = {2: (0.0,), 3: ()}
 _NAMES = {'position': 'position', 'attitude': 'attitude_rad', 'arm': 'angles', 'ff': 'torque_nm',
           'l1': 'torque_nm'}
+IMPLS = ('python', 'c', 'compiled')    # make_simulator's firmware_impl
 _new = tuple.__new__
 BLOCK = 4096        # noise rows per draw, as sensors.NoiseBlock
 CAPACITY = 4096     # rows of each output buffer
@@ -223,7 +224,7 @@ class CompiledSimulator(Simulator):
 def make_simulator(vehicle_cfg, sim_cfg, *, seed: int = 0, payload_kg: float = 0.0,
                    firmware_impl: str = 'python') -> Simulator:
     """A :class:`Simulator` flying ``firmware_impl`` 'python' or 'c', or the
-    :class:`CompiledSimulator` for 'compiled'."""
+    :class:`CompiledSimulator` for 'compiled' (one of :data:`IMPLS`)."""
     if firmware_impl == 'compiled':
         return CompiledSimulator(vehicle_cfg, sim_cfg, seed=seed, payload_kg=payload_kg)
     return Simulator(vehicle_cfg, sim_cfg, seed=seed, payload_kg=payload_kg,

@@ -18,7 +18,10 @@ is not lost. The swing passes full horizontal reach, where fig. 4.4's limit is l
 (the pitch moment binds: :func:`fig44_reach_limit_kg`), so the payload axis spans 0 to past
 that limit.
 
-Tasks are plain dicts (picklable, one CSV row each) for :mod:`aerial_manipulator.sim.batch`.
+Tasks are plain dicts (picklable, one CSV row each) for :mod:`aerial_manipulator.sim.batch`;
+a task with a ``firmware_impl`` field flies that simulator (``'c'``, or ``'compiled'``: the
+same flight with the vehicle loop compiled, :mod:`aerial_manipulator.sim.compiled`), one
+without it the Python firmware model.
 """
 from __future__ import annotations
 
@@ -28,6 +31,7 @@ import numpy as np
 
 from aerial_manipulator.errors import InputError
 from aerial_manipulator.sim import scenarios as sc
+from aerial_manipulator.sim.compiled import IMPLS
 
 #: configuration name -> (feedforward mode, L1 on)
 CONFIGS = {'baseline': ('off', False), 'feedforward': ('full', False),
@@ -57,8 +61,13 @@ def scenario(payload_kg: float, swing_s: float, config: str, seed: int = 0) -> s
                        seed=seed)
 
 
-def tasks(payloads_kg, swings_s, configs=tuple(CONFIGS), *, seed: int = 0) -> list[dict]:
-    """The grid as batch tasks: ids ``e<payload index>-<swing index>-<config index>``."""
+def tasks(payloads_kg, swings_s, configs=tuple(CONFIGS), *, seed: int = 0,
+          firmware_impl: str = 'python') -> list[dict]:
+    """The grid as batch tasks: ids ``e<payload index>-<swing index>-<config index>``;
+    ``firmware_impl`` other than 'python' is a field of every task (see the module doc)."""
+    if firmware_impl not in IMPLS:
+        raise InputError(f'unknown firmware_impl {firmware_impl!r} (one of {list(IMPLS)})')
+    impl = {} if firmware_impl == 'python' else {'firmware_impl': firmware_impl}
     out = []
     for i, m in enumerate(payloads_kg):
         for j, t in enumerate(swings_s):
@@ -67,7 +76,7 @@ def tasks(payloads_kg, swings_s, configs=tuple(CONFIGS), *, seed: int = 0) -> li
                     raise InputError(f'unknown configuration {c!r} (one of {list(CONFIGS)})')
                 out.append({'id': f'e{i:02d}-{j:02d}-{k}', 'study': 'envelope',
                             'payload_kg': float(m), 'swing_s': float(t), 'config': c,
-                            'seed': int(seed)})
+                            'seed': int(seed), **impl})
     return out
 
 
@@ -75,7 +84,8 @@ def fly(task: dict, vcfg, scfg) -> dict:
     """One envelope flight: the task's fields plus its metrics (peak pitch error deg, peak
     position error m, RMS pitch error deg, lost, inside)."""
     s = scenario(task['payload_kg'], task['swing_s'], task['config'], task['seed'])
-    m = sc.metrics(sc.run_scenario(vcfg, scfg, s))
+    m = sc.metrics(sc.run_scenario(vcfg, scfg, s,
+                                   firmware_impl=task.get('firmware_impl', 'python')))
     return {**task, 'peak_pitch_error_deg': m['peak_pitch_error_deg'],
             'rms_pitch_error_deg': m['rms_pitch_error_deg'],
             'peak_position_error_m': m['peak_position_error_m'],

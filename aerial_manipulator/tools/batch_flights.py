@@ -2,7 +2,8 @@
 
     batch_flights envelope [--out DIR] [--engine serial|processes|dask] [--workers N]
                            [--address tcp://HOST:8786] [--payloads-g G,G,...]
-                           [--swings-s S,S,...] [--configs NAME,...] [--seed N] [--quiet]
+                           [--swings-s S,S,...] [--configs NAME,...] [--seed N]
+                           [--firmware-impl python|c|compiled] [--quiet]
 
 ``envelope`` flies the flight-envelope map of :mod:`aerial_manipulator.sim.envelope`:
 payload mass × arm swing time × configuration. Writes to ``--out`` (default
@@ -24,6 +25,7 @@ import numpy as np
 
 from aerial_manipulator.errors import AerialManipulatorError
 from aerial_manipulator.sim import batch, envelope
+from aerial_manipulator.sim.compiled import IMPLS
 
 DEFAULT_PAYLOADS_G = (0.0, 25.0, 50.0, 75.0, 100.0, 125.0)
 DEFAULT_SWINGS_S = (0.3, 0.6, 1.0, 2.0, 3.0)
@@ -130,6 +132,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--configs', default=','.join(envelope.CONFIGS),
                    help=f'comma-separated, of: {", ".join(envelope.CONFIGS)}')
     p.add_argument('--seed', type=int, default=0)
+    p.add_argument('--firmware-impl', choices=IMPLS, default='python',
+                   help="the simulator's firmware: python (the model), c (the app's law), "
+                        "compiled (the whole vehicle loop in C, same flights as c)")
     p.add_argument('--quiet', action='store_true', help='no progress bar')
     return p
 
@@ -151,7 +156,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     payloads = [g / 1e3 for g in args.payloads_g]
     swings = list(args.swings_s)
-    tasks = envelope.tasks(payloads, swings, configs, seed=args.seed)
+    tasks = envelope.tasks(payloads, swings, configs, seed=args.seed,
+                           firmware_impl=args.firmware_impl)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
         stats = batch.run_batch(tasks, args.out / 'flights.csv', engine=args.engine,
