@@ -6,9 +6,10 @@
 * :class:`LoopFirmware` — the firmware model's attributes and methods that callers use
   (supervisor ``state``, ``moment``, ``telemetry(t)``, ``arm``, ``receive_*``), read from and
   written to the context;
-* :class:`Rows` — a call's IMU samples / poses / logs as a float array whose items become
-  :class:`~.sensors.ImuSample` / :class:`~.sensors.MocapPose` / :class:`~.firmware.Telemetry`
-  only when read (:func:`imu_sample`, :func:`pose`, :func:`telemetry`).
+* :class:`Rows` — a call's IMU samples / poses / logs as the bytes of their doubles, whose
+  rows become :class:`~.sensors.ImuSample` / :class:`~.sensors.MocapPose` /
+  :class:`~.firmware.Telemetry` only when read (:func:`imu_sample`, :func:`pose`,
+  :func:`telemetry`).
 """
 from __future__ import annotations
 
@@ -56,14 +57,17 @@ class Rows(Sequence):
 
 
 def imu_sample(r) -> ImuSample:
+    """An IMU row (stamp s, gyro rad/s, accel m/s², body) as the Python sensors give it."""
     return ImuSample(r[0], (r[1], r[2], r[3]), (r[4], r[5], r[6]))
 
 
 def pose(r) -> MocapPose:
+    """A pose row (stamp s, position m world, quaternion x, y, z, w)."""
     return MocapPose(r[0], (r[1], r[2], r[3]), (r[4], r[5], r[6], r[7]))
 
 
 def telemetry(r) -> Telemetry:
+    """A log row (the layout of ``am_sim_telemetry``) as :class:`Firmware.telemetry` gives it."""
     v = [tuple(r[i:i + 3]) for i in range(8, 26, 3)]
     return Telemetry(r[0], tuple(r[1:4]), tuple(r[4:8]), *v, r[26], tuple(r[27:30]),
                      tuple(r[30:33]), tuple(r[33:36]), tuple(r[36:39]), STATES[int(r[39])])
@@ -83,9 +87,7 @@ class _ViewAttr:
     copy the values in (so :class:`Plant`'s own code works on the loop's state)."""
 
     def __set_name__(self, owner, name: str) -> None:
-        self.field = {'rotor_speed': 'rotor_speed', '_rotor_cmd': 'rotor_cmd',
-                      '_servo_angle': 'servo_angle', '_servo_rate': 'servo_rate',
-                      '_servo_cmd': 'servo_cmd'}[name]
+        self.field = name.lstrip('_')          # the am_sim_t field of the same name
 
     def __get__(self, obj, owner=None):
         return self if obj is None else obj._views[self.field]
