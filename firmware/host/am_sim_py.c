@@ -43,7 +43,10 @@ static PyObject *py_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
   if (s == NULL || (n == -1 && PyErr_Occurred())) {
     return NULL;
   }
-  const int64_t done = am_sim_run(s, n);
+  int64_t done;
+  Py_BEGIN_ALLOW_THREADS   /* as the bindings' mj_step and a ctypes call: other threads run */
+  done = am_sim_run(s, n);
+  Py_END_ALLOW_THREADS
   PyObject *imu = rows(s->imu_out, s->counts[0], AM_SIM_IMU);
   PyObject *poses = rows(s->mocap_out, s->counts[1], AM_SIM_POSE);
   PyObject *logs = rows(s->log_out, s->counts[2], AM_SIM_TEL);
