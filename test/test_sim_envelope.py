@@ -51,9 +51,9 @@ def test_tasks_are_the_grid_with_unique_ids():
 def test_a_compiled_task_flies_the_same_row_as_the_c_law(cfgs):
     """``firmware_impl`` 'compiled' is the 'c' flight with the vehicle loop compiled: the
     same row to 1e-9 (test_sim_compiled's bound and reason); the python default adds no field."""
-    (plain,) = envelope.tasks([0.0], [0.3], ['feedforward'])
+    (plain,) = envelope.tasks([0.0], [0.3], ['baseline'])
     assert 'firmware_impl' not in plain
-    rows = [envelope.fly(envelope.tasks([0.0], [0.3], ['feedforward'], firmware_impl=impl)[0],
+    rows = [envelope.fly(envelope.tasks([0.0], [0.3], ['baseline'], firmware_impl=impl)[0],
                          *cfgs) for impl in ('c', 'compiled')]
     assert rows[1]['firmware_impl'] == 'compiled' and not rows[1]['lost']
     for key in ('peak_pitch_error_deg', 'rms_pitch_error_deg', 'peak_position_error_m'):
