@@ -130,15 +130,18 @@ def _flatten(x) -> list:
 
 
 def test_the_same_seed_gives_the_same_run_and_another_seed_does_not(cfg):
-    def fly(seed):
-        sim = CompiledSimulator(*cfg, seed=seed)
+    """Also after a reset in mid-flight with commands, poses and logs still in flight."""
+    def fly(sim):
         sim.reset(airborne=True)
         for _ in range(50):
             sim.set_position_setpoint((0.0, 0.0, 1.0), 0.0, sim.time_s)
-            sim.step(10)
-        return sim.ground_truth().position
-    assert fly(3) == fly(3)
-    assert fly(3) != fly(4)
+            sim.set_arm_command((0.2, 0.2), sim.time_s)
+            sim.step(7)
+        return sim.ground_truth(), sim.firmware.telemetry(sim.time_s)
+    reused = CompiledSimulator(*cfg, seed=3)
+    first = fly(reused)
+    assert fly(reused) == first == fly(CompiledSimulator(*cfg, seed=3))
+    assert fly(CompiledSimulator(*cfg, seed=4))[0].position != first[0].position
 
 
 def test_bad_input_is_refused_with_its_name(cfg):

@@ -17,7 +17,8 @@ same 4096-row blocks and handed to the loop), so the same seed and commands give
 trajectory (test/test_sim_compiled.py bounds the difference).
 
 :meth:`step_external` (a firmware outside the simulator, SITL) is not offered: use
-``firmware_impl`` 'python'.
+``firmware_impl`` 'python'. The Python sensor objects ``imu`` / ``mocap`` exist (the base
+class builds them) but the loop samples and queues on its own: read the step outputs.
 """
 from __future__ import annotations
 
