@@ -95,8 +95,8 @@ class CompiledSimulator(Simulator):
         m = s.mocap
         windows = list(zip(m.dropout_starts_s, m.dropout_durations_s))
         self._check_fits(windows)
-        c.mocap_period, c.mocap_sp, c.mocap_sr = 1.0 / m.rate_hz, m.position_noise_m, \
-            m.attitude_noise_rad
+        c.mocap_period, c.mocap_sp = 1.0 / m.rate_hz, m.position_noise_m
+        c.mocap_sr = m.attitude_noise_rad
         c.mocap_latency, c.n_windows = float(m.latency_s), len(windows)
         for i, (start, dur) in enumerate(windows):
             c.drop_lo[i], c.drop_hi[i] = start, start + dur
