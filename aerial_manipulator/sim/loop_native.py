@@ -90,7 +90,8 @@ def library_path(vehicle) -> Path:
     """The loop library for ``vehicle`` (a VehicleConfig), built if needed; with the CPython
     entry points of ``am_sim_py.c`` when this interpreter's headers are installed."""
     include, lib = _mujoco_paths()
-    sources, flags = ['host/am_sim_loop.c'], [f'-isystem{include}', f'-I{FIRMWARE_DIR / "host"}']
+    sources = ['host/am_sim_loop.c', 'host/am_sim_onboard.c']
+    flags = [f'-isystem{include}', f'-I{FIRMWARE_DIR / "host"}']
     py = python_include()
     if py is not None:
         sources.append('host/am_sim_py.c')

@@ -4,6 +4,7 @@
  * Copyright (C) 2026 the aerial_manipulator authors. GPLv3 (see firmware/LICENSE).
  *
  * Each function names the Python it mirrors; the arithmetic is written in the same order.
+ * The estimator is am_sim_onboard.c.
  */
 #include "am_sim_loop.h"
 
@@ -27,131 +28,6 @@ static int motors_on(int32_t state) {
 
 static uint64_t to_us(double t) {   /* int(round(t * 1e6)), round half to even */
   return (uint64_t)llrint(t * 1e6);
-}
-
-/* ------------------------------------------------------------- estimator (sim/onboard.py) */
-
-/* MahonyFilter._corrected_rates */
-static void mahony_corrected(am_sim_t *s, double g[3], const double acc[3], double dt) {
-  double ax = acc[0], ay = acc[1], az = acc[2];
-  const double n = ax * ax + ay * ay + az * az;
-  if (n <= 1e-6) {
-    return;
-  }
-  const double qw = s->q[0], qx = s->q[1], qy = s->q[2], qz = s->q[3];
-  const double r = 1.0 / sqrt(n);
-  ax = ax * r;
-  ay = ay * r;
-  az = az * r;
-  const double vx = 2.0 * (qx * qz - qw * qy);
-  const double vy = 2.0 * (qw * qx + qy * qz);
-  const double vz = qw * qw - qx * qx - qy * qy + qz * qz;
-  const double e[3] = {ay * vz - az * vy, az * vx - ax * vz, ax * vy - ay * vx};
-  double *i = s->mahony_i;
-  if (s->mahony_ki > 0.0) {
-    for (int k = 0; k < 3; k++) {
-      i[k] += s->mahony_ki * e[k] * dt;
-    }
-  }
-  for (int k = 0; k < 3; k++) {
-    g[k] = g[k] + (s->mahony_kp * e[k] + i[k]);
-  }
-}
-
-/* MahonyFilter.update */
-static void mahony_update(am_sim_t *s, const double gyro[3], const double acc[3], double dt) {
-  double g[3] = {gyro[0], gyro[1], gyro[2]};
-  const double *i = s->mahony_i;
-  if (s->mahony_kp != 0.0 || s->mahony_ki != 0.0 || i[0] != 0.0 || i[1] != 0.0
-      || i[2] != 0.0) {
-    mahony_corrected(s, g, acc, dt);
-  }
-  const double qw = s->q[0], qx = s->q[1], qy = s->q[2], qz = s->q[3];
-  const double h = 0.5 * dt;
-  const double w = qw - h * (qx * g[0] + qy * g[1] + qz * g[2]);
-  const double x = qx + h * (qw * g[0] + qy * g[2] - qz * g[1]);
-  const double y = qy + h * (qw * g[1] - qx * g[2] + qz * g[0]);
-  const double z = qz + h * (qw * g[2] + qx * g[1] - qy * g[0]);
-  const double r = 1.0 / sqrt(w * w + x * x + y * y + z * z);
-  s->q[0] = w * r;
-  s->q[1] = x * r;
-  s->q[2] = y * r;
-  s->q[3] = z * r;
-}
-
-/* MahonyFilter.correct_attitude, m = (x, y, z, w) */
-static void mahony_correct_attitude(am_sim_t *s, const double m[4], double gain_dt) {
-  const double w = s->q[0], x = s->q[1], y = s->q[2], z = s->q[3];
-  const double mx = m[0], my = m[1], mz = m[2], mw = m[3];
-  const double ew = w * mw + x * mx + y * my + z * mz;
-  double ex = w * mx - x * mw - y * mz + z * my;
-  double ey = w * my + x * mz - y * mw - z * mx;
-  double ez = w * mz - x * my + y * mx - z * mw;
-  if (ew < 0.0) {
-    ex = -ex;
-    ey = -ey;
-    ez = -ez;
-  }
-  const double f = gain_dt < 1.0 ? gain_dt : 1.0;
-  const double dx = f * ex, dy = f * ey, dz = f * ez;
-  const double qw = w - x * dx - y * dy - z * dz, qx = x + w * dx + y * dz - z * dy;
-  const double qy = y + w * dy - x * dz + z * dx, qz = z + w * dz + x * dy - y * dx;
-  const double r = 1.0 / sqrt(qw * qw + qx * qx + qy * qy + qz * qz);
-  s->q[0] = qw * r;
-  s->q[1] = qx * r;
-  s->q[2] = qy * r;
-  s->q[3] = qz * r;
-}
-
-/* MahonyFilter.euler */
-static void mahony_euler(const am_sim_t *s, double e[3]) {
-  const double w = s->q[0], x = s->q[1], y = s->q[2], z = s->q[3];
-  e[0] = atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y));
-  const double sp = 2.0 * (w * y - z * x);
-  e[1] = asin(sp < -1.0 ? -1.0 : (sp > 1.0 ? 1.0 : sp));
-  e[2] = atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z));
-}
-
-/* MahonyFilter.rotate_to_world */
-static void mahony_to_world(const am_sim_t *s, const double v[3], double o[3]) {
-  const double w = s->q[0], x = s->q[1], y = s->q[2], z = s->q[3];
-  const double vx = v[0], vy = v[1], vz = v[2];
-  o[0] = (1 - 2 * (y * y + z * z)) * vx + 2 * (x * y - z * w) * vy + 2 * (x * z + y * w) * vz;
-  o[1] = 2 * (x * y + z * w) * vx + (1 - 2 * (x * x + z * z)) * vy + 2 * (y * z - x * w) * vz;
-  o[2] = 2 * (x * z - y * w) * vx + 2 * (y * z + x * w) * vy + (1 - 2 * (x * x + y * y)) * vz;
-}
-
-/* CVKalman.predict */
-static void kalman_predict(am_sim_t *s, const double a[3], double dt) {
-  for (int i = 0; i < 3; i++) {
-    s->kal_p[i] += s->kal_v[i] * dt + s->kf_h2 * a[i];
-  }
-  for (int i = 0; i < 3; i++) {
-    s->kal_v[i] += a[i] * dt;
-  }
-  for (int i = 0; i < 3; i++) {
-    double *P = s->kal_P[i];
-    const double pp = P[0], pv = P[1], vv = P[2];
-    P[0] = pp + dt * (2.0 * pv + dt * vv) + s->kf_q4;
-    P[1] = pv + dt * vv + s->kf_q3;
-    P[2] = vv + s->kf_q2;
-  }
-}
-
-/* CVKalman.correct */
-static void kalman_correct(am_sim_t *s, const double pos[3]) {
-  for (int i = 0; i < 3; i++) {
-    double *P = s->kal_P[i];
-    const double pp = P[0], pv = P[1], vv = P[2];
-    const double sum = pp + s->kf_rp;
-    const double kp = pp / sum, kv = pv / sum;
-    const double r = pos[i] - s->kal_p[i];
-    s->kal_p[i] += kp * r;
-    s->kal_v[i] += kv * r;
-    P[0] = (1.0 - kp) * pp;
-    P[1] = (1.0 - kp) * pv;
-    P[2] = vv - kv * pv;
-  }
 }
 
 /* ------------------------------------------------- firmware model (sim/firmware{,_c}.py) */
@@ -254,21 +130,21 @@ int32_t am_sim_put_now(am_sim_t *s, int32_t kind, double a0, double a1, double a
 static void on_imu(am_sim_t *s, const double gyro[3], const double acc[3]) {
   memcpy(s->gyro, gyro, 3 * sizeof(double));
   memcpy(s->accel, acc, 3 * sizeof(double));
-  mahony_update(s, gyro, acc, s->imu_period);
+  am_est_mahony_update(s, gyro, acc, s->imu_period);
   double w[3];
-  mahony_to_world(s, acc, w);
+  am_est_mahony_to_world(s, acc, w);
   w[2] = w[2] - s->gravity;
-  kalman_predict(s, w, s->imu_period);
+  am_est_kalman_predict(s, w, s->imu_period);
 }
 
 /* Firmware.on_mocap, row = stamp, position, quaternion (x, y, z, w) */
 static void on_mocap(am_sim_t *s, double t, const double row[AM_SIM_POSE]) {
-  kalman_correct(s, row + 1);
+  am_est_kalman_correct(s, row + 1);
   if (s->mocap_gain > 0.0) {
     double dt = t - s->mocap_time;
     dt = 0.1 < dt ? 0.1 : dt;
     if (dt > 0.0) {
-      mahony_correct_attitude(s, row + 4, s->mocap_gain * dt);
+      am_est_mahony_correct_attitude(s, row + 4, s->mocap_gain * dt);
     }
   }
   s->mocap_time = t;
@@ -304,7 +180,7 @@ static void law(am_sim_t *s) {
     }
     sp.b = (float)s->setpoint_b;
   }
-  mahony_euler(s, e);
+  am_est_mahony_euler(s, e);
   for (int i = 0; i < 3; i++) {
     st.pos[i] = (float)s->kal_p[i];
     st.vel[i] = (float)s->kal_v[i];
@@ -354,7 +230,7 @@ static void control(am_sim_t *s, double t) {
 void am_sim_telemetry(const am_sim_t *s, double t, double row[AM_SIM_TEL]) {
   double *r = row;
   *r++ = t;
-  mahony_euler(s, r);
+  am_est_mahony_euler(s, r);
   r += 3;
   *r++ = s->q[1];
   *r++ = s->q[2];

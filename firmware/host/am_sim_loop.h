@@ -103,4 +103,12 @@ void am_sim_telemetry(const am_sim_t *s, double t, double row[AM_SIM_TEL]);
  * out or an output buffer filled: Python refills and calls again). counts[] tell the rows. */
 int64_t am_sim_run(am_sim_t *s, int64_t n);
 
+/* The onboard estimator (am_sim_onboard.c; sim/onboard.py): dt s, vectors body or world. */
+void am_est_mahony_update(am_sim_t *s, const double gyro[3], const double acc[3], double dt);
+void am_est_mahony_correct_attitude(am_sim_t *s, const double quat_xyzw[4], double gain_dt);
+void am_est_mahony_euler(const am_sim_t *s, double euler[3]);
+void am_est_mahony_to_world(const am_sim_t *s, const double v[3], double out[3]);
+void am_est_kalman_predict(am_sim_t *s, const double accel_world[3], double dt);
+void am_est_kalman_correct(am_sim_t *s, const double pos[3]);
+
 #endif /* AM_SIM_LOOP_H */
