@@ -55,15 +55,25 @@ def test_cflib_gets_the_real_tocs_logs_at_100_hz_and_reads_back_a_param(tmp_path
         lc = LogConfig('rate', period_in_ms=10)
         lc.add_variable('acc.z', 'float')
         lc.add_variable('gyro.x', 'float')
-        lc.data_received_cb.add_callback(lambda ts, data, _: stamps.append((ts, data)))
+        steps = []                                  # the hub's clock when each sample came
+        lc.data_received_cb.add_callback(lambda ts, data, _: (
+            stamps.append((ts, data)), steps.append(hub.stats.steps)))
         cf.log.add_config(lc)
         lc.start()
         assert _wait(lambda: len(stamps) >= 150, 10.0), f'{len(stamps)} samples'
         lc.stop()
         ts = [s for s, _ in stamps]
-        periods = [b - a for a, b in zip(ts[:-1], ts[1:])]
-        # the firmware's log timer: 10 ms a block; its tick may slip on a loaded host
-        assert sorted(periods)[len(periods) // 2] == 10
+        # the firmware's log timer: 10 ms a block, on average (a late log task stamps a
+        # catch-up of several expirations with one tick: periods of 0 then, none lost)
+        assert (ts[-1] - ts[0]) / (len(ts) - 1) == pytest.approx(10.0, abs=0.5)
+        # firmware time is the hub's simulation time (1 tick = 1 physics step = 1 ms): the
+        # least (receipt step − stamp), the link latency without its queueing, does not
+        # drift over the 1.5 s. With the port's own wall-clock tick the firmware lost 10–30 %
+        # of its ticks on a busy host, and the hub (which drops its own stalls) 6–17 % of
+        # its steps: 100–400 ms over this window.
+        lead = [k - t for k, t in zip(steps, ts)]
+        drift = min(lead[-40:]) - min(lead[:40])
+        assert abs(drift) <= 15, f'firmware clock drifted {drift} ms from the hub\'s'
         assert all(abs(d['acc.z'] - 1.0) < 0.05 for _, d in stamps)    # landed: +1 g
         fresh = threading.Event()
         cf.param.add_update_callback(group='posCtlPid', name='thrustBase',

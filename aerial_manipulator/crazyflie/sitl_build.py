@@ -39,8 +39,9 @@ ARCHIVE_GLOB = 'crazyflie-firmware-sitl-*.tar.gz'
 _TREE = 'crazyflie-firmware-sitl'
 _TOOLS = ('cmake', 'make', 'cc')
 #: Changes this module makes to the tree (part of the cache key): :func:`_patch_link`,
-#: :func:`_patch_force_mode`.
-PATCHES = ('socketlink-blocking-queue', 'force-mode-distribution')
+#: :func:`_patch_force_mode`, :func:`_patch_step_per_imu`, :func:`_patch_tick_to_sim`.
+PATCHES = ('socketlink-blocking-queue', 'force-mode-distribution', 'stabilizer-step-per-imu',
+           'tick-is-simulation-clock')
 
 
 class SitlBuildError(StartupError):
@@ -163,6 +164,9 @@ def _build(archive: Path, app: Path | None, header, sysid: dict | None, out: Pat
         raise SitlBuildError(f'{archive} has no {_TREE}/sitl_make/CMakeLists.txt')
     _patch_link(tree / 'src' / 'hal' / 'src' / 'socketlink.c')
     _patch_force_mode(tree / 'src' / 'modules' / 'src' / 'power_distribution_sitl.c')
+    _patch_step_per_imu(tree / 'src' / 'hal' / 'src' / 'sensors_sitl.c')
+    _patch_tick_to_sim(tree / 'vendor' / 'FreeRTOS' / 'portable' / 'ThirdParty' / 'GCC'
+                       / 'Posix' / 'port.c')
     if sysid:
         _set_sysid(tree / 'src' / 'modules' / 'src' / 'power_distribution_sitl.c', sysid)
     if app is not None:
@@ -214,6 +218,107 @@ _FORCE_BODY = '''  for (int i = 0; i < STABILIZER_NR_OF_MOTORS; i++) {
     motorThrustUncapped->list[i] = pwm * UINT16_MAX;
   }
 }'''
+
+
+def _replace_once(source: Path, old: str, new: str, what: str) -> None:
+    text = source.read_text()
+    if text.count(old) != 1:
+        raise SitlBuildError(f'{source.name}: expected one {what} to patch')
+    source.write_text(text.replace(old, new))
+
+
+def _patch_step_per_imu(source: Path) -> None:
+    """One stabilizer step per IMU sample. The fork's sensor task releases a step
+    (``dataReady``) after *every* packet of the simulation port, the barometer's too: at the
+    hub's 1 kHz IMU and 100 Hz barometer the stabilizer ran 1100 steps per simulated second,
+    so the app's law, whose dt is fixed (2 ms a 500 Hz cycle), integrated 10 % faster than
+    the physics and its position loop ran at 110 Hz. On a cf2 the step is the IMU's
+    data-ready interrupt; here the IMU packet alone gives it."""
+    _replace_once(source, '    xSemaphoreGive(dataReady);\n', '',
+                  'step release after every packet')
+    _replace_once(source, '        xQueueOverwrite(gyroDataQueue, &sensors.gyro);\n',
+                  '        xQueueOverwrite(gyroDataQueue, &sensors.gyro);\n'
+                  '        xSemaphoreGive(dataReady);\n', 'gyro queue write')
+
+
+#: The environment variable naming the file whose first 4 bytes (uint32, little-endian) the
+#: hub keeps at its step count: the vehicle's clock in ms (:func:`_patch_tick_to_sim`).
+SIM_CLOCK_ENV = 'AM_SITL_CLOCK_FILE'
+
+
+def _patch_tick_to_sim(source: Path) -> None:
+    """The FreeRTOS tick is the simulation's clock (one tick per physics step, 1 ms).
+
+    FreeRTOS' POSIX port ticks once per SIGALRM of a 1 ms wall-clock timer, and signals that
+    arrive while the process is not scheduled merge: on a busy host the firmware lost 10–30 %
+    of its ticks, while the hub, which drops the lag of its own stalls, ran the physics at
+    83–94 % of the wall clock. The stabilizer steps per IMU sample (simulation time) but the
+    log timestamps, the supervisor's and commander's timeouts and every task period count
+    ticks, so the ground side, which times the vehicle by the log timestamps, saw rates and
+    integrals change up to 1.25 × too fast per second of stamp (the L1 predictor's Δ, the
+    angular-acceleration estimate's differences). On a cf2 the tick and the IMU share one
+    crystal. Patched: with :data:`SIM_CLOCK_ENV` set, the port maps that file; until the
+    hub's count is non-zero the tick runs on the timer as before (start-up, handshake), from
+    then on every SIGALRM brings the tick count to ``base + count`` — several ticks after a
+    burst, none while the hub stalls — so 1 tick = 1 physics step = 1 ms of the hub's
+    simulation clock, whatever the host's load. The count is read from memory, not from the
+    sensor packets: a tick that waited for the link task to read a packet would deadlock the
+    link, which sleeps a tick between its polls."""
+    _replace_once(source, '#include <time.h>\n',
+                  '#include <time.h>\n#include <fcntl.h>\n#include <sys/mman.h>\n'
+                  '#include <unistd.h>\n', '"#include <time.h>"')
+    _replace_once(source, 'static uint64_t prvTickCount;\n',
+                  'static uint64_t prvTickCount;\n'
+                  'static volatile uint32_t *pxSimSteps = NULL;   /* the hub\'s step count */\n',
+                  'prvTickCount')
+    _replace_once(source, '\tprvStartTimeNs = prvGetTimeNs();\n}\n', _CLOCK_MAP,
+                  'end of prvSetupTimerInterrupt')
+    _replace_once(source, '\t\txTaskIncrementTick();\n', _TICK_BODY, 'xTaskIncrementTick()')
+
+
+_CLOCK_MAP = f'''\tprvStartTimeNs = prvGetTimeNs();
+\t{{
+\t\tconst char *pcClock = getenv( "{SIM_CLOCK_ENV}" );
+\t\tif( pcClock != NULL )
+\t\t{{
+\t\t\tconst int iFd = open( pcClock, O_RDONLY );
+\t\t\tvoid *pvMap = iFd < 0 ? MAP_FAILED : mmap( NULL, 4096, PROT_READ, MAP_SHARED, iFd, 0 );
+\t\t\tif( pvMap == MAP_FAILED )
+\t\t\t{{
+\t\t\t\tprvFatalError( "mmap of the simulation clock", errno );
+\t\t\t}}
+\t\t\tpxSimSteps = ( volatile uint32_t * )pvMap;
+\t\t\tclose( iFd );
+\t\t}}
+\t}}
+}}
+'''
+
+_TICK_BODY = '''\t\t{
+\t\t\tstatic int64_t xSimBase = 0;
+\t\t\tstatic int xLocked = 0;
+\t\t\tconst int64_t xSteps = pxSimSteps == NULL ? 0
+\t\t\t\t: ( int64_t )__atomic_load_n( pxSimSteps, __ATOMIC_ACQUIRE );
+\t\t\tif( xSteps == 0 )
+\t\t\t{
+\t\t\t\txTaskIncrementTick();
+\t\t\t\tprvTickCount++;
+\t\t\t}
+\t\t\telse
+\t\t\t{
+\t\t\t\tif( !xLocked )
+\t\t\t\t{
+\t\t\t\t\txSimBase = ( int64_t )prvTickCount + 1 - xSteps;
+\t\t\t\t\txLocked = 1;
+\t\t\t\t}
+\t\t\t\twhile( ( int64_t )prvTickCount < xSimBase + xSteps )
+\t\t\t\t{
+\t\t\t\t\txTaskIncrementTick();
+\t\t\t\t\tprvTickCount++;
+\t\t\t\t}
+\t\t\t}
+\t\t}
+'''
 
 
 def _set_sysid(source: Path, sysid: dict) -> None:

@@ -15,8 +15,11 @@ thread, in wall time at the physics rate (1 kHz):
 3. relays CRTP: datagrams from cflib (``udp://host:cflib_port``) go to the firmware, the
    firmware's non-port-9 datagrams go back to the last cflib peer.
 
-The firmware runs on the wall clock (FreeRTOS' POSIX port), so the hub keeps the physics on
-it: a step is due every ``dt`` of wall time; when the host stalls the hub catches up at most
+The firmware's clock is the hub's: its FreeRTOS tick counts the hub's steps (the build's
+tick patch reads them from a shared page, :func:`~aerial_manipulator.crazyflie.sitl_build.
+_patch_tick_to_sim`), so firmware time is simulation time. The wall clock paces the hub: a
+step is due every ``dt / real_time_factor`` of wall time (0.5: the vehicle at half speed,
+the ground's wall-clock work twice as fast against it); when the host stalls the hub catches up at most
 ``max_catch_up`` steps at once (a burst of sensor packets queues ahead of the ground's
 CRTP in the firmware's 5-deep receive queue) and otherwise drops the lag (counted in
 :attr:`HubStats.resyncs`). Simulation time is therefore the number of IMU samples times
@@ -31,17 +34,22 @@ from __future__ import annotations
 
 import ctypes
 import logging
+import mmap
+import os
 import select
 import shutil
 import signal
 import socket
+import struct
 import subprocess
+import tempfile
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from aerial_manipulator.crazyflie import sitl_build as sb
 from aerial_manipulator.crazyflie import sitl_protocol as sp
 
 _log = logging.getLogger(__name__)
@@ -86,6 +94,8 @@ class SitlHub:
         Where cflib's ``udp://`` reaches the firmware; port 0 = a free one (:attr:`uri`).
     physics_port : int
         UDP port of the firmware ↔ physics link on 127.0.0.1; 0 = a free one.
+    real_time_factor : float
+        Simulated seconds per wall second, in (0, 1].
     on_mocap, on_truth, on_advance, on_exit : callable, optional
         ``on_mocap(MocapPose)``, ``on_truth(GroundTruth)`` every ``truth_period_s`` of sim
         time, ``on_advance(t_s)`` every ``advance_every`` steps, ``on_exit(returncode)``.
@@ -97,7 +107,7 @@ class SitlHub:
                  truth_period_s: float = 0.01, on_advance: Callable | None = None,
                  advance_every: int = 5, on_exit: Callable | None = None,
                  baro_every: int = 10, max_catch_up: int = 3,
-                 start_timeout_s: float = 10.0) -> None:
+                 start_timeout_s: float = 10.0, real_time_factor: float = 1.0) -> None:
         self.sim = simulator
         self._binary, self._log_path = Path(binary), log_path
         self._curve = sp.motor_curve(sysid)
@@ -119,6 +129,9 @@ class SitlHub:
         self._truth_period_s, self._next_truth = truth_period_s, 0.0
         self._advance_every, self._baro_every = max(1, advance_every), max(1, baro_every)
         self._max_catch_up = max(1, max_catch_up)
+        if not 0.0 < real_time_factor <= 1.0:
+            raise ValueError(f'real_time_factor must be in (0, 1], got {real_time_factor!r}')
+        self._wall_per_step_s = simulator.dt / float(real_time_factor)
         self._proc: subprocess.Popen | None = None
         self._spawned_at = 0.0
         self._start_timeout_s = float(start_timeout_s)
@@ -128,6 +141,19 @@ class SitlHub:
         self.stats = HubStats()
         self._thread: threading.Thread | None = None
         self.native_id: int | None = None
+        self._clock_file, self._clock = self._open_clock()
+
+    @staticmethod
+    def _open_clock() -> tuple[str, mmap.mmap]:
+        """The shared page whose first uint32 is the step count: the firmware's tick reads it
+        (:func:`~aerial_manipulator.crazyflie.sitl_build._patch_tick_to_sim`), so firmware
+        time is this hub's simulation time."""
+        fd, path = tempfile.mkstemp(prefix='am_sitl_clock_')
+        try:
+            os.write(fd, bytes(mmap.PAGESIZE))
+            return path, mmap.mmap(fd, mmap.PAGESIZE)
+        finally:
+            os.close(fd)
 
     # ------------------------------------------------------------------ lifecycle
     @property
@@ -155,7 +181,8 @@ class SitlHub:
         argv = [str(self._binary), str(self.physics_port), '127.0.0.1']
         if self._log_path and shutil.which('stdbuf'):
             argv = ['stdbuf', '-oL', *argv]          # line-buffered: a killed run's log is whole
-        self._proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT,
+        env = {**os.environ, sb.SIM_CLOCK_ENV: self._clock_file}
+        self._proc = subprocess.Popen(argv, stdout=out, stderr=subprocess.STDOUT, env=env,
                                       stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
         if out is not subprocess.DEVNULL:
             out.close()
@@ -199,6 +226,11 @@ class SitlHub:
         self._end_process()
         self._phys.close()
         self._cflib.close()
+        self._clock.close()
+        try:
+            os.unlink(self._clock_file)
+        except OSError:
+            pass
 
     def __enter__(self) -> 'SitlHub':
         return self.start()
@@ -209,7 +241,7 @@ class SitlHub:
     # ------------------------------------------------------------------ the loop
     def _run(self) -> None:
         self.native_id = threading.get_native_id()   # the benchmark reads its CPU in /proc
-        dt = self.sim.dt
+        dt = self._wall_per_step_s
         due = time.monotonic()
         next_poll = due
         while not self._stop.is_set():
@@ -263,6 +295,7 @@ class SitlHub:
         self._send_fw(sp.encode_imu(imu.accel, imu.gyro))
         self.stats.steps += 1
         k = self.stats.steps
+        struct.pack_into('<I', self._clock, 0, k & 0xFFFFFFFF)    # the firmware's tick
         if k % self._baro_every == 0:
             self._send_fw(sp.encode_baro(float(sim.plant.data.qpos[2])))
         if on_mocap is not None:

@@ -17,8 +17,9 @@ Stamps are sim time. ``/diagnostics`` carries the link counters (malformed, unkn
 ``firmware: sitl`` puts the real Crazyflie firmware in the loop instead of the Python model:
 the node builds (cached) and starts the SITL executable and runs
 :class:`~aerial_manipulator.crazyflie.sitl_hub.SitlHub` over the same simulator — IMU at
-1 kHz, barometer, motor duties → rotor thrust, cflib's CRTP relayed on ``host``:``port`` — in
-wall time, with the same three outputs. The firmware's own supervisor, estimator and
+1 kHz of sim time, barometer, motor duties → rotor thrust, cflib's CRTP relayed on
+``host``:``port`` — at ``real_time_factor`` (≤ 1: the firmware's clock is the hub's), with the
+same three outputs. The firmware's own supervisor, estimator and
 controllers then answer cflib. If the firmware process dies the node logs it and exits with
 status 3.
 """
@@ -87,6 +88,9 @@ class VirtualCrazyflieParams(NodeParams):
         if self.firmware == 'sitl' and self.start_airborne:
             return ('start_airborne needs firmware: model (the SITL firmware calibrates its '
                     'gyro on the ground)')
+        if self.firmware == 'sitl' and not 0.0 < self.real_time_factor <= 1.0:
+            return ('real_time_factor must be in (0, 1] with firmware: sitl (the firmware '
+                    'runs on the hub\'s clock, which the wall clock paces)')
         if self.firmware == 'model' and (self.sitl_app or self.physics_port):
             return 'sitl_app / physics_port are for firmware: sitl'
         return None
@@ -142,7 +146,8 @@ class VirtualCrazyflieNode(GraphNode):
                            log_path=Path(prm.sitl_log) if prm.sitl_log else None,
                            on_mocap=self.publish_mocap, on_truth=self.publish_truth,
                            truth_period_s=1.0 / prm.truth_rate_hz,
-                           on_advance=self.publish_clock, on_exit=self.on_firmware_exit)
+                           on_advance=self.publish_clock, on_exit=self.on_firmware_exit,
+                           real_time_factor=prm.real_time_factor)
         self.hub.start()
         self.create_timer(0.5, self.update_diagnostics)
         self.get_logger().info(f'SITL firmware pid {self.hub.pid} ({binary}), physics on '
