@@ -76,12 +76,13 @@ class _Recorder:
         return rows_trajectory(self.rows, name, hold, t0)
 
 
-def _ground_params(feedforward: str, l1: bool) -> dict[str, dict]:
+def _ground_params(feedforward: str, l1: bool, l1_params: dict | None = None
+                   ) -> dict[str, dict]:
     common = {'use_sim_time': True}
     out = {'mocap_node': dict(common), 'accel_estimator_node': dict(common),
            'feedforward_node': {**common, 'mode': feedforward}}
     if l1:
-        out['l1_node'] = dict(common)
+        out['l1_node'] = {**common, **(l1_params or {})}
     return out
 
 
@@ -100,12 +101,14 @@ def _arm(probe: Node, spin, group: ProcessGroup, on: bool = True) -> str:
 
 def fly_bridge(*, context, out_dir: Path, feedforward: str, l1: bool, duration_s: float = 6.0,
                payload_kg: float = FLIGHT_TEST_PAYLOAD_KG, seed: int = 0,
-               settle_s: float = 2.0, real_time_factor: float = 0.5) -> Trajectory:
+               settle_s: float = 2.0, real_time_factor: float = 0.5,
+               l1_params: dict | None = None) -> Trajectory:
     """Fly the flight-test mission through the bridge; the trajectory of the mission window.
 
     The vehicle runs at ``real_time_factor`` × wall clock: the link, the ground processes and
     the bridge's wall-clock timeouts are real, and at 0.5 a 2-core machine shared with other
     work keeps their scheduling stalls (tens of ms) short against the vehicle's dynamics.
+    ``l1_params``: l1_node parameters (e.g. its filter for the off-board graph).
     """
     scenario = flight_test_scenario(duration_s=duration_s, feedforward=feedforward, l1=l1,
                                     payload_kg=payload_kg, seed=seed)
@@ -130,7 +133,7 @@ def fly_bridge(*, context, out_dir: Path, feedforward: str, l1: bool, duration_s
          for st in m.status}), COMMAND_QOS)
     group = ProcessGroup(Path(out_dir) / 'logs')
     try:
-        for exe, params in _ground_params(feedforward, l1).items():
+        for exe, params in _ground_params(feedforward, l1, l1_params).items():
             group.start(exe, params=params)
         group.start('bridge_node', params={'uri': vcf.vcf.uri, 'use_sim_time': True,
                                            'toc_cache_dir': str(Path(out_dir) / 'toc')})

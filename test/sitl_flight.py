@@ -98,10 +98,13 @@ def _kill_bridge(hub, bridge, group: ProcessGroup, spin, watch_s: float = 4.0) -
 
 def fly_bridge_sitl(*, context, out_dir: Path, feedforward: str, l1: bool,
                     duration_s: float = 6.0, payload_kg: float = FLIGHT_TEST_PAYLOAD_KG,
-                    seed: int = 0, settle_s: float = 3.0,
-                    kill_bridge: bool = False) -> tuple[Trajectory, dict]:
+                    seed: int = 0, settle_s: float = 3.0, kill_bridge: bool = False,
+                    real_time_factor: float = 1.0, l1_params: dict | None = None
+                    ) -> tuple[Trajectory, dict]:
     """Fly the flight-test mission through the SITL firmware; (trajectory of the mission
-    window, facts of the run: hub stats, final height, landing)."""
+    window, facts of the run: hub stats, final height, landing). Durations are sim time;
+    ``real_time_factor`` < 1 runs the hub (and so the firmware) slower than the wall clock,
+    as :func:`crazyflie_flight.fly_bridge` runs the model."""
     scenario = flight_test_scenario(duration_s=duration_s, feedforward=feedforward, l1=l1,
                                     payload_kg=payload_kg, seed=seed)
     out_dir = Path(out_dir)
@@ -109,6 +112,7 @@ def fly_bridge_sitl(*, context, out_dir: Path, feedforward: str, l1: bool,
     vcf = VirtualCrazyflieNode(context=context, parameter_overrides=[
         Parameter('firmware', value='sitl'), Parameter('sitl_app', value=str(FIRMWARE_DIR)),
         Parameter('port', value=0), Parameter('seed', value=seed),
+        Parameter('real_time_factor', value=float(real_time_factor)),
         Parameter('sitl_log', value=str(out_dir / 'firmware.log'))])
     hub = vcf.hub
     rec = _Recorder()
@@ -129,7 +133,7 @@ def fly_bridge_sitl(*, context, out_dir: Path, feedforward: str, l1: bool,
     facts = LAST_FACTS
     facts.clear()
     try:
-        ground = _ground_params(feedforward, l1)
+        ground = _ground_params(feedforward, l1, l1_params)
         augmentation = {n: ground.pop(n) for n in AT_HOVER if n in ground}
         for exe, params in ground.items():
             group.start(exe, params=params)
@@ -165,8 +169,10 @@ def fly_bridge_sitl(*, context, out_dir: Path, feedforward: str, l1: bool,
                      round(float(np.degrees(quat_to_euler_zyx(truth.quaternion)[1])), 1)))
 
         def run_for(seconds: float, t_of=lambda: 0.0, what='flying') -> None:
-            end = time.monotonic() + seconds
-            while time.monotonic() < end:
+            end, wall_end = sim_t() + seconds, time.monotonic() + 3.0 * seconds / real_time_factor
+            while sim_t() < end:
+                if time.monotonic() > wall_end:
+                    raise ProcessError(f'the hub stalled while {what} ({hub.stats})')
                 group.check_alive()
                 if hub.exit_code is not None:
                     raise ProcessError(f'the firmware exited ({hub.exit_code}) while {what}')

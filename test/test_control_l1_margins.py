@@ -52,3 +52,28 @@ def test_thesis_design_basis_fails_with_10_g(setup):
     design = L1Augmentation.from_config(old, inertia='airframe').axes['pitch'].design
     j = vehicle_inertia(cfg, payload_kg=0.010)[1, 1]
     assert not closed_loop_stable(design, j, gains, tau_s=tau, delay_samples=1)
+
+
+def _margin_at_bridge_rate(cfg, gains, tau, payload_kg, **l1):
+    """Delay margin (s) of the pitch L1 sampled at the bridge's 10 ms log period."""
+    over = load_vehicle_config(overrides={'l1': {**l1, 'adaptation_period_s': 0.01}})
+    design = L1Augmentation.from_config(over).axes['pitch'].design
+    j = vehicle_inertia(cfg, payload_kg=payload_kg)[1, 1]
+    m = l1_loop_margins(design, j, gains, tau_s=tau, points=600)
+    assert m['stable']
+    return m['delay_margin_s']
+
+
+def test_behind_the_bridge_the_committed_filter_has_no_margin_without_payload(setup):
+    """Sampled at the bridge's 100 Hz the committed filter (50 rad/s, n 3) keeps 12.4 ms with
+    no payload: less than one log period plus the link both ways, so behind the bridge the
+    loop is lost (l1_node's docstring). The off-board filter l1_node documents (30 rad/s,
+    n 3) keeps 201 ms there and the committed design's 30.6 ms with 25 g. Kept: < 15 ms;
+    > 100 ms and > 25 ms."""
+    cfg, _, gains, tau = setup
+    committed = {'filter_bandwidth_rad_s': cfg.l1.filter_bandwidth_rad_s,
+                 'filter_order': cfg.l1.filter_order}
+    offboard = {'filter_bandwidth_rad_s': 30.0, 'filter_order': 3}
+    assert _margin_at_bridge_rate(cfg, gains, tau, 0.0, **committed) < 0.015
+    assert _margin_at_bridge_rate(cfg, gains, tau, 0.0, **offboard) > 0.100
+    assert _margin_at_bridge_rate(cfg, gains, tau, 0.025, **offboard) > 0.025

@@ -25,9 +25,23 @@ form (:mod:`.l1_geometric_form`: ``imu`` gyro, ``control/moment`` and
 whose design is checked at start-up as well. The choice is logged and on ``/diagnostics``
 (``value.form``: ``pi`` | ``geometric``), looked at again every :data:`FORM_CHECK_S`; each form
 waits only for its own topics.
+
+**Filter of the PI form** (``filter_bandwidth_rad_s`` ω, ``filter_order`` n of
+C(s) = (ω/(s+ω))ⁿ, default the vehicle build's ``l1``): the committed 50 rad/s, n = 3 is sized
+for the in-vehicle graph (2 ms latency). Its delay margin with no payload is 12.4 ms at the
+bridge's 10 ms sampling (:mod:`aerial_manipulator.control.l1_margins`; 30.7 ms with 25 g).
+Behind the bridge the augmentation reaches the mixer a 100 Hz log sample, the link both ways
+and the graph later, more than that: with no payload the loop oscillates and grows until the
+vehicle is lost (through the real firmware in real time, 1–5 s after engaging). There set
+30 rad/s, n = 3: delay margin 201 ms with no payload (PM 87°), 69 ms with 10 g, 30.6 ms with
+25 g (PM 17°) — the payload's margin is the baseline's slow mode, the same for either ω — at
+the price of a slower rejection (ω). (20 rad/s, n = 4 has 290 / 45 ms, but through the bridge
+its lag lost the vehicle in the payload swing of the flight-test mission in each of three
+runs, on a host at load 10–14.)
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,6 +73,11 @@ class L1NodeParams(NodeParams):
                                    lo=0.0, hi=1.0)
     max_gap_s: float = param(0.5, 'A longer gap between imu samples restarts the predictor, s.',
                              lo=0.001, hi=1.0)
+    filter_bandwidth_rad_s: float = param(50.0, 'ω of C(s) of the PI form, rad/s; default the '
+                                          'vehicle build (l1.filter_bandwidth_rad_s).',
+                                          lo=1.0, hi=500.0, read_only=True)
+    filter_order: int = param(3, 'n of C(s) of the PI form; default the vehicle build '
+                              '(l1.filter_order).', lo=1, hi=6, read_only=True)
 
 
 class L1Node(GraphNode):
@@ -68,7 +87,11 @@ class L1Node(GraphNode):
 
     def __init__(self, *, context=None, name: str = 'l1_node', **kw) -> None:
         super().__init__(name, context=context, **kw)
-        self.l1 = L1Augmentation.from_config(self.vehicle, matched_only=self.params.matched_only)
+        prm = self.params
+        cfg = dataclasses.replace(self.vehicle, l1=dataclasses.replace(
+            self.vehicle.l1, filter_bandwidth_rad_s=prm.filter_bandwidth_rad_s,
+            filter_order=prm.filter_order))
+        self.l1 = L1Augmentation.from_config(cfg, matched_only=prm.matched_only)
         self._last_stamp: int | None = None
         self.pub = self.create_publisher(WrenchStamped, 'control/l1', COMMAND_QOS)
         self.pub_sigma = self.create_publisher(WrenchStamped, 'l1/disturbance', COMMAND_QOS)
@@ -86,6 +109,10 @@ class L1Node(GraphNode):
             self.subscribe(WrenchStamped, topic, self.on_wrench(topic), raw=True)
         self.form: str | None = None
         self._form_checked_ns = 0
+
+    def vehicle_defaults(self, cfg) -> dict:
+        return {'filter_bandwidth_rad_s': cfg.l1.filter_bandwidth_rad_s,
+                'filter_order': cfg.l1.filter_order}
 
     def on_params_changed(self, new: L1NodeParams) -> None:
         self.matcher.set_timeout(new.match_timeout_s)
