@@ -71,7 +71,8 @@ class _Recorder:
 
 def _kill_bridge(hub, bridge, group: ProcessGroup, spin, watch_s: float = 4.0) -> dict:
     """SIGKILL ``bridge_node`` mid-hover and time the firmware's own supervisor from the
-    hub's side at every ground-truth sample (sim s): the last CRTP packet from the ground
+    hub's side at every ground-truth sample (sim s, the firmware's clock; watched for
+    ``watch_s`` of it): the last CRTP packet from the ground
     reaching the firmware, the descent of the app's level-and-descend (vertical velocity
     below -0.1 m/s), the four motor duties all zero."""
     rows = []
@@ -83,14 +84,17 @@ def _kill_bridge(hub, bridge, group: ProcessGroup, spin, watch_s: float = 4.0) -
     z_at_kill = float(hub.sim.ground_truth().position[2])
     bridge.popen.kill()
     group.procs.remove(bridge)
-    end = time.monotonic() + watch_s
-    while time.monotonic() < end:
+    end, wall_end = hub.sim.time_s + watch_s, time.monotonic() + 10.0 * watch_s
+    while hub.sim.time_s < end and time.monotonic() < wall_end:   # sim s: the firmware's
         spin(0.01)
     a = list(rows)
     last = max(i for i in range(1, len(a)) if a[i][1] > a[i - 1][1])
     t_last = a[last][0]
-    descent = next(t for t, _, _, vz in a[last:] if vz < -0.1)
-    off = next(t for t, _, on, _ in a[last:] if not on)
+    descent = next((t for t, _, _, vz in a[last:] if vz < -0.1), None)
+    off = next((t for t, _, on, _ in a[last:] if not on), None)
+    if descent is None or off is None:
+        raise AssertionError(f'no descent / motor stop within {watch_s} s after the last '
+                             f'packet at {t_last:.2f} s (sim): rows {a[last::20][:40]}')
     return {'z_at_kill_m': z_at_kill, 't_last_packet_s': t_last, 'descent_after_s': descent - t_last,
             'motors_off_after_s': off - t_last, 'motors_on_before_off': all(
                 on for t, _, on, _ in a[last:] if t < off - 0.02)}

@@ -39,11 +39,11 @@ def test_bridge_killed_mid_hover_the_firmware_descends_and_stops_its_motors(ros_
     assert facts['z_at_kill_m'] > 0.8, facts       # hovering (not in a failsafe landing)
     fw = load_sim_config().firmware
     # lower bounds: the last packet may be an extpose up to a setpoint period (50 ms) after
-    # the last setpoint. Upper: the firmware's ticks run slow of the wall clock under load
-    # (0.896 s/s measured, docs/sitl.md: x 1.12), the last setpoint may wait in the
-    # firmware's socket queue behind the sensor stream (the link patch: + 0.1 s), and for
+    # the last setpoint. Upper: the firmware's ticks are the hub's steps (docs/sitl.md), so
+    # its timeouts are simulation time, as the truth's stamps; the last setpoint may wait in
+    # the firmware's socket queue behind the sensor stream (the link patch: + 0.1 s), and for
     # the descent the time to reach 0.1 m/s (+ 0.25 s)
-    stretch, queue_s = 1.12, 0.1
+    stretch, queue_s = 1.0, 0.1
     assert fw.setpoint_timeout_s - 0.05 < facts['descent_after_s'] \
         < fw.setpoint_timeout_s * stretch + queue_s + 0.25
     assert fw.motors_off_timeout_s - 0.05 < facts['motors_off_after_s'] \
