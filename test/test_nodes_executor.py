@@ -192,3 +192,44 @@ def test_shutdown_of_the_context_ends_spin(ros_domain):
     assert time.monotonic() - t0 < 5.0
     ex.shutdown()
     node.destroy_node()
+
+
+def test_services_join_the_wait_set_at_their_cadence_and_still_answer(ros_context, lean,
+                                                                      monkeypatch):
+    """Under a ~1 kHz stream (a timer publishing to the node's own subscription) the
+    parameter services are in the wait set at most once per SERVICE_POLL_S (bound: elapsed /
+    SERVICE_POLL_S + 2 fills with them; with them in every wait set it would be every
+    wake-up, ~1000/s), and a parameter set from another executor is still answered."""
+    from aerial_manipulator.runtime import executor
+    fills = []
+    fill = executor._Plan.fill
+    monkeypatch.setattr(executor._Plan, 'fill', lambda self, with_services: (
+        fills.append(with_services), fill(self, with_services))[1])
+    node = Node('lean_cadence', context=ros_context)
+    node.declare_parameter('gain', 1.0)
+    got = []
+    pub = node.create_publisher(Int32, 'tick', RELIABLE)
+    node.create_subscription(Int32, 'tick', lambda m: got.append(m.data), RELIABLE)
+    node.create_timer(0.001, lambda: pub.publish(Int32(data=len(got))))
+    lean.add_node(node)
+    caller = Node('lean_cadence_caller', context=ros_context)
+    client = caller.create_client(SetParameters, '/lean_cadence/set_parameters')
+    other = SingleThreadedExecutor(context=ros_context)
+    other.add_node(caller)
+    assert spin_until(lean, lambda: client.service_is_ready() and len(got) > 10)
+    fills.clear()
+    start = time.monotonic()
+    fut = client.call_async(SetParameters.Request(
+        parameters=[Parameter('gain', value=2.5).to_parameter_msg()]))
+    while time.monotonic() - start < 1.0:
+        lean.spin_once(timeout_sec=0.01)
+        other.spin_once(timeout_sec=0.0)
+    elapsed = time.monotonic() - start
+    assert fut.done() and fut.result().results[0].successful
+    assert node.get_parameter('gain').value == 2.5
+    with_services = sum(fills)
+    print(f'{len(fills)} wake-ups in {elapsed:.2f} s, {with_services} with the services')
+    assert 1 <= with_services <= elapsed / executor.SERVICE_POLL_S + 2
+    other.shutdown()
+    caller.destroy_node()
+    node.destroy_node()

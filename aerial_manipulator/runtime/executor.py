@@ -13,7 +13,15 @@ timers, services (the parameter services), guard conditions, on one thread — a
 
 * the entity lists, their handles (entered once, kept alive while cached) and one
   ``WaitSet`` are rebuilt only when a node is added or removed or a node's entities change
-  (compared by identity on each spin: a list comparison, not a rebuild);
+  (compared by identity, and only after :meth:`LeanExecutor.wake`: rclpy's node calls it on
+  every entity it creates or destroys: comparing on every wake-up cost more than the wait);
+  refilling the wait set calls pre-bound ``add_*`` methods on the kept handles;
+* the services — rclpy's parameter services, 7 of a graph node's ~15 entities — join the
+  wait set at least every :data:`SERVICE_POLL_S`, not on every wake-up: each entity added
+  is one pybind11 call, the refill was most of a wake-up's own cost, and at 500 Hz a node
+  wakes two or three times a tick. A wait without them ends when their turn comes (then
+  they are waited on for the rest of the caller's timeout), so a request waits at most
+  :data:`SERVICE_POLL_S` longer; a node idle for that long waits with them in;
 * after one wait it runs *every* ready callback directly, in rclpy's order (per node:
   timers, subscriptions, guard conditions, services), then waits again;
 * a ready subscription is taken until its queue is empty (:data:`MAX_TAKES` at most), where
@@ -39,6 +47,7 @@ docs/performance.md; the reason it exists, in figures: docs/architecture.md.
 from __future__ import annotations
 
 import inspect
+import time
 from contextlib import ExitStack
 
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -49,6 +58,10 @@ from rclpy.utilities import timeout_sec_to_nsec
 #: Messages taken from one ready subscription per wake-up (its queue's depth, 50, at most:
 #: the cap only keeps a callback that publishes to its own topic from looping here).
 MAX_TAKES = 50
+#: The services (rclpy's parameter services: 7 of a graph node's ~15 entities) are in the
+#: wait set at least this often, s: the longest a request waits beyond its arrival.
+SERVICE_POLL_S = 0.005
+SERVICE_POLL_NS = int(SERVICE_POLL_S * 1e9)
 
 
 class _Unsupported(Exception):
@@ -101,6 +114,19 @@ class _Plan:
             self.stack.close()
             raise
         self.own = own
+        # the wait set's refill, pre-bound: (add method, handle); the services apart (they are
+        # waited on at their own cadence, module doc)
+        ws = self.wait_set
+        self.adds, self.service_adds = [], []
+        for timers, subs, guards, services, _ in self.per_node:
+            for add, ents in ((ws.add_timer, timers), (ws.add_subscription, subs),
+                              (ws.add_guard_condition, guards)):
+                self.adds += [(add, e.handle) for _, e in ents]
+            self.service_adds += [(ws.add_service, e.handle) for _, e in services]
+        self.adds += [(ws.add_guard_condition, g.handle) for g in own]
+        self.waitables = [w for groups in self.per_node for w in groups[4]]
+        self.has_timers = any(groups[0] for groups in self.per_node)
+        self.has_guards = any(groups[2] for groups in self.per_node)
         # in-process buses of these nodes (runtime/intra.py): drained right after a callback
         self.buses = []
         for node in nodes:
@@ -108,22 +134,16 @@ class _Plan:
             if bus is not None and all(bus is not b for b in self.buses):
                 self.buses.append(bus)
 
-    def fill(self) -> None:
+    def fill(self, with_services: bool) -> None:
         ws = self.wait_set
         ws.clear_entities()
-        for timers, subs, guards, services, waitables in self.per_node:
-            for w in waitables:
-                w.add_to_wait_set(ws)
-            for _, t in timers:
-                ws.add_timer(t.handle)
-            for _, s in subs:
-                ws.add_subscription(s.handle)
-            for _, g in guards:
-                ws.add_guard_condition(g.handle)
-            for _, v in services:
-                ws.add_service(v.handle)
-        for g in self.own:
-            ws.add_guard_condition(g.handle)
+        for w in self.waitables:
+            w.add_to_wait_set(ws)
+        for add, handle in self.adds:
+            add(handle)
+        if with_services:
+            for add, handle in self.service_adds:
+                add(handle)
 
     def close(self) -> None:
         self.stack.close()
@@ -135,6 +155,17 @@ class LeanExecutor(SingleThreadedExecutor):
     def __init__(self, *, context=None) -> None:
         super().__init__(context=context)
         self._plan: _Plan | None = None
+        self._changed = True   # entities may have changed since the plan was checked
+        self._services_due = 0   # steady ns: the services are in the next wait set from then
+
+    def wake(self) -> None:
+        """rclpy's (trigger the guard), noting that the nodes' entities may have changed."""
+        self._changed = True
+        super().wake()
+
+    def add_node(self, node) -> bool:
+        self._changed = True
+        return super().add_node(node)
 
     @staticmethod
     def _key(nodes) -> list:
@@ -147,6 +178,9 @@ class LeanExecutor(SingleThreadedExecutor):
 
     def _current_plan(self, nodes) -> _Plan:
         plan = self._plan
+        if plan is not None and not self._changed:
+            return plan
+        self._changed = False      # before the comparison: a change during it is seen next
         if plan is None or plan.key != self._key(nodes):
             if plan is not None:
                 plan.close()
@@ -165,7 +199,9 @@ class LeanExecutor(SingleThreadedExecutor):
         nodes = self.get_nodes()
         with self._tasks_lock:
             tasks = bool(self._tasks)
-        if tasks or self._unsupported(nodes):
+        # a client is created through rclpy's node, which wakes the executor (plan unchanged:
+        # none since the last spin)
+        if tasks or ((self._changed or self._plan is None) and self._unsupported(nodes)):
             self._drop_plan()
             super()._spin_once_impl(timeout_sec, wait_condition)
             return
@@ -174,51 +210,89 @@ class LeanExecutor(SingleThreadedExecutor):
         except _Unsupported:
             super()._spin_once_impl(timeout_sec, wait_condition)
             return
-        plan.fill()
         timeout_ns = timeout_sec_to_nsec(timeout_sec)
-        plan.wait_set.wait(timeout_ns)
+        deadline = None if timeout_ns < 0 else time.monotonic_ns() + timeout_ns
+        wait_ns, with_services = self._wait_budget(plan, timeout_ns)
+        plan.fill(with_services)
+        plan.wait_set.wait(wait_ns)
         if self._is_shutdown:
             return
         if not self._context.ok():
             raise ExternalShutdownException()
+        if self._dispatch(plan, with_services) or with_services:
+            return
+        now = time.monotonic_ns()
+        if now >= self._services_due and (deadline is None or now < deadline):
+            # the wait ended at the services' turn with nothing else to do: their pass, for
+            # what is left of the caller's timeout
+            self._spin_once_impl(None if deadline is None else (deadline - now) * 1e-9,
+                                 wait_condition)
+
+    def _wait_budget(self, plan: _Plan, timeout_ns: int) -> tuple[int, bool]:
+        """(the wait's timeout, ns, -1 for none; whether the services are in the set): they
+        are every :data:`SERVICE_POLL_S` at least, and the wait without them ends then."""
+        now = time.monotonic_ns()
+        if not plan.service_adds or now >= self._services_due:
+            self._services_due = now + SERVICE_POLL_NS
+            return timeout_ns, True
+        cap = self._services_due - now
+        return (cap if timeout_ns < 0 or timeout_ns > cap else timeout_ns), False
+
+    def _dispatch(self, plan: _Plan, with_services: bool) -> bool:
+        """Run every ready callback, in rclpy's order per node (module doc); True if any ran."""
         ws = plan.wait_set
-        timers_ready = set(ws.get_ready_entities('timer'))
-        subs_ready = set(ws.get_ready_entities('subscription'))
-        guards_ready = set(ws.get_ready_entities('guard_condition'))
-        services_ready = set(ws.get_ready_entities('service'))
+        timers_ready = ws.get_ready_entities('timer') if plan.has_timers else ()
+        subs_ready = ws.get_ready_entities('subscription')
+        guards_ready = ws.get_ready_entities('guard_condition') if plan.has_guards else ()
+        services_ready = ws.get_ready_entities('service') if with_services else ()
+        ran = False
         for timers, subs, guards, services, waitables in plan.per_node:
             ready = [w for w in waitables if w.is_ready(ws)]   # before the next fill
             for w in ready:
                 self._run_waitable(w)
-            for ptr, tmr in timers:
-                if ptr in timers_ready and tmr.handle.is_timer_ready():
-                    tmr.handle.call_timer()
-                    self._run(tmr.callback)
-            for ptr, sub in subs:
-                if ptr in subs_ready:
-                    message_only = sub._callback_type is sub.CallbackType.MessageOnly
-                    for _ in range(MAX_TAKES):
-                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
-                        if taken is None:
-                            break
-                        if message_only:
-                            self._run(sub.callback, taken[0])
-                        else:
-                            self._run(sub.callback, *taken)
+                ran = True
+            if timers_ready:
+                for ptr, tmr in timers:
+                    if ptr in timers_ready and tmr.handle.is_timer_ready():
+                        tmr.handle.call_timer()
+                        self._run(tmr.callback)
+                        ran = True
+            if subs_ready:
+                for ptr, sub in subs:
+                    if ptr in subs_ready:
+                        ran = self._take_all(sub) or ran
             for ptr, gc in guards:
                 if ptr in guards_ready and gc.callback is not None:
                     self._run(gc.callback)
-            for ptr, srv in services:
-                if ptr in services_ready:
-                    request, header = srv.handle.service_take_request(srv.srv_type.Request)
-                    if header is None:
-                        continue
-                    response = srv.callback(request, srv.srv_type.Response())
-                    srv.send_response(response, header)
+                    ran = True
+            if services_ready:
+                for ptr, srv in services:
+                    if ptr in services_ready:
+                        request, header = srv.handle.service_take_request(srv.srv_type.Request)
+                        if header is None:
+                            continue
+                        response = srv.callback(request, srv.srv_type.Response())
+                        srv.send_response(response, header)
+                        ran = True
+        return ran
+
+    def _take_all(self, sub) -> bool:
+        """Take ``sub``'s queue (:data:`MAX_TAKES` at most) into its callback; True if any."""
+        message_only = sub._callback_type is sub.CallbackType.MessageOnly
+        handle, msg_type, raw = sub.handle, sub.msg_type, sub.raw
+        for n in range(MAX_TAKES):
+            taken = handle.take_message(msg_type, raw)
+            if taken is None:
+                return n > 0
+            if message_only:
+                self._run(sub.callback, taken[0])
+            else:
+                self._run(sub.callback, *taken)
+        return True
 
     def _run(self, callback, *args) -> None:
         result = callback(*args)
-        if inspect.iscoroutine(result):   # an async callback: rclpy's machinery runs it
+        if result is not None and inspect.iscoroutine(result):   # an async callback: rclpy's machinery runs it
             self.create_task(result)
         plan = self._plan
         if plan is not None:
