@@ -111,12 +111,18 @@ class StampBuffer:
 
     def exact(self, stamp_ns: int):
         """The value stamped exactly ``stamp_ns``, or None."""
+        if self._stamps and self._stamps[-1] == stamp_ns:   # the usual case: the latest
+            return self._values[-1]
         s = list(self._stamps)
         i = bisect_left(s, stamp_ns)
         return self._values[i] if i < len(s) and s[i] == stamp_ns else None
 
     def last_before(self, stamp_ns: int, *, inclusive: bool = False):
         """``(stamp, value)`` of the latest sample stamped before (or at) ``stamp_ns``."""
+        if self._stamps:                                   # the usual case: the latest
+            last = self._stamps[-1]
+            if last < stamp_ns or (inclusive and last == stamp_ns):
+                return last, self._values[-1]
         s = list(self._stamps)
         i = (bisect_right if inclusive else bisect_left)(s, stamp_ns)
         return (s[i - 1], self._values[i - 1]) if i > 0 else None
@@ -226,12 +232,13 @@ class StampMatcher:
         delivered = self._delivered.get(topic)
         return 1 if delivered is not None and now - delivered <= window else 0
 
-    def _waiting_for(self, stamp_ns: int, topic: str, prev_stamp: int | None) -> bool:
+    def _waiting_for(self, stamp_ns: int, topic: str, prev_stamp: int | None,
+                     live: bool) -> bool:
         """True while ``topic`` may still deliver what sample ``stamp_ns`` (whose predecessor
-        is ``prev_stamp``) needs."""
+        is ``prev_stamp``) needs; ``live``: the node clock is not simulated."""
         if topic in self._unread:
             return False
-        if topic in self.answers and not self.node.clock_simulated():
+        if live and topic in self.answers:
             return False
         sub = self.substitutes.get(topic)
         if sub is not None and self._publishers(sub) > 0:
@@ -246,21 +253,23 @@ class StampMatcher:
             done = prev_stamp is None or (latest is not None and latest >= prev_stamp)
         return not done and self._publishers(topic) > 0
 
-    def _complete(self, i: int) -> bool:
+    def _complete(self, i: int, live: bool) -> bool:
         """Pending sample i needs nothing more."""
         stamp = self._pending[i][0]
         prev = self._pending[i - 1][0] if i > 0 else self._prev_stamp
-        return not any(self._waiting_for(stamp, t, prev) for t in self.needs)
+        return not any(self._waiting_for(stamp, t, prev, live) for t in self.needs)
 
     def _drain(self) -> None:
+        live = not self.node.clock_simulated()
         while self._pending:
             stamp, _, arrived = self._pending[0]
-            waiting = [t for t in self.needs if self._waiting_for(stamp, t, self._prev_stamp)]
-            expired = self.node.steady_ns() - arrived >= self.timeout_ns
-            if waiting and not expired:
-                break
-            live = not self.node.clock_simulated()
-            if live and len(self._pending) > 1 and self._complete(1):
+            prev = self._prev_stamp
+            waiting = ()
+            if not self._complete(0, live):   # any() stops at the first topic waited for
+                if self.node.steady_ns() - arrived < self.timeout_ns:
+                    break
+                waiting = [t for t in self.needs if self._waiting_for(stamp, t, prev, live)]
+            if live and len(self._pending) > 1 and self._complete(1, live):
                 self._drop('shed')          # superseded: its successor is complete too
                 continue
             for t in waiting:
