@@ -195,7 +195,7 @@ class FeedforwardNode(GraphNode):
             self.diag.event('torque_clamped')
         self.pub_ff.publish(convert.wrench_cdr(stamp_ns, convert.ZERO3, (0.0, u_ff, 0.0)))
         if self.pub_js.has_subscribers():
-            self.pub_js.publish(convert.joint_state_msg(stamp_ns, out.body_angles,
+            self.pub_js.publish(convert.joint_state_cdr(stamp_ns, out.body_angles,
                                                         out.body_rates, out.joint_torques))
 
 

@@ -50,7 +50,11 @@ class GeometricForm:
         self.pub, self.pub_sigma = pub, pub_sigma
         self.pub_payload = node.create_publisher(Vector3Stamped, PAYLOAD, COMMAND_QOS)
         self._joints: convert.Joints | None = None
-        node.subscribe(JointState, JOINTS, self._on_joints, raw=True)
+
+    def subscribe(self):
+        """Subscribe ``arm/joint_states`` (the node holds it only while in this form);
+        returns the :class:`~aerial_manipulator.runtime.intra.Input`."""
+        return self.node.subscribe(JointState, JOINTS, self._on_joints, raw=True)
 
     def _on_joints(self, data: bytes) -> None:
         self._joints = convert.joint_state_from_cdr(data)

@@ -24,7 +24,15 @@ form (:mod:`.l1_geometric_form`: ``imu`` gyro, ``control/moment`` and
 :class:`~aerial_manipulator.control.l1_geometric.GeometricL1`, also ``l1/payload_mass``),
 whose design is checked at start-up as well. The choice is logged and on ``/diagnostics``
 (``value.form``: ``pi`` | ``geometric``), looked at again every :data:`FORM_CHECK_S`; each form
-waits only for its own topics.
+waits only for its own topics. In the PI form the geometric form's inputs cost next to
+nothing: ``control/moment`` and ``control/feedforward_applied`` stay subscribed (a lockstep
+``sim_node`` holds its first tick until the subscriptions it counted before the form was
+chosen have matched) but are not decoded, and ``arm/joint_states`` is subscribed only while
+the geometric form is in force or not yet ruled out (``feedforward_node`` publishes it only
+to subscribers). A PI vehicle publishes ``control/moment`` at the control rate for
+``accel_estimator_node``; decoding each sample here, and a servo estimate published for
+this reader alone, cost both nodes CPU on every tick for nothing
+(docs/performance_realclock.md).
 """
 from __future__ import annotations
 
@@ -38,7 +46,7 @@ from aerial_manipulator.control.l1 import L1Augmentation
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.runtime import convert
 from aerial_manipulator.runtime.common import COMMAND_QOS, GraphNode, main_for
-from aerial_manipulator.nodes.l1_geometric_form import APPLIED, MOMENT, GeometricForm
+from aerial_manipulator.nodes.l1_geometric_form import APPLIED, JOINTS, MOMENT, GeometricForm
 from aerial_manipulator.runtime.matching import Need, StampMatcher
 from aerial_manipulator.runtime.params import NodeParams, param
 
@@ -84,6 +92,8 @@ class L1Node(GraphNode):
             self.subscribe(Vector3Stamped, topic, self.on_vehicle(topic), raw=True)
         for topic in (MOMENT, APPLIED):
             self.subscribe(WrenchStamped, topic, self.on_wrench(topic), raw=True)
+        self._joints_input = None
+        self._hold_joint_states(True)
         self.form: str | None = None
         self._form_checked_ns = 0
 
@@ -112,6 +122,7 @@ class L1Node(GraphNode):
         self.diag.values['form'] = form
         for topic in (REFERENCE, RATE_INT, ATT_INT):
             self.matcher.set_read(topic, form == 'pi')
+        self._hold_joint_states(form == 'geometric')
         for topic in (MOMENT, APPLIED):
             self.matcher.set_read(topic, form == 'geometric')
         self._last_stamp = None
@@ -122,8 +133,20 @@ class L1Node(GraphNode):
                            'geometric (no integrator topics: control.l1_geometric on '
                            'control/moment)'))
 
+    def _hold_joint_states(self, held: bool) -> None:
+        """Subscribe ``arm/joint_states`` (the geometric form's payload estimate), or drop it
+        (module doc)."""
+        if held and self._joints_input is None:
+            self._joints_input = self.geometric.subscribe()
+        elif not held and self._joints_input is not None:
+            self.destroy_subscription(self._joints_input.created_with)
+            self._joints_input = None
+            self.diag.watch_qos(JOINTS, None)
+
     def on_wrench(self, topic: str):
         def handler(data: bytes) -> None:
+            if self.form == 'pi':     # the geometric form's input: not read (module doc)
+                return
             w = convert.wrench_from_cdr(data)
             self.check_stamp(topic, w.stamp_ns)
             self.matcher.add_aux(topic, w.stamp_ns, w)
