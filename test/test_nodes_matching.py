@@ -145,7 +145,9 @@ def test_a_topic_that_delivers_counts_as_published_before_the_graph_says_so():
 
 
 def test_a_zero_count_is_asked_again_and_a_positive_one_cached():
+    """Under simulated time (lockstep: a 0 trusted early released ticks without inputs)."""
     node = _Node()
+    node.sim_time = True
     m, out = _matcher(node, {'a': Need.SAME}, timeout_s=1.0)
     m.add_primary(2 * MS, 'imu2')
     m.add_primary(4 * MS, 'imu4')
@@ -283,3 +285,21 @@ def test_an_answer_of_the_graph_is_waited_for_only_under_simulated_time():
         assert not [e for e in node.diag.events if e.startswith('timeout')]
     with pytest.raises(ValueError, match='answers'):
         _matcher(_Node(), {'ff': Need.BEFORE}, answers=('other',))
+
+
+def test_on_a_live_clock_a_zero_count_is_cached_but_a_delivering_topic_is_waited_for():
+    """A topic without publishers is asked once per PUBLISHER_CACHE_S on a live clock, not
+    once per sample; a sample it delivers makes the next primary wait for it at once."""
+    node = _Node()
+    m, out = _matcher(node, {'a': Need.SAME}, timeout_s=1.0)
+    for k in range(1, 6):
+        m.add_primary(2 * k * MS, f'imu{k}')
+    assert node.queries == ['a'] and [o[3] for o in out] == [['a']] * 5
+    m.add_aux('a', 10 * MS, 'a5')                 # its publisher not yet in the graph cache
+    m.add_primary(12 * MS, 'imu6')
+    assert len(out) == 5 and node.queries == ['a']          # waited for, not asked again
+    m.add_aux('a', 12 * MS, 'a6')
+    assert out[5][2]['a'] == (12 * MS, 'a6')
+    node.now += int(PUBLISHER_CACHE_S * 1e9) + 1   # silent past the window: asked again
+    m.add_primary(14 * MS, 'imu7')
+    assert node.queries == ['a', 'a'] and out[6][3] == ['a']

@@ -65,7 +65,10 @@ discovery message of its own, which can come after the publisher's first samples
 loaded host a matcher that trusted a 0 there (and cached it) released a lockstep run's
 early ticks without their inputs, and the run stopped repeating itself from its second
 tick. A positive count is cached for :data:`PUBLISHER_CACHE_S` (3.9 µs a query); a 0 is
-asked again each time.
+asked again each time under simulated time, and cached like a positive one on a live clock,
+where nothing is replayed and a topic that delivers is waited for whatever the cache says:
+a vehicle without ``control/feedforward_applied`` otherwise cost ``accel_estimator_node``
+a graph query on every tick (7–15 µs of CPU each on this host).
 """
 from __future__ import annotations
 
@@ -218,16 +221,18 @@ class StampMatcher:
             self.node.diag.event('match_overflow')
         self._drain()
 
-    def _publishers(self, topic: str) -> int:
+    def _publishers(self, topic: str, live: bool) -> int:
         """Publishers of ``topic`` as far as waiting goes (module doc): ≥ 1 while it delivers."""
         now = self.node.steady_ns()
         window = PUBLISHER_CACHE_S * 1e9
         cached = self._pub_cache.get(topic)
         if cached is not None and now - cached[0] <= window:
-            return cached[1]
-        count = self.node.count_publishers(topic)
+            count = cached[1]
+        else:
+            count = self.node.count_publishers(topic)
+            if count > 0 or live:   # a 0 only on a live clock (module doc)
+                self._pub_cache[topic] = (now, count)
         if count > 0:
-            self._pub_cache[topic] = (now, count)
             return count
         delivered = self._delivered.get(topic)
         return 1 if delivered is not None and now - delivered <= window else 0
@@ -241,7 +246,7 @@ class StampMatcher:
         if live and topic in self.answers:
             return False
         sub = self.substitutes.get(topic)
-        if sub is not None and self._publishers(sub) > 0:
+        if sub is not None and self._publishers(sub, live) > 0:
             return False
         latest = self.buffers[topic].latest_stamp
         refused = self._refused.get(topic)
@@ -251,7 +256,7 @@ class StampMatcher:
             done = latest is not None and latest >= stamp_ns
         else:
             done = prev_stamp is None or (latest is not None and latest >= prev_stamp)
-        return not done and self._publishers(topic) > 0
+        return not done and self._publishers(topic, live) > 0
 
     def _complete(self, i: int, live: bool) -> bool:
         """Pending sample i needs nothing more."""
