@@ -24,15 +24,17 @@ form (:mod:`.l1_geometric_form`: ``imu`` gyro, ``control/moment`` and
 :class:`~aerial_manipulator.control.l1_geometric.GeometricL1`, also ``l1/payload_mass``),
 whose design is checked at start-up as well. The choice is logged and on ``/diagnostics``
 (``value.form``: ``pi`` | ``geometric``), looked at again every :data:`FORM_CHECK_S`; each form
-waits only for its own topics. In the PI form the geometric form's inputs cost next to
-nothing: ``control/moment`` and ``control/feedforward_applied`` stay subscribed (a lockstep
-``sim_node`` holds its first tick until the subscriptions it counted before the form was
-chosen have matched) but are not decoded, and ``arm/joint_states`` is subscribed only while
-the geometric form is in force or not yet ruled out (``feedforward_node`` publishes it only
-to subscribers). A PI vehicle publishes ``control/moment`` at the control rate for
-``accel_estimator_node``; decoding each sample here, and a servo estimate published for
-this reader alone, cost both nodes CPU on every tick for nothing
-(docs/performance_realclock.md).
+waits only for its own topics. In the PI form the geometric form's inputs are dropped:
+``arm/joint_states`` is subscribed only while the geometric form is in force or not yet
+ruled out (``feedforward_node`` publishes it only to subscribers), and ``control/moment`` and
+``control/feedforward_applied`` likewise on a live clock; under simulated time they stay
+subscribed, not decoded (a lockstep ``sim_node`` holds its first tick until the subscriptions
+it counted before the form was chosen have matched). A PI vehicle publishes
+``control/moment`` at the control rate for ``accel_estimator_node``: taking and decoding
+each sample here, and a servo estimate published for this reader alone, cost both nodes CPU
+on every tick for nothing (docs/performance_realclock.md). Back in the geometric form the
+moments are subscribed again, and their first samples come once the new subscriptions have
+matched (the form change restarts the law anyway).
 """
 from __future__ import annotations
 
@@ -82,6 +84,10 @@ class L1Node(GraphNode):
         self.pub_sigma = self.create_publisher(WrenchStamped, 'l1/disturbance', COMMAND_QOS)
         self.geometric = GeometricForm(self, pub=self.pub, pub_sigma=self.pub_sigma,
                                        max_gap_s=self.params.max_gap_s)
+        # first: the executor takes ready subscriptions in creation order, so a pass that
+        # takes both has the joint states in before the moment that releases a sample
+        self._geometric_inputs = {JOINTS: self.geometric.subscribe(), MOMENT: None,
+                                  APPLIED: None}
         needs = {REFERENCE: Need.SAME, RATE_INT: Need.SAME, ATT_INT: Need.SAME,
                  MOMENT: Need.SAME, APPLIED: Need.SAME}
         self.matcher = StampMatcher(self, needs, self.on_matched,
@@ -90,10 +96,7 @@ class L1Node(GraphNode):
                        raw=True)
         for topic in (REFERENCE, RATE_INT, ATT_INT):
             self.subscribe(Vector3Stamped, topic, self.on_vehicle(topic), raw=True)
-        for topic in (MOMENT, APPLIED):
-            self.subscribe(WrenchStamped, topic, self.on_wrench(topic), raw=True)
-        self._joints_input = None
-        self._hold_joint_states(True)
+        self._hold_geometric_inputs(None)
         self.form: str | None = None
         self._form_checked_ns = 0
 
@@ -122,7 +125,7 @@ class L1Node(GraphNode):
         self.diag.values['form'] = form
         for topic in (REFERENCE, RATE_INT, ATT_INT):
             self.matcher.set_read(topic, form == 'pi')
-        self._hold_joint_states(form == 'geometric')
+        self._hold_geometric_inputs(form)
         for topic in (MOMENT, APPLIED):
             self.matcher.set_read(topic, form == 'geometric')
         self._last_stamp = None
@@ -133,15 +136,21 @@ class L1Node(GraphNode):
                            'geometric (no integrator topics: control.l1_geometric on '
                            'control/moment)'))
 
-    def _hold_joint_states(self, held: bool) -> None:
-        """Subscribe ``arm/joint_states`` (the geometric form's payload estimate), or drop it
-        (module doc)."""
-        if held and self._joints_input is None:
-            self._joints_input = self.geometric.subscribe()
-        elif not held and self._joints_input is not None:
-            self.destroy_subscription(self._joints_input.created_with)
-            self._joints_input = None
-            self.diag.watch_qos(JOINTS, None)
+    def _hold_geometric_inputs(self, form: str | None) -> None:
+        """Subscribe the geometric form's inputs while ``form`` may need them, drop the
+        others (module doc): ``arm/joint_states`` unless ``pi``; the moments unless ``pi``
+        on a live clock."""
+        moments = form != 'pi' or self.clock_simulated()
+        for topic, held in ((MOMENT, moments), (APPLIED, moments), (JOINTS, form != 'pi')):
+            inp = self._geometric_inputs[topic]
+            if held and inp is None:
+                self._geometric_inputs[topic] = (
+                    self.geometric.subscribe() if topic == JOINTS else
+                    self.subscribe(WrenchStamped, topic, self.on_wrench(topic), raw=True))
+            elif not held and inp is not None:
+                self.destroy_subscription(inp.created_with)
+                self._geometric_inputs[topic] = None
+                self.diag.watch_qos(topic, None)
 
     def on_wrench(self, topic: str):
         def handler(data: bytes) -> None:
