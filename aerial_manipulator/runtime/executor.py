@@ -59,8 +59,11 @@ from rclpy.utilities import timeout_sec_to_nsec
 #: the cap only keeps a callback that publishes to its own topic from looping here).
 MAX_TAKES = 50
 #: The services (rclpy's parameter services: 7 of a graph node's ~15 entities) are in the
-#: wait set at least this often, s: the longest a request waits beyond its arrival.
-SERVICE_POLL_S = 0.005
+#: wait set at least this often, s: the longest a request waits beyond its arrival. A wait
+#: without them that runs this long costs one wake-up more, so it is longer than a 100 Hz
+#: stream's period (their turn then falls on a wake-up for a sample); a sparser stream pays
+#: at most one such wake-up per period of this.
+SERVICE_POLL_S = 0.02
 SERVICE_POLL_NS = int(SERVICE_POLL_S * 1e9)
 
 
