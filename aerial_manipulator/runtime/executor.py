@@ -295,7 +295,8 @@ class LeanExecutor(SingleThreadedExecutor):
 
     def _run(self, callback, *args) -> None:
         result = callback(*args)
-        if result is not None and inspect.iscoroutine(result):   # an async callback: rclpy's machinery runs it
+        # an async callback: rclpy's machinery runs it
+        if result is not None and inspect.iscoroutine(result):
             self.create_task(result)
         plan = self._plan
         if plan is not None:
