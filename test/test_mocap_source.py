@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 import rclpy
-from diagnostic_msgs.msg import DiagnosticArray
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import PoseStamped
 from rclpy.executors import SingleThreadedExecutor
 
@@ -42,6 +42,17 @@ def test_bodies_filter_and_backoff():
     assert [b.next() for _ in range(5)] == [0.1, 0.2, 0.4, 0.5, 0.5]
     b.reset()
     assert b.next() == 0.1
+
+
+def test_optitrack_takes_an_ip_address_not_a_name():
+    """The optitrack client parses its host with make_address: a name would fail in native
+    code as 'Invalid argument'; refused up front, naming the host and what it must be."""
+    from aerial_manipulator.nodes.mocap_source_node import check_hostname
+    check_hostname('127.0.0.1', 'optitrack')
+    for bad in ('localhost', '127.0.0.1:1510'):
+        with pytest.raises(ConfigError, match=f"hostname '{bad}': the optitrack client takes"):
+            check_hostname(bad, 'optitrack')
+    check_hostname('localhost', 'vicon')
 
 
 def _start(*params):
@@ -185,3 +196,111 @@ def test_mocap_node_takes_its_world_frame_id_from_a_parameter(ros_context):
         assert h.spin_until(lambda: h.diagnostics().get('rejected.mocap/pose.frame_id') == '1')
     finally:
         h.close()
+
+
+def _moving(n):
+    """Frame n of a body that moves and turns: every field differs from frame to frame."""
+    yaw = 0.02 * n
+    return ((0.5 + 0.001 * n, -0.25 - 0.0005 * n, 1.0 + 0.0002 * n),
+            (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))
+
+
+def _optitrack(rate_hz=100.0):
+    """The simulated OptiTrack system: cf1 moving, cf2 fixed and occluded in odd frames."""
+    from natnet_server import Body, NatNetServer
+    return NatNetServer([Body('cf1', 1, _moving),
+                         Body('cf2', 2, lambda n: None if n % 2 else ((1.0, 2.0, 3.0),
+                                                                      (0.0, 0.0, S, S)))],
+                        rate_hz=rate_hz)
+
+
+def _sent_frame(server, x):
+    """The frame the server sent whose cf1 x was ``x`` (frame numbers are 0.001 m apart)."""
+    frames = {n: poses for n, poses in server.sent}
+    return frames[round((x - 0.5) / 0.001)]
+
+
+def test_libmotioncapture_optitrack_client_decodes_the_simulated_system_exactly():
+    """libmotioncapture's own NatNet client (in MocapStream's child process) against the
+    NatNet 4.1 server: every decoded frame equals, float32 for float32, the frame that was
+    sent (quaternion reordered w, x, y, z); a body streamed as untracked is left out."""
+    from aerial_manipulator.lab.mocap_stream import MocapStream
+    server = _optitrack().start()
+    frames = []
+    stream = MocapStream('optitrack', {'hostname': '127.0.0.1', 'port_command': str(server.port)},
+                         lambda stamp, bodies: frames.append(bodies), connect_timeout_s=10.0,
+                         backoff=Backoff(0.1, 0.2)).start()
+    try:
+        assert stream.wait_first(11.0) == ''
+        end = time.monotonic() + 10.0
+        while len(frames) < 30 and time.monotonic() < end:
+            time.sleep(0.05)
+    finally:
+        stream.stop()
+        server.stop()
+    assert len(frames) >= 30, (len(frames), stream.status)
+    for bodies in frames:
+        (p, q_wxyz) = bodies['cf1']
+        sent = _sent_frame(server, p[0])
+        assert p == sent['cf1'][0] and q_wxyz == (sent['cf1'][1][3], *sent['cf1'][1][:3])
+        assert set(bodies) == set(sent)            # cf2 only in the frames it was tracked in
+        if 'cf2' in bodies:
+            assert bodies['cf2'] == ((1.0, 2.0, 3.0), (np.float32(S), 0.0, 0.0, np.float32(S)))
+    assert sum('cf2' in b for b in frames) >= 0.3 * len(frames)
+
+
+def _diagnostics(probe, seen):
+    def on_diag(msg):
+        for st in msg.status:
+            if st.name.endswith('mocap_source'):
+                seen.update({kv.key: kv.value for kv in st.values})
+                seen['level'], seen['message'] = st.level, st.message
+    probe.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, DIAGNOSTICS_QOS)
+
+
+def test_poses_flow_again_after_the_system_goes_away_and_comes_back(ros_context):
+    """mocap_source on the simulated OptiTrack: poses flow; the system is stopped → /diagnostics
+    says lost (WARN, the reason), a reconnect against the absent system fails, the node keeps
+    running and publishes nothing; the system is back on the same port → the node reconnects
+    by itself, poses flow again and are the ones sent, the warning clears."""
+    server = _optitrack().start()
+    proc = _start('type:=optitrack', 'hostname:=127.0.0.1', f'options:=port_command={server.port}',
+                  'bodies:=cf1', 'frame_timeout_s:=0.3', 'connect_timeout_s:=1.5',
+                  'reconnect_backoff_s:=0.1', 'reconnect_backoff_max_s:=0.4',
+                  'diagnostics_period_s:=0.2')
+    probe = _Probe(ros_context)
+    poses, seen = [], {}
+    try:
+        probe.node.create_subscription(PoseStamped, '/cf1/mocap/pose', poses.append, SENSOR_QOS)
+        _diagnostics(probe, seen)
+        assert probe.spin_until(lambda: len(poses) >= 20, 20.0), (proc.poll(), seen)
+        server.stop()
+        down = probe.spin_until(lambda: int(seen.get('value.mocap.failed_attempts', 0)) >= 1
+                                and seen.get('value.mocap.state') == 'disconnected', 10.0)
+        n_down, diag_down = len(poses), dict(seen)
+        probe.spin_until(lambda: False, 0.3)
+        quiet = len(poses) - n_down
+        alive = proc.poll() is None
+        server.start()
+        n_back = len(poses)
+        back = probe.spin_until(lambda: len(poses) >= n_back + 20
+                                and seen.get('value.mocap.state') == 'connected'
+                                and seen.get('level') == DiagnosticStatus.OK, 10.0)
+    finally:
+        probe.close()
+        server.stop()
+        code, err = _stop(proc)
+    assert down and alive, (diag_down, err[-2000:])
+    assert diag_down['level'] == DiagnosticStatus.WARN, diag_down
+    assert 'mocap connect failed (no connection within' in diag_down['message'], diag_down
+    assert int(diag_down['event.mocap_lost']) == 1 and int(diag_down['value.mocap.losses']) == 1
+    assert quiet == 0, quiet
+    assert back, (seen, err[-2000:])
+    assert seen['value.mocap.connects'] == '2' and seen['value.mocap.losses'] == '1', seen
+    for msg in poses[n_back:]:
+        p, o = msg.pose.position, msg.pose.orientation
+        (x, y, z), (qx, qy, qz, qw) = _sent_frame(server, p.x)['cf1']
+        assert (p.x, p.y, p.z) == (x, y, z) and msg.header.frame_id == 'world'
+        np.testing.assert_allclose((o.x, o.y, o.z, o.w), (qx, qy, qz, qw), atol=1e-7)
+    assert code == 0 and 'Traceback' not in err, err[-2000:]
+    assert err.count('mocap connection lost') == 1, err[-2000:]

@@ -20,6 +20,7 @@ frames go to the ``on_frame`` callback from the worker thread.
 from __future__ import annotations
 
 import json
+import os
 import queue
 import subprocess
 import sys
@@ -80,7 +81,10 @@ class _Worker:
                     self.connected.set()
                     continue
                 stamp = s.now_ns()
-                raw = json.loads(line)
+                try:
+                    raw = json.loads(line)
+                except ValueError:      # not a frame: a line a native client printed
+                    continue
                 bodies = {n: (tuple(v[0:3]), tuple(v[3:7])) for n, v in raw.items()}
                 self.last_frame = time.monotonic()
                 s.status.frames += 1
@@ -191,10 +195,17 @@ CONNECTED = 'connected'
 ERROR = 'error:'
 
 
-def serve(type_: str, options: dict[str, str], out=sys.stdout) -> int:
+def serve(type_: str, options: dict[str, str], out=None) -> int:
     """The child: connect, then one JSON line per frame, ``{name: [x, y, z, qw, qx, qy, qz]}``
-    (m; the system's axes). A failure prints ``error: <why>`` on stderr, exit code 1."""
+    (m; the system's axes). A failure prints ``error: <why>`` on stderr, exit code 1.
+
+    The native clients print to the process's stdout (the OptiTrack one: "Using unicast from
+    server ..."), so with no ``out`` the frames go to a duplicate of stdout and file
+    descriptor 1 itself is pointed at stderr: nothing but frames reaches the pipe."""
     import motioncapture
+    if out is None:
+        out = os.fdopen(os.dup(sys.stdout.fileno()), 'w', buffering=1)
+        os.dup2(sys.stderr.fileno(), sys.stdout.fileno())
     try:
         conn = motioncapture.connect(type_, options)
         print(CONNECTED, file=out, flush=True)

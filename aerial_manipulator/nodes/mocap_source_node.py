@@ -22,6 +22,7 @@ logged once.
 """
 from __future__ import annotations
 
+import ipaddress
 import queue
 import socket
 from dataclasses import dataclass
@@ -84,8 +85,17 @@ class MocapSourceParams(NodeParams):
         return out
 
 
-def check_hostname(hostname: str) -> None:
-    """Refuse a host that does not resolve (``host`` or ``host:port``), naming it."""
+def check_hostname(hostname: str, type_: str = '') -> None:
+    """Refuse a host that does not resolve (``host`` or ``host:port``), naming it; the
+    ``optitrack`` client parses its host as an IP address and takes no name."""
+    if type_ == 'optitrack':
+        try:
+            ipaddress.ip_address(hostname)
+        except ValueError:
+            raise ConfigError(f'hostname {hostname!r}: the optitrack client takes an IP address '
+                              '(e.g. 192.168.1.20), not a name or host:port (its command port '
+                              'is the option port_command)') from None
+        return
     host, _, port = hostname.rpartition(':') if hostname.count(':') == 1 else (hostname, '', '')
     if port and not port.isdigit():
         raise ConfigError(f'hostname {hostname!r}: port {port!r} is not a number')
@@ -106,7 +116,7 @@ class MocapSourceNode(GraphNode):
         self.bodies = parse_bodies(prm.bodies)
         options = prm.connect_options()
         if prm.type not in NO_HOSTNAME:
-            check_hostname(prm.hostname)
+            check_hostname(prm.hostname, prm.type)
         self._pubs: dict[str, object] = {}
         self._frames: queue.Queue = queue.Queue(maxsize=64)
         self._wake = self.create_guard_condition(self.drain)
