@@ -100,6 +100,7 @@ def test_rule_5_servo_commands_are_held_and_clamped_to_the_travel(lib):
 
 
 def test_servo_pulse_is_the_closed_form(lib):
+    from aerial_manipulator.crazyflie.vehicle_app import servo_pulse_us
     cfg = load_vehicle_config()
     pwm, m = cfg.servo_pwm, cfg.manipulator
     limits = (m.joint1_limits_rad, m.joint2_limits_rad)
@@ -109,6 +110,8 @@ def test_servo_pulse_is_the_closed_form(lib):
             us = round(pwm.centre_us[i] + pwm.gain_us_per_rad[i] * min(max(a, lo), hi))
             want = min(max(us, pwm.min_us), pwm.max_us)
             assert claw.servo_pulse_us(lib, i, a) == pytest.approx(want, abs=1), (i, a)
+            # the virtual Crazyflie's model of the app logs the C law's pulse
+            assert servo_pulse_us(cfg, i, a) == claw.servo_pulse_us(lib, i, a), (i, a)
     assert claw.servo_pulse_us(lib, 0, 0.0) == 1500
     assert claw.servo_pulse_us(lib, 0, float('nan')) == 1500
 

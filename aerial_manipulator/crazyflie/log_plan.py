@@ -26,6 +26,10 @@ Variables and units on the wire (what the vehicle logs)
   and vertical velocity, world (what the vehicle flies on; the bridge lands from it when the
   pose feed is lost).
 * ``pm.vbat`` — battery voltage, V.
+* ``amapp.s1Us/s2Us`` (uint16) — the pulse, µs, the app drives each arm servo with: its
+  servo command after its own clamps (``amapp.servoMaxRad``, the joint limits, the pulse
+  range), the servos' acknowledgement of ``arm/command`` (the servos have no position
+  feedback; ``bridge_node`` publishes it as ``arm/command_applied``).
 """
 from __future__ import annotations
 
@@ -66,6 +70,8 @@ FAST_GROUPS = (
 )
 #: The slow groups (battery and the like).
 SLOW_GROUPS = (LogGroup('battery', ('pm.vbat',)),)
+#: The app's servo pulses, in a block of their own (a firmware may lack ``pm``, not these).
+SERVO_GROUPS = (LogGroup('servo_pulses', ('amapp.s1Us', 'amapp.s2Us'), fetch='uint16_t'),)
 
 
 @dataclass(frozen=True)
@@ -115,13 +121,16 @@ CONTROLLERS = ('pi', 'geometric')
 
 
 def bridge_plan(*, rate_hz: float = 100.0, battery_rate_hz: float = 2.0,
-                controller: str = 'pi') -> list[BlockPlan]:
+                controller: str = 'pi', servo_rate_hz: float = 10.0) -> list[BlockPlan]:
     """The bridge's blocks: the fast groups at ``rate_hz`` (without :data:`PI_ONLY_GROUPS`
-    unless ``controller`` is ``'pi'``), the battery at ``battery_rate_hz``."""
+    unless ``controller`` is ``'pi'``), the battery at ``battery_rate_hz``, the servo pulses
+    at ``servo_rate_hz``."""
     if controller not in CONTROLLERS:
         raise ConfigError(f'controller must be one of {list(CONTROLLERS)}, got {controller!r}')
     fast = int(round(1000.0 / positive_scalar('rate_hz', rate_hz)))
     slow = int(round(1000.0 / positive_scalar('battery_rate_hz', battery_rate_hz)))
     groups = tuple(g for g in FAST_GROUPS if controller == 'pi' or g.key not in PI_ONLY_GROUPS)
+    servo = int(round(1000.0 / positive_scalar('servo_rate_hz', servo_rate_hz)))
     return (plan_blocks(groups, period_ms=fast, name='fast')
-            + plan_blocks(SLOW_GROUPS, period_ms=slow, name='slow'))
+            + plan_blocks(SLOW_GROUPS, period_ms=slow, name='slow')
+            + plan_blocks(SERVO_GROUPS, period_ms=servo, name='slow_servo'))

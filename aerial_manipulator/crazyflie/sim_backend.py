@@ -15,7 +15,8 @@ Binds :class:`~aerial_manipulator.sim.simulator.Simulator` to the CRTP services:
   AugmentationReceiver` (seq, timeout ``amapp.timeoutMs``, ack) → augmentation torque and
   servo commands into the simulated firmware.
 * Log variables: :data:`aerial_manipulator.crazyflie.log_plan` names, in the firmware's
-  wire units (gyro deg/s, acc g), read from the firmware's telemetry at the block's time.
+  wire units (gyro deg/s, acc g), read from the firmware's telemetry at the block's time;
+  ``amapp.s1Us/s2Us`` the pulses the app drives (the centre pulse until a servo command).
 
 Uplink commands pass through the simulator's radio model (``radio.latency_s``); log reads are
 the telemetry at send time (the UDP socket is the downlink). Times in s of sim time.
@@ -29,11 +30,12 @@ import numpy as np
 
 from aerial_manipulator.crazyflie.appchannel_packet import VERSION
 from aerial_manipulator.crazyflie.backend import LogVariable, ParamVariable, Setpoint
-from aerial_manipulator.crazyflie.log_plan import FAST_GROUPS, SLOW_GROUPS
+from aerial_manipulator.crazyflie.log_plan import FAST_GROUPS, SERVO_GROUPS, SLOW_GROUPS
 from aerial_manipulator.crazyflie.protocol import SupervisorBit
-from aerial_manipulator.crazyflie.vehicle_app import AugmentationReceiver
+from aerial_manipulator.crazyflie.vehicle_app import AugmentationReceiver, servo_pulse_us
 from aerial_manipulator.crazyflie.vehicle_app_c import CAugmentationReceiver
 from aerial_manipulator.model.manipulator import GRAVITY_M_S2
+from aerial_manipulator.firmware_app.claw import servo_pulse_us as servo_pulse_us_c
 from aerial_manipulator.sim.firmware_c import CFirmware
 from aerial_manipulator.sim.sensors import MocapPose
 
@@ -41,7 +43,7 @@ _EXTRA_LOGS = (('stateEstimate', 'x'), ('stateEstimate', 'y'), ('stateEstimate',
                ('stateEstimate', 'vx'), ('stateEstimate', 'vy'), ('stateEstimate', 'vz'),
                ('stateEstimate', 'roll'), ('stateEstimate', 'pitch'), ('stateEstimate', 'yaw'),
                ('amctl', 'augX'), ('amctl', 'augY'), ('amctl', 'augZ'))
-_UINT16_LOGS = (('supervisor', 'info'), ('amctl', 'seq'))
+_UINT16_LOGS = (('supervisor', 'info'), ('amctl', 'seq'), ('amapp', 's1Us'), ('amapp', 's2Us'))
 _PARAMS = (ParamVariable('amapp', 'timeoutMs', 'uint16_t'),
            ParamVariable('amapp', 'servoMaxRad', 'float'),
            ParamVariable('stabilizer', 'controller', 'uint8_t', read_only=True),
@@ -50,7 +52,8 @@ _PARAMS = (ParamVariable('amapp', 'timeoutMs', 'uint16_t'),
 
 
 def _log_names() -> list[tuple[str, str]]:
-    names = [tuple(v.split('.')) for g in FAST_GROUPS + SLOW_GROUPS for v in g.variables]
+    names = [tuple(v.split('.')) for g in FAST_GROUPS + SLOW_GROUPS + SERVO_GROUPS
+             for v in g.variables]
     return names + [n for n in _EXTRA_LOGS if n not in names] + [('supervisor', 'info')]
 
 
@@ -69,11 +72,15 @@ class SimBackend:
     app_version : int or None
         The app's ``amapp.version`` param (default the packet VERSION); None leaves the
         param out, as a firmware built without the app (``link_status`` tests).
+    servo_max_rad : float
+        The app's ``amapp.servoMaxRad`` param at start, rad: servo commands are clamped to
+        ±it (0 holds both servos at their centre pulse).
     """
 
     def __init__(self, simulator, *, battery_v: float = 11.1,
                  on_mocap: Callable | None = None, on_truth: Callable | None = None,
-                 truth_period_s: float = 0.01, app_version: int | None = VERSION) -> None:
+                 truth_period_s: float = 0.01, app_version: int | None = VERSION,
+                 servo_max_rad: float = math.pi) -> None:
         self.sim = simulator
         fw = simulator.firmware
         self._firmware_mocap = fw.on_mocap
@@ -88,10 +95,11 @@ class SimBackend:
             self.app = CAugmentationReceiver(fw.claw.lib, timeout_s=timeout_s)
         else:
             self.app = AugmentationReceiver(timeout_s=timeout_s)
-        self._params = [round(timeout_s * 1000.0), math.pi,
+        self._params = [round(timeout_s * 1000.0), float(servo_max_rad),
                         0.0 if fw.controller == 'pi' else 1.0,
                         3.2 * simulator.vcfg.quadrotor.battery.cells, app_version]
         self._battery_v = battery_v
+        self._pulses = [self._pulse(i, 0.0) for i in range(2)]
         self._forwarded_torque = np.zeros(3)
         self._on_mocap, self._on_truth = on_mocap, on_truth
         self._truth_period_s, self._next_truth = truth_period_s, 0.0
@@ -158,6 +166,8 @@ class SimBackend:
             return math.degrees(tm.attitude[rpy]) * (-1.0 if v.name == 'pitch' else 1.0)
         if key == ('pm', 'vbat'):
             return self._battery_v
+        if v.group == 'amapp':                           # s1Us, s2Us
+            return self._pulses[int(v.name[1]) - 1]
         if key == ('supervisor', 'info'):
             return self.supervisor_bits()
         return self._amctl(v.name)
@@ -229,8 +239,17 @@ class SimBackend:
             self._seq_line.append((t + self._latency_s, self.app.last_seq_applied))
             if self.app.servo_rad is not None:
                 limit = float(self._params[1])
-                self.sim.set_arm_command(np.clip(self.app.servo_rad, -limit, limit), t)
+                angles = np.clip(self.app.servo_rad, -limit, limit)
+                self.sim.set_arm_command(angles, t)
+                self._pulses = [self._pulse(i, a) for i, a in enumerate(angles)]
         return ack
+
+    def _pulse(self, index: int, angle_rad: float) -> int:
+        """The app's pulse for a servo angle: the C law's own with ``firmware_impl: c``."""
+        fw = self.sim.firmware
+        if isinstance(fw, CFirmware):
+            return servo_pulse_us_c(fw.claw.lib, index, angle_rad)
+        return servo_pulse_us(self.sim.vcfg, index, angle_rad)
 
     def request_arming(self, arm: bool) -> bool:
         """The supervisor's arming request: accepted; a request for the state the vehicle is

@@ -5,14 +5,42 @@
 holds the torque until its timeout, holds the servo command, and builds the ack. A real
 vehicle app does the same in C; the virtual Crazyflie's simulator backend uses this one.
 Times in s (vehicle clock).
+
+:func:`servo_pulse_us` is the app's angle → pulse (``firmware/src/law/am_servo.c``), whose
+result the app logs as ``amapp.s1Us`` / ``amapp.s2Us``.
 """
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
 from aerial_manipulator.checks import positive_scalar
 from aerial_manipulator.crazyflie import appchannel_packet as ap
 from aerial_manipulator.errors import InputError
+
+
+def servo_pulse_us(vehicle, index: int, angle_rad: float) -> int:
+    """The pulse (µs) the app drives servo ``index`` (0: joint1, 1: joint2) with for a
+    body-relative ``angle_rad``: the angle clamped to ``manipulator.jointN_limits_rad``
+    (a non-finite one is 0), ``centre_us + gain_us_per_rad · angle`` rounded half away from
+    zero, clamped to [``min_us``, ``max_us``] (``servo_pwm`` of the vehicle config) — in
+    float32 with C's ``roundf``, as the app computes it."""
+    f32 = np.float32
+    pwm = vehicle.servo_pwm
+    lo, hi = (vehicle.manipulator.joint1_limits_rad, vehicle.manipulator.joint2_limits_rad)[index]
+    a = f32(angle_rad) if np.isfinite(angle_rad) else f32(0.0)
+    a = min(max(a, f32(lo)), f32(hi))
+    x = f32(pwm.centre_us[index]) + f32(pwm.gain_us_per_rad[index]) * a
+    us = math.copysign(math.floor(abs(float(x)) + 0.5), float(x))
+    return int(min(max(us, pwm.min_us), pwm.max_us))
+
+
+def servo_angle_rad(vehicle, index: int, pulse_us: float) -> float:
+    """The body-relative angle, rad, a pulse stands for: the inverse of ``centre + gain ·
+    angle`` (to within one pulse step, 1 / gain_us_per_rad rad)."""
+    pwm = vehicle.servo_pwm
+    return (float(pulse_us) - pwm.centre_us[index]) / pwm.gain_us_per_rad[index]
 
 
 class AugmentationReceiver:

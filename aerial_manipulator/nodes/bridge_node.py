@@ -14,8 +14,11 @@ the gyro's block triggers it, with the latest attitude and accelerometer),
 in that tick's moment, from the logged ``amctl.seq``; see
 :mod:`~aerial_manipulator.crazyflie.log_plan`), ``control/attitude_reference``,
 ``control/rate_integral`` (x_I1), ``control/attitude_integral`` (x_I2) — these two only with
-``controller: pi``, the vehicle's baseline (no other controller owns them) —, ``battery``;
-``/diagnostics`` (link state, reconnects, log rates, app-channel RTT).
+``controller: pi``, the vehicle's baseline (no other controller owns them) —, ``battery``,
+``arm/command_applied`` (JointState joint1, joint2, rad: the angles the app drives the servos
+to, from its logged pulses ``amapp.s1Us/s2Us`` through ``servo_pwm``, at ``servo_rate_hz``;
+the servos have no position feedback, so this is what shows a servo command arrived and was
+not clamped); ``/diagnostics`` (link state, reconnects, log rates, app-channel RTT).
 
 Sends: ``odom`` → extpose, at most ``extpose_rate_hz``; the latest ``cmd/pose`` → position
 setpoint at ``setpoint_rate_hz``; ``control/feedforward`` + ``control/l1`` (torque) and
@@ -64,6 +67,7 @@ from aerial_manipulator.crazyflie.bridge_logic import (AugmentationMixer, RateGa
 from aerial_manipulator.crazyflie import link_status
 from aerial_manipulator.crazyflie.link import CrazyflieLink
 from aerial_manipulator.crazyflie.log_plan import CONTROLLERS, PI_ONLY_GROUPS, bridge_plan
+from aerial_manipulator.crazyflie.vehicle_app import servo_angle_rad
 from aerial_manipulator.errors import ConfigError, InputError
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.runtime import convert
@@ -86,6 +90,8 @@ class BridgeParams(NodeParams):
                                lo=1.0, hi=100.0, read_only=True)
     battery_rate_hz: float = param(2.0, 'Rate of the battery log block, Hz.', lo=0.4, hi=10.0,
                                    read_only=True)
+    servo_rate_hz: float = param(10.0, 'Rate of the servo-pulse log block '
+                                 '(arm/command_applied), Hz.', lo=0.4, hi=50.0, read_only=True)
     extpose_rate_hz: float = param(100.0, 'Most extpose packets per second from odom, Hz.',
                                    lo=1.0, hi=250.0)
     setpoint_rate_hz: float = param(20.0, 'Position setpoint resend rate, Hz (the vehicle '
@@ -156,7 +162,7 @@ class BridgeNode(GraphNode):
         cache = prm.toc_cache_dir or os.path.expanduser('~/.cache/aerial_manipulator/cf_toc')
         self.link = CrazyflieLink(
             prm.uri, bridge_plan(rate_hz=prm.log_rate_hz, battery_rate_hz=prm.battery_rate_hz,
-                                 controller=prm.controller),
+                                 controller=prm.controller, servo_rate_hz=prm.servo_rate_hz),
             cache_dir=cache, link_timeout_s=prm.link_timeout_s,
             backoff_initial_s=prm.reconnect_backoff_s, notify=self._wake.trigger,
             check_vehicle=link_status.app_version_problem)
@@ -188,6 +194,7 @@ class BridgeNode(GraphNode):
                         for k, t in _VECTOR_TOPICS.items()
                         if self.params.controller == 'pi' or k not in PI_ONLY_GROUPS}
         self.pub_battery = self.create_publisher(BatteryState, 'battery', COMMAND_QOS)
+        self.pub_servos = self.create_publisher(JointState, 'arm/command_applied', COMMAND_QOS)
 
     def _make_subscriptions(self) -> None:
         self.subscribe(Odometry, 'odom', self.on_odom, stale_after_s=self.params.odom_timeout_s)
@@ -304,6 +311,9 @@ class BridgeNode(GraphNode):
             self.pub_moment.publish(convert.wrench_msg(now, (0.0, 0.0, v[0]), v[1:4]))
         elif group in self.pub_vec:
             self.pub_vec[group].publish(convert.vector3_msg(now, v))
+        elif group == 'servo_pulses':
+            self.pub_servos.publish(convert.joint_state_msg(
+                now, [servo_angle_rad(self.vehicle, i, us) for i, us in enumerate(v)]))
         elif group == 'battery':
             self.pub_battery.publish(convert.battery_msg(
                 now, float(v[0]), cells=self.vehicle.quadrotor.battery.cells))

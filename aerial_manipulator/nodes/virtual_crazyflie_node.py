@@ -72,6 +72,9 @@ class VirtualCrazyflieParams(NodeParams):
                                   read_only=True)
     app_version: int = param(VERSION, "The firmware app's amapp.version param; -1 = absent "
                              '(a firmware without the app).', lo=-1, hi=255, read_only=True)
+    servo_max_rad: float = param(3.14159265, "model: the app's amapp.servoMaxRad at start, "
+                                 'rad (servo commands clamped to ±it; 0 holds both servos '
+                                 'centred).', lo=0.0, hi=3.14159265, read_only=True)
 
     firmware: str = param('model', "The vehicle's firmware: 'model' (the Python model) or "
                           "'sitl' (the real Crazyflie firmware, built natively).",
@@ -123,7 +126,8 @@ class VirtualCrazyflieNode(GraphNode):
         self.backend = SimBackend(sim, battery_v=prm.battery_v, on_mocap=self.publish_mocap,
                                   on_truth=self.publish_truth,
                                   truth_period_s=1.0 / prm.truth_rate_hz,
-                                  app_version=None if prm.app_version < 0 else prm.app_version)
+                                  app_version=None if prm.app_version < 0 else prm.app_version,
+                                  servo_max_rad=prm.servo_max_rad)
         self.vcf = VirtualCrazyflie(self.backend, host=prm.host, port=prm.port,
                                     real_time_factor=prm.real_time_factor,
                                     on_advance=self.publish_clock)

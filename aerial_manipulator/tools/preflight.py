@@ -1,7 +1,7 @@
 """``preflight``: what can be checked of a vehicle before it flies, from the running graph.
 
     preflight [--namespace /cf1] [--seconds 3] [--min-mocap-hz 100] [--min-cell-v 3.7]
-              [--max-rtt-ms 20]
+              [--max-rtt-ms 20] [--servo-travel 0.2] [--servo-timeout 2]
 
 Listens for ``--seconds`` to the vehicle's ``bridge_node`` (its ``/diagnostics``), its
 ``battery`` and ``mocap/pose``, then prints one line per check and exits 0 if every check
@@ -13,10 +13,15 @@ passed, 1 otherwise:
   :data:`~aerial_manipulator.crazyflie.appchannel_packet.VERSION`, so connected = checked;
 * battery: volts per cell (``battery`` voltage / ``quadrotor.battery.cells``) ≥ ``--min-cell-v``;
 * mocap: ``mocap/pose`` arrives at ≥ ``--min-mocap-hz``;
-* link quality: the app channel's round trip (``app.rtt_ms_last50_max``) ≤ ``--max-rtt-ms``.
-
-Servo travel is not seen from the graph: command each joint to its limits with the props off
-(docs/hardware.md, "Before every flight").
+* link quality: the app channel's round trip (``app.rtt_ms_last50_max``) ≤ ``--max-rtt-ms``;
+* servo travel (props off: the arm moves): each joint in turn is commanded on ``arm/command``
+  to ``+--servo-travel`` rad (within its joint limits) and back to 0, the other held at 0, and
+  must be seen on ``arm/command_applied`` — the angle the app drives, from its pulse log —
+  at the app's own pulse for that angle (:func:`~aerial_manipulator.crazyflie.vehicle_app.
+  servo_pulse_us` with the vehicle config's ``servo_pwm``: the same µs) within
+  ``--servo-timeout`` s. A servo that stays put or stops short is named with the pulse it
+  got and the pulse it should have; ``--servo-travel 0`` skips the check. The servos have no
+  position feedback: the arm itself moving is for the eye.
 """
 from __future__ import annotations
 
@@ -26,6 +31,7 @@ import time
 from dataclasses import dataclass
 
 from aerial_manipulator.crazyflie.appchannel_packet import VERSION
+from aerial_manipulator.crazyflie.vehicle_app import servo_angle_rad, servo_pulse_us
 
 
 @dataclass(frozen=True)
@@ -62,12 +68,106 @@ def evaluate(diag: dict, battery_v: float | None, cells: int, mocap_hz: float,
     return [link, app, batt, mocap, quality]
 
 
-def listen(namespace: str, seconds: float):
-    """(bridge diagnostics, last battery voltage, mocap/pose rate Hz) heard in ``seconds``."""
+@dataclass(frozen=True)
+class ServoStep:
+    """One commanded servo position: joint index, command (rad), the angles the app drove
+    before and at the end (rad, None if never heard), time to reach it (s, None if not)."""
+    joint: int
+    command: tuple[float, float]
+    before: tuple[float, float] | None
+    applied: tuple[float, float] | None
+    reached_s: float | None
+
+
+def servo_targets(vehicle, travel_rad: float) -> list[tuple[int, tuple[float, float]]]:
+    """(joint, command) in order: joint1 to +travel and back to 0, then joint2; the travel
+    held inside each joint's limits."""
+    limits = (vehicle.manipulator.joint1_limits_rad, vehicle.manipulator.joint2_limits_rad)
+    out = []
+    for j, (_, hi) in enumerate(limits):
+        d = min(travel_rad, hi)
+        out += [(j, (d, 0.0) if j == 0 else (0.0, d)), (j, (0.0, 0.0))]
+    return out
+
+
+def servo_checks(steps: list[ServoStep], vehicle, timeout_s: float) -> list[Check]:
+    """One check per joint from its steps (ROS-free)."""
+    checks = []
+    for j in sorted({s.joint for s in steps}):
+        mine = [s for s in steps if s.joint == j]
+        name = f'servo joint{j + 1}'
+        bad = next((s for s in mine if s.reached_s is None), None)
+        if bad is None:
+            d = mine[0].command[j]
+            times = ' / '.join(f'{s.reached_s:.2f}' for s in mine)
+            checks.append(Check(name, True, f'{d:+.2f} rad and back followed in {times} s '
+                                f'(app drives {servo_pulse_us(vehicle, j, d)} µs at {d:+.2f})'))
+            continue
+        checks.append(Check(name, False, _servo_failure(bad, vehicle, timeout_s)))
+    return checks
+
+
+def _servo_failure(step: ServoStep, vehicle, timeout_s: float) -> str:
+    """What a servo step that was not reached did, and what to look at."""
+    j, letter = step.joint, f's{step.joint + 1}'
+    head = (f'commanded {step.command[j]:+.2f} rad '
+            f'({servo_pulse_us(vehicle, j, step.command[j])} µs), ')
+    if step.applied is None:
+        return head + ('no arm/command_applied heard from the bridge (a firmware that does '
+                       f'not log amapp.{letter}Us?)')
+    a = step.applied[j]
+    drives = (f'the app drives {a:+.3f} rad ({round(applied_pulse_us(vehicle, j, a))} µs) '
+              f'after {timeout_s:g} s')
+    if step.before is not None and step.before[j] == a:
+        return head + (f'did not move: {drives} — the command does not reach the app, or '
+                       'the app clamps it to nothing (amapp.servoMaxRad = 0?)')
+    return head + (f'stopped short: {drives} — the app clamps it (amapp.servoMaxRad, '
+                   f'amapp.{letter}MinRad/{letter}MaxRad) or its amapp.{letter}CentreUs/'
+                   f'{letter}GainUsRad differ from servo_pwm in the vehicle config')
+
+
+def applied_pulse_us(vehicle, index: int, angle_rad: float) -> float:
+    """The pulse, µs, that ``angle_rad`` on ``arm/command_applied`` came from."""
+    pwm = vehicle.servo_pwm
+    return pwm.centre_us[index] + pwm.gain_us_per_rad[index] * angle_rad
+
+
+def sweep_servos(node, heard: dict, vehicle, travel_rad: float,
+                 timeout_s: float) -> list[ServoStep]:
+    """Command :func:`servo_targets` on ``arm/command`` (every 50 ms, as a programme would)
+    and wait, each, for ``arm/command_applied`` to show the app's pulse for it (±0.5 µs)."""
+    import rclpy
+    from sensor_msgs.msg import JointState
+
+    from aerial_manipulator.runtime.common import COMMAND_QOS
+    from aerial_manipulator.runtime.convert import joint_state_msg
+    pub = node.create_publisher(JointState, 'arm/command', COMMAND_QOS)
+    steps = []
+    for j, cmd in servo_targets(vehicle, travel_rad):
+        want = [servo_angle_rad(vehicle, i, servo_pulse_us(vehicle, i, c))
+                for i, c in enumerate(cmd)]
+        tol = [0.5 / abs(g) for g in vehicle.servo_pwm.gain_us_per_rad]
+        t0, reached, before = time.monotonic(), None, heard['applied']
+        while reached is None and time.monotonic() - t0 < timeout_s:
+            pub.publish(joint_state_msg(time.time_ns(), cmd))
+            end = time.monotonic() + 0.05
+            while time.monotonic() < end:
+                rclpy.spin_once(node, timeout_sec=0.01)
+            got = heard['applied']
+            if got is not None and all(abs(g - w) <= t for g, w, t in zip(got, want, tol)):
+                reached = time.monotonic() - t0
+        steps.append(ServoStep(j, cmd, before, heard['applied'], reached))
+    return steps
+
+
+def listen(namespace: str, seconds: float, vehicle=None, travel_rad: float = 0.0,
+           timeout_s: float = 2.0):
+    """(bridge diagnostics, last battery voltage, mocap/pose rate Hz) heard in ``seconds``,
+    then the servo sweep's steps (none without ``travel_rad`` or a connected link)."""
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import PoseStamped
-    from sensor_msgs.msg import BatteryState
+    from sensor_msgs.msg import BatteryState, JointState
 
     from aerial_manipulator.runtime.common import COMMAND_QOS, SUBSCRIBE_ANY_QOS
     node = rclpy.create_node('preflight', namespace=namespace or '/')
@@ -83,6 +183,9 @@ def listen(namespace: str, seconds: float):
                              lambda m: heard.update(battery=float(m.voltage)), SUBSCRIBE_ANY_QOS)
     node.create_subscription(PoseStamped, 'mocap/pose',
                              lambda m: heard.update(poses=heard['poses'] + 1), SUBSCRIBE_ANY_QOS)
+    node.create_subscription(JointState, 'arm/command_applied',
+                             lambda m: heard.update(applied=tuple(m.position)), COMMAND_QOS)
+    heard['applied'] = None
     try:
         end = time.monotonic() + 1.0                   # discovery before counting
         while time.monotonic() < end:
@@ -91,9 +194,12 @@ def listen(namespace: str, seconds: float):
         while time.monotonic() - start < seconds:
             rclpy.spin_once(node, timeout_sec=0.05)
         rate = heard['poses'] / (time.monotonic() - start)
+        steps = []
+        if travel_rad > 0 and heard['diag'].get('value.link.state') == 'connected':
+            steps = sweep_servos(node, heard, vehicle, travel_rad, timeout_s)
     finally:
         node.destroy_node()
-    return heard['diag'], heard['battery'], rate
+    return heard['diag'], heard['battery'], rate, steps
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -104,18 +210,27 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument('--min-mocap-hz', type=float, default=100.0)
     ap.add_argument('--min-cell-v', type=float, default=3.7)
     ap.add_argument('--max-rtt-ms', type=float, default=20.0)
-    ap.add_argument('--vehicle-config', default=None, help='vehicle YAML (battery cells)')
+    ap.add_argument('--servo-travel', type=float, default=0.2,
+                    help='rad each servo is moved and back (props off); 0 = not checked')
+    ap.add_argument('--servo-timeout', type=float, default=2.0,
+                    help='s for arm/command_applied to show each servo command')
+    ap.add_argument('--vehicle-config', default=None,
+                    help='vehicle YAML (battery cells, servo pulses, joint limits)')
     args = ap.parse_args(argv)
     import rclpy
 
     from aerial_manipulator.dds import apply_dds_defaults
     from aerial_manipulator.vehicle_config import load_vehicle_config
-    cells = load_vehicle_config(args.vehicle_config).quadrotor.battery.cells
+    vehicle = load_vehicle_config(args.vehicle_config)
+    if args.servo_travel < 0:
+        ap.error(f'--servo-travel must be >= 0 rad, got {args.servo_travel}')
     apply_dds_defaults()
     rclpy.init(args=['preflight'])
     try:
-        diag, battery, rate = listen(args.namespace, args.seconds)
-        checks = evaluate(diag, battery, cells, rate, args)
+        diag, battery, rate, steps = listen(args.namespace, args.seconds, vehicle,
+                                            args.servo_travel, args.servo_timeout)
+        checks = evaluate(diag, battery, vehicle.quadrotor.battery.cells, rate, args)
+        checks += servo_checks(steps, vehicle, args.servo_timeout)
     finally:
         rclpy.try_shutdown()
     for c in checks:
