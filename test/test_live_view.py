@@ -1,8 +1,9 @@
 """``live_view`` in a real browser: Debian's Chromium, headless, software WebGL.
 
 The suite installs Chromium with apt when it is missing (``apt-get install chromium``, cached
-by apt); it skips only if apt cannot install it (no root, no network). Screenshots of each
-run are kept in the test's tmp directory (``shot_*.png``).
+by apt); it skips only if apt cannot install it (no root, no network). One browser per test,
+driven over the DevTools protocol with a deadline on every call (test/browser.py).
+Screenshots of each run are kept in the test's tmp directory (``shot_*.png``).
 """
 from __future__ import annotations
 
@@ -16,14 +17,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from PIL import Image
 
 from aerial_manipulator.lab.flight_series import FlightSeries
 from aerial_manipulator.harness.procs import ProcessGroup
 
 NS = '/cf1'
-FLIGHT = {'mission': 'flight_test', 'start_airborne': True, 'mission_duration_s': 120.0,
-          'real_time_factor': 1.0}
 
 
 @pytest.fixture(scope='session')
@@ -51,21 +49,6 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def screenshot(chromium: str, url: str, out: Path, *, budget_ms: int = 6000) -> np.ndarray:
-    """One headless Chromium session: load ``url``, wait ``budget_ms`` of virtual time,
-    save ``out``; the page's pixels (RGB array)."""
-    profile = out.with_suffix('.profile')
-    cmd = [chromium, '--headless=new', '--no-sandbox', '--enable-unsafe-swiftshader',
-           '--use-angle=swiftshader', '--window-size=1000,700',
-           f'--virtual-time-budget={budget_ms}', f'--screenshot={out}',
-           '--disable-background-networking', '--disable-component-update', '--disable-sync',
-           '--no-first-run', f'--user-data-dir={profile}', url]
-    p = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
-    assert out.is_file(), p.stderr[-2000:]
-    shutil.rmtree(profile, ignore_errors=True)
-    return np.asarray(Image.open(out).convert('RGB'), dtype=np.int16)
-
-
 def _wait_line(log: Path, pattern: str, timeout_s: float, group) -> re.Match:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
@@ -77,16 +60,19 @@ def _wait_line(log: Path, pattern: str, timeout_s: float, group) -> re.Match:
     raise AssertionError(f'{pattern!r} not in {log}:\n{log.read_text()[-2000:]}')
 
 
-#: Where the page puts things at --window-size=1000,700 (viser 1.1.1's layout): the
-#: connection icon of the control panel, and the first two plots under the status line.
+#: Where the page puts things at 1000 × 700 (viser 1.1.1's layout, live_view's camera): the
+#: connection icon of the control panel, the first two plots under the status line, the
+#: vehicle hovering at 1 m with its arm (±0.2 m of it), and a part of the 3D scene away from
+#: the vehicle and its shadow (the ground grid).
 ICON = (35, slice(678, 694))
 PLOTS = (slice(120, 520), slice(675, 975))
+VEHICLE = (slice(230, 430), slice(400, 610))
+STILL = (slice(170, 700), slice(0, 330))
 
 
-def _changed_fraction(a: np.ndarray, b: np.ndarray) -> float:
-    """Fraction of the plot region's pixels that changed between two screenshots."""
-    a, b = a[PLOTS], b[PLOTS]
-    return float(np.mean(np.abs(a - b).sum(axis=2) > 30))
+def _changed_fraction(a: np.ndarray, b: np.ndarray, region) -> float:
+    """Fraction of a region's pixels that changed between two screenshots."""
+    return float(np.mean(np.abs(a[region] - b[region]).sum(axis=2) > 30))
 
 
 def _connected(img: np.ndarray) -> bool:
@@ -99,59 +85,127 @@ def _not_blank(img: np.ndarray) -> bool:
     return float(img.std()) > 10.0 and len(np.unique(img.reshape(-1, 3), axis=0)) > 50
 
 
-def test_page_follows_the_flying_graph_and_viewers_join_and_leave(ros_domain, tmp_path,
-                                                                  chromium):
-    """The simulated graph flies the flight test at wall-clock rate; two browsers, a second
-    apart, each see the connected page with content, the plots differ (a second more of
-    flight), and the server logs both viewers joining and leaving."""
+def _page_time(page, pattern: str = r't = (-?[\d.]+) s') -> float | None:
+    m = re.search(pattern, page.text())
+    return float(m[1]) if m else None
+
+
+def _wait_page(page, cond, timeout_s: float, what: str, group=None):
+    """Poll the page's text until ``cond(text)`` is truthy; fail naming ``what``."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        got = cond(page.text())
+        if got:
+            return got
+        if group is not None:
+            group.check_alive()
+        time.sleep(0.1)
+    raise AssertionError(f'the page did not show {what} in {timeout_s:g} s: '
+                         f'{page.text()[:300]!r}')
+
+
+def _two_shots(page, out: Path, name: str, clock: str = r't = ([\d.]+) s'):
+    """Two screenshots at least a second apart on the page's own clock (``clock`` in its
+    text: the flight time, or the bag's): the second once the page shows 1 s more than just
+    after the first — on a loaded host the page falls behind the wall clock, not its own. Saved as
+    ``shot_<name>_1/2.png`` in ``out``; (a, b, (clock after a, clock after b))."""
+    a = page.screenshot(out / f'shot_{name}_1.png')
+    t_a = _page_time(page, clock)
+    _wait_page(page, lambda text: (m := re.search(clock, text)) and float(m[1]) >= t_a + 1.0,
+               60.0, f'{clock!r} 1 s past {t_a}')
+    b = page.screenshot(out / f'shot_{name}_2.png')
+    return a, b, (t_a, _page_time(page, clock))
+
+
+FLIGHT = {'mission': 'flight_test', 'start_airborne': True, 'mission_duration_s': 120.0,
+          'real_time_factor': 1.0}
+BAG_TOPICS = ('mocap/pose', 'cmd/pose', 'imu', 'control/attitude_reference',
+              'control/feedforward', 'control/l1', 'l1/disturbance', 'arm/joint_states')
+
+
+def _body_pixels(img: np.ndarray) -> int:
+    """Pixels of the vehicle's blue body (the URDF's base_link) in the vehicle region."""
+    px = img[VEHICLE].reshape(-1, 3)
+    return int(np.sum((px[:, 2] > px[:, 0] + 60) & (px[:, 2] > px[:, 1] + 60)))
+
+
+def _wait_vehicle_drawn(page, timeout_s: float = 60.0) -> None:
+    """Until the page's 3D scene shows the vehicle (its meshes arrive after the page)."""
+    end = time.monotonic() + timeout_s
+    while _body_pixels(page.screenshot()) < 500:
+        assert time.monotonic() < end, f'no vehicle drawn in {timeout_s:g} s'
+
+
+def _second_viewer_joins_and_leaves(browser, url: str, log: Path, out: Path, group):
+    """A second viewer in a browser context of its own: joins (2 watching), sees the
+    connected page, leaves (1 watching); its screenshot."""
+    second = browser.open(url, max_fps=2.0)
+    _wait_line(log, r'viewer \d+ joined \(2 watching\)', 60.0, group)
+    _wait_page(second, lambda text: '2 viewer(s)' in text, 60.0, 'two viewers', group)
+    img = second.screenshot(out / 'shot_live_second.png')
+    second.close()
+    _wait_line(log, r'viewer \d+ left \(1 watching\)', 30.0, group)
+    return img
+
+
+def _play_bag(browser, bag: Path, out: Path):
+    """``live_view --bag``: the page's two screenshots a second of the bag apart, and
+    live_view's exit code."""
     port = _free_port()
-    with ProcessGroup(tmp_path / 'logs') as group:
-        group.start('composed', namespace=NS, params=FLIGHT)
-        view = group.start('live_view', args=['--namespace', NS, '--port', str(port)])
-        _wait_line(view.log_path, rf'http://127\.0\.0\.1:{port}/', 60.0, group)
-        time.sleep(5.0)                                    # the mission is under way
-        url = f'http://127.0.0.1:{port}/'
-        a = screenshot(chromium, url, tmp_path / 'shot_live_1.png')
-        time.sleep(1.0)
-        b = screenshot(chromium, url, tmp_path / 'shot_live_2.png')
-        group.check_alive()
-        codes = group.stop()
-    log = view.log_path.read_text()
-    assert _not_blank(a) and _not_blank(b)
-    assert _connected(a) and _connected(b)          # both viewers saw the live page
-    # > 2 % of the plot region changed: the traces scrolled by a second of flight (two
-    # screenshots of a static page differ in none of it)
-    assert _changed_fraction(a, b) > 0.02, _changed_fraction(a, b)
+    with ProcessGroup(out / 'logs_play') as play:
+        view = play.start('live_view', args=['--bag', str(bag), '--namespace', NS,
+                                             '--port', str(port)])
+        _wait_line(view.log_path, rf'http://127\.0\.0\.1:{port}/', 60.0, play)
+        page = browser.open(f'http://127.0.0.1:{port}/')
+        clock_re = r'bag playing ([\d.]+) /'
+        _wait_page(page, lambda text: re.search(clock_re, text), 60.0, 'the bag', play)
+        _wait_vehicle_drawn(page)
+        shots = _two_shots(page, out, 'bag', clock_re)
+        codes = play.stop()
+    return shots, codes['live_view']
+
+
+@pytest.mark.slow
+def test_page_follows_the_flight_viewers_join_and_leave_and_the_bag_plays(
+        ros_domain, tmp_path, chromium):
+    """The simulated graph flies the flight test at wall-clock rate, recorded to a bag; one
+    headless browser (test/browser.py: every call has a deadline, a stalled browser fails
+    the test naming the call). A second viewer (its own browser context) joins and leaves,
+    the server logs both. Then two screenshots at least a second apart on the page's clock
+    (the flight time it shows), the vehicle hovering with its arm out: connected; in the still part of the 3D scene (grid, fixed camera) no pixel changed
+    (< 0.1 %: a static scene changes 0), around the vehicle more than 0.2 % did (its hover
+    attitude changed 0.55-2.4 % in four runs), and the plots
+    scrolled (> 2 % of their region). ``live_view --bag`` then plays the recording: a second
+    of the bag apart, the vehicle and the plots change the same way."""
+    from browser import Browser
+    port, bag = _free_port(), tmp_path / 'bag'
+    url = f'http://127.0.0.1:{port}/'
+    with Browser(chromium) as browser:
+        with ProcessGroup(tmp_path / 'logs') as group, \
+                ProcessGroup(tmp_path / 'logs_rec') as rec:
+            group.start('composed', namespace=NS, params=FLIGHT)
+            rec.start('bag_record', args=['-o', str(bag), *[f'{NS}/{t}' for t in BAG_TOPICS]])
+            view = group.start('live_view', args=['--namespace', NS, '--port', str(port)])
+            _wait_line(view.log_path, rf'http://127\.0\.0\.1:{port}/', 60.0, group)
+            page = browser.open(url)
+            c = _second_viewer_joins_and_leaves(browser, url, view.log_path, tmp_path, group)
+            codes = rec.stop()                 # a few seconds of flight: a short bag
+            _wait_vehicle_drawn(page)
+            a, b, t_live = _two_shots(page, tmp_path, 'live')
+            page.close()
+            codes.update(group.stop())
+        log = view.log_path.read_text()
+        (pa, pb, t_bag), code_play = _play_bag(browser, bag, tmp_path)
+    assert _connected(c) and _not_blank(c)
     assert len(re.findall(r'viewer \d+ joined', log)) >= 2, log
     assert len(re.findall(r'viewer \d+ left', log)) >= 2, log
-    assert codes['live_view'] == 0, log[-2000:]
-
-
-def test_a_bag_plays_in_the_page(ros_domain, tmp_path, chromium):
-    """A 6 s recording of the flying graph, played by ``live_view --bag`` with nothing else
-    running: two screenshots a second apart differ."""
-    bag = tmp_path / 'bag'
-    with ProcessGroup(tmp_path / 'logs_rec') as group:
-        group.start('composed', namespace=NS, params=FLIGHT)
-        group.start('bag_record', args=['-o', str(bag), *[f'{NS}/{t}' for t in (
-            'mocap/pose', 'cmd/pose', 'imu', 'control/attitude_reference',
-            'control/feedforward', 'control/l1', 'l1/disturbance', 'arm/joint_states')]])
-        time.sleep(10.0)
-        group.stop()
-    assert (bag / 'metadata.yaml').is_file()
-    port = _free_port()
-    with ProcessGroup(tmp_path / 'logs_play') as group:
-        view = group.start('live_view', args=['--bag', str(bag), '--namespace', NS,
-                                              '--port', str(port)])
-        _wait_line(view.log_path, rf'http://127\.0\.0\.1:{port}/', 60.0, group)
-        url = f'http://127.0.0.1:{port}/'
-        a = screenshot(chromium, url, tmp_path / 'shot_bag_1.png')
-        time.sleep(1.0)
-        b = screenshot(chromium, url, tmp_path / 'shot_bag_2.png')
-        codes = group.stop()
-    assert _not_blank(a) and _connected(a) and _connected(b)
-    assert _changed_fraction(a, b) > 0.02, _changed_fraction(a, b)
-    assert codes['live_view'] == 0
+    assert codes['live_view'] == 0 and codes['bag_record'] == 0, log[-2000:]
+    for x, y, when in ((a, b, t_live), (pa, pb, t_bag)):
+        assert _not_blank(x) and _not_blank(y) and _connected(x) and _connected(y), when
+        moved, still = _changed_fraction(x, y, VEHICLE), _changed_fraction(x, y, STILL)
+        assert moved > 0.002 and still < 0.001, (moved, still, when)
+        assert _changed_fraction(x, y, PLOTS) > 0.02, (_changed_fraction(x, y, PLOTS), when)
+    assert code_play == 0
 
 
 def test_series_resample_window_and_restart():

@@ -11,7 +11,9 @@ setpoint (``cmd/pose``, orange), and the last ``--window`` seconds of the signal
 u_a and σ̂, the joint angles. From a bag it plays on its own wall clock with a play/pause
 button, looping at the end. Any number of browsers may watch; each gets the same scene.
 
-Units on the page: degrees for angles, cm for the position error, N·m for torques.
+Units on the page: degrees for angles, cm for the position error, N·m for torques. The scene
+is lit by plain lights, without an environment map, so it draws at once in software WebGL (a
+laptop without a GPU).
 """
 from __future__ import annotations
 
@@ -52,6 +54,11 @@ class Page:
         from viser.extras import ViserUrdf
         self.server, self.series = server, series
         server.scene.set_up_direction('+z')
+        # Lit by viser's default lights only: an environment map is prefiltered on the GPU
+        # when a page opens, which in software WebGL (a laptop without a GPU, headless
+        # Chromium) stalled the page's drawing for 10-30 s.
+        server.scene.configure_environment_map(hdri=None)
+        server.scene.add_light_ambient('/ambient', intensity=1.5)
         server.initial_camera.position = (0.9, -0.9, 1.45)   # beside the 1 m hover point
         server.initial_camera.look_at = (0.0, 0.0, 0.9)
         server.scene.add_grid('/ground', width=4.0, height=4.0, cell_size=0.5)
