@@ -117,8 +117,29 @@ def _two_shots(page, out: Path, name: str, clock: str = r't = ([\d.]+) s'):
     return a, b, (t_a, _page_time(page, clock))
 
 
-FLIGHT = {'mission': 'flight_test', 'start_airborne': True, 'mission_duration_s': 120.0,
+#: The flight test at D = 12 s swings the arm fully backward from 5.5 s and back to hanging
+#: from 10.5 s of flight, each a 1 s cosine move (sim.mission.flight_test_scenario).
+FLIGHT = {'mission': 'flight_test', 'start_airborne': True, 'mission_duration_s': 12.0,
           'real_time_factor': 1.0}
+ARM_MOVES_S = (5.5, 10.5)
+
+
+def _before_an_arm_move(page, timeout_s: float = 120.0) -> float:
+    """Wait until the bag's page shows a flight time 0.1-0.6 s before one of
+    :data:`ARM_MOVES_S` that the bag holds 1.5 s of flight past (the bag loops, so it comes
+    round again); that time."""
+    end = time.monotonic() + timeout_s
+    while True:
+        m = re.search(r't = ([\d.]+) s.*bag playing ([\d.]+) / ([\d.]+) s', page.text(),
+                      re.S)
+        if m:
+            t, left = float(m[1]), float(m[3]) - float(m[2])
+            if any(a - 0.6 <= t <= a - 0.1 and t + left >= a + 1.5 for a in ARM_MOVES_S):
+                return t
+        assert time.monotonic() < end, 'the page never showed a time just before an arm move'
+        time.sleep(0.05)
+
+
 BAG_TOPICS = ('mocap/pose', 'cmd/pose', 'imu', 'control/attitude_reference',
               'control/feedforward', 'control/l1', 'l1/disturbance', 'arm/joint_states')
 
@@ -130,10 +151,18 @@ def _body_pixels(img: np.ndarray) -> int:
 
 
 def _wait_vehicle_drawn(page, timeout_s: float = 60.0) -> None:
-    """Until the page's 3D scene shows the vehicle (its meshes arrive after the page)."""
+    """Until the page's 3D scene shows the vehicle (its meshes arrive after the page) and
+    its camera has come to rest (it glides to live_view's viewpoint when the page opens):
+    two screenshots in a row with the still part of the scene unchanged."""
     end = time.monotonic() + timeout_s
-    while _body_pixels(page.screenshot()) < 500:
-        assert time.monotonic() < end, f'no vehicle drawn in {timeout_s:g} s'
+    last = page.screenshot()
+    while True:
+        img = page.screenshot()
+        if _body_pixels(img) >= 500 and _changed_fraction(last, img, STILL) == 0.0:
+            return
+        assert time.monotonic() < end, f'no vehicle drawn, or the camera still moving, ' \
+                                       f'after {timeout_s:g} s'
+        last = img
 
 
 def _second_viewer_joins_and_leaves(browser, url: str, log: Path, out: Path, group):
@@ -149,8 +178,8 @@ def _second_viewer_joins_and_leaves(browser, url: str, log: Path, out: Path, gro
 
 
 def _play_bag(browser, bag: Path, out: Path):
-    """``live_view --bag``: the page's two screenshots a second of the bag apart, and
-    live_view's exit code."""
+    """``live_view --bag``: the page's two screenshots a second of flight apart across an arm
+    move, and live_view's exit code."""
     port = _free_port()
     with ProcessGroup(out / 'logs_play') as play:
         view = play.start('live_view', args=['--bag', str(bag), '--namespace', NS,
@@ -160,7 +189,8 @@ def _play_bag(browser, bag: Path, out: Path):
         clock_re = r'bag playing ([\d.]+) /'
         _wait_page(page, lambda text: re.search(clock_re, text), 60.0, 'the bag', play)
         _wait_vehicle_drawn(page)
-        shots = _two_shots(page, out, 'bag', clock_re)
+        _before_an_arm_move(page)
+        shots = _two_shots(page, out, 'bag')
         codes = play.stop()
     return shots, codes['live_view']
 
@@ -172,11 +202,15 @@ def test_page_follows_the_flight_viewers_join_and_leave_and_the_bag_plays(
     headless browser (test/browser.py: every call has a deadline, a stalled browser fails
     the test naming the call). A second viewer (its own browser context) joins and leaves,
     the server logs both. Then two screenshots at least a second apart on the page's clock
-    (the flight time it shows), the vehicle hovering with its arm out: connected; in the still part of the 3D scene (grid, fixed camera) no pixel changed
-    (< 0.1 %: a static scene changes 0), around the vehicle more than 0.2 % did (its hover
-    attitude changed 0.55-2.4 % in four runs), and the plots
-    scrolled (> 2 % of their region). ``live_view --bag`` then plays the recording: a second
-    of the bag apart, the vehicle and the plots change the same way."""
+    (the flight time it shows), the camera at rest: connected; the still part of the 3D
+    scene (grid, fixed camera) all but unchanged (< 2 %: its antialiased grid lines come out
+    a few grey levels different from frame to frame, 0-1.1 % of it in six runs), the
+    vehicle region changed more than that by > 0.05 % (a frozen scene changes neither; the
+    hover alone: 0.3-4 % against 0-1.1 % in six runs), and the plots scrolled (> 2 % of
+    their region). ``live_view --bag`` then plays the recording, and across the arm's swing
+    (the shots from just before an arm move to a second of flight later) the vehicle region
+    changes by > 1 % more than the still scene (2.3-4.6 % against 0-0.7 % in four runs; a
+    pair of the hover alone: 0.2-0.5 %), the plots scroll."""
     from browser import Browser
     port, bag = _free_port(), tmp_path / 'bag'
     url = f'http://127.0.0.1:{port}/'
@@ -189,9 +223,9 @@ def test_page_follows_the_flight_viewers_join_and_leave_and_the_bag_plays(
             _wait_line(view.log_path, rf'http://127\.0\.0\.1:{port}/', 60.0, group)
             page = browser.open(url)
             c = _second_viewer_joins_and_leaves(browser, url, view.log_path, tmp_path, group)
-            codes = rec.stop()                 # a few seconds of flight: a short bag
             _wait_vehicle_drawn(page)
             a, b, t_live = _two_shots(page, tmp_path, 'live')
+            codes = rec.stop()                 # the flight so far: a short bag
             page.close()
             codes.update(group.stop())
         log = view.log_path.read_text()
@@ -200,10 +234,10 @@ def test_page_follows_the_flight_viewers_join_and_leave_and_the_bag_plays(
     assert len(re.findall(r'viewer \d+ joined', log)) >= 2, log
     assert len(re.findall(r'viewer \d+ left', log)) >= 2, log
     assert codes['live_view'] == 0 and codes['bag_record'] == 0, log[-2000:]
-    for x, y, when in ((a, b, t_live), (pa, pb, t_bag)):
+    for x, y, when, least in ((a, b, t_live, 0.0005), (pa, pb, t_bag, 0.015)):
         assert _not_blank(x) and _not_blank(y) and _connected(x) and _connected(y), when
         moved, still = _changed_fraction(x, y, VEHICLE), _changed_fraction(x, y, STILL)
-        assert moved > 0.002 and still < 0.001, (moved, still, when)
+        assert still < 0.02 and moved > still + least, (moved, still, when)
         assert _changed_fraction(x, y, PLOTS) > 0.02, (_changed_fraction(x, y, PLOTS), when)
     assert code_play == 0
 
