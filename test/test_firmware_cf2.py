@@ -1,5 +1,7 @@
 """cf2.bin from a clean copy of firmware/ and the pinned Crazyflie firmware tree (slow-ish:
-the first build compiles the whole firmware, ~2–6 min on a loaded 2-core machine).
+the first build on a machine compiles the whole firmware, ~40 s quiet, 2–6 min on a loaded
+2-core machine; later ones compile the app and link, ~5 s, reusing the tree's objects of the
+previous build in the cache: :func:`~aerial_manipulator.firmware_app.cf2_build.work_app`).
 
 The tree comes from ``$CRAZYFLIE_BASE`` or the pinned archive in ../shared/third_party
 (extracted once into the cache), the ARM toolchain from PATH or apt (installed once, as
@@ -22,15 +24,17 @@ pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope='module')
-def cf2(tmp_path_factory):
+def cf2():
     try:
         base = cb.firmware_tree()
         cb.ensure_toolchain()
     except cb.Unavailable as e:
         pytest.skip(f'cf2 build not possible here ({e}); set CRAZYFLIE_BASE to a '
                     'crazyflie-firmware tree to run it')
-    app = cb.copy_app(tmp_path_factory.mktemp('cf2'))
-    return app, base, cb.build(app, base=base)
+    with cb.work_app(base) as app:
+        # the app as a clean clone has it: no object of its own (the tree's are in build/)
+        assert not list((app / 'src').rglob('*.o')) and not (app / 'built-in.o').exists()
+        yield app, base, cb.build(app, base=base)
 
 
 def test_cf2_bin_builds_with_werror_and_fits_the_chip(cf2):

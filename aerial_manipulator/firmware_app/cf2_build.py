@@ -7,19 +7,25 @@
   ``CRAZYFLIE_BASE`` when neither exists.
 * :func:`ensure_toolchain` — ``arm-none-eabi-gcc`` on PATH, or installed with apt
   (``gcc-arm-none-eabi libnewlib-arm-none-eabi``, as root; apt caches the packages).
-* :func:`build` — copies ``firmware/`` (sources only, as a clean clone has them) to a work
-  directory and runs ``make CRAZYFLIE_BASE=…``; returns the binary, the map and the log.
+* :func:`build` — runs ``make CRAZYFLIE_BASE=…`` in a copy of ``firmware/`` (sources only,
+  as a clean clone has them: :func:`copy_app`, or :func:`work_app`, the same copy at one
+  fixed path in the cache that keeps the tree's objects); returns the binary, the map and
+  the log.
 * :func:`memory_use` — from the link map: bytes in flash (0x08…), RAM (0x20…) and CCM
   (0x10…) in all and of the app's own objects (``firmware/built-in.o``).
 """
 from __future__ import annotations
 
+import contextlib
+import fcntl
+import hashlib
 import os
 import re
 import shutil
 import subprocess
 import sys
 import tarfile
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -104,8 +110,44 @@ def copy_app(dest: Path) -> Path:
     """``firmware/`` as a clean clone has it (no build products) under ``dest``."""
     out = dest / 'firmware'
     shutil.copytree(FIRMWARE_DIR, out, ignore=shutil.ignore_patterns(
-        'build', '*.o', '.*.cmd', '__pycache__'))
+        'build', '*.o', '.*.cmd', '__pycache__'), dirs_exist_ok=True)
     return out
+
+
+#: What :func:`work_app` deletes from the kept ``build/``: the app's generated header and
+#: the linked images, so each build regenerates and relinks them.
+_APP_PRODUCTS = ('generated', 'cf2.bin', 'cf2.elf', 'cf2.hex', 'cf2.map', 'cf2.dfu',
+                 'firmware.elf')
+
+
+@contextlib.contextmanager
+def work_app(base: Path) -> Iterator[Path]:
+    """A fresh :func:`copy_app` of ``firmware/`` at one fixed path in the cache (one per
+    firmware tree ``base``), held under a lock while the context lasts; its ``build/`` keeps
+    the tree's own objects from the previous build there.
+
+    Why a fixed path: the firmware's Kbuild puts the app's objects beside the app's sources
+    and the tree's ~590 objects under ``build/``, and records each compile's command line,
+    which names the app's folder. In a new folder every time, each build compiled the whole
+    firmware (~40 s on a quiet 2-core host, minutes loaded). Here the old copy (sources and
+    the app's objects) is deleted and the app copied afresh, so the app is compiled from
+    a clean clone's files, with its ``-Werror``, and linked anew (:data:`_APP_PRODUCTS`
+    deleted); the tree's objects are rebuilt where Kbuild's own check (command line,
+    ``.config``, dependencies) says so, i.e. not while the pinned tree is unchanged."""
+    key = hashlib.sha256(str(Path(base).resolve()).encode()).hexdigest()[:12]
+    root = cache_dir() / f'cf2-app-{key}'
+    root.mkdir(parents=True, exist_ok=True)
+    with open(root / '.lock', 'w') as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)    # one suite builds here at a time; others wait
+        app = root / 'firmware'
+        if app.exists():
+            for p in app.iterdir():
+                if p.name != 'build':
+                    shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
+            for name in _APP_PRODUCTS:
+                p = app / 'build' / name
+                shutil.rmtree(p) if p.is_dir() else p.unlink(missing_ok=True)
+        yield copy_app(root)
 
 
 def build(app_dir: Path, *, base: Path, vehicle_yaml: Path | None = None,
