@@ -54,6 +54,16 @@ def _ensure_env(req_file: str) -> None:
     subprocess.run([*pip, 'install', '--no-deps', '--no-build-isolation', '-e', str(ROOT)],
                    check=True)
     stamp.write_text(want)
+    for included in _included(req_file):   # installed with it: the test set holds run.txt
+        (VENV / f'.stamp-{included}').write_text(_digest(included))
+
+
+def _included(req_file: str) -> list[str]:
+    """The requirement files ``req_file`` includes (``-r NAME`` lines, in requirements/)."""
+    lines = (ROOT / 'requirements' / req_file).read_text().splitlines()
+    return [line.split(None, 1)[1].strip() for line in lines
+            if line.startswith('-r ') and (ROOT / 'requirements' /
+                                           line.split(None, 1)[1].strip()).is_file()]
 
 
 def main(argv: list[str]) -> int:
