@@ -15,21 +15,29 @@ def _am_param(*args, timeout=60):
     return p.returncode, p.stdout.strip(), p.stderr.strip()
 
 
-@pytest.fixture
-def mocap_node(ros_domain):
-    proc = subprocess.Popen([executable('mocap_node'), '--ros-args', '-r', '__ns:=/cf1'],
-                            env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-    try:
-        end = time.monotonic() + 30
-        while time.monotonic() < end:         # up once its parameter services answer
-            if _am_param('get', '/cf1/mocap_node', 'stale_rate_hz')[0] == 0:
-                break
-            assert proc.poll() is None, proc.communicate()
-        yield proc
-    finally:
-        proc.send_signal(signal.SIGINT)
-        proc.communicate(timeout=20)
+@pytest.fixture(scope='module')
+def mocap_node():
+    """One mocap_node for the module (on its own DDS domain): a node start and its first
+    answer cost 2-15 s a test on a loaded host. Sharing it changes what a test sees only by
+    the round trip's two sets (max_speed_m_s 7.5, stale_rate_hz 20), and that test runs
+    first; every refusal asserts that the node kept its value."""
+    from domain_coordinator import domain_id
+    with domain_id() as did, pytest.MonkeyPatch.context() as mp:
+        mp.setenv('ROS_DOMAIN_ID', str(did))
+        mp.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'LOCALHOST')
+        proc = subprocess.Popen([executable('mocap_node'), '--ros-args', '-r', '__ns:=/cf1'],
+                                env=child_env(), stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        try:
+            end = time.monotonic() + 30
+            while time.monotonic() < end:         # up once its parameter services answer
+                if _am_param('get', '/cf1/mocap_node', 'stale_rate_hz')[0] == 0:
+                    break
+                assert proc.poll() is None, proc.communicate()
+            yield proc
+        finally:
+            proc.send_signal(signal.SIGINT)
+            proc.communicate(timeout=20)
 
 
 def test_list_get_set_dump_round_trip(mocap_node):
@@ -63,7 +71,10 @@ def test_refused_value_prints_the_nodes_reason(mocap_node, name, value, reason):
 def test_unknown_parameter_and_absent_node(mocap_node):
     code, _, err = _am_param('get', '/cf1/mocap_node', 'no_such')
     assert code == 1 and "no parameter 'no_such'" in err
-    code, _, err = _am_param('list', '/cf9/nobody')
-    assert code == 1 and 'node /cf9/nobody: no list_parameters service' in err
+    # --wait 1: an absent node is the same answer after 1 s as after the default 10 s
+    code, _, err = _am_param('--wait', '1', 'list', '/cf9/nobody')
+    assert code == 1 and 'node /cf9/nobody: no list_parameters service within 1 s' in err
+    code, _, err = _am_param('--wait', '0', 'list', '/cf9/nobody')
+    assert code == 2 and '--wait must be in (0, 3600] s, got 0' in err
     code, _, err = _am_param('set', '/cf1/mocap_node', 'max_speed_m_s')
     assert code == 2 and 'set takes 2 argument(s)' in err

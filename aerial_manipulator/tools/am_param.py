@@ -4,6 +4,7 @@
     am_param get  NODE NAME             # the value
     am_param set  NODE NAME VALUE       # VALUE read as YAML: 0.5, 3, true, text, [1, 2]
     am_param dump NODE                  # a --params-file YAML of every parameter
+    am_param --wait 2 list NODE         # wait 2 s (default 10) for the node's services
 
 NODE is the node's fully qualified name (``/cf1/mocap_node``; a missing leading ``/`` is
 added). It talks to the node's standard parameter services (``<node>/list_parameters``,
@@ -39,20 +40,21 @@ def parse_value(text: str):
     return text if value is None else value
 
 
-def _client(node, srv_type, fqn: str, name: str):
+def _client(node, srv_type, fqn: str, name: str, wait_s: float):
     import rclpy
     cli = node.create_client(srv_type, f'{fqn}/{name}')
-    if not cli.wait_for_service(timeout_sec=SERVICE_WAIT_S):
-        raise ParamError(f'node {fqn}: no {name} service within {SERVICE_WAIT_S:g} s (is it '
+    if not cli.wait_for_service(timeout_sec=wait_s):
+        raise ParamError(f'node {fqn}: no {name} service within {wait_s:g} s (is it '
                          f'running, on ROS_DOMAIN_ID={os.environ.get("ROS_DOMAIN_ID", "0")}?)')
     return cli, rclpy
 
 
 def call(node, srv_type, fqn: str, name: str, request, *, attempts: int = 3,
-         timeout_s: float = 3.0):
-    """The answer of ``fqn``'s ``name`` service; the request is sent again when no answer
-    comes (a server seen before its reply path matched answers into the void)."""
-    cli, rclpy = _client(node, srv_type, fqn, name)
+         timeout_s: float = 3.0, wait_s: float = SERVICE_WAIT_S):
+    """The answer of ``fqn``'s ``name`` service (waited for ``wait_s`` s); the request is
+    sent again when no answer comes (a server seen before its reply path matched answers
+    into the void)."""
+    cli, rclpy = _client(node, srv_type, fqn, name, wait_s)
     for _ in range(attempts):
         fut = cli.call_async(request)
         rclpy.spin_until_future_complete(node, fut, timeout_sec=timeout_s)
@@ -62,18 +64,18 @@ def call(node, srv_type, fqn: str, name: str, request, *, attempts: int = 3,
     raise ParamError(f'node {fqn}: {name} did not answer')
 
 
-def list_names(node, fqn: str) -> list[str]:
+def list_names(node, fqn: str, wait_s: float = SERVICE_WAIT_S) -> list[str]:
     from rcl_interfaces.srv import ListParameters
     return sorted(call(node, ListParameters, fqn, 'list_parameters',
-                       ListParameters.Request()).result.names)
+                       ListParameters.Request(), wait_s=wait_s).result.names)
 
 
-def get_values(node, fqn: str, names: list[str]) -> dict:
+def get_values(node, fqn: str, names: list[str], wait_s: float = SERVICE_WAIT_S) -> dict:
     from rcl_interfaces.msg import ParameterType
     from rcl_interfaces.srv import GetParameters
     from rclpy.parameter import parameter_value_to_python
     values = call(node, GetParameters, fqn, 'get_parameters',
-                  GetParameters.Request(names=names)).values
+                  GetParameters.Request(names=names), wait_s=wait_s).values
     if len(values) != len(names):        # rclpy answers nothing when one is undeclared
         raise ParamError(f'node {fqn}: no parameter {names[0]!r}' if len(names) == 1 else
                          f'node {fqn}: not all of {names} are parameters')
@@ -85,7 +87,7 @@ def get_values(node, fqn: str, names: list[str]) -> dict:
     return out
 
 
-def set_value(node, fqn: str, name: str, value) -> None:
+def set_value(node, fqn: str, name: str, value, wait_s: float = SERVICE_WAIT_S) -> None:
     from rcl_interfaces.srv import SetParameters
     from rclpy.parameter import Parameter
     try:
@@ -93,14 +95,14 @@ def set_value(node, fqn: str, name: str, value) -> None:
     except (TypeError, ValueError) as exc:
         raise ParamError(f'{name}: {value!r} is not a parameter value ({exc})') from None
     result = call(node, SetParameters, fqn, 'set_parameters',
-                  SetParameters.Request(parameters=[p])).results[0]
+                  SetParameters.Request(parameters=[p]), wait_s=wait_s).results[0]
     if not result.successful:
         raise ParamError(f'node {fqn} refused {name}={value!r}: {result.reason or "no reason"}')
 
 
-def dump(node, fqn: str) -> str:
+def dump(node, fqn: str, wait_s: float = SERVICE_WAIT_S) -> str:
     """A params file: ``<fqn>: ros__parameters: {...}`` (nested by dotted names)."""
-    values = get_values(node, fqn, list_names(node, fqn))
+    values = get_values(node, fqn, list_names(node, fqn, wait_s), wait_s)
     tree: dict = {}
     for name, value in values.items():
         *parents, leaf = name.split('.')
@@ -114,6 +116,8 @@ def dump(node, fqn: str) -> str:
 def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog='am_param', description=__doc__.split('\n\n')[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument('--wait', type=float, default=SERVICE_WAIT_S, metavar='S',
+                    help=f"seconds to wait for the node's services (default {SERVICE_WAIT_S:g})")
     ap.add_argument('verb', choices=('list', 'get', 'set', 'dump'))
     ap.add_argument('node', help='fully qualified node name, e.g. /cf1/mocap_node')
     ap.add_argument('name', nargs='?')
@@ -121,19 +125,21 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
-def run(verb: str, fqn: str, name: str | None, value: str | None) -> str:
-    """The text ``am_param verb`` prints (raises ParamError)."""
+def run(verb: str, fqn: str, name: str | None, value: str | None, *,
+        wait_s: float = SERVICE_WAIT_S) -> str:
+    """The text ``am_param verb`` prints (raises ParamError); ``wait_s``: how long to wait
+    for the node's services, s."""
     import rclpy
     node = rclpy.create_node(f'am_param_{os.getpid()}')
     try:
         if verb == 'list':
-            return '\n'.join(list_names(node, fqn))
+            return '\n'.join(list_names(node, fqn, wait_s))
         if verb == 'get':
-            return str(get_values(node, fqn, [name])[name])
+            return str(get_values(node, fqn, [name], wait_s)[name])
         if verb == 'set':
-            set_value(node, fqn, name, parse_value(value))
-            return f'{name} = {get_values(node, fqn, [name])[name]}'
-        return dump(node, fqn).rstrip('\n')
+            set_value(node, fqn, name, parse_value(value), wait_s)
+            return f'{name} = {get_values(node, fqn, [name], wait_s)[name]}'
+        return dump(node, fqn, wait_s).rstrip('\n')
     finally:
         node.destroy_node()
 
@@ -146,12 +152,14 @@ def main(argv: list[str] | None = None) -> int:
     given = sum(x is not None for x in (args.name, args.value))
     if given != need:
         _parser().error(f'{args.verb} takes {need} argument(s) after NODE, got {given}')
+    if not 0.0 < args.wait <= 3600.0:
+        _parser().error(f'--wait must be in (0, 3600] s, got {args.wait:g}')
     fqn = args.node if args.node.startswith('/') else '/' + args.node
     import rclpy
     apply_dds_defaults()
     rclpy.init(args=['am_param', *ros_args])
     try:
-        print(run(args.verb, fqn, args.name, args.value), flush=True)
+        print(run(args.verb, fqn, args.name, args.value, wait_s=args.wait), flush=True)
         return 0
     except ParamError as exc:
         print(f'am_param: {exc}', file=sys.stderr, flush=True)
