@@ -11,6 +11,7 @@ from aerial_manipulator.sim.config import load_sim_config
 from aerial_manipulator.sim.scenarios import metrics, run_scenario
 from aerial_manipulator.harness.graph_run import Configuration, fly_in_process
 from aerial_manipulator.vehicle_config import load_vehicle_config
+from headless_runs import trial_names, trial_run
 
 _CACHE: dict = {}
 
@@ -20,8 +21,12 @@ def _landed() -> float:
 
 
 def _headless(mission: str):
+    """The headless run of ``mission``; a 5.2 trial's is the one test_thesis_ch5.py checks
+    (:mod:`headless_runs`, flown once per session)."""
+    sc = pg.programme_scenario(mission, _landed())
+    if sc.name in trial_names():
+        return trial_run(sc.name)
     if mission not in _CACHE:
-        sc = pg.programme_scenario(mission, _landed())
         _CACHE[mission] = run_scenario(load_vehicle_config(), load_sim_config(), sc)
     return _CACHE[mission]
 

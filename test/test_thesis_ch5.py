@@ -15,18 +15,13 @@ from aerial_manipulator.sim import scenarios as sc
 from aerial_manipulator.sim.config import load_sim_config
 from aerial_manipulator.sim.step_response import baseline_step_responses
 from aerial_manipulator.vehicle_config import load_vehicle_config
-
-_CACHE: dict = {}
-
+from headless_runs import trial_run
 
 def trial(label: str, payload: bool) -> dict:
-    """Metrics of one 5.2 trial (``'baseline'``, ``'static'``, ``'full'``)."""
-    name = f'5.2 flight, {label}, {"payload" if payload else "no payload"}'
-    if name not in _CACHE:
-        scen = {s.name: s for s in sc.flight_test_scenarios()}[name]
-        _CACHE[name] = sc.metrics(sc.run_scenario(load_vehicle_config(), load_sim_config(),
-                                                  scen))
-    return _CACHE[name]
+    """Metrics of one 5.2 trial (``'baseline'``, ``'static'``, ``'full'``; the headless run
+    shared with test_programme.py: :mod:`headless_runs`)."""
+    payload_text = 'payload' if payload else 'no payload'
+    return sc.metrics(trial_run(f'5.2 flight, {label}, {payload_text}'))
 
 
 def _show(m: dict) -> str:
