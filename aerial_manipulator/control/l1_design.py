@@ -60,9 +60,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
-import scipy.signal
 
+# scipy.linalg and scipy.signal are imported where a design uses them: every process that
+# imports the L1 package for its payload estimator (feedforward_node) paid ~0.5 s of
+# start-up for them, a design is made once, at a node's start.
 from aerial_manipulator.errors import StartupError
 
 #: Output θ of the axis model: C_m = [1, 0, 0, 0].
@@ -123,6 +124,7 @@ def zoh_matrices(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, n
     blk = np.zeros((n + m, n + m))
     blk[:n, :n] = a
     blk[:n, n:] = b
+    import scipy.linalg
     e = scipy.linalg.expm(blk * dt)
     return e[:n, :n], e[:n, n:]
 
@@ -214,6 +216,7 @@ def _check_inputs(a_m, b_m, t_s, omega, order) -> None:
 
 def _h1_parts(a_m, b_m, c_m, b_um):
     """Numerators of H₁ (N₁) and H₂ (N₂, 3 rows) over the common det(sI − A_m)."""
+    import scipy.signal
     n1 = scipy.signal.ss2tf(a_m, b_m, c_m, np.zeros((1, 1)))[0][0]
     n2 = np.vstack([scipy.signal.ss2tf(a_m, b_um[:, [j]], c_m, np.zeros((1, 1)))[0][0]
                     for j in range(b_um.shape[1])])
@@ -260,6 +263,7 @@ def design_l1_axis(a_m, b_r, b_m, *, sample_period_s: float, filter_bandwidth_ra
     c_m = np.asarray(c_m, dtype=float).reshape(1, 4)
     t_s, omega, order = float(sample_period_s), float(filter_bandwidth_rad_s), int(filter_order)
     _check_inputs(a_m, b_m, t_s, omega, order)
+    import scipy.linalg
     b_um = scipy.linalg.null_space(b_m.T)
     b_all = np.hstack([b_m, b_um])
     phi, gain = _adaptation_gain(a_m, b_all, t_s)

@@ -59,7 +59,6 @@ import math
 from typing import Callable, Generic, TypeVar
 
 import numpy as np
-import scipy.linalg
 
 from aerial_manipulator.errors import InputError
 
@@ -184,6 +183,7 @@ class GridPowers:
         if int(max_steps) < 1:
             raise InputError(f'max_steps must be >= 1, got {max_steps!r}')
         self.max_steps = int(max_steps)
+        import scipy.linalg     # here: a process importing the L1 package needs no table
         self._factors = [scipy.linalg.expm(g * (quantum_s * 2 ** k))
                          for k in range(self.max_steps.bit_length())]
         self.products = 0
