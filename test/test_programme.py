@@ -40,9 +40,14 @@ def _at(headless, t):
     return idx
 
 
-def _ros(ctx, mission: str, stop_s: float | None = None, executor: str = 'single'):
+def _ros(ctx, mission: str, stop_s: float | None = None, intra_process: bool = False):
+    """``mission`` flown in this process on the lean executor (what the executables spin),
+    every message over DDS unless ``intra_process`` (in-process delivery, as ``composed``).
+    Lockstep: rclpy's SingleThreadedExecutor gives the same truth bit for bit
+    (test_graph_lockstep.py), at several times the cost."""
     seg = {s.mission: s for s in pg.programme(_landed())}[mission]
-    return fly_in_process(Configuration.of(seg.scenario), context=ctx, executor=executor,
+    return fly_in_process(Configuration.of(seg.scenario), context=ctx, executor='lean',
+                          intra_process=intra_process,
                           duration_s=seg.scenario.duration_s, stop_s=stop_s, mission=mission,
                           payload_kg=seg.scenario.payload_kg,
                           control_rate_hz=seg.control_rate_hz, stop_on_crash=False).trajectory
@@ -123,7 +128,7 @@ def test_all_six_trials_over_the_graph_within_10_percent_of_headless(ros_context
     once, the headless graph hears them after the 4 ms downlink)."""
     bad = []
     for i in range(1, 7):
-        ros = metrics(_ros(ros_context, f'trial{i}', executor='lean'))
+        ros = metrics(_ros(ros_context, f'trial{i}', intra_process=True))
         head = metrics(_headless(f'trial{i}'))
         for key in ('rms_pitch_error_deg', 'peak_position_error_m'):
             ratio = ros[key] / head[key]
