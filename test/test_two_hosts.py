@@ -121,22 +121,32 @@ def _headless(feedforward: str):
 
 @pytest.fixture(scope='module')
 def split_runs(tmp_path_factory):
-    """Baseline and static feedforward, sim_node on host a, the ground on host b (lockstep)."""
+    """Baseline and static feedforward, sim_node on host a, the ground on host b (lockstep).
+
+    The two runs fly at the same time, each on its own DDS domain across the same veth: most
+    of a run is process start-up and discovery, and in lockstep with a 10 s wait per tick a
+    loaded machine slows a run rather than changing it (each test asserts no tick timed
+    out)."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from domain_coordinator import domain_id
 
     from aerial_manipulator.harness.split_flight import SplitFlight, fly_split
-    out = {}
-    with domain_id() as did, netns.TestHosts() as h:
+
+    def fly(h, ff: str, did: int, d) -> dict:
         env = netns.dds_env(os.environ, discovery='subnet', domain_id=did)
-        for ff in ('off', 'static'):
-            # a long lockstep wait: a loaded machine slows the run rather than changing it
-            f = SplitFlight(feedforward=ff, l1=False, mission='flight_test', payload_kg=0.0,
-                            stop_s=1.6, lockstep_timeout_s=10.0)
-            d = tmp_path_factory.mktemp(ff)
-            res = fly_split(h, f, env_a=env, env_b=env, out_dir=d)
-            out[ff] = dict(np.load(d / 'trajectory.npz'))
-            out[ff]['timeouts'] = int(res['sim_diagnostics'].get('value.lockstep.timeouts', -1))
-    return out
+        f = SplitFlight(feedforward=ff, l1=False, mission='flight_test', payload_kg=0.0,
+                        stop_s=1.6, lockstep_timeout_s=10.0)
+        res = fly_split(h, f, env_a=env, env_b=env, out_dir=d)
+        run = dict(np.load(d / 'trajectory.npz'))
+        run['timeouts'] = int(res['sim_diagnostics'].get('value.lockstep.timeouts', -1))
+        return run
+
+    with domain_id() as d_off, domain_id() as d_static, netns.TestHosts() as h, \
+            ThreadPoolExecutor(2) as pool:
+        runs = {ff: pool.submit(fly, h, ff, did, tmp_path_factory.mktemp(ff))
+                for ff, did in (('off', d_off), ('static', d_static))}
+        return {ff: run.result() for ff, run in runs.items()}
 
 
 @pytest.mark.parametrize('ff', ['off', 'static'])
