@@ -15,14 +15,22 @@ from aerial_manipulator.harness.graph_run import CONFIGURATIONS, fly, fly_in_pro
 
 STOP_S = 1.0
 FF_L1 = CONFIGURATIONS[2]
+_INPROC: list = []
+
+
+def _in_process(ctx):
+    """The in-process reference, as ``composed`` runs it (lean executor, delivered
+    in-process); lockstep makes it one run whatever the context, so it flies once."""
+    if not _INPROC:
+        _INPROC.append(fly_in_process(FF_L1, context=ctx, duration_s=5.0, stop_s=STOP_S,
+                                      mission='payload_swing', executor='lean'))
+    return _INPROC[0]
 
 
 def test_processes_give_the_in_process_ground_truth(ros_context, tmp_path):
     procs = fly(FF_L1, context=ros_context, out_dir=tmp_path, duration_s=5.0, stop_s=STOP_S,
                 mission='payload_swing', namespace='/cf1', bag=True)
-    # in one process as ``composed`` runs it: lean executor, delivered in-process
-    inproc = fly_in_process(FF_L1, context=ros_context, duration_s=5.0, stop_s=STOP_S,
-                            mission='payload_swing', executor='lean')
+    inproc = _in_process(ros_context)
     _assert_same_flight(procs, inproc)
     assert any(v != 0.0 for v in procs.answers['control/l1'].values())
     # Every node's log exists and the bag holds the namespaced vehicle topics.
@@ -71,6 +79,4 @@ def test_composed_gives_the_in_process_ground_truth(ros_context, tmp_path):
     against 26.9° across processes)."""
     comp = fly(FF_L1, context=ros_context, out_dir=tmp_path, duration_s=5.0, stop_s=STOP_S,
                mission='payload_swing', namespace='/cf1', composed=True)
-    inproc = fly_in_process(FF_L1, context=ros_context, duration_s=5.0, stop_s=STOP_S,
-                            mission='payload_swing', executor='lean')
-    _assert_same_flight(comp, inproc)
+    _assert_same_flight(comp, _in_process(ros_context))
