@@ -75,10 +75,25 @@ def test_malformed_uri_refuses_to_start_naming_it(ros_domain, uri, why):
     assert why in lines[0], lines
 
 
-def test_missing_dongle_is_one_line_not_a_traceback(ros_domain):
-    """8 s with no Crazyradio on the bus (this host has none): the bridge retries with back-off
-    (0.2 s doubled up to 2 s: ~6 attempts) and says it once, with what to do."""
-    code, out = _run_for(8.0, 'uri:=radio://0/80/2M/E7E7E7E7E7')
+def test_missing_dongle_is_one_line_not_a_traceback(ros_context):
+    """No Crazyradio on the bus (this host has none): the bridge retries with back-off (0.2 s
+    doubled up to 2 s) and says it once, with what to do. Watched until its diagnostics count
+    four failed attempts (~1.4 s of back-off after its start) rather than for a fixed 8 s."""
+    diag = _Diag(ros_context)
+    proc = subprocess.Popen([executable('bridge_node'), '--ros-args', '-p',
+                             'uri:=radio://0/80/2M/E7E7E7E7E7', '-p', 'diagnostics_period_s:=0.5'],
+                            env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    try:
+        wait_until(lambda: (int(diag.last.get('value.link.failed.no_dongle', 0)) >= 4
+                            or proc.poll() is not None),
+                   spin=lambda dt: diag.ex.spin_once(timeout_sec=dt), timeout_s=60.0,
+                   what='four no_dongle attempts')
+        code = proc.poll()
+    finally:
+        diag.close()
+        proc.send_signal(2)
+        out, _ = proc.communicate(timeout=20)
     assert code is None, out                   # still retrying, not exited
     lines = [ln for ln in out.splitlines() if ln.strip()]
     assert 'Traceback' not in out and len(lines) == 1, out
