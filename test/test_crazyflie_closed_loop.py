@@ -1,11 +1,8 @@
 """The hardware path closes the loop: compensation through cflib helps as much as via sim_node.
 
 The flight-test mission (hover at 1 m, the arm swung through its range, 25 g unmodelled tip
-payload) is flown twice through ``sim_node`` in lockstep (:func:`aerial_manipulator.harness.
-graph_run.fly_in_process`: the ground nodes and sim_node in this process on the lean
-executor, as ``composed`` runs them — the same RMS pitch errors as ``composed`` to the last
-digit and as one process per node to 2e-5, without four process start-ups per flight) and
-twice through ``bridge_node`` + the virtual Crazyflie in real time
+payload) is flown twice through ``sim_node`` in lockstep (:func:`aerial_manipulator.tools.
+graph_run.fly`) and twice through ``bridge_node`` + the virtual Crazyflie in real time
 (:func:`crazyflie_flight.fly_bridge`): without augmentation and with feedforward + L1. The
 benefit — baseline RMS pitch error over the compensated one — must agree within 20 %.
 
@@ -14,7 +11,7 @@ blocks, at most 100 Hz of vehicle time (cflib's 10 ms floor), so the graph answe
 a second; sim_node feeds it 500 times. The sim_node flights therefore run at
 ``control_rate_hz`` 100 (:data:`LOG_RATE_HZ`), and what is compared is the transport — CRTP
 over UDP through cflib, the bridge, the vehicle app — not the rate. Measured (``-s`` prints
-it): sim_node at 100 Hz 5.23 (23.23° / 4.45°; lockstep, the same every run), the bridge
+it): sim_node at 100 Hz 5.18 (23.23° / 4.48°; lockstep, the same every run), the bridge
 5.08–5.15 on a quiet host, less on a loaded one (the bridge flies in real time: a host that
 stalls its processes costs it benefit), so a bridge pair outside the bound
 is flown once more and the second must be inside (both printed). At sim_node's 500 Hz the
@@ -35,7 +32,7 @@ from __future__ import annotations
 import pytest
 
 from aerial_manipulator.sim.scenarios import metrics
-from aerial_manipulator.harness.graph_run import CONFIGURATIONS, fly_in_process
+from aerial_manipulator.harness.graph_run import CONFIGURATIONS, fly
 from crazyflie_flight import fly_bridge
 
 BASELINE, COMPENSATED = CONFIGURATIONS[0], CONFIGURATIONS[2]
@@ -50,10 +47,10 @@ def _benefit(baseline: dict, compensated: dict) -> float:
 
 
 def test_compensation_benefit_through_the_bridge_matches_sim_node(ros_context, tmp_path):
-    via_sim = {c.name: metrics(fly_in_process(c, context=ros_context, executor='lean',
-                                              duration_s=DURATION_S,
-                                              control_rate_hz=LOG_RATE_HZ).trajectory)
-               for c in (BASELINE, COMPENSATED)}
+    via_sim = {c.name: metrics(fly(c, context=ros_context, out_dir=tmp_path / f'sim{i}',
+                                   duration_s=DURATION_S, control_rate_hz=LOG_RATE_HZ)
+                               .trajectory)
+               for i, c in enumerate((BASELINE, COMPENSATED))}
     sim_benefit = _benefit(via_sim[BASELINE.name], via_sim[COMPENSATED.name])
     assert sim_benefit > 1.5                     # the compensation helps at all
     # The bridge flies in real time on a shared host: the second pair flies only if the first
