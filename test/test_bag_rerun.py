@@ -116,7 +116,9 @@ class _Graph:
             _spin_until(self.ex, lambda: np.allclose(self.ff.command, cmd), f'command {k}')
         for t in VEHICLE[1:]:
             self.pubs[t].publish(msgs[t])
-        bufs = {**self.accel.matcher.buffers, **self.l1.matcher.buffers}
+        # control/moment is accel_estimator_node's: l1_node in the PI form does not take it
+        # on a live clock (its buffer there stays empty)
+        bufs = {**self.l1.matcher.buffers, **self.accel.matcher.buffers}
         _spin_until(self.ex, lambda: all(bufs[t].latest_stamp == stamp for t in VEHICLE[1:]),
                     f'inputs {k}')
         self.pubs['imu'].publish(msgs['imu'])
