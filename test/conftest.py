@@ -6,6 +6,10 @@ Two rclpy Contexts on one domain see each other, so every ROS test reserves its 
 from __future__ import annotations
 
 import os
+import shutil
+import signal
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -55,3 +59,34 @@ def child_env(extra: dict | None = None) -> dict:
     env['PYTHONUNBUFFERED'] = '1'
     env.update(extra or {})
     return env
+
+
+def interrupt_and_wait(procs, timeout_s: float = 15.0) -> list[int]:
+    """SIGINT each running process of ``procs`` and return their exit codes; one still running
+    after ``timeout_s`` fails the test with its Python and native stacks (py-spy), then is
+    killed, so a shutdown hang says where it hung instead of only that it did."""
+    for p in procs:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    stuck = []
+    for p in procs:
+        try:
+            p.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            stuck.append(p)
+    if not stuck:
+        return [p.returncode for p in procs]
+    spy = shutil.which('py-spy') or str(Path(sys.executable).with_name('py-spy'))
+    report = []
+    for p in stuck:
+        try:
+            dump = subprocess.run([spy, 'dump', '--native', '--pid', str(p.pid)],
+                                  capture_output=True, text=True, timeout=30)
+            stacks = dump.stdout + dump.stderr
+        except (OSError, subprocess.TimeoutExpired) as exc:
+            stacks = f'(no stacks: {exc})'
+        p.kill()
+        _, err = p.communicate()
+        report.append(f'{p.args[0]} (pid {p.pid}) still running {timeout_s} s after SIGINT:\n'
+                      f'{stacks}\nstderr:\n{(err or "")[-2000:]}')
+    pytest.fail('\n\n'.join(report), pytrace=False)

@@ -1,5 +1,4 @@
 """The executables as a user runs them: --ros-args namespace, -p, --params-file; refusals."""
-import signal
 import subprocess
 import time
 
@@ -13,7 +12,7 @@ from rclpy.parameter import Parameter, parameter_value_to_python
 
 from aerial_manipulator.runtime import convert as cv
 from aerial_manipulator.runtime.common import EXIT_REFUSED, SENSOR_QOS
-from conftest import REPO, child_env, executable
+from conftest import REPO, child_env, executable, interrupt_and_wait
 
 NODES = ('mocap_node', 'accel_estimator_node', 'feedforward_node', 'l1_node')
 OUTPUTS = {'mocap_node': ['/cf1/odom'],
@@ -29,11 +28,7 @@ def _start(name, *args):
 
 
 def _stop(procs):
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGINT)
-    codes = [p.wait(timeout=15) for p in procs]
-    return codes
+    return interrupt_and_wait(procs)
 
 
 def _executor(node):
