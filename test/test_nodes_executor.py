@@ -194,6 +194,37 @@ def test_shutdown_of_the_context_ends_spin(ros_domain):
     node.destroy_node()
 
 
+def test_a_stop_during_a_callback_joins_the_signal_thread_before_the_executor_goes(
+        ros_context, monkeypatch):
+    """SIGINT landing in a callback: Python raises KeyboardInterrupt there at once, while
+    rclpy's signal thread may still be about to trigger the executor's SIGINT guard
+    condition. spin_nodes must uninstall the handlers (which joins that thread) while that
+    guard condition still exists, and only then shut the executor down; in the other order
+    the thread can trigger a destroyed guard condition and the process hangs at exit."""
+    from aerial_manipulator.runtime import common
+    ex = LeanExecutor(context=ros_context)
+    order = []
+
+    def uninstall():
+        order.append(('uninstall', ex._sigint_gc is not None))
+    monkeypatch.setattr(common, 'uninstall_signal_handlers', uninstall)
+    real_shutdown = ex.shutdown
+
+    def shutdown(timeout_sec=None):
+        order.append(('shutdown', ex._sigint_gc is not None))
+        return real_shutdown(timeout_sec)
+    monkeypatch.setattr(ex, 'shutdown', shutdown)
+    monkeypatch.setattr(common.rclpy, 'try_shutdown', lambda: order.append(('rclpy', None)))
+    node = Node('lean_interrupted', context=ros_context)
+
+    def interrupted():
+        raise KeyboardInterrupt
+    node.create_timer(0.001, interrupted)
+    common.spin_nodes([node], executor=ex)      # returns: the interrupt is the clean stop
+    assert order == [('uninstall', True), ('shutdown', True), ('rclpy', None)]
+    assert ex._sigint_gc is None
+
+
 def test_services_join_the_wait_set_at_their_cadence_and_still_answer(ros_context, lean,
                                                                       monkeypatch):
     """Under a ~1 kHz stream (a timer publishing to the node's own subscription) the

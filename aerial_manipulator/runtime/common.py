@@ -32,6 +32,7 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import uninstall_signal_handlers
 
 from aerial_manipulator.dds import apply_dds_defaults
 from aerial_manipulator.errors import AerialManipulatorError, ConfigError
@@ -394,7 +395,18 @@ def spin_nodes(nodes, *, executor=None) -> None:
     """Spin ``nodes`` on one single-threaded ``executor`` (default: the one
     :data:`EXECUTOR_ENV` names, :class:`~.executor.LeanExecutor` unless it says otherwise)
     until SIGINT/SIGTERM, then destroy them and shut rclpy down (a shutdown racing a
-    callback counts as the clean stop)."""
+    callback counts as the clean stop).
+
+    The first step of the stop is to uninstall rclpy's signal handlers, before the executor
+    is shut down. rclpy's C handler only posts a semaphore; a thread of its own then
+    triggers every executor's SIGINT guard condition. Python raises KeyboardInterrupt in
+    the main thread as soon as it next runs bytecode, so when the signal lands while a
+    callback runs, the main thread reaches ``executor.shutdown()`` — which destroys that
+    guard condition — while the signal thread may still be about to trigger it. Triggering
+    a destroyed Fast DDS guard condition locks freed memory: the signal thread blocks for
+    good, and the process then hangs at exit, where rclpy joins that thread. Uninstalling
+    first joins the thread while the guard condition still exists (a trigger in progress
+    completes; one not yet begun is skipped), so nothing can touch it afterwards."""
     if executor is None:
         executor = make_executor(os.environ.get(EXECUTOR_ENV, 'lean'))
     for n in nodes:
@@ -411,6 +423,7 @@ def spin_nodes(nodes, *, executor=None) -> None:
         if rclpy.ok():
             raise
     finally:
+        uninstall_signal_handlers()   # before the executor's guard conditions go (docstring)
         executor.shutdown()
         for n in nodes:
             bus = getattr(n, '_bus', None)
