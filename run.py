@@ -25,7 +25,8 @@ PY = VENV / 'bin' / 'python'
 PACKAGING = ('setup.py', 'setup.cfg', 'package.xml')
 JOBS = {
     'flight': ('run.txt', ['-m', 'aerial_manipulator.tools.main_job']),
-    'test': ('test.txt', ['-m', 'pytest', '-q', '-p', 'no:cacheprovider', 'test']),
+    'test': ('test.txt', ['-m', 'pytest', '-q', '-p', 'no:cacheprovider', '--durations=30',
+                          'test']),
 }
 
 
