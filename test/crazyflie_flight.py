@@ -24,7 +24,6 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import JointState
-from std_srvs.srv import SetBool
 
 from aerial_manipulator.model.rotation import quat_to_euler_zyx
 from aerial_manipulator.runtime import convert
@@ -32,6 +31,7 @@ from aerial_manipulator.runtime.common import COMMAND_QOS
 from aerial_manipulator.sim.mission import FLIGHT_TEST_PAYLOAD_KG, flight_test_scenario
 from aerial_manipulator.nodes.virtual_crazyflie_node import VirtualCrazyflieNode
 from aerial_manipulator.sim.scenarios import Trajectory
+from aerial_manipulator.harness.bridge_graph import arm, ground_params
 from aerial_manipulator.harness.procs import ProcessError, ProcessGroup, graph_ready, wait_until
 
 
@@ -76,29 +76,6 @@ class _Recorder:
         return rows_trajectory(self.rows, name, hold, t0)
 
 
-def _ground_params(feedforward: str, l1: bool, l1_params: dict | None = None
-                   ) -> dict[str, dict]:
-    common = {'use_sim_time': True}
-    out = {'mocap_node': dict(common), 'accel_estimator_node': dict(common),
-           'feedforward_node': {**common, 'mode': feedforward}}
-    if l1:
-        out['l1_node'] = {**common, **(l1_params or {})}
-    return out
-
-
-def _arm(probe: Node, spin, group: ProcessGroup, on: bool = True) -> str:
-    """Arm (or disarm) through the bridge's ``arm`` service (the supervisor's arming
-    request); the bridge's reply message."""
-    client = probe.create_client(SetBool, 'arm')
-    wait_until(client.service_is_ready, spin=spin, timeout_s=30.0, what='the arm service',
-               group=group)
-    future = client.call_async(SetBool.Request(data=on))
-    wait_until(future.done, spin=spin, timeout_s=15.0, what='arming', group=group)
-    if not future.result().success:
-        raise ProcessError(f'arm({on}) refused: {future.result().message}')
-    return future.result().message
-
-
 def fly_bridge(*, context, out_dir: Path, feedforward: str, l1: bool, duration_s: float = 6.0,
                payload_kg: float = FLIGHT_TEST_PAYLOAD_KG, seed: int = 0,
                settle_s: float = 2.0, real_time_factor: float = 0.5,
@@ -133,7 +110,7 @@ def fly_bridge(*, context, out_dir: Path, feedforward: str, l1: bool, duration_s
          for st in m.status}), COMMAND_QOS)
     group = ProcessGroup(Path(out_dir) / 'logs')
     try:
-        for exe, params in _ground_params(feedforward, l1, l1_params).items():
+        for exe, params in ground_params(feedforward, l1, l1_params).items():
             group.start(exe, params=params)
         group.start('bridge_node', params={'uri': vcf.vcf.uri, 'use_sim_time': True,
                                            'toc_cache_dir': str(Path(out_dir) / 'toc')})
@@ -159,7 +136,7 @@ def fly_bridge(*, context, out_dir: Path, feedforward: str, l1: bool, duration_s
             joints.publish(convert.joint_state_msg(stamp, rec.command))
             cmd.publish(convert.pose_msg(stamp, hold, (0.0, 0.0, 0.0, 1.0)))
 
-        _arm(probe, spin, group)                    # as a ground station does, before it flies
+        arm(probe, spin, group)                    # as a ground station does, before it flies
         vcf.vcf.freeze(False)
         truth = vcf.backend.sim.ground_truth
         wait_until(lambda: (command(0.0), sim_t() > 0.5)[1], spin=spin, timeout_s=30.0,

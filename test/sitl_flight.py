@@ -34,7 +34,8 @@ from aerial_manipulator.sim.mission import FLIGHT_TEST_PAYLOAD_KG, flight_test_s
 from aerial_manipulator.nodes.virtual_crazyflie_node import VirtualCrazyflieNode
 from aerial_manipulator.sim.scenarios import Trajectory
 from aerial_manipulator.harness.procs import ProcessError, ProcessGroup, graph_ready, wait_until
-from crazyflie_flight import _arm, _ground_params, rows_trajectory
+from aerial_manipulator.harness.bridge_graph import arm, ground_params
+from crazyflie_flight import rows_trajectory
 
 
 #: The facts of the last :func:`fly_bridge_sitl` (also after a failure): the 10 Hz trace of
@@ -137,7 +138,7 @@ def fly_bridge_sitl(*, context, out_dir: Path, feedforward: str, l1: bool,
     facts = LAST_FACTS
     facts.clear()
     try:
-        ground = _ground_params(feedforward, l1, l1_params)
+        ground = ground_params(feedforward, l1, l1_params)
         augmentation = {n: ground.pop(n) for n in AT_HOVER if n in ground}
         for exe, params in ground.items():
             group.start(exe, params=params)
@@ -184,7 +185,7 @@ def fly_bridge_sitl(*, context, out_dir: Path, feedforward: str, l1: bool,
                 spin(0.01)
                 trace(what)
 
-        facts['arm'] = _arm(probe, spin, group, True)
+        facts['arm'] = arm(probe, spin, group, True)
         run_for(3.0, what='taking off')
         wait_until(lambda: (command(0.0), trace('climbing'), z() > hold[2] - 0.15)[2],
                    spin=spin, timeout_s=20.0, what='the take-off to the hold point', group=group)
@@ -210,7 +211,7 @@ def fly_bridge_sitl(*, context, out_dir: Path, feedforward: str, l1: bool,
             return duration_s
         run_for(hold[2] / LAND_RATE_M_S + 2.0, landing_t, what='landing')
         facts['landed_z_m'] = z()
-        facts['disarm'] = _arm(probe, spin, group, False)
+        facts['disarm'] = arm(probe, spin, group, False)
         facts['hub'] = str(hub.stats)
     finally:
         group.stop()
