@@ -39,3 +39,17 @@ def test_bad_arguments_are_refused_naming_what_was_wrong(argv, says, capsys):
         sitl.main(argv)
     assert exc.value.code == 2
     assert says in capsys.readouterr().err
+
+
+def test_host_busy_counts_at_least_our_own_cpu_and_at_most_every_cpu_of_the_wall_time():
+    from aerial_manipulator.bench.sitl_graph import host_busy_s
+    tick = 1.0 / os.sysconf('SC_CLK_TCK')
+    own0, host0, wall0 = time.process_time(), host_busy_s(), time.monotonic()
+    while time.process_time() < own0 + 0.2:
+        pass
+    own, host, wall = (time.process_time() - own0, host_busy_s() - host0,
+                       time.monotonic() - wall0)
+    # the host's busy time includes this loop (one CPU, 0.2 s) and cannot exceed all its
+    # CPUs for the wall time; per-CPU tick accounting rounds each side by a tick per CPU
+    n = os.cpu_count()
+    assert own - n * tick <= host <= n * wall + n * tick

@@ -41,8 +41,18 @@ L1_FILTER_RAD_S = 30.0
 COMMAND_RATE_HZ = 50.0
 #: The hold point, m (world, z up).
 HOLD = (0.0, 0.0, 1.0)
+#: A window with a larger |pitch| (deg) or a lower height (m) has lost the hover.
+LOST_PITCH_DEG, LOST_HEIGHT_M = 60.0, 0.3
 #: Simulated seconds of hover after the augmentation nodes are up, before the window.
 SETTLE_S = 2.0
+
+
+def host_busy_s() -> float:
+    """CPU seconds the whole host has been busy (all CPUs, /proc/stat: all but idle and
+    iowait), for the share other work takes during a run."""
+    fields = Path('/proc/stat').read_text().split('\n', 1)[0].split()[1:]
+    ticks = [int(f) for f in fields[:8]]
+    return (sum(ticks) - ticks[3] - ticks[4]) / os.sysconf('SC_CLK_TCK')
 
 
 class _Hub:
@@ -182,8 +192,9 @@ def _measure(group, station: _Station, hub: _Hub, seconds: float) -> list[dict]:
     step_s = hub.step_s()
 
     def sample():
-        return time.monotonic(), hub.steps(), {n: cpu_s(f'/proc/{p}/stat')
-                                               for n, p in pids.items()}
+        return time.monotonic(), hub.steps(), {**{n: cpu_s(f'/proc/{p}/stat')
+                                                  for n, p in pids.items()},
+                                               'host': host_busy_s()}
     rows, last = [], sample()
     end = last[0] + seconds
     while last[0] < end - 1e-3:
@@ -194,7 +205,8 @@ def _measure(group, station: _Station, hub: _Hub, seconds: float) -> list[dict]:
         dw = now[0] - last[0]
         truth, station.window = station.window, []
         rows.append({'rtf': (now[1] - last[1]) * step_s / dw, 'truth': truth,
-                     'cpu': {n: (now[2][n] - last[2][n]) / dw for n in pids}})
+                     'cpu': {n: (now[2][n] - last[2][n]) / dw for n in pids},
+                     'host': (now[2]['host'] - last[2]['host']) / dw})
         last = now
     return rows
 
@@ -223,11 +235,18 @@ def _report(rows: list[dict], resyncs: int, rtf: float) -> list[str]:
         cpu = [100 * r['cpu'][n] for r in rows]
         out.append(f'CPU {n:22s} median {statistics.median(cpu):5.1f} %  max {max(cpu):5.1f} %')
     total = sum(statistics.median(100 * r['cpu'][n] for r in rows) for n in names)
-    out.append(f'CPU all of them        median sum {total:5.1f} % of one core '
-               f'({os.cpu_count()} CPUs)')
+    host = statistics.median(100 * r['host'] for r in rows)
+    out.append(f'CPU all of them        median sum {total:5.1f} % of one core; the host busy '
+               f'{host:.0f} % of {100 * os.cpu_count()} % (other work {host - total:.0f} %)')
     truth = [t for r in rows for t in r['truth']]
     out.append(f'hover: height median m, max |pitch| deg: {_z_pitch(truth)} '
                f'({len(truth)} truth samples)')
+    lost = next((i + 1 for i, r in enumerate(rows) if any(
+        abs(math.degrees(p)) > LOST_PITCH_DEG or z < LOST_HEIGHT_M for z, p in r['truth'])),
+                None)
+    out.append('the vehicle hovered in every window' if lost is None else
+               f'the vehicle was LOST in window {lost} (|pitch| > {LOST_PITCH_DEG:g} deg or '
+               f'z < {LOST_HEIGHT_M:g} m): the windows after it are not a hover')
     return out
 
 
@@ -243,7 +262,11 @@ def run(seconds: float, rtf: float, log_dir: str | None = None) -> int:
     vcfg = load_vehicle_config()
     binary = sitl_build.sitl_binary(FIRMWARE_DIR, sysid=sitl_protocol.vehicle_sysid(vcfg),
                                     vcfg=vcfg)      # built (or cached) before the node needs it
-    print(f'load average before {os.getloadavg()}, {os.cpu_count()} CPUs; {binary}')
+    busy0, t0 = host_busy_s(), time.monotonic()
+    time.sleep(2.0)
+    print(f'load average before {os.getloadavg()}, {os.cpu_count()} CPUs, host busy '
+          f'{100 * (host_busy_s() - busy0) / (time.monotonic() - t0):.0f} % (of '
+          f'{100 * os.cpu_count()} %) over 2 s before the start; {binary}')
     hub = _Hub()
     with reserved_domain() as domain, tempfile.TemporaryDirectory() as tmp_s:
         tmp = Path(log_dir or tmp_s)
