@@ -1,6 +1,7 @@
 """Benchmark: the real-time factor the SITL hub sustains at 1 kHz, and CPU per process.
 
-    python -m aerial_manipulator.bench.sitl [--seconds N] [--stock] [--rtf R] [--graph]
+    python -m aerial_manipulator.bench.sitl [--seconds N] [--stock] [--rtf R]
+        [--graph [--l1-unapplied] [--log-dir DIR]]
 
 Runs the SITL firmware (with the vehicle app; ``--stock``: without) behind
 :class:`~aerial_manipulator.crazyflie.sitl_hub.SitlHub` in two phases of ``--seconds`` each:
@@ -123,6 +124,8 @@ def main(argv=None) -> int:
                     help='real-time factor of the hub, 0 < R <= 1 (the firmware keeps its time)')
     ap.add_argument('--graph', action='store_true',
                     help='virtual_crazyflie, bridge_node and the ground graph as processes')
+    ap.add_argument('--l1-unapplied', action='store_true',
+                    help='--graph: l1_node runs, its output is not sent to the vehicle')
     ap.add_argument('--log-dir', help='--graph: keep the processes\' logs in this folder')
     args = ap.parse_args(argv)
     if not 0.0 < args.rtf <= 1.0:
@@ -135,7 +138,8 @@ def main(argv=None) -> int:
     warnings.simplefilter('ignore')
     if args.graph:
         from aerial_manipulator.bench import sitl_graph
-        return sitl_graph.run(args.seconds, args.rtf, args.log_dir)
+        return sitl_graph.run(args.seconds, args.rtf, args.log_dir,
+                              not args.l1_unapplied)
     vcfg = load_vehicle_config()
     sysid = sitl_protocol.vehicle_sysid(vcfg)
     binary = sitl_build.sitl_binary(None if args.stock else FIRMWARE_DIR, sysid=sysid,

@@ -11,7 +11,9 @@ graph of :mod:`~aerial_manipulator.harness.bridge_graph` with the package's
 ground station: it arms through the bridge's ``arm`` service, holds ``cmd/pose`` at 1 m (and
 the arm at rest on ``arm/command``) at :data:`COMMAND_RATE_HZ`, waits for the take-off, starts
 ``feedforward_node`` and ``l1_node`` at hover (on the ground, the ground reaction is a moment
-L1 would integrate), settles, and then measures ``--seconds`` of hover.
+L1 would integrate), settles, and then measures ``--seconds`` of hover. ``--l1-unapplied``: l1_node runs but its
+output does not reach the vehicle (at real time L1 behind the bridge can set the hover
+oscillating, docs/sitl.md; the graph's load is the same).
 
 Per 1 s window of wall time: the hub's real-time factor (its step count, read from the
 shared clock page the firmware's tick follows, × the step length, per wall second: no
@@ -41,6 +43,9 @@ L1_FILTER_RAD_S = 30.0
 COMMAND_RATE_HZ = 50.0
 #: The hold point, m (world, z up).
 HOLD = (0.0, 0.0, 1.0)
+#: Where ``--l1-unapplied`` remaps l1_node's output: the node runs in full (its inputs,
+#: predictor, filter and publishing), the bridge does not add it to the vehicle's torque.
+L1_UNAPPLIED_TOPIC = 'bench/l1_unapplied'
 #: A window with a larger |pitch| (deg) or a lower height (m) has lost the hover.
 LOST_PITCH_DEG, LOST_HEIGHT_M = 60.0, 0.3
 #: Simulated seconds of hover after the augmentation nodes are up, before the window.
@@ -144,8 +149,10 @@ class _Station:
         self.node.destroy_node()
 
 
-def _bring_up(group, station: _Station, hub: _Hub, rtf: float, tmp: Path) -> None:
-    """Start the hub, the bridge and the graph; arm, take off, start the augmentation."""
+def _bring_up(group, station: _Station, hub: _Hub, rtf: float, tmp: Path,
+              l1_applied: bool) -> None:
+    """Start the hub, the bridge and the graph; arm, take off, start the augmentation
+    (``l1_applied`` False: l1_node's output remapped to :data:`L1_UNAPPLIED_TOPIC`)."""
     from aerial_manipulator.firmware_app.native import FIRMWARE_DIR
     from aerial_manipulator.harness.bridge_graph import arm, ground_params
     from aerial_manipulator.harness.procs import graph_ready, wait_until
@@ -171,10 +178,12 @@ def _bring_up(group, station: _Station, hub: _Hub, rtf: float, tmp: Path) -> Non
     arm(probe, spin, group, True)
     wait_until(lambda: station.z > HOLD[2] - 0.15, spin=spin,
                timeout_s=20.0 / rtf, what='the take-off to 1 m', group=group)
+    l1_topic = 'control/l1' if l1_applied else L1_UNAPPLIED_TOPIC
     for exe, params in at_hover.items():
-        group.start(exe, params=params, params_file=graph_yaml)
+        group.start(exe, params=params, params_file=graph_yaml,
+                    remaps=None if exe != 'l1_node' else {'control/l1': l1_topic})
     wait_until(lambda: graph_ready(probe, publishers={'control/feedforward': 1,
-                                                      'control/l1': 1},
+                                                      l1_topic: 1},
                                    subscribers={'imu': 3}),
                spin=spin, timeout_s=90.0, what='feedforward_node and l1_node', group=group)
     end = time.monotonic() + SETTLE_S / rtf
@@ -250,7 +259,8 @@ def _report(rows: list[dict], resyncs: int, rtf: float) -> list[str]:
     return out
 
 
-def run(seconds: float, rtf: float, log_dir: str | None = None) -> int:
+def run(seconds: float, rtf: float, log_dir: str | None = None,
+        l1_applied: bool = True) -> int:
     """The graph phase (module docstring); 0, or 1 with the reason when it could not fly.
     ``log_dir``: keep every process' log and the firmware's console there (default: a
     temporary directory, removed)."""
@@ -276,7 +286,7 @@ def run(seconds: float, rtf: float, log_dir: str | None = None) -> int:
         station = _Station(context, hub)
         group = ProcessGroup(tmp / 'logs')
         try:
-            _bring_up(group, station, hub, rtf, tmp)
+            _bring_up(group, station, hub, rtf, tmp, l1_applied)
             resyncs0, station.window = int(hub.value('resyncs')), []
             rows = _measure(group, station, hub, seconds)
             resyncs = int(hub.value('resyncs')) - resyncs0
@@ -289,6 +299,8 @@ def run(seconds: float, rtf: float, log_dir: str | None = None) -> int:
             group.stop()
             station.close()
             rclpy.try_shutdown(context=context)
+    print(f'l1_node (filter {L1_FILTER_RAD_S:g} rad/s): output '
+          f'{"applied" if l1_applied else "not applied, on " + L1_UNAPPLIED_TOPIC}')
     for line in _report(rows, resyncs, rtf):
         print(line)
     print(f'load average after {os.getloadavg()}')
