@@ -136,7 +136,7 @@ def fly_bridge(*, context, out_dir: Path, feedforward: str, l1: bool, duration_s
             joints.publish(convert.joint_state_msg(stamp, rec.command))
             cmd.publish(convert.pose_msg(stamp, hold, (0.0, 0.0, 0.0, 1.0)))
 
-        arm(probe, spin, group)                    # as a ground station does, before it flies
+        arm(probe, spin, group)                     # as a ground station does, before it flies
         vcf.vcf.freeze(False)
         truth = vcf.backend.sim.ground_truth
         wait_until(lambda: (command(0.0), sim_t() > 0.5)[1], spin=spin, timeout_s=30.0,
