@@ -1,6 +1,8 @@
-"""Benchmark phase: the SITL hub's real-time factor with the ground graph running, CPU per process.
+"""Benchmark phase: the SITL hub's real-time factor with the ground graph running, CPU per
+process.
 
-    python -m aerial_manipulator.bench.sitl --graph [--seconds N] [--rtf 0.5]
+    python -m aerial_manipulator.bench.sitl --graph [--seconds N] [--rtf 0.5] [--l1-unapplied]
+        [--log-dir DIR]
 
 Every part runs as its own process, as on a ground station (:mod:`~aerial_manipulator.
 harness.procs`): ``virtual_crazyflie -p firmware:=sitl`` with the vehicle app (the hub, its
@@ -11,9 +13,9 @@ graph of :mod:`~aerial_manipulator.harness.bridge_graph` with the package's
 ground station: it arms through the bridge's ``arm`` service, holds ``cmd/pose`` at 1 m (and
 the arm at rest on ``arm/command``) at :data:`COMMAND_RATE_HZ`, waits for the take-off, starts
 ``feedforward_node`` and ``l1_node`` at hover (on the ground, the ground reaction is a moment
-L1 would integrate), settles, and then measures ``--seconds`` of hover. ``--l1-unapplied``: l1_node runs but its
-output does not reach the vehicle (at real time L1 behind the bridge can set the hover
-oscillating, docs/sitl.md; the graph's load is the same).
+L1 would integrate), settles, and then measures ``--seconds`` of hover. ``--l1-unapplied``:
+l1_node runs but its output does not reach the vehicle (at real time L1 behind the bridge can
+set the hover oscillating, docs/sitl.md; the graph's load is the same).
 
 Per 1 s window of wall time: the hub's real-time factor (its step count, read from the
 shared clock page the firmware's tick follows, × the step length, per wall second: no
@@ -21,8 +23,9 @@ shared clock page the firmware's tick follows, × the step length, per wall seco
 process (``/proc/<pid>/stat`` utime + stime per wall second) — this driver too. Printed per
 window, then median and p5 of the RTF, the median and max CPU per process, the hub's
 resyncs (stalls whose lag it dropped, from its ``/diagnostics``), the vehicle's height and
-largest |pitch| in the window (``sim/ground_truth``: it did hover), and the load average
-before and after.
+largest |pitch| per window (``sim/ground_truth``) and the first window that lost the hover
+(:data:`LOST_PITCH_DEG`, :data:`LOST_HEIGHT_M`), the host's busy share before the start and
+during the run (other work = the host less ours), and the load average before and after.
 """
 from __future__ import annotations
 
