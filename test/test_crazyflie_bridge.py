@@ -20,8 +20,9 @@ from sensor_msgs.msg import BatteryState, Imu
 from std_srvs.srv import SetBool
 
 from aerial_manipulator.crazyflie import appchannel_packet as ap
-from aerial_manipulator.crazyflie.bridge_logic import (AugmentationMixer, SentFeedforward,
-                                                       SetpointGuard, VehicleClock)
+from aerial_manipulator.crazyflie.bridge_logic import (AugmentationMixer, ImuAssembler,
+                                                       SentFeedforward, SetpointGuard,
+                                                       VehicleClock)
 from aerial_manipulator.errors import ConfigError
 from aerial_manipulator.runtime import convert
 from aerial_manipulator.runtime.common import COMMAND_QOS, SENSOR_QOS
@@ -105,6 +106,25 @@ def test_mixer_drops_a_stale_torque_and_the_guard_a_lost_pose_feed():
         SetpointGuard(odom_timeout_s=0.3, failsafe=FailsafeParams(hold_s=0.2))
 
 
+def test_mixer_says_when_the_last_source_of_a_vehicle_tick_has_arrived():
+    """The second torque of one tick completes it (a packet goes up at once, not a tick
+    later); a source gone stale no longer holds the others back; a tick completes once."""
+    mixer = AugmentationMixer(torque_timeout_s=0.1)
+    ms = 1_000_000
+    assert mixer.set_torque('feedforward', 0.990, (0, 0.01, 0), 0)   # the only source yet
+    assert not mixer.set_torque('l1', 0.992, (0, 0.02, 0), 0)        # tick 0: done already
+    assert not mixer.set_torque('feedforward', 1.000, (0, 0.01, 0), 10 * ms)  # l1 not yet in
+    assert mixer.set_torque('l1', 1.002, (0, 0.02, 0), 10 * ms)       # both of tick 10 ms
+    np.testing.assert_allclose(mixer.command(1.002).torque_nm, (0, 0.03, 0))
+    assert not mixer.set_torque('l1', 1.003, (0, 0.02, 0), 10 * ms)   # a repeat: done already
+    assert not mixer.set_torque('l1', 1.010, (0, 0.03, 0), 20 * ms)   # the ff of 20 ms is due
+    assert mixer.set_torque('feedforward', 1.012, (0, 0.01, 0), 20 * ms)
+    assert not mixer.set_torque('feedforward', 1.013, (0, 0.01, 0), 10 * ms)  # an older tick
+    # l1 silent for longer than the timeout: the feedforward alone completes its ticks
+    assert mixer.set_torque('feedforward', 1.2, (0, 0.01, 0), 30 * ms)
+    assert not mixer.set_torque('feedforward', 1.21, (0, 0.01, 0))   # unstamped: the gate's
+
+
 def test_sent_feedforward_by_seq_wraps_and_forgets_old_packets():
     sent = SentFeedforward(keep=4)
     for seq in (0xFFFE, 0xFFFF, 0, 1):                  # the 16-bit seq wraps
@@ -135,6 +155,35 @@ def test_vehicle_clock_gives_one_stamp_per_vehicle_tick():
     before = clock.stamp_ns((1 << 24) - 10, top - 8 * ms)
     after = clock.stamp_ns(0, top + 2 * ms)
     assert after - before == 10 * ms
+
+
+def test_imu_pairs_the_gyro_with_the_attitude_of_its_own_tick():
+    """The firmware sends one tick's blocks in a changing order: whichever part comes last,
+    the sample carries that tick's attitude and accelerometer, stamped as the gyro."""
+    imu = ImuAssembler()
+    q = lambda k: (0.0, 0.01 * k, 0.0, 1.0)         # noqa: E731  (x, y, z, w) of tick k
+    assert imu.add('quat', 0, q(0)) == [] and imu.add('gyro', 0, (0.0, 0, 0)) == []
+    assert [s[0] for s in imu.add('acc', 0, (0, 0, 9.0))] == [0]
+    # tick 1, the gyro's block first (gyro, acc), the attitude's block after it: not due
+    # before the attitude of tick 1 (publishing on the gyro would carry tick 0's)
+    assert imu.add('gyro', 10, (1.0, 0, 0)) == [] and imu.add('acc', 10, (0, 0, 9.1)) == []
+    (stamp, quat, gyro, acc), = imu.add('quat', 10, q(1))
+    assert stamp == 10 and quat[1] == 0.01 and gyro[0] == 1.0 and acc[2] == 9.1
+    # tick 2, the attitude's block first: due on the accelerometer, the last part
+    assert imu.add('quat', 20, q(2)) == [] and imu.add('gyro', 20, (2.0, 0, 0)) == []
+    (stamp, quat, gyro, acc), = imu.add('acc', 20, (0, 0, 9.2))
+    assert stamp == 20 and quat[1] == 0.02 and acc[2] == 9.2
+    # tick 3's attitude never comes: released with the parts at hand on tick 4's gyro
+    imu.add('gyro', 30, (3.0, 0, 0))
+    assert imu.add('acc', 30, (0, 0, 9.3)) == []
+    (stamp, quat, gyro, acc), = imu.add('gyro', 40, (4.0, 0, 0))
+    assert (stamp, quat[1], gyro[0], imu.held) == (30, 0.02, 3.0, 1)
+    # an attitude stamped on the next tick (its block sampled late) releases the sample
+    assert imu.add('acc', 40, (0, 0, 9.4)) == []
+    (stamp, quat, _, _), = imu.add('quat', 50, q(5))
+    assert stamp == 40 and quat[1] == 0.05
+    with pytest.raises(ConfigError, match='imu part'):
+        imu.add('mag', 50, (0, 0, 0))
 
 
 def test_vehicle_topics_appear_and_carry_data(ros_context, tmp_path):

@@ -13,6 +13,8 @@
 * :class:`VehicleClock` — the vehicle's log timestamps to node-clock stamps, so that every
   topic sampled at one vehicle tick carries one stamp (the graph's stamp matchers pair
   ``imu`` with the integrator topics by equal stamps).
+* :class:`ImuAssembler` — the gyro, accelerometer and attitude of one vehicle tick (logged
+  in different blocks, which arrive in any order) into one ``imu`` sample.
 * :func:`vehicle_values` — log units (deg/s, g) to SI (rad/s, m/s²).
 
 Times are the node clock's, s.
@@ -37,13 +39,30 @@ class AugmentationMixer:
     def __init__(self, *, torque_timeout_s: float) -> None:
         self.torque_timeout_s = positive_scalar('torque_timeout_s', torque_timeout_s)
         self._torques: dict[str, tuple[float, np.ndarray]] = {}
+        self._stamps: dict[str, int] = {}
+        self._completed = -1
         self._servo: np.ndarray | None = None
         self._seq = 0
         self.stale_drops = 0
 
-    def set_torque(self, source: str, t_s: float, torque_nm) -> None:
-        """The latest torque of ``source`` ('feedforward' or 'l1'), received at ``t_s``."""
+    def set_torque(self, source: str, t_s: float, torque_nm, stamp_ns: int | None = None
+                   ) -> bool:
+        """The latest torque of ``source`` ('feedforward' or 'l1'), received at ``t_s``,
+        computed from the vehicle sample stamped ``stamp_ns``. True when it completes that
+        stamp: every fresh source now holds its torque of that sample, the first time — the
+        moment to send a packet whatever the rate gate says (the sources of one tick arrive
+        a few ms apart; a gate closed by the first would hold the second back a whole
+        tick, a 10 ms longer loop delay for it)."""
         self._torques[source] = (t_s, finite_array(f'{source} torque', torque_nm, (3,)))
+        if stamp_ns is None:
+            self._stamps.pop(source, None)
+            return False
+        self._stamps[source] = int(stamp_ns)
+        if int(stamp_ns) <= self._completed or any(
+                self._stamps.get(s) != int(stamp_ns) for s in self.fresh_sources(t_s)):
+            return False
+        self._completed = int(stamp_ns)
+        return True
 
     def set_servos(self, angles_rad) -> None:
         """The latest body-relative servo command (joint1, joint2), rad."""
@@ -239,6 +258,53 @@ class VehicleClock:
                                  if t > tick_ns - 8 * self.period_ms * 1_000_000}
             self._tick_stamps[tick_ns] = stamp
         return stamp
+
+
+class ImuAssembler:
+    """One ``imu`` sample per vehicle tick from its gyro, accelerometer and attitude parts.
+
+    The parts are logged in different blocks (a block holds ≤ 26 bytes), and the firmware
+    sends the blocks of one tick in an order that changes from tick to tick (its log timers
+    are served in turn): publishing on the gyro with the latest attitude would pair the
+    gyro of tick k with the attitude of tick k − 1 whenever the attitude's block comes
+    second — a 10 ms older angle than rate in the state L1 and the feedforward use, in
+    about 40 % of the samples of the SITL firmware. So a sample is due once every part has
+    arrived with the gyro's stamp (or a later one: a part whose block was sampled on the
+    next tick does not hold the sample back), stamped as the gyro; a gyro whose sample is
+    still incomplete when the next tick's gyro arrives is released with the parts
+    at hand (counted in :attr:`held`). Stamps are :class:`VehicleClock`'s, ns.
+    """
+
+    PARTS = ('gyro', 'acc', 'quat')
+
+    def __init__(self) -> None:
+        self._latest: dict[str, tuple[int, np.ndarray]] = {}
+        self._released = -1
+        self.held = 0
+
+    def add(self, part: str, stamp_ns: int, value) -> list[tuple[int, np.ndarray, np.ndarray,
+                                                                 np.ndarray]]:
+        """Take one part (``'gyro'`` rad/s, ``'acc'`` m/s², ``'quat'`` x, y, z, w) stamped
+        ``stamp_ns``; the samples now due, as (stamp ns, quaternion, gyro, acc)."""
+        if part not in self.PARTS:
+            raise ConfigError(f'imu part must be one of {list(self.PARTS)}, got {part!r}')
+        out = []
+        gyro = self._latest.get('gyro')
+        if part == 'gyro' and gyro is not None and self._released < gyro[0] < stamp_ns \
+                and len(self._latest) == len(self.PARTS):
+            self.held += 1                          # its tick's other parts never came
+            out.append(self._release())
+        self._latest[part] = (int(stamp_ns), np.asarray(value, dtype=float))
+        gyro = self._latest['gyro'] if 'gyro' in self._latest else None
+        if (gyro is not None and gyro[0] > self._released and len(self._latest) == len(self.PARTS)
+                and all(t >= gyro[0] for t, _ in self._latest.values())):
+            out.append(self._release())
+        return out
+
+    def _release(self) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+        stamp = self._latest['gyro'][0]
+        self._released = stamp
+        return stamp, self._latest['quat'][1], self._latest['gyro'][1], self._latest['acc'][1]
 
 
 def vehicle_values(group: str, values) -> np.ndarray:

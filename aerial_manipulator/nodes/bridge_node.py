@@ -8,7 +8,8 @@ this node's executor, which drains the queues on its own thread.
 Publishes from the logs, stamped with the vehicle's sample time mapped to the node clock
 (:class:`~aerial_manipulator.crazyflie.bridge_logic.VehicleClock`: one stamp for every
 topic of one vehicle tick, as the stamp matchers of the graph need): ``imu`` (best-effort;
-the gyro's block triggers it, with the latest attitude and accelerometer),
+one per vehicle tick, once its gyro, accelerometer and attitude are all in:
+:class:`~aerial_manipulator.crazyflie.bridge_logic.ImuAssembler`),
 ``control/moment`` (force.z thrust N, torque N·m, augmentation included),
 ``control/feedforward_applied`` (torque N·m: the feedforward part of the app packet in force
 in that tick's moment, from the logged ``amctl.seq``; see
@@ -24,7 +25,10 @@ Sends: ``odom`` → extpose, at most ``extpose_rate_hz``; the latest ``cmd/pose`
 setpoint at ``setpoint_rate_hz``; ``control/feedforward`` + ``control/l1`` (torque) and
 ``arm/command`` (joint1, joint2) → one app-channel packet
 (:mod:`aerial_manipulator.crazyflie.appchannel_packet`) per control output received (at most
-``app_max_rate_hz``) and at ``app_rate_hz`` in between. Services ``arm`` (SetBool, through the
+``app_max_rate_hz``), one more when the last fresh source of a vehicle sample arrives (the
+feedforward and L1 of one tick go up together, the second not held a tick by the gate the
+first closed: :meth:`~aerial_manipulator.crazyflie.bridge_logic.AugmentationMixer.
+set_torque`), and at ``app_rate_hz`` in between. Services ``arm`` (SetBool, through the
 supervisor) and ``emergency_stop`` (Trigger) exist only while the link is up.
 
 Safety: a torque source older than ``torque_timeout_s`` counts as zero. A ``cmd/pose`` is
@@ -61,9 +65,10 @@ from sensor_msgs.msg import BatteryState, Imu, JointState
 from std_srvs.srv import SetBool, Trigger
 
 from aerial_manipulator.crazyflie import appchannel_packet as ap
-from aerial_manipulator.crazyflie.bridge_logic import (AugmentationMixer, RateGate,
-                                                       SentFeedforward, SetpointGuard,
-                                                       VehicleClock, vehicle_values)
+from aerial_manipulator.crazyflie.bridge_logic import (AugmentationMixer, ImuAssembler,
+                                                       RateGate, SentFeedforward,
+                                                       SetpointGuard, VehicleClock,
+                                                       vehicle_values)
 from aerial_manipulator.crazyflie import link_status
 from aerial_manipulator.crazyflie.link import CrazyflieLink
 from aerial_manipulator.crazyflie.log_plan import CONTROLLERS, PI_ONLY_GROUPS, bridge_plan
@@ -150,6 +155,7 @@ class BridgeNode(GraphNode):
         self._extpose_gate = RateGate(prm.extpose_rate_hz)
         self._app_gate = RateGate(prm.app_max_rate_hz)
         self._latest: dict[str, tuple] = {}
+        self._imu = ImuAssembler()
         self._last_stamp: dict[str, int] = {}
         self.clock = VehicleClock(period_ms=round(1000.0 / prm.log_rate_hz))
         self._sent_at: dict[int, float] = {}
@@ -231,8 +237,9 @@ class BridgeNode(GraphNode):
         self.mixer.set_servos(convert.joint_state_from_msg(msg).position)
 
     def on_torque(self, source: str, msg: WrenchStamped) -> None:
-        self.mixer.set_torque(source, self.now_ns() * 1e-9, convert.wrench_from_msg(msg).torque)
-        if self._app_gate.ready(self.now_ns() * 1e-9):
+        w = convert.wrench_from_msg(msg)
+        completes = self.mixer.set_torque(source, self.now_ns() * 1e-9, w.torque, w.stamp_ns)
+        if self._app_gate.ready(self.now_ns() * 1e-9) or completes:
             self.send_app_packet()
 
     # --- outputs to the vehicle ---------------------------------------------------------
@@ -301,9 +308,9 @@ class BridgeNode(GraphNode):
 
     def on_log_group(self, group: str, v, now: int) -> None:
         self._latest[group] = v
-        if group == 'gyro' and 'quat' in self._latest and 'acc' in self._latest:
-            self.pub_imu.publish(convert.imu_msg(now, self._latest['quat'], v,
-                                                 self._latest['acc']))
+        if group in ImuAssembler.PARTS:
+            for stamp, quat, gyro, acc in self._imu.add(group, now, v):
+                self.pub_imu.publish(convert.imu_msg(stamp, quat, gyro, acc))
         elif group == 'app_seq':                    # the feedforward inside this tick's moment
             self.pub_ff_applied.publish(convert.wrench_msg(now, (0.0, 0.0, 0.0),
                                                            self._ff_sent.applied(v[0])))
@@ -383,6 +390,7 @@ class BridgeNode(GraphNode):
             'augmentation.fresh_sources': ','.join(self.mixer.fresh_sources(
                 self.now_ns() * 1e-9)) or 'none',
             'augmentation.stale_drops': str(self.mixer.stale_drops),
+            'imu.held': str(self._imu.held),
             'setpoint.active': str(self.guard.target is not None and
                                    self._failsafe_state != 'landed'),
             'failsafe.state': self._failsafe_state, 'link.thrust_lock': s.thrust_lock,
