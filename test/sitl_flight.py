@@ -103,12 +103,13 @@ def _kill_bridge(hub, bridge, group: ProcessGroup, spin, watch_s: float = 4.0) -
 def fly_bridge_sitl(*, context, out_dir: Path, feedforward: str, l1: bool,
                     duration_s: float = 6.0, payload_kg: float = FLIGHT_TEST_PAYLOAD_KG,
                     seed: int = 0, settle_s: float = 3.0, kill_bridge: bool = False,
-                    real_time_factor: float = 1.0, l1_params: dict | None = None
-                    ) -> tuple[Trajectory, dict]:
+                    real_time_factor: float = 1.0, l1_params: dict | None = None,
+                    motor_wait_s: float = 0.0) -> tuple[Trajectory, dict]:
     """Fly the flight-test mission through the SITL firmware; (trajectory of the mission
     window, facts of the run: hub stats, final height, landing). Durations are sim time;
     ``real_time_factor`` < 1 runs the hub (and so the firmware) slower than the wall clock,
-    as :func:`crazyflie_flight.fly_bridge` runs the model."""
+    as :func:`crazyflie_flight.fly_bridge` runs the model; ``motor_wait_s``: the node's
+    ``sitl_motor_wait_s`` (the hub waits for the firmware's answer to each IMU sample)."""
     scenario = flight_test_scenario(duration_s=duration_s, feedforward=feedforward, l1=l1,
                                     payload_kg=payload_kg, seed=seed)
     out_dir = Path(out_dir)
@@ -117,6 +118,7 @@ def fly_bridge_sitl(*, context, out_dir: Path, feedforward: str, l1: bool,
         Parameter('firmware', value='sitl'), Parameter('sitl_app', value=str(FIRMWARE_DIR)),
         Parameter('port', value=0), Parameter('seed', value=seed),
         Parameter('real_time_factor', value=float(real_time_factor)),
+        Parameter('sitl_motor_wait_s', value=float(motor_wait_s)),
         Parameter('sitl_log', value=str(out_dir / 'firmware.log'))])
     hub = vcf.hub
     rec = _Recorder()

@@ -29,14 +29,15 @@ def stock_binary():
 
 
 @contextlib.contextmanager
-def running_hub(tmp_path, *, binary=None, seed: int = 1):
+def running_hub(tmp_path, *, binary=None, seed: int = 1, motor_wait_s: float = 0.0):
     """A started hub over a fresh landed simulator, ready (calibrated); ``hub.latest_pose``
-    holds the newest Vicon pose."""
+    holds the newest Vicon pose; ``motor_wait_s`` as :class:`SitlHub`'s."""
     vcfg, sysid, stock = stock_binary()
     sim = Simulator(vcfg, load_sim_config(), seed=seed)
     holder = {}
     hub = SitlHub(sim, binary or stock, sysid, cflib_port=0, log_path=tmp_path / 'fw.log',
-                  on_mocap=lambda pose: holder.__setitem__('pose', pose))
+                  on_mocap=lambda pose: holder.__setitem__('pose', pose),
+                  motor_wait_s=motor_wait_s)
     hub.latest = holder
     hub.start()
     try:

@@ -40,7 +40,7 @@ def _wait(pred, timeout_s):
 
 
 def test_cflib_gets_the_real_tocs_logs_at_100_hz_and_reads_back_a_param(tmp_path):
-    with running_hub(tmp_path) as hub, _connect(hub, tmp_path) as scf:
+    with running_hub(tmp_path, motor_wait_s=0.05) as hub, _connect(hub, tmp_path) as scf:
         scf.wait_for_params()
         cf = scf.cf
         groups = set(cf.log.toc.toc)
@@ -59,9 +59,17 @@ def test_cflib_gets_the_real_tocs_logs_at_100_hz_and_reads_back_a_param(tmp_path
         lc.data_received_cb.add_callback(lambda ts, data, _: (
             stamps.append((ts, data)), steps.append(hub.stats.steps)))
         cf.log.add_config(lc)
+        answered = (hub.stats.steps, hub.stats.motor_packets)
         lc.start()
         assert _wait(lambda: len(stamps) >= 150, 10.0), f'{len(stamps)} samples'
         lc.stop()
+        # with motor_wait_s the hub waits for the firmware's motor packet of every IMU
+        # sample: one answer a step (free-running, a firmware the host scheduled late
+        # answered 45-69 % of them);
+        # 2 % slack for waits that ran out on a stalled host (HubStats.motor_timeouts)
+        n_steps = hub.stats.steps - answered[0]
+        n_motors = hub.stats.motor_packets - answered[1]
+        assert n_motors >= 0.98 * n_steps, (n_steps, n_motors, hub.stats)
         ts = [s for s, _ in stamps]
         # the firmware's log timer: 10 ms a block, on average (a late log task stamps a
         # catch-up of several expirations with one tick: periods of 0 then, none lost)

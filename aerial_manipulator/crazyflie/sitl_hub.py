@@ -15,6 +15,16 @@ thread, in wall time at the physics rate (1 kHz):
 3. relays CRTP: datagrams from cflib (``udp://host:cflib_port``) go to the firmware, the
    firmware's non-port-9 datagrams go back to the last cflib peer.
 
+With ``motor_wait_s`` > 0 each step waits (at most that long, wall time) for the firmware's
+motor packet of the IMU sample it sent before the next one goes out, once the firmware has
+answered a first one. Free-running (0, the default), a firmware process the host does not
+schedule in time misses IMU samples (on a loaded 2-core host it answered 45–69 % of them at
+half real time), and its stabilizer runs on fewer, irregular steps, each missed one holding
+the last duties a step longer — an actuation delay that varies with the load. Waiting, a
+late firmware slows the hub instead (fewer steps per wall second: at real time on that host
+the hub then ran at about 0.4, so it is for runs below real time). A wait that runs out is
+counted (:attr:`HubStats.motor_timeouts`) and the step goes on.
+
 The firmware's clock is the hub's: its FreeRTOS tick counts the hub's steps (the build's
 tick patch reads them from a shared page, :func:`~aerial_manipulator.crazyflie.sitl_build.
 _patch_tick_to_sim`), so firmware time is simulation time. The wall clock paces the hub: a
@@ -66,6 +76,7 @@ class HubStats:
     dropped_before_ready: int = 0
     refused: int = 0
     resyncs: int = 0
+    motor_timeouts: int = 0
     restarts: int = 0
     calibrated: bool = False
 
@@ -99,6 +110,9 @@ class SitlHub:
     on_mocap, on_truth, on_advance, on_exit : callable, optional
         ``on_mocap(MocapPose)``, ``on_truth(GroundTruth)`` every ``truth_period_s`` of sim
         time, ``on_advance(t_s)`` every ``advance_every`` steps, ``on_exit(returncode)``.
+    motor_wait_s : float
+        Longest wall-clock wait for the firmware's motor packet after each IMU sample, s
+        (module docstring); 0 = do not wait.
     """
 
     def __init__(self, simulator, binary: Path, sysid: dict, *, cflib_host: str = '127.0.0.1',
@@ -107,7 +121,8 @@ class SitlHub:
                  truth_period_s: float = 0.01, on_advance: Callable | None = None,
                  advance_every: int = 5, on_exit: Callable | None = None,
                  baro_every: int = 10, max_catch_up: int = 3,
-                 start_timeout_s: float = 10.0, real_time_factor: float = 1.0) -> None:
+                 start_timeout_s: float = 10.0, real_time_factor: float = 1.0,
+                 motor_wait_s: float = 0.0) -> None:
         self.sim = simulator
         self._binary, self._log_path = Path(binary), log_path
         self._curve = sp.motor_curve(sysid)
@@ -132,6 +147,9 @@ class SitlHub:
         if not 0.0 < real_time_factor <= 1.0:
             raise ValueError(f'real_time_factor must be in (0, 1], got {real_time_factor!r}')
         self._wall_per_step_s = simulator.dt / float(real_time_factor)
+        if not 0.0 <= motor_wait_s <= 1.0:
+            raise ValueError(f'motor_wait_s must be in [0, 1] s, got {motor_wait_s!r}')
+        self._motor_wait_s = float(motor_wait_s)
         self._proc: subprocess.Popen | None = None
         self._spawned_at = 0.0
         self._start_timeout_s = float(start_timeout_s)
@@ -260,9 +278,23 @@ class SitlHub:
                 self.stats.resyncs += 1
                 due = now
             for _ in range(min(lag + 1, self._max_catch_up)):
+                answered = self.stats.motor_packets
                 self._step()
+                if answered and self._motor_wait_s > 0.0:
+                    self._await_motors(answered)
                 due += dt
             self._receive(0.0)
+
+    def _await_motors(self, answered: int) -> None:
+        """Relay until the firmware's motor packet for the sample just sent (the count
+        passes ``answered``) or ``motor_wait_s`` of wall time ran out (counted)."""
+        end = time.monotonic() + self._motor_wait_s
+        while self.stats.motor_packets == answered and not self._stop.is_set():
+            left = end - time.monotonic()
+            if left <= 0.0:
+                self.stats.motor_timeouts += 1
+                return
+            self._receive(min(left, 0.005))
 
     def _restart(self) -> None:
         """A start that never calibrated (the fork's start-up now and then stalls before its

@@ -86,6 +86,11 @@ class VirtualCrazyflieParams(NodeParams):
                           "firmware; '' = the stock firmware.", read_only=True)
     sitl_log: str = param('', "sitl: file for the firmware's console output; '' = none.",
                           read_only=True)
+    sitl_motor_wait_s: float = param(0.0, "sitl: longest wall-clock wait for the firmware's "
+                                     'motor packet after each IMU sample, s; 0 = free-running '
+                                     '(a late firmware misses samples; waiting slows the hub '
+                                     'instead: below real time only).', lo=0.0, hi=1.0,
+                                     read_only=True)
 
     def check(self) -> str | None:
         if self.firmware == 'sitl' and self.start_airborne:
@@ -94,8 +99,9 @@ class VirtualCrazyflieParams(NodeParams):
         if self.firmware == 'sitl' and not 0.0 < self.real_time_factor <= 1.0:
             return ('real_time_factor must be in (0, 1] with firmware: sitl (the firmware '
                     'runs on the hub\'s clock, which the wall clock paces)')
-        if self.firmware == 'model' and (self.sitl_app or self.physics_port):
-            return 'sitl_app / physics_port are for firmware: sitl'
+        if self.firmware == 'model' and (self.sitl_app or self.physics_port
+                                         or self.sitl_motor_wait_s):
+            return 'sitl_app / physics_port / sitl_motor_wait_s are for firmware: sitl'
         return None
 
 
@@ -151,7 +157,8 @@ class VirtualCrazyflieNode(GraphNode):
                            on_mocap=self.publish_mocap, on_truth=self.publish_truth,
                            truth_period_s=1.0 / prm.truth_rate_hz,
                            on_advance=self.publish_clock, on_exit=self.on_firmware_exit,
-                           real_time_factor=prm.real_time_factor)
+                           real_time_factor=prm.real_time_factor,
+                           motor_wait_s=prm.sitl_motor_wait_s)
         self.hub.start()
         self.create_timer(0.5, self.update_diagnostics)
         self.get_logger().info(f'SITL firmware pid {self.hub.pid} ({binary}), physics on '
