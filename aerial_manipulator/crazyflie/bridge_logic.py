@@ -268,7 +268,7 @@ class ImuAssembler:
     are served in turn): publishing on the gyro with the latest attitude would pair the
     gyro of tick k with the attitude of tick k − 1 whenever the attitude's block comes
     second — a 10 ms older angle than rate in the state L1 and the feedforward use, in
-    about 40 % of the samples of the SITL firmware. So a sample is due once every part has
+    42 % of the samples of a SITL flight. So a sample is due once every part has
     arrived with the gyro's stamp (or a later one: a part whose block was sampled on the
     next tick does not hold the sample back), stamped as the gyro; a gyro whose sample is
     still incomplete when the next tick's gyro arrives is released with the parts
@@ -295,7 +295,7 @@ class ImuAssembler:
             self.held += 1                          # its tick's other parts never came
             out.append(self._release())
         self._latest[part] = (int(stamp_ns), np.asarray(value, dtype=float))
-        gyro = self._latest['gyro'] if 'gyro' in self._latest else None
+        gyro = self._latest.get('gyro')
         if (gyro is not None and gyro[0] > self._released and len(self._latest) == len(self.PARTS)
                 and all(t >= gyro[0] for t, _ in self._latest.values())):
             out.append(self._release())
