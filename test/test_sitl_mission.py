@@ -7,7 +7,7 @@ swing profile), each through ``bridge_node`` and the ground graph at half real t
 (:func:`sitl_flight.fly_bridge_sitl`, from the ground, the hub waiting for the firmware's
 answer to each IMU sample), each without augmentation and with
 feedforward + L1 (L1's filter at 30 rad/s, n 3, the setting for the graph behind the bridge:
-``l1_node``'s docstring). Slow (~2.5 min). ``-s`` prints the figures::
+``l1_node``'s docstring). Slow (~3 min). ``-s`` prints the figures::
 
     .venv/bin/python -m pytest -p no:cacheprovider test/test_sitl_mission.py -s
 """
@@ -63,5 +63,5 @@ def test_ff_l1_benefit_through_the_real_firmware_matches_the_model_path(ros_cont
     # the augmentation never loses the vehicle, on either path
     assert not lost['sitl', 'ffl1'] and not lost['model', 'ffl1'], (rms, lost)
     # the issue's bound: the firmware path's benefit within 25 % of the model path's
-    # (measured 1.06-1.13 x the model's in three pairs, load 4.6-9: docs/sitl.md)
+    # (measured 1.00-1.13 x the model's in four pairs, load 4.2-8.1: docs/sitl.md)
     assert abs(ratio['sitl'] / ratio['model'] - 1.0) <= 0.25, (ratio, rms)
