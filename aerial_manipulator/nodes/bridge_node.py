@@ -103,7 +103,10 @@ class BridgeParams(NodeParams):
                                     'levels without one for 0.5 s).', lo=4.0, hi=100.0)
     app_rate_hz: float = param(50.0, 'App-channel packets per second without new control '
                                'outputs, Hz.', lo=5.0, hi=500.0)
-    app_max_rate_hz: float = param(200.0, 'Most app-channel packets per second, Hz.',
+    app_max_rate_hz: float = param(200.0, 'Most app-channel packets per second sent on a '
+                                   'control output, Hz; the packet that completes a vehicle '
+                                   'tick\'s sources goes regardless (at most one per log tick '
+                                   'more).',
                                    lo=10.0, hi=1000.0)
     ack_every: int = param(10, 'Ask the vehicle app to ack every n-th packet (RTT in '
                            'diagnostics); 0 = never.', lo=0, hi=10000)
