@@ -79,12 +79,17 @@ def interrupt_and_wait(procs, timeout_s: float = 15.0) -> list[int]:
     spy = shutil.which('py-spy') or str(Path(sys.executable).with_name('py-spy'))
     report = []
     for p in stuck:
-        try:
-            dump = subprocess.run([spy, 'dump', '--native', '--pid', str(p.pid)],
-                                  capture_output=True, text=True, timeout=30)
+        stacks = '(no stacks)'
+        for extra in (['--native'], []):     # py-spy's native unwinding can crash: then Python only
+            try:
+                dump = subprocess.run([spy, 'dump', *extra, '--pid', str(p.pid)],
+                                      capture_output=True, text=True, timeout=30)
+            except (OSError, subprocess.TimeoutExpired) as exc:
+                stacks = f'(no stacks: {exc})'
+                continue
             stacks = dump.stdout + dump.stderr
-        except (OSError, subprocess.TimeoutExpired) as exc:
-            stacks = f'(no stacks: {exc})'
+            if dump.returncode == 0:
+                break
         p.kill()
         _, err = p.communicate()
         report.append(f'{p.args[0]} (pid {p.pid}) still running {timeout_s} s after SIGINT:\n'
