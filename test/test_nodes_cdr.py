@@ -120,6 +120,22 @@ def test_big_endian_encapsulation_is_read():
     assert cdr.VECTOR3_STAMPED.decode(big) == (5 * 10**9 + 7, 'base_link', (1.0, -2.0, math.pi))
 
 
+def test_a_message_like_the_last_in_all_but_its_frame_is_decoded_afresh():
+    """decode reuses the last message's layout only for the same size, encapsulation and
+    frame bytes: one frame of the same length, one longer, the other byte order, then the
+    first again, each reads as rclpy wrote it."""
+    rng = np.random.default_rng(3)
+    for frame in ('base_link', 'base_lenk', 'cf1/base_link', 'base_link', '', 'base_link'):
+        msg, _ = _random_msg(Vector3Stamped, rng, frame)
+        stamp, got_frame, v = cdr.VECTOR3_STAMPED.decode(serialize_message(msg))
+        assert got_frame == frame and v == (msg.vector.x, msg.vector.y, msg.vector.z)
+        assert stamp == msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+    good = cdr.VECTOR3_STAMPED.encode(10**9, 'base_link', (1.0, 2.0, 3.0))
+    assert cdr.VECTOR3_STAMPED.decode(good)[2] == (1.0, 2.0, 3.0)
+    with pytest.raises(cdr.CdrError, match='expected'):    # its size differs by 8
+        cdr.VECTOR3_STAMPED.decode(good + b'\x00' * 8)
+
+
 @pytest.mark.parametrize('mangle, what', [
     (lambda b: b[:10], 'too short'),
     (lambda b: b[:-1], 'expected'),

@@ -13,12 +13,14 @@ class _Timer:
     def __init__(self) -> None:
         self.canceled = True
         self.timer_period_ns = 0
+        self.resets = 0
 
     def is_canceled(self) -> bool:
         return self.canceled
 
     def reset(self) -> None:
         self.canceled = False
+        self.resets += 1
 
     def cancel(self) -> None:
         self.canceled = True
@@ -122,7 +124,28 @@ def test_the_timeout_releases_a_sample_and_counts_it():
     node.now += 20 * MS
     node.poll()
     assert out[0][3] == ['a'] and node.diag.events == ['timeout.a']
+    assert not node.timer.is_canceled()     # a primary came in the period just ended
+    node.poll()                              # a whole period with nothing: the timer stops
     assert node.timer.is_canceled()
+
+
+def test_a_steady_stream_arms_the_timer_once():
+    """rcl's timer reset ends the executor's next wait at once: armed per sample, the
+    timer would cost a wake-up per tick. While samples flow it is armed once and kept."""
+    node = _Node()
+    node.publishers = {'a': 1}
+    m, out = _matcher(node, {'a': Need.SAME}, timeout_s=0.02)
+    for k in range(1, 51):
+        m.add_primary(2 * k * MS, f'imu{k}')
+        m.add_aux('a', 2 * k * MS, f'a{k}')
+        node.now += 2 * MS
+        if k % 5 == 0:
+            node.poll()
+    assert len(out) == 50 and node.timer.resets == 1 and not node.timer.is_canceled()
+    node.poll()
+    assert node.timer.is_canceled()
+    m.add_primary(200 * MS, 'imu')           # the stream again: armed again
+    assert node.timer.resets == 2 and not node.timer.is_canceled()
 
 
 def test_a_topic_that_delivers_counts_as_published_before_the_graph_says_so():

@@ -46,6 +46,7 @@ import struct
 NS_PER_S = 1_000_000_000
 _LE, _BE = b'\x00\x01', b'\x00\x00'
 _HEAD = {_LE: struct.Struct('<iII'), _BE: struct.Struct('>iII')}
+_STAMP = {_LE: struct.Struct('<iI'), _BE: struct.Struct('>iI')}
 
 
 class CdrError(ValueError):
@@ -129,6 +130,11 @@ class StampedDoubles:
         self._le = struct.Struct(f'<{self.n}d')
         self._be = struct.Struct(f'>{self.n}d')
         self._tails: dict[str, bytes] = {}     # frame id → length + bytes + NUL + pad
+        # the last message's layout, reused for one whose size, encapsulation and bytes 12
+        # up to the end of its frame id (length, characters, NUL) are the same: every check of
+        # decode depends on those bytes alone. (size, encapsulation, end of the frame id,
+        # bytes 12..end, frame id, body struct, stamp struct, body offset)
+        self._last: tuple | None = None
 
     def message(self, stamp_ns: int, frame_id: str, values) -> Encoded:
         """(stamp ns, frame_id, n doubles) → an :class:`Encoded` of this type."""
@@ -145,6 +151,12 @@ class StampedDoubles:
                 return data.fields
             data = bytes(data)
         size = len(data)
+        last = self._last
+        if (last is not None and size == last[0] and data[0:2] == last[1]
+                and data[12:last[2]] == last[3]):
+            # the last message's layout (see __init__)
+            sec, nanosec = last[6].unpack_from(data, 4)
+            return sec * NS_PER_S + nanosec, last[4], last[5].unpack_from(data, last[7])
         enc = _encapsulation(self.name, data)
         sec, nanosec, length = _HEAD[enc].unpack_from(data, 4)
         end = 16 + length
@@ -159,6 +171,7 @@ class StampedDoubles:
         body = self._le if enc == _LE else self._be
         if offset + body.size > size or size - (offset + body.size) > 3:
             raise CdrError(f'{self.name}: {size} bytes, expected {offset + body.size}')
+        self._last = (size, enc, end, bytes(data[12:end]), frame_id, body, _STAMP[enc], offset)
         return sec * NS_PER_S + nanosec, frame_id, body.unpack_from(data, offset)
 
     def encode(self, stamp_ns: int, frame_id: str, values) -> bytes:

@@ -212,8 +212,10 @@ class GraphNode(Node):
         return self._clock.handle.get_now().nanoseconds
 
     def clock_simulated(self) -> bool:
-        """True while the node clock is ``/clock`` (``use_sim_time``), not the system's."""
-        return self._clock.ros_time_is_active
+        """True while the node clock is ``/clock`` (``use_sim_time``), not the system's. Read
+        from the clock's handle, as :meth:`now_ns` (the property wraps it in the handle's
+        context: 3× the cost, and the matcher asks on every sample)."""
+        return self._clock.handle.get_ros_time_override_is_enabled()
 
     def steady_timer(self, period_s: float, callback, *, autostart: bool = True):
         """A wall-clock (steady) timer, independent of ``/clock``: for timeouts of a graph

@@ -81,6 +81,7 @@ from aerial_manipulator.errors import AerialManipulatorError
 from aerial_manipulator.estimation.angular_acceleration import HELD_APPLIED_S
 
 PUBLISHER_CACHE_S = 0.2
+PUBLISHER_CACHE_NS = int(PUBLISHER_CACHE_S * 1e9)
 MAX_PENDING = 32
 #: Oldest input a node answers, s, by its clock: the firmware's augmentation timeout
 #: (``firmware.augmentation_timeout_s`` in config/sim.yaml), the longest an answer is applied.
@@ -176,7 +177,9 @@ class StampMatcher:
         self._delivered: dict[str, int] = {}                  # topic: steady ns of its last
         self._timer = node.steady_timer(max(timeout_s / 2.0, 1e-3), self._poll, autostart=False)
         self._armed = False   # the timer's state, kept here (rclpy's is_canceled: ~1 µs a call)
+        self._primary_since_poll = False   # a primary sample came since the timer's last tick
         self._unread: set[str] = set()   # topics the node does not subscribe to now
+        self._awaited_plan: dict[bool, list[tuple]] = {}   # live → _awaited's list
         self._refused: dict[str, int] = {}   # topic: stamp of its latest refused sample
         self.max_age_ns = int(MAX_INPUT_AGE_S * 1e9)
         self.answered_age_max_ns = 0   # the oldest input answered (value.answered_age_max_ms)
@@ -190,6 +193,7 @@ class StampMatcher:
             self._unread.discard(topic)
         else:
             self._unread.add(topic)
+        self._awaited_plan.clear()
         self._drain()
 
     def last_delivered_ns(self, topic: str) -> int | None:
@@ -215,18 +219,18 @@ class StampMatcher:
 
     def add_primary(self, stamp_ns: int, value) -> None:
         self._pending.append((stamp_ns, value, self.node.steady_ns()))
+        self._primary_since_poll = True
         while len(self._pending) > MAX_PENDING:
             stamp, _, _ = self._pending.popleft()
             self._prev_stamp = stamp
             self.node.diag.event('match_overflow')
         self._drain()
 
-    def _publishers(self, topic: str, live: bool) -> int:
-        """Publishers of ``topic`` as far as waiting goes (module doc): ≥ 1 while it delivers."""
-        now = self.node.steady_ns()
-        window = PUBLISHER_CACHE_S * 1e9
+    def _publishers(self, topic: str, live: bool, now: int) -> int:
+        """Publishers of ``topic`` as far as waiting goes (module doc): ≥ 1 while it delivers;
+        ``now``: the steady clock, ns."""
         cached = self._pub_cache.get(topic)
-        if cached is not None and now - cached[0] <= window:
+        if cached is not None and now - cached[0] <= PUBLISHER_CACHE_NS:
             count = cached[1]
         else:
             count = self.node.count_publishers(topic)
@@ -235,46 +239,62 @@ class StampMatcher:
         if count > 0:
             return count
         delivered = self._delivered.get(topic)
-        return 1 if delivered is not None and now - delivered <= window else 0
+        return 1 if delivered is not None and now - delivered <= PUBLISHER_CACHE_NS else 0
 
-    def _waiting_for(self, stamp_ns: int, topic: str, prev_stamp: int | None,
-                     live: bool) -> bool:
-        """True while ``topic`` may still deliver what sample ``stamp_ns`` (whose predecessor
-        is ``prev_stamp``) needs; ``live``: the node clock is not simulated."""
-        if topic in self._unread:
+    def _awaited(self, live: bool) -> list[tuple]:
+        """The topics a sample may wait for with this clock, as (topic, buffer, need is
+        BEFORE, substitute or None): neither unread nor (live) an answer. Rebuilt when what
+        the node reads changes (:meth:`set_read`)."""
+        plan = self._awaited_plan.get(live)
+        if plan is None:
+            plan = [(t, self.buffers[t], need is Need.BEFORE, self.substitutes.get(t))
+                    for t, need in self.needs.items()
+                    if t not in self._unread and not (live and t in self.answers)]
+            self._awaited_plan[live] = plan
+        return plan
+
+    def _waiting_for(self, stamp_ns: int, entry: tuple, prev_stamp: int | None, live: bool,
+                     now: int) -> bool:
+        """True while topic ``entry`` (of :meth:`_awaited`) may still deliver what sample
+        ``stamp_ns`` (whose predecessor is ``prev_stamp``) needs; ``live``: the node clock is
+        not simulated; ``now``: the steady clock, ns."""
+        topic, buf, before, sub = entry
+        if sub is not None and self._publishers(sub, live, now) > 0:
             return False
-        if live and topic in self.answers:
-            return False
-        sub = self.substitutes.get(topic)
-        if sub is not None and self._publishers(sub, live) > 0:
-            return False
-        latest = self.buffers[topic].latest_stamp
+        stamps = buf._stamps
+        latest = stamps[-1] if stamps else None
         refused = self._refused.get(topic)
         if refused is not None and (latest is None or refused > latest):
             latest = refused
-        if self.needs[topic] is not Need.BEFORE:   # SAME, UP_TO: one stamped at or after t
+        if not before:   # SAME, UP_TO: one stamped at or after t
             done = latest is not None and latest >= stamp_ns
         else:
             done = prev_stamp is None or (latest is not None and latest >= prev_stamp)
-        return not done and self._publishers(topic, live) > 0
+        return not done and self._publishers(topic, live, now) > 0
 
-    def _complete(self, i: int, live: bool) -> bool:
+    def _complete(self, i: int, awaited: list, live: bool, now: int) -> bool:
         """Pending sample i needs nothing more."""
         stamp = self._pending[i][0]
         prev = self._pending[i - 1][0] if i > 0 else self._prev_stamp
-        return not any(self._waiting_for(stamp, t, prev, live) for t in self.needs)
+        for entry in awaited:   # stops at the first topic waited for
+            if self._waiting_for(stamp, entry, prev, live, now):
+                return False
+        return True
 
     def _drain(self) -> None:
         live = not self.node.clock_simulated()
+        awaited = self._awaited(live)
+        now = self.node.steady_ns()
         while self._pending:
             stamp, _, arrived = self._pending[0]
             prev = self._prev_stamp
             waiting = ()
-            if not self._complete(0, live):   # any() stops at the first topic waited for
-                if self.node.steady_ns() - arrived < self.timeout_ns:
+            if not self._complete(0, awaited, live, now):
+                if now - arrived < self.timeout_ns:
                     break
-                waiting = [t for t in self.needs if self._waiting_for(stamp, t, prev, live)]
-            if live and len(self._pending) > 1 and self._complete(1, live):
+                waiting = [e[0] for e in awaited
+                           if self._waiting_for(stamp, e, prev, live, now)]
+            if live and len(self._pending) > 1 and self._complete(1, awaited, live, now):
                 self._drop('shed')          # superseded: its successor is complete too
                 continue
             for t in waiting:
@@ -288,12 +308,10 @@ class StampMatcher:
                     self.answered_age_max_ns = age
                     self.node.diag.values['answered_age_max_ms'] = f'{age * 1e-6:.3f}'
             self._release()
+            now = self.node.steady_ns()   # the release ran a node's whole answer
         if self._pending and not self._armed:
             self._timer.reset()
             self._armed = True
-        elif not self._pending and self._armed:
-            self._timer.cancel()
-            self._armed = False
 
     def _drop(self, why: str) -> None:
         """Drop the oldest pending sample unanswered, counted as ``why`` (module doc)."""
@@ -322,4 +340,16 @@ class StampMatcher:
             self.node.rejected(self.primary_topic, 'invalid', str(exc))
 
     def _poll(self) -> None:
+        """The timer's tick: drain (the timeouts); stop the timer once a whole period went
+        by with nothing pending and no primary sample in.
+
+        Why not arm and stop it around each sample: rcl's ``rcl_timer_reset`` triggers the
+        timer's guard condition, which ends the executor's next wait at once. Armed on every
+        primary sample, the timer cost one wake-up with nothing to do per tick (500 a second
+        behind a 500 Hz vehicle); kept running while samples flow, it costs one wake-up per
+        period of it (``timeout_s / 2``) and none when the stream stops."""
         self._drain()
+        if not self._pending and not self._primary_since_poll and self._armed:
+            self._timer.cancel()
+            self._armed = False
+        self._primary_since_poll = False
