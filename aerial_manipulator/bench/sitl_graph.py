@@ -231,7 +231,7 @@ def _z_pitch(truth: list) -> str:
             f'{math.degrees(max(abs(t[1]) for t in truth)):5.1f}')
 
 
-def _report(rows: list[dict], resyncs: int, rtf: float) -> list[str]:
+def _report(rows: list[dict], resyncs: int, rtf: float, lag_max_ms: str = '?') -> list[str]:
     names = list(rows[0]['cpu'])
     short = {n: n.replace('_node', '').replace(' (firmware)', '')[:10] for n in names}
     out = ['window  RTF    ' + ' '.join(f'{short[n]:>10s}' for n in names) +
@@ -242,7 +242,8 @@ def _report(rows: list[dict], resyncs: int, rtf: float) -> list[str]:
                    '  ' + _z_pitch(r['truth']))
     rtfs = [r['rtf'] for r in rows]
     out.append(f'RTF (target {rtf:g}) median {statistics.median(rtfs):.3f}  p5 {p5(rtfs):.3f}  '
-               f'min {min(rtfs):.3f}  in {len(rows)} windows; hub resyncs {resyncs}')
+               f'min {min(rtfs):.3f}  in {len(rows)} windows; hub resyncs {resyncs}, longest '
+               f'lag caught up {lag_max_ms} ms')
     for n in names:
         cpu = [100 * r['cpu'][n] for r in rows]
         out.append(f'CPU {n:22s} median {statistics.median(cpu):5.1f} %  max {max(cpu):5.1f} %')
@@ -304,7 +305,7 @@ def run(seconds: float, rtf: float, log_dir: str | None = None,
             rclpy.try_shutdown(context=context)
     print(f'l1_node (filter {L1_FILTER_RAD_S:g} rad/s): output '
           f'{"applied" if l1_applied else "not applied, on " + L1_UNAPPLIED_TOPIC}')
-    for line in _report(rows, resyncs, rtf):
+    for line in _report(rows, resyncs, rtf, hub.value('lag_max_ms')):
         print(line)
     print(f'load average after {os.getloadavg()}')
     return 0

@@ -29,11 +29,18 @@ The firmware's clock is the hub's: its FreeRTOS tick counts the hub's steps (the
 tick patch reads them from a shared page, :func:`~aerial_manipulator.crazyflie.sitl_build.
 _patch_tick_to_sim`), so firmware time is simulation time. The wall clock paces the hub: a
 step is due every ``dt / real_time_factor`` of wall time (0.5: the vehicle at half speed,
-the ground's wall-clock work twice as fast against it); when the host stalls the hub catches up at most
-``max_catch_up`` steps at once (a burst of sensor packets queues ahead of the ground's
-CRTP in the firmware's 5-deep receive queue) and otherwise drops the lag (counted in
-:attr:`HubStats.resyncs`). Simulation time is therefore the number of IMU samples times
-``dt``, as the firmware's stabilizer counts it.
+the ground's wall-clock work twice as fast against it). When the host stalls the hub it
+catches up: at most ``max_catch_up`` steps at once (a burst of sensor packets queues ahead of
+the ground's CRTP in the firmware's 5-deep receive queue), relaying CRTP between bursts, until
+it is on time again; a lag longer than ``max_lag_s`` (a host that cannot keep up, not a
+stall) is dropped instead (counted in :attr:`HubStats.resyncs`). Dropping every lag over
+``max_catch_up`` steps, as a 3 ms bound did, turned each stall of a few milliseconds — on a
+2-core host running the firmware, the hub and the ground graph, dozens a second — into time
+lost for the vehicle while the ground's wall-clock work went on: simulated time then ran at
+0.90–0.98 of real time. Caught up, a stall costs the firmware a few steps in a burst (the
+duties it answers apply a step or two late), and simulated time keeps pace with the wall
+clock. Simulation time is the number of IMU samples times ``dt``, as the firmware's
+stabilizer counts it; :attr:`HubStats.lag_max_steps` is the longest lag caught up.
 
 A firmware that has not calibrated ``start_timeout_s`` after its start is ended and started
 again (:attr:`HubStats.restarts`). If the firmware process exits, :attr:`exit_code` is set
@@ -76,9 +83,26 @@ class HubStats:
     dropped_before_ready: int = 0
     refused: int = 0
     resyncs: int = 0
+    lag_max_steps: int = 0
     motor_timeouts: int = 0
     restarts: int = 0
     calibrated: bool = False
+
+
+def pace(now: float, due: float, dt: float, max_burst: int,
+         max_lag_steps: int) -> tuple[int, int, float]:
+    """The hub's pacing (module docstring): at wall time ``now`` (s) with the next step
+    ``due`` (s), steps of ``dt`` s of wall time each, return (steps to run now, the lag in
+    whole steps — −1 when it was dropped —, the new due time).
+
+    On time (``now ≥ due``, lag 0) one step; behind by ``lag`` steps, ``min(lag + 1,
+    max_burst)``, so that a lag of L closes after about L / (max_burst − 1) passes; a lag over
+    ``max_lag_steps`` is dropped: one step, due again one ``dt`` from ``now``."""
+    lag = int((now - due) / dt)
+    if lag > max_lag_steps:
+        return 1, -1, now + dt
+    steps = min(lag + 1, max_burst)
+    return steps, lag, due + steps * dt
 
 
 def _die_with_parent() -> None:
@@ -113,6 +137,11 @@ class SitlHub:
     motor_wait_s : float
         Longest wall-clock wait for the firmware's motor packet after each IMU sample, s
         (module docstring); 0 = do not wait.
+    max_catch_up : int
+        Most steps run at once when behind (module docstring).
+    max_lag_s : float
+        Longest lag behind the wall clock that is caught up, s of wall time; a longer one is
+        dropped (a resync).
     """
 
     def __init__(self, simulator, binary: Path, sysid: dict, *, cflib_host: str = '127.0.0.1',
@@ -122,7 +151,7 @@ class SitlHub:
                  advance_every: int = 5, on_exit: Callable | None = None,
                  baro_every: int = 10, max_catch_up: int = 3,
                  start_timeout_s: float = 10.0, real_time_factor: float = 1.0,
-                 motor_wait_s: float = 0.0) -> None:
+                 motor_wait_s: float = 0.0, max_lag_s: float = 0.1) -> None:
         self.sim = simulator
         self._binary, self._log_path = Path(binary), log_path
         self._curve = sp.motor_curve(sysid)
@@ -144,9 +173,12 @@ class SitlHub:
         self._truth_period_s, self._next_truth = truth_period_s, 0.0
         self._advance_every, self._baro_every = max(1, advance_every), max(1, baro_every)
         self._max_catch_up = max(1, max_catch_up)
+        if not 0.0 <= max_lag_s <= 1.0:
+            raise ValueError(f'max_lag_s must be in [0, 1] s, got {max_lag_s!r}')
         if not 0.0 < real_time_factor <= 1.0:
             raise ValueError(f'real_time_factor must be in (0, 1], got {real_time_factor!r}')
         self._wall_per_step_s = simulator.dt / float(real_time_factor)
+        self._max_lag_steps = max(self._max_catch_up, int(max_lag_s / self._wall_per_step_s))
         if not 0.0 <= motor_wait_s <= 1.0:
             raise ValueError(f'motor_wait_s must be in [0, 1] s, got {motor_wait_s!r}')
         self._motor_wait_s = float(motor_wait_s)
@@ -250,6 +282,11 @@ class SitlHub:
         except OSError:
             pass
 
+    @property
+    def wall_per_step_s(self) -> float:
+        """Wall time per step, s (``dt / real_time_factor``)."""
+        return self._wall_per_step_s
+
     def __enter__(self) -> 'SitlHub':
         return self.start()
 
@@ -273,16 +310,16 @@ class SitlHub:
             if now < due or self._fw_addr is None:
                 self._receive(max(0.0, min(due - now, 0.01)))
                 continue
-            lag = int((now - due) / dt)
-            if lag > self._max_catch_up:
+            steps, lag, due = pace(now, due, dt, self._max_catch_up, self._max_lag_steps)
+            if lag < 0:
                 self.stats.resyncs += 1
-                due = now
-            for _ in range(min(lag + 1, self._max_catch_up)):
+            elif lag > self.stats.lag_max_steps:
+                self.stats.lag_max_steps = lag
+            for _ in range(steps):
                 answered = self.stats.motor_packets
                 self._step()
                 if answered and self._motor_wait_s > 0.0:
                     self._await_motors(answered)
-                due += dt
             self._receive(0.0)
 
     def _await_motors(self, answered: int) -> None:

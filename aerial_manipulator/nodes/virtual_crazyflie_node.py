@@ -217,6 +217,7 @@ class VirtualCrazyflieNode(GraphNode):
                 'uri': self.hub.uri, 'sim_time_s': f'{self.hub.sim.time_s:.3f}',
                 'firmware': 'sitl', 'firmware.pid': str(self.hub.pid),
                 'steps': str(s.steps), 'resyncs': str(s.resyncs),
+                'lag_max_ms': f'{s.lag_max_steps * self.hub.wall_per_step_s * 1e3:.0f}',
                 'motor_packets': str(s.motor_packets), 'crtp.to_firmware': str(s.to_firmware),
                 'crtp.to_cflib': str(s.to_cflib), 'crtp.refused': str(s.refused)})
             return
