@@ -242,8 +242,8 @@ def _report(rows: list[dict], resyncs: int, rtf: float, lag_max_ms: str = '?') -
                    '  ' + _z_pitch(r['truth']))
     rtfs = [r['rtf'] for r in rows]
     out.append(f'RTF (target {rtf:g}) median {statistics.median(rtfs):.3f}  p5 {p5(rtfs):.3f}  '
-               f'min {min(rtfs):.3f}  in {len(rows)} windows; hub resyncs {resyncs}, longest '
-               f'lag caught up {lag_max_ms} ms')
+               f'min {min(rtfs):.3f}  in {len(rows)} windows; hub resyncs {resyncs}')
+    out.append(f'longest lag the hub caught up in the windows, ms: {lag_max_ms}')
     for n in names:
         cpu = [100 * r['cpu'][n] for r in rows]
         out.append(f'CPU {n:22s} median {statistics.median(cpu):5.1f} %  max {max(cpu):5.1f} %')
@@ -292,6 +292,7 @@ def run(seconds: float, rtf: float, log_dir: str | None = None,
         try:
             _bring_up(group, station, hub, rtf, tmp, l1_applied)
             resyncs0, station.window = int(hub.value('resyncs')), []
+            lag0 = hub.value('lag_max_ms', '?')
             rows = _measure(group, station, hub, seconds)
             resyncs = int(hub.value('resyncs')) - resyncs0
         except ProcessError as exc:
@@ -305,7 +306,10 @@ def run(seconds: float, rtf: float, log_dir: str | None = None,
             rclpy.try_shutdown(context=context)
     print(f'l1_node (filter {L1_FILTER_RAD_S:g} rad/s): output '
           f'{"applied" if l1_applied else "not applied, on " + L1_UNAPPLIED_TOPIC}')
-    for line in _report(rows, resyncs, rtf, hub.value('lag_max_ms')):
+    lag1 = hub.value('lag_max_ms', '?')
+    lags = (f'{lag1} (before them {lag0})' if lag1 != lag0 else
+            f'<= {lag0} (its value before them, the hub life\'s longest)')
+    for line in _report(rows, resyncs, rtf, lags):
         print(line)
     print(f'load average after {os.getloadavg()}')
     return 0
