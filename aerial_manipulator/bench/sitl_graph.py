@@ -231,7 +231,7 @@ def _z_pitch(truth: list) -> str:
             f'{math.degrees(max(abs(t[1]) for t in truth)):5.1f}')
 
 
-def _report(rows: list[dict], resyncs: int, rtf: float) -> list[str]:
+def _report(rows: list[dict], resyncs: int, rtf: float, lag_max_ms: str = '?') -> list[str]:
     names = list(rows[0]['cpu'])
     short = {n: n.replace('_node', '').replace(' (firmware)', '')[:10] for n in names}
     out = ['window  RTF    ' + ' '.join(f'{short[n]:>10s}' for n in names) +
@@ -243,6 +243,7 @@ def _report(rows: list[dict], resyncs: int, rtf: float) -> list[str]:
     rtfs = [r['rtf'] for r in rows]
     out.append(f'RTF (target {rtf:g}) median {statistics.median(rtfs):.3f}  p5 {p5(rtfs):.3f}  '
                f'min {min(rtfs):.3f}  in {len(rows)} windows; hub resyncs {resyncs}')
+    out.append(f'longest lag the hub caught up in the windows, ms: {lag_max_ms}')
     for n in names:
         cpu = [100 * r['cpu'][n] for r in rows]
         out.append(f'CPU {n:22s} median {statistics.median(cpu):5.1f} %  max {max(cpu):5.1f} %')
@@ -291,6 +292,7 @@ def run(seconds: float, rtf: float, log_dir: str | None = None,
         try:
             _bring_up(group, station, hub, rtf, tmp, l1_applied)
             resyncs0, station.window = int(hub.value('resyncs')), []
+            lag0 = hub.value('lag_max_ms', '?')
             rows = _measure(group, station, hub, seconds)
             resyncs = int(hub.value('resyncs')) - resyncs0
         except ProcessError as exc:
@@ -304,7 +306,10 @@ def run(seconds: float, rtf: float, log_dir: str | None = None,
             rclpy.try_shutdown(context=context)
     print(f'l1_node (filter {L1_FILTER_RAD_S:g} rad/s): output '
           f'{"applied" if l1_applied else "not applied, on " + L1_UNAPPLIED_TOPIC}')
-    for line in _report(rows, resyncs, rtf):
+    lag1 = hub.value('lag_max_ms', '?')
+    lags = (f'{lag1} (before them {lag0})' if lag1 != lag0 else
+            f'<= {lag0} (its value before them, the hub life\'s longest)')
+    for line in _report(rows, resyncs, rtf, lags):
         print(line)
     print(f'load average after {os.getloadavg()}')
     return 0
