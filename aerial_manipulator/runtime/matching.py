@@ -57,7 +57,9 @@ still discovering it, answering every sample in order is what makes two runs one
 live clock can leave a node behind.
 
 It stops waiting for a topic without publishers, and after ``timeout_s`` of wall-clock
-(steady) time, so that a dead node delays the graph but cannot stall it; a sample resolved
+(steady) time (checked on every arrival and by a timer every ``timeout_s / 2`` while samples
+flow: a stream that stops leaves its last sample waiting 1.5 × ``timeout_s`` at most), so
+that a dead node delays the graph but cannot stall it; a sample resolved
 without its auxiliary is passed on with that topic missing and counted. Samples leave in
 stamp order. "Without publishers": ``count_publishers`` is 0 *and* the topic delivered
 nothing in the last :data:`PUBLISHER_CACHE_S`. The graph cache learns of a publisher from a
