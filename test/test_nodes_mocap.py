@@ -92,3 +92,56 @@ def test_dropout_stale_covariance_grows_and_filter_recovers():
     for k in range(1, 480):
         e = f.update(t2 + k / RATE_HZ, p[-1] + [0.6, 0, 0] + v * k / RATE_HZ, Q_LEVEL)
     assert e.velocity == pytest.approx(v, abs=0.02)
+
+
+def _matrix_kalman(x, P, z, dt, prm):
+    """The textbook step (F, Q, H = [1 0], R = σ_p²) on one axis, in numpy matrices."""
+    F = np.array([[1.0, dt], [0.0, 1.0]])
+    Q = prm.accel_noise_density_m2_s3 * np.array([[dt ** 3 / 3, dt ** 2 / 2], [dt ** 2 / 2, dt]])
+    H = np.array([[1.0, 0.0]])
+    x, P = F @ x, F @ P @ F.T + Q
+    S = H @ P @ H.T + prm.position_noise_m ** 2
+    K = P @ H.T / S
+    return x + (K * (z - H @ x)).ravel(), (np.eye(2) - K @ H) @ P
+
+
+def test_each_step_is_the_textbook_kalman_step_on_every_axis():
+    """The filter's scalar form against F, Q, H, R in matrices, irregular dt, three axes."""
+    prm = MocapFilterParams()
+    f = MocapFilter(prm)
+    rng = np.random.default_rng(5)
+    t, p = 1.0, np.array([0.2, -0.1, 1.0])
+    f.update(t, p, Q_LEVEL)
+    xs = [np.array([p[i], 0.0]) for i in range(3)]
+    P = np.diag([prm.position_noise_m ** 2, prm.max_speed_m_s ** 2])
+    for _ in range(200):
+        dt = float(rng.uniform(0.5, 3.0)) / RATE_HZ
+        t += dt
+        p = p + rng.normal(0.0, 1e-3, 3)
+        est = f.update(t, p, Q_LEVEL)
+        steps = [_matrix_kalman(xs[i], P, p[i], dt, prm) for i in range(3)]
+        xs, P = [s[0] for s in steps], steps[0][1]
+        np.testing.assert_allclose(est.position, [x[0] for x in xs], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(est.velocity, [x[1] for x in xs], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose([est.position_var, est.cross_var, est.velocity_var],
+                                   [P[0, 0], P[0, 1], P[1, 1]], rtol=1e-9)
+
+
+def test_steady_state_velocity_sigma_is_the_riccati_solution():
+    """At 240 Hz the covariance settles on the discrete Riccati solution; σ_v ≈ 3.5 cm/s
+    (module doc), against √2 σ_p / dt ≈ 17 cm/s for a finite difference."""
+    from scipy.linalg import solve_discrete_are
+    prm = MocapFilterParams()
+    dt = 1.0 / RATE_HZ
+    F = np.array([[1.0, dt], [0.0, 1.0]])
+    Q = prm.accel_noise_density_m2_s3 * np.array([[dt ** 3 / 3, dt ** 2 / 2], [dt ** 2 / 2, dt]])
+    H = np.array([[1.0, 0.0]])
+    R = np.array([[prm.position_noise_m ** 2]])
+    prior = solve_discrete_are(F.T, H.T, Q, R)
+    post = prior - prior @ H.T @ np.linalg.inv(H @ prior @ H.T + R) @ H @ prior
+    f = MocapFilter(prm)
+    for k in range(3000):
+        est = f.update(1.0 + k * dt, (0.0, 0.0, 1.0), Q_LEVEL)
+    assert est.velocity_var == pytest.approx(post[1, 1], rel=1e-6)
+    assert est.position_var == pytest.approx(post[0, 0], rel=1e-6)
+    assert 0.03 < math.sqrt(est.velocity_var) < 0.04

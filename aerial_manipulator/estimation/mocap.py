@@ -89,14 +89,28 @@ class MocapEstimate(NamedTuple):
     age_s: float
 
 
-def _rotation_angle(q1: np.ndarray, q2: np.ndarray) -> float:
+def _rotation_angle(q1, q2) -> float:
     """Angle (rad) of the rotation between two unit quaternions (sign-invariant)."""
-    d = min(1.0, abs(float(np.dot(q1, q2))))
+    d = min(1.0, abs(q1[0] * q2[0] + q1[1] * q2[1] + q1[2] * q2[2] + q1[3] * q2[3]))
     return 2.0 * math.acos(d)
 
 
+def _floats(values, n: int) -> tuple[float, ...] | None:
+    """``values`` as n floats, or None if it is not n numbers."""
+    try:
+        out = tuple(float(v) for v in np.asarray(values, dtype=float).reshape(n))
+    except (TypeError, ValueError):
+        return None
+    return out
+
+
 class MocapFilter:
-    """Pose checks + constant-velocity Kalman filter over a mocap stream (see module doc)."""
+    """Pose checks + constant-velocity Kalman filter over a mocap stream (see module doc).
+
+    The state is kept in Python floats — position and velocity per axis, one 2×2 covariance
+    (p_pp, p_pv, p_vv) for all three — not numpy arrays: at 240 Hz the per-sample cost was
+    dominated by numpy's per-call overhead on 2×2 and (2, 3) arrays, not by arithmetic.
+    """
 
     def __init__(self, params: MocapFilterParams = MocapFilterParams()) -> None:
         self.params = params
@@ -105,27 +119,30 @@ class MocapFilter:
     def reset(self) -> None:
         """Forget everything; the next valid pose initialises the filter."""
         self._t: float | None = None          # time of the last accepted pose, s
-        self._x = np.zeros((2, 3))            # rows: position, velocity; columns: x, y, z
-        self._P = np.zeros((2, 2))
-        self._q = np.array([0.0, 0.0, 0.0, 1.0])
+        self._p = [0.0, 0.0, 0.0]             # position per axis, m
+        self._v = [0.0, 0.0, 0.0]             # velocity per axis, m/s
+        self._P = (0.0, 0.0, 0.0)             # (p_pp, p_pv, p_vv), shared by the axes
+        self._q = (0.0, 0.0, 0.0, 1.0)
 
     @property
     def initialised(self) -> bool:
         return self._t is not None
 
     def check(self, t: float, position, quaternion) -> MocapRejection | tuple:
-        """Validate one pose; return the rejection or ``(t, position, unit quaternion)``."""
+        """Validate one pose; return the rejection or ``(t, position, unit quaternion)``
+        (tuples of floats)."""
         t = finite_scalar('t', t)
-        p = np.asarray(position, dtype=float).reshape(3)
-        q = np.asarray(quaternion, dtype=float).reshape(4)
-        if np.count_nonzero(np.isfinite(p)) + np.count_nonzero(np.isfinite(q)) != 7:
-            return MocapRejection('non_finite', f'position {p.tolist()}, quaternion {q.tolist()}')
-        n = float(np.linalg.norm(q))
+        p = _floats(position, 3)
+        q = _floats(quaternion, 4)
+        if p is None or q is None or not all(map(math.isfinite, p + q)):
+            return MocapRejection('non_finite', f'position {list(np.ravel(position))}, '
+                                                f'quaternion {list(np.ravel(quaternion))}')
+        n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
         if n < 1e-9:
             return MocapRejection('quat_zero', 'zero quaternion')
         if abs(n - 1.0) > self.params.quaternion_tolerance:
             return MocapRejection('quat_not_unit', f'|q| = {n:.6g}')
-        q = q / n
+        q = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
         if self._t is not None:
             if t == self._t:
                 return MocapRejection('stamp_duplicate', f'stamp {t!r} s seen already')
@@ -137,9 +154,9 @@ class MocapFilter:
                     return jump
         return t, p, q
 
-    def _jump(self, t: float, p: np.ndarray, q: np.ndarray) -> MocapRejection | None:
+    def _jump(self, t: float, p: tuple, q: tuple) -> MocapRejection | None:
         dt = t - self._t
-        dist = float(np.linalg.norm(p - self._x[0]))
+        dist = math.dist(p, self._p)
         allowed = self.params.max_speed_m_s * dt + 6.0 * self.params.position_noise_m
         if dist > allowed:
             return MocapRejection('outlier_jump', f'{dist:.3f} m in {dt:.4f} s')
@@ -163,7 +180,7 @@ class MocapFilter:
             self._predict(t - self._t)
             self._correct(p)
         self._t, self._q = t, q
-        return self._estimate(t, self._x, self._P)
+        return self._estimate(t, self._P)
 
     def predict(self, t: float) -> MocapEstimate | None:
         """Estimate at ``t`` ≥ the last pose without a new one: position and attitude held,
@@ -171,37 +188,41 @@ class MocapFilter:
         if self._t is None:
             return None
         dt = max(0.0, finite_scalar('t', t) - self._t)
-        F, Q = self._transition(dt)
-        P = F @ self._P @ F.T + Q
-        return self._estimate(t, self._x, P)
+        return self._estimate(t, self._propagated(dt))
 
     # ------------------------------------------------------------------ Kalman filter
-    def _initialise(self, p: np.ndarray) -> None:
+    def _initialise(self, p: tuple) -> None:
         """Position from the pose, velocity unknown: σ_v = max speed."""
-        self._x = np.vstack([p, np.zeros(3)])
-        self._P = np.diag([self.params.position_noise_m ** 2, self.params.max_speed_m_s ** 2])
+        self._p, self._v = list(p), [0.0, 0.0, 0.0]
+        self._P = (self.params.position_noise_m ** 2, 0.0, self.params.max_speed_m_s ** 2)
 
-    def _transition(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    def _propagated(self, dt: float) -> tuple[float, float, float]:
+        """F P Fᵀ + Q over dt, F = [[1, dt], [0, 1]], Q = q [[dt³/3, dt²/2], [dt²/2, dt]]:
+        p_pp + 2 dt p_pv + dt² p_vv + q dt³/3, p_pv + dt p_vv + q dt²/2, p_vv + q dt."""
+        a, b, c = self._P
         q = self.params.accel_noise_density_m2_s3
-        F = np.array([[1.0, dt], [0.0, 1.0]])
-        Q = q * np.array([[dt ** 3 / 3.0, dt ** 2 / 2.0], [dt ** 2 / 2.0, dt]])
-        return F, Q
+        return (a + dt * (2.0 * b + dt * c) + q * dt ** 3 / 3.0,
+                b + dt * c + q * dt * dt / 2.0,
+                c + q * dt)
 
     def _predict(self, dt: float) -> None:
-        F, Q = self._transition(dt)
-        self._x = F @ self._x
-        self._P = F @ self._P @ F.T + Q
+        self._p = [p + dt * v for p, v in zip(self._p, self._v)]
+        self._P = self._propagated(dt)
 
-    def _correct(self, p: np.ndarray) -> None:
-        S = self._P[0, 0] + self.params.position_noise_m ** 2
-        K = self._P[:, 0] / S                       # (2,)
-        self._x = self._x + np.outer(K, p - self._x[0])
-        self._P = self._P - np.outer(K, K) * S
-        self._P = 0.5 * (self._P + self._P.T)
+    def _correct(self, p: tuple) -> None:
+        """Measurement of position, R = σ_p²: S = p_pp + R, K = (p_pp, p_pv) / S;
+        x += K (z − p) per axis; P −= K Kᵀ S (symmetric by construction)."""
+        a, b, c = self._P
+        s = a + self.params.position_noise_m ** 2
+        k0, k1 = a / s, b / s
+        for i in range(3):
+            e = p[i] - self._p[i]
+            self._p[i] += k0 * e
+            self._v[i] += k1 * e
+        self._P = (a - k0 * k0 * s, b - k0 * k1 * s, c - k1 * k1 * s)
 
-    def _estimate(self, t: float, x: np.ndarray, P: np.ndarray) -> MocapEstimate:
+    def _estimate(self, t: float, P: tuple[float, float, float]) -> MocapEstimate:
         age = t - self._t
         o_var = self.params.orientation_noise_rad ** 2 + (ORIENTATION_DRIFT_RAD_S * age) ** 2
-        return MocapEstimate(t, x[0].copy(), x[1].copy(), self._q.copy(), float(P[0, 0]),
-                             float(P[1, 1]), float(P[0, 1]), o_var,
-                             age > self.params.stale_after_s, age)
+        return MocapEstimate(t, np.array(self._p), np.array(self._v), np.array(self._q),
+                             P[0], P[2], P[1], o_var, age > self.params.stale_after_s, age)
