@@ -310,19 +310,22 @@ class BridgeNode(GraphNode):
                     self.on_log_group(group, vehicle_values(group, values), stamp)
 
     def on_log_group(self, group: str, v, now: int) -> None:
+        """Publish one log group's values stamped ``now`` (ns). As CDR (``convert.*_cdr``):
+        rclpy's conversion of a message object cost a fifth of this node's CPU at 100 Hz
+        log blocks (an Imu carries three 9-element covariances)."""
         self._latest[group] = v
         if group in ImuAssembler.PARTS:
             for stamp, quat, gyro, acc in self._imu.add(group, now, v):
-                self.pub_imu.publish(convert.imu_msg(stamp, quat, gyro, acc))
+                self.pub_imu.publish(convert.imu_cdr(stamp, quat, gyro, acc))
         elif group == 'app_seq':                    # the feedforward inside this tick's moment
-            self.pub_ff_applied.publish(convert.wrench_msg(now, (0.0, 0.0, 0.0),
+            self.pub_ff_applied.publish(convert.wrench_cdr(now, (0.0, 0.0, 0.0),
                                                            self._ff_sent.applied(v[0])))
         elif group == 'moment':
-            self.pub_moment.publish(convert.wrench_msg(now, (0.0, 0.0, v[0]), v[1:4]))
+            self.pub_moment.publish(convert.wrench_cdr(now, (0.0, 0.0, v[0]), v[1:4]))
         elif group in self.pub_vec:
-            self.pub_vec[group].publish(convert.vector3_msg(now, v))
+            self.pub_vec[group].publish(convert.vector3_cdr(now, v))
         elif group == 'servo_pulses':
-            self.pub_servos.publish(convert.joint_state_msg(
+            self.pub_servos.publish(convert.joint_state_cdr(
                 now, [servo_angle_rad(self.vehicle, i, us) for i, us in enumerate(v)]))
         elif group == 'battery':
             self.pub_battery.publish(convert.battery_msg(
