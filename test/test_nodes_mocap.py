@@ -145,3 +145,12 @@ def test_steady_state_velocity_sigma_is_the_riccati_solution():
     assert est.velocity_var == pytest.approx(post[1, 1], rel=1e-6)
     assert est.position_var == pytest.approx(post[0, 0], rel=1e-6)
     assert 0.03 < math.sqrt(est.velocity_var) < 0.04
+
+
+def test_a_pose_of_the_wrong_shape_is_refused_naming_it():
+    f = MocapFilter()
+    r = f.update(1.0, (0.0, 0.0), Q_LEVEL)
+    assert isinstance(r, MocapRejection) and r.reason == 'invalid' and 'position' in r.detail
+    r = f.update(1.0, (0.0, 0.0, 1.0), ('a', 0.0, 0.0, 1.0))
+    assert isinstance(r, MocapRejection) and r.reason == 'invalid'
+    assert not f.initialised

@@ -134,7 +134,10 @@ class MocapFilter:
         t = finite_scalar('t', t)
         p = _floats(position, 3)
         q = _floats(quaternion, 4)
-        if p is None or q is None or not all(map(math.isfinite, p + q)):
+        if p is None or q is None:
+            return MocapRejection('invalid', f'position must be 3 numbers and quaternion 4, '
+                                             f'got {position!r}, {quaternion!r}')
+        if not all(map(math.isfinite, p + q)):
             return MocapRejection('non_finite', f'position {list(np.ravel(position))}, '
                                                 f'quaternion {list(np.ravel(quaternion))}')
         n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
