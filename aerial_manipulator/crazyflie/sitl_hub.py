@@ -33,14 +33,14 @@ the ground's wall-clock work twice as fast against it). When the host stalls the
 catches up: at most ``max_catch_up`` steps at once (a burst of sensor packets queues ahead of
 the ground's CRTP in the firmware's 5-deep receive queue), relaying CRTP between bursts, until
 it is on time again; a lag longer than ``max_lag_s`` (a host that cannot keep up, not a
-stall) is dropped instead (counted in :attr:`HubStats.resyncs`). Dropping every lag over
-``max_catch_up`` steps, as a 3 ms bound did, turned each stall of a few milliseconds — on a
-2-core host running the firmware, the hub and the ground graph, dozens a second — into time
-lost for the vehicle while the ground's wall-clock work went on: simulated time then ran at
-0.90–0.98 of real time. Caught up, a stall costs the firmware a few steps in a burst (the
-duties it answers apply a step or two late), and simulated time keeps pace with the wall
-clock. Simulation time is the number of IMU samples times ``dt``, as the firmware's
-stabilizer counts it; :attr:`HubStats.lag_max_steps` is the longest lag caught up.
+stall) is dropped instead (counted in :attr:`HubStats.resyncs`). Why catch up rather than
+drop: on a 2-core host running the firmware, the hub and the ground graph the hub stalls for
+a few milliseconds dozens of times a second; a dropped lag is time lost for the vehicle while
+the ground's wall-clock work goes on (docs/sitl.md measures both rules). Caught up, a stall
+costs the firmware a few steps in a burst (the duties it answers apply a step or two late),
+and simulated time keeps pace with the wall clock. Simulation time is the number of IMU
+samples times ``dt``, as the firmware's stabilizer counts it; :attr:`HubStats.lag_max_steps`
+is the longest lag caught up.
 
 A firmware that has not calibrated ``start_timeout_s`` after its start is ended and started
 again (:attr:`HubStats.restarts`). If the firmware process exits, :attr:`exit_code` is set

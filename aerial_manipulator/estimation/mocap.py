@@ -108,8 +108,8 @@ class MocapFilter:
     """Pose checks + constant-velocity Kalman filter over a mocap stream (see module doc).
 
     The state is kept in Python floats — position and velocity per axis, one 2×2 covariance
-    (p_pp, p_pv, p_vv) for all three — not numpy arrays: at 240 Hz the per-sample cost was
-    dominated by numpy's per-call overhead on 2×2 and (2, 3) arrays, not by arithmetic.
+    (p_pp, p_pv, p_vv) for all three — not numpy arrays: on arrays this small numpy's per-call overhead, not the arithmetic,
+    is the cost of a 240 Hz update.
     """
 
     def __init__(self, params: MocapFilterParams = MocapFilterParams()) -> None:

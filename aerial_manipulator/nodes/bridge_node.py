@@ -311,8 +311,8 @@ class BridgeNode(GraphNode):
 
     def on_log_group(self, group: str, v, now: int) -> None:
         """Publish one log group's values stamped ``now`` (ns). As CDR (``convert.*_cdr``):
-        rclpy's conversion of a message object cost a fifth of this node's CPU at 100 Hz
-        log blocks (an Imu carries three 9-element covariances)."""
+        rclpy's conversion of a message object is the dearer part of a publish from Python
+        (an Imu carries three 9-element covariances), the same bytes either way."""
         self._latest[group] = v
         if group in ImuAssembler.PARTS:
             for stamp, quat, gyro, acc in self._imu.add(group, now, v):
