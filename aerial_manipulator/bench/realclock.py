@@ -24,10 +24,18 @@ time from /proc over the window / ticks published), % of one core, answers per s
 floor of the same run. Targets (issue 16): at 500 Hz ≥ 499 answers/s per node, latency median
 ≤ 2.5× and p99 ≤ 4× the echo floor, ≤ 25 % of one core per node; at 100 Hz the same ratios.
 
+Each run also prints how busy the host was over the window (all processes, % of the whole
+machine, from /proc/stat) and the CPU time the hypervisor took from this guest (steal): on a
+shared host the same node costs more CPU per tick when the host is contended (cold caches,
+preemption), the echo floor alike; then each target is checked and the run says which are
+met. ``--repeat N`` runs N windows per rate and ends with each node's median and range of
+CPU over them and how many runs met every target.
+
 First, per core (L1, complementary filter, feedforward with its servo estimator): the time
 per update on an exact 2 ms grid and on jittered stamps, same run (``--core``: only that).
 
-``python -m aerial_manipulator.bench.realclock [--rate 500 100] [--seconds 20] [--core]``
+``python -m aerial_manipulator.bench.realclock [--rate 500 100] [--seconds 20] [--repeat 1]
+[--core]``
 """
 from __future__ import annotations
 
@@ -49,6 +57,9 @@ ANSWERS = {'angular_acceleration': 'accel_estimator_node',
 VEHICLE_TOPICS = ('imu', 'control/moment', 'control/attitude_reference',
                   'control/rate_integral', 'control/attitude_integral', 'arm/command')
 WARMUP_S = 3.0
+#: Targets of issue 16: answers/s at 500 Hz, latency median and p99 as multiples of the echo
+#: floor, % of one core per node (at 500 Hz).
+MIN_ANSWERS_500, MEDIAN_RATIO, P99_RATIO, MAX_CORE_PCT = 499.0, 2.5, 4.0, 25.0
 GAP_EVERY_S, GAP_S, JITTER = 0.5, 0.005, 0.15
 COMMAND_HZ = 100.0
 
@@ -149,6 +160,16 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
+def _host_jiffies() -> tuple[int, int, int]:
+    """(busy, steal, total) jiffies of the whole machine since boot (/proc/stat, 'cpu')."""
+    with open('/proc/stat') as f:
+        v = [int(x) for x in f.readline().split()[1:]]
+    idle = v[3] + (v[4] if len(v) > 4 else 0)      # idle + iowait
+    steal = v[7] if len(v) > 7 else 0
+    total = sum(v[:8])                             # guest time is already in user
+    return total - idle - steal, steal, total
+
+
 def _stamp_ns(data: bytes) -> int:
     sec, nsec = struct.unpack_from('<iI', data, 4)
     return sec * 1_000_000_000 + nsec
@@ -191,8 +212,10 @@ def _probe(seconds: float, pids: dict[str, int], vehicle) -> dict:
         ex.spin_once(timeout_sec=0.05)
         if start_ns is None and rx['imu'] and (time.time_ns() - rx['imu'][0][0]) > WARMUP_S * 1e9:
             start_ns, cpu0 = time.time_ns(), {n: _cpu_s(p) for n, p in pids.items()}
+            host0 = _host_jiffies()
         if start_ns is not None and end_ns is None and time.time_ns() - start_ns > seconds * 1e9:
             end_ns, cpu1 = time.time_ns(), {n: _cpu_s(p) for n, p in pids.items()}
+            host1 = _host_jiffies()
     if end_ns is None:
         raise RuntimeError('the vehicle stopped before the window closed')
     t_end = time.monotonic() + 0.3
@@ -202,7 +225,10 @@ def _probe(seconds: float, pids: dict[str, int], vehicle) -> dict:
     rclpy.try_shutdown()
     ticks = {s for r, s in rx['imu'] if start_ns <= s < end_ns}
     window = (end_ns - start_ns) * 1e-9
-    out = {'ticks': len(ticks), 'window_s': window, 'diagnostics': diag}
+    busy, steal, total = (b - a for a, b in zip(host0, host1))
+    out = {'ticks': len(ticks), 'window_s': window, 'diagnostics': diag,
+           'host_busy_pct': 100.0 * busy / max(total, 1),
+           'host_steal_pct': 100.0 * steal / max(total, 1)}
     for topic, who in ANSWERS.items():
         lat = np.array([(r - s) * 1e-6 for r, s in rx[topic] if s in ticks])
         answered = len({s for _, s in rx[topic] if s in ticks})
@@ -238,7 +264,11 @@ def run_rate(rate_hz: float, seconds: float, log_dir: Path) -> dict:
         finally:
             for k in kids.values():
                 k.terminate()
-                k.wait(timeout=10)
+                try:
+                    k.wait(timeout=10)
+                except subprocess.TimeoutExpired:   # stuck in rclpy's shutdown: the window is in
+                    k.kill()
+                    k.wait()
     return result
 
 
@@ -280,11 +310,32 @@ def core_cost(n: int = 5000, seed: int = 0) -> list[str]:
     return rows
 
 
+def missed_targets(rate_hz: float, r: dict) -> list[str]:
+    """The issue's targets (module doc) that run ``r`` at ``rate_hz`` misses, each named with
+    its figure; answers and CPU are targets at 500 Hz, the latency ratios at every rate."""
+    echo, out = r['echo'], []
+    for who in NODES:
+        n = r[who]
+        if rate_hz >= 500.0 and n['answers_per_s'] < MIN_ANSWERS_500:
+            out.append(f"{who} answers {n['answers_per_s']:.1f}/s < {MIN_ANSWERS_500:g}")
+        if not n['median_ms'] <= MEDIAN_RATIO * echo['median_ms']:
+            out.append(f"{who} median {n['median_ms'] / echo['median_ms']:.2f} x echo > "
+                       f"{MEDIAN_RATIO:g}")
+        if not n['p99_ms'] <= P99_RATIO * echo['p99_ms']:
+            out.append(f"{who} p99 {n['p99_ms'] / echo['p99_ms']:.2f} x echo > {P99_RATIO:g}")
+        if rate_hz >= 500.0 and n['core_pct'] > MAX_CORE_PCT:
+            out.append(f"{who} {n['core_pct']:.1f} % of a core > {MAX_CORE_PCT:g}")
+    return out
+
+
 def _table(rate_hz: float, r: dict) -> list[str]:
     echo = r['echo']
+    missed = missed_targets(rate_hz, r)
     rows = [f"### {rate_hz:g} Hz: {r['ticks']} ticks in {r['window_s']:.1f} s "
             f"({r['ticks'] / r['window_s']:.1f}/s); echo floor median {echo['median_ms']:.2f} ms,"
-            f" p99 {echo['p99_ms']:.2f} ms", '',
+            f" p99 {echo['p99_ms']:.2f} ms; host {r['host_busy_pct']:.0f} % busy, steal "
+            f"{r['host_steal_pct']:.0f} %", '',
+            'targets: ' + ('all met' if not missed else 'missed: ' + '; '.join(missed)), '',
             '| node | CPU per tick (ms) | % of one core | answers/s | latency median (ms) | '
             'p99 (ms) | median / echo | p99 / echo |', '|---|---:|---:|---:|---:|---:|---:|---:|']
     for who in (*NODES, 'echo'):
@@ -307,6 +358,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='bench.realclock', description=__doc__.split('\n')[0])
     ap.add_argument('--rate', type=float, nargs='+', default=[500.0, 100.0])
     ap.add_argument('--seconds', type=float, default=20.0)
+    ap.add_argument('--repeat', type=int, default=1,
+                    help='windows per rate; then each node\'s median and range over them')
     ap.add_argument('--core', action='store_true',
                     help='only the per-update cost of the cores, exact grid vs jittered stamps')
     ap.add_argument('--vehicle', action='store_true', help=argparse.SUPPRESS)
@@ -325,10 +378,29 @@ def main(argv=None) -> int:
     apply_dds_defaults()
     with reserved_domain(), tempfile.TemporaryDirectory(prefix='bench_realclock_') as tmp:
         for rate in args.rate:
-            r = run_rate(rate, args.seconds, Path(tmp) / f'{rate:g}')
-            print('\n'.join(_table(rate, r)), flush=True)
-            print(flush=True)
+            runs = []
+            for k in range(max(args.repeat, 1)):
+                runs.append(run_rate(rate, args.seconds, Path(tmp) / f'{rate:g}_{k}'))
+                print('\n'.join(_table(rate, runs[-1])), flush=True)
+                print(flush=True)
+            if len(runs) > 1:
+                print('\n'.join(_summary(rate, runs)), flush=True)
+                print(flush=True)
     return 0
+
+
+def _summary(rate_hz: float, runs: list[dict]) -> list[str]:
+    """Each node's CPU over ``runs`` (median, min–max) and the runs that met every target."""
+    met = sum(not missed_targets(rate_hz, r) for r in runs)
+    rows = [f'### {rate_hz:g} Hz over {len(runs)} runs: every target met in {met}', '',
+            '| node | % of one core: median | min – max | × echo (median) |',
+            '|---|---:|---:|---:|']
+    for who in (*NODES, 'echo'):
+        pct = np.array([r[who]['core_pct'] for r in runs])
+        ratio = np.array([r[who]['core_pct'] / r['echo']['core_pct'] for r in runs])
+        rows.append(f'| {who} | {np.median(pct):.1f} | {pct.min():.1f} – {pct.max():.1f} | '
+                    f'{np.median(ratio):.2f} |')
+    return rows
 
 
 if __name__ == '__main__':

@@ -1,0 +1,52 @@
+"""The real-clock benchmark's verdict on its targets and its host figures (no run: the
+benchmark itself is run by hand, docs/performance_realclock.md)."""
+from __future__ import annotations
+
+import time
+
+from aerial_manipulator.bench import realclock
+
+
+def _run(**over) -> dict:
+    """A run that meets every target at 500 Hz; ``over``: node → figures to change."""
+    node = {'answers_per_s': 500.0, 'median_ms': 1.0, 'p99_ms': 3.0, 'core_pct': 20.0}
+    r = {who: dict(node) for who in (*realclock.NODES, 'echo')}
+    r['echo'].update(median_ms=1.0, p99_ms=2.0, core_pct=30.0)
+    for who, fig in over.items():
+        r[who].update(fig)
+    return r
+
+
+def test_a_run_within_every_target_misses_none():
+    assert realclock.missed_targets(500.0, _run()) == []
+
+
+def test_each_target_missed_is_named_with_its_figure():
+    r = _run(l1_node={'core_pct': 25.5}, feedforward_node={'answers_per_s': 498.0},
+             accel_estimator_node={'median_ms': 2.6, 'p99_ms': 8.2})
+    missed = realclock.missed_targets(500.0, r)
+    assert missed == ['accel_estimator_node median 2.60 x echo > 2.5',
+                      'accel_estimator_node p99 4.10 x echo > 4',
+                      'feedforward_node answers 498.0/s < 499',
+                      'l1_node 25.5 % of a core > 25']
+
+
+def test_at_100_hz_only_the_latency_ratios_are_targets():
+    r = _run(l1_node={'core_pct': 60.0, 'answers_per_s': 100.0, 'p99_ms': 9.0})
+    assert realclock.missed_targets(100.0, r) == ['l1_node p99 4.50 x echo > 4']
+
+
+def test_a_node_without_answers_misses_its_latency_targets():
+    r = _run(l1_node={'median_ms': float('nan'), 'p99_ms': float('nan')})
+    assert realclock.missed_targets(100.0, r) == ['l1_node median nan x echo > 2.5',
+                                                 'l1_node p99 nan x echo > 4']
+
+
+def test_host_jiffies_count_busy_time_and_grow():
+    busy0, steal0, total0 = realclock._host_jiffies()
+    end = time.monotonic() + 0.3
+    while time.monotonic() < end:             # busy on one core for 0.3 s
+        pass
+    busy1, steal1, total1 = realclock._host_jiffies()
+    assert 0 <= busy0 <= total0 and 0 <= steal0 <= total0
+    assert total1 > total0 and busy1 > busy0 and steal1 >= steal0
