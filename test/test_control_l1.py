@@ -462,3 +462,33 @@ def test_intervals_beyond_the_prefill_cost_no_matrix_exponential(cfg, monkeypatc
     products = sum(p.products for p in fast._powers)
     print(f'{products / (built + prefill):.1f} matrix products a build')
     assert products <= 3 * 13 * (built + prefill)
+
+
+@pytest.mark.parametrize('matched_only, bias_free', [(False, True), (True, True),
+                                                      (False, False)])
+def test_the_fused_step_is_steps_one_to_three_one_product_at_a_time(cfg, matched_only,
+                                                                    bias_free):
+    """L1Axis.step applies one matrix per interval (_fuse); the same axis stepped as the
+    module doc spells it (_step_unfused) on the same jittered stamps, states and references,
+    with the clamp of σ̂ active now and then, gives the same u_a, x̂, σ̂ and filter states
+    to rounding."""
+    aug = L1Augmentation.from_config(cfg, matched_only=matched_only,
+                                     bias_free_control=bias_free)
+    ref_aug = L1Augmentation.from_config(cfg, matched_only=matched_only,
+                                         bias_free_control=bias_free)
+    fused, plain = aug.axes['pitch'], ref_aug.axes['pitch']
+    rng = np.random.default_rng(5)
+    intervals = jittered_intervals(fused.design.t_s, 600)
+    clamped = 0
+    for i, dt in enumerate(intervals):
+        x = rng.normal(0.0, 0.02, 4) + (0.3 if i % 97 == 50 else 0.0)   # a kick: clamps σ̂
+        r = float(rng.normal(0.0, 0.05))
+        u_f = fused.step(x, r, dt)
+        u_p = plain._step_unfused(x, r, dt)
+        assert u_f == pytest.approx(u_p, rel=1e-9, abs=1e-12)
+        for got, want in ((fused.x_hat, plain.x_hat), (fused.sigma, plain.sigma),
+                          (fused._z_m, plain._z_m), (fused._z_u, plain._z_u)):
+            np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+        clamped += bool(np.any(np.abs(fused.sigma) >= fused.sigma_limit))
+    assert fused.disturbance_nm == pytest.approx(plain.disturbance_nm, rel=1e-9, abs=1e-12)
+    assert clamped > 0                  # the clamp, the one non-linear part, was exercised

@@ -107,6 +107,7 @@ class _Discrete(NamedTuple):
     fm_b: np.ndarray
     fu_a: np.ndarray
     fu_b: np.ndarray
+    fused: np.ndarray       # one step's linear part, all at once (L1Axis._fuse)
 
 
 def _generators(g: L1Design) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -145,6 +146,8 @@ class L1Axis:
                                                  * design.filter_bandwidth_rad_s)
         self._fm_c = design.matched_filter.c[0]
         self._fu_c = design.unmatched_filter.c[0]
+        self._nzm = 4 + design.matched_filter.a.shape[0]             # end of z_m in w
+        self._nz = self._nzm + design.unmatched_filter.a.shape[0]   # end of z_u in w
         grid = SampleGrid(design.t_s, max(MAX_DT_S, design.t_s))
         self._powers = tuple(GridPowers(g, grid.quantum_s, grid.max_steps)
                              for g in _generators(design))
@@ -196,33 +199,99 @@ class L1Axis:
         g = self.design
         b_all = np.hstack([g.b_m, g.b_um])
         unbias = np.linalg.solve(b_all, np.linalg.solve(a, b_all))
-        return _Discrete(a, b, gain, unbias, fm[0], fm[1][:, 0], fu[0], fu[1])
+        fm_b = fm[1][:, 0]
+        return _Discrete(a, b, gain, unbias, fm[0], fm_b, fu[0], fu[1],
+                         self._fuse(a, b, gain, fm[0], fm_b, fu[0], fu[1]))
+
+    def _fuse(self, a, b, gain, fm_a, fm_b, fu_a, fu_b) -> np.ndarray:
+        """The linear part of one step as one matrix F: with the axis state
+        w = [x̂, z_m, z_u, σ̂, c, r] of the previous sample (c = the control law's input,
+        U σ̂ or σ̂; r the reference), F w = [x̂', z_m', z_u', K x̂', u'], where
+
+        * x̂' = e^{A_m Δ} x̂ + Γ [r, u + σ̂₁, σ̂₂] (step 1), u = −c_m z_m − c_u z_u the
+          augmentation applied over the interval (without c_u z_u when matched-only);
+        * z_m' = A_fm z_m + b_fm c₁, z_u' = A_fu z_u + B_fu c₂ (step 3's filters, advanced
+          by the previous sample's input);
+        * K x̂' the predictor's share of σ̂' = clamp(K (x̂' − x)) (step 2), so that a step is
+          F w, K x, the clamp and U σ̂': four products instead of ten;
+        * u' = −c_m z_m' − c_u z_u', the new output.
+
+        Only the clamp is not linear: everything else of :meth:`step` is in F, built once
+        per interval with the rest of :class:`_Discrete`."""
+        n, nm, nu = a.shape[0], fm_a.shape[0], fu_a.shape[0]
+        mo = 0.0 if self.matched_only else 1.0
+        iz_m, iz_u, i_s, i_c, i_r = n, n + nm, n + nm + nu, n + nm + nu + 4, n + nm + nu + 8
+        z_rows = n + nm + nu
+        f = np.zeros((z_rows + n + 1, i_r + 1))
+        # x̂' = a x̂ + b[:, 0] r + b[:, 1] (u + σ̂₁) + b[:, 2:] σ̂₂, u = −c_m z_m − mo c_u z_u
+        f[:n, :n] = a
+        f[:n, iz_m:iz_u] = -np.outer(b[:, 1], self._fm_c)
+        f[:n, iz_u:i_s] = -mo * np.outer(b[:, 1], self._fu_c)
+        f[:n, i_s:i_c] = b[:, 1:5]
+        f[:n, i_r] = b[:, 0]
+        f[iz_m:iz_u, iz_m:iz_u] = fm_a
+        f[iz_m:iz_u, i_c] = fm_b
+        f[iz_u:z_rows, iz_u:i_s] = fu_a
+        f[iz_u:z_rows, i_c + 1:i_r] = fu_b
+        f[z_rows:z_rows + n] = gain @ f[:n]
+        f[-1] = -(self._fm_c @ f[iz_m:iz_u]) - mo * (self._fu_c @ f[iz_u:z_rows])
+        return f
 
     def step(self, x: np.ndarray, r: float, dt: float) -> float:
         """Advance over ``dt`` s (on the sample grid: module doc, *irregular stamps*) to the
         measured state ``x`` (4,) for reference ``r`` (rad); return u_a, N·m. Inputs
-        unchecked: :meth:`L1Augmentation.update` checks them."""
+        unchecked: :meth:`L1Augmentation.update` checks them. After the first sample a step
+        is :attr:`_Discrete.fused` applied to the axis state (:meth:`_fuse`)."""
         if not self._started:
             self.table.grid.reset()
             d = self.table.get(self.table.grid.steps_per_period)
             self.x_hat = x.copy()
             self._started = True
+            # σ̂ = clamp(K (x̂ − x)) = 0 here: x̂ starts at x; u from the filters' state
+            self.sigma = np.zeros(4)
+            self._s_ctl = np.zeros(4)
+            u = -float(self._fm_c @ self._z_m)
+            if not self.matched_only:
+                u -= float(self._fu_c @ self._z_u)
         else:
             d = self.table.advance(dt)
-            s = self.sigma
-            v = np.array([self._r, self.u_a + s[0], s[1], s[2], s[3]])
-            self.x_hat = d.a @ self.x_hat + d.b @ v
-            c = self._s_ctl
-            self._z_m = d.fm_a @ self._z_m + d.fm_b * c[0]
-            self._z_u = d.fu_a @ self._z_u + d.fu_b @ c[1:]
+            y = d.fused @ self._w
+            k = self._nz
+            # np.clip's result, without its Python wrapper (NaN propagates through both alike)
+            self.sigma = np.minimum(np.maximum(y[k:k + 4] - d.gain @ x, -self.sigma_limit),
+                                    self.sigma_limit)
+            self._s_ctl = d.unbias @ self.sigma if self.bias_free_control else self.sigma
+            self.x_hat = y[:4]
+            self._z_m, self._z_u = y[4:self._nzm], y[self._nzm:k]
+            u = float(y[-1])
+        self._w = np.concatenate((self.x_hat, self._z_m, self._z_u, self.sigma, self._s_ctl,
+                                  (r,)))
         self._last = d
-        # np.clip's result, without its Python wrapper (NaN propagates through both alike)
+        self.u_a = u
+        self._r = r
+        return u
+
+    def _step_unfused(self, x: np.ndarray, r: float, dt: float) -> float:
+        """:meth:`step` as steps 1–3 of the module doc spell it, one product at a time: the
+        reference the fused step is tested against."""
+        if not self._started:
+            return self.step(x, r, dt)
+        d = self.table.advance(dt)
+        s = self.sigma
+        v = np.array([self._r, self.u_a + s[0], s[1], s[2], s[3]])
+        self.x_hat = d.a @ self.x_hat + d.b @ v
+        c = self._s_ctl
+        self._z_m = d.fm_a @ self._z_m + d.fm_b * c[0]
+        self._z_u = d.fu_a @ self._z_u + d.fu_b @ c[1:]
         self.sigma = np.minimum(np.maximum(d.gain @ (self.x_hat - x), -self.sigma_limit),
                                 self.sigma_limit)
         self._s_ctl = d.unbias @ self.sigma if self.bias_free_control else self.sigma
         u = -float(self._fm_c @ self._z_m)
         if not self.matched_only:
             u -= float(self._fu_c @ self._z_u)
+        self._w = np.concatenate((self.x_hat, self._z_m, self._z_u, self.sigma, self._s_ctl,
+                                  (r,)))
+        self._last = d
         self.u_a = u
         self._r = r
         return u
@@ -248,6 +317,7 @@ class L1Augmentation:
             if name not in AXES:
                 raise InputError(f'axis must be one of {AXES}, got {name!r}')
         self.axes = dict(axes)
+        self._rows = [(AXES.index(name), name, ax) for name, ax in self.axes.items()]
 
     @classmethod
     def from_config(cls, cfg, *, matched_only: bool = False, bias_free_control: bool = True,
@@ -320,14 +390,13 @@ class L1Augmentation:
         arr = None if isinstance(states, dict) else finite_array('states', states, (3, 4))
         ref = None if isinstance(references, dict) else finite_array('references', references,
                                                                      (3,))
-        u = np.zeros(3)
-        for name, ax in self.axes.items():
-            i = AXES.index(name)
+        u = [0.0, 0.0, 0.0]
+        for i, name, ax in self._rows:
             x = arr[i] if arr is not None else self._pick(states, name, 'states', (4,))
             r = float(ref[i]) if ref is not None else finite_scalar(
                 f'references[{name!r}]', self._pick(references, name, 'references', None))
             u[i] = ax.step(x, r, dt)
-        return u
+        return np.array(u)
 
     @staticmethod
     def _pick(mapping: dict, name: str, what: str, shape):
