@@ -50,3 +50,17 @@ def test_host_jiffies_count_busy_time_and_grow():
     busy1, steal1, total1 = realclock._host_jiffies()
     assert 0 <= busy0 <= total0 and 0 <= steal0 <= total0
     assert total1 > total0 and busy1 > busy0 and steal1 >= steal0
+
+
+def test_answers_and_cpu_are_targets_at_500_hz_only():
+    r = _run(l1_node={'core_pct': 60.0, 'answers_per_s': 900.0})
+    assert realclock.missed_targets(1000.0, r) == []
+
+
+def test_the_summary_gives_each_nodes_median_and_range_and_the_runs_that_met_every_target():
+    runs = [_run(), _run(l1_node={'core_pct': 27.0}), _run(l1_node={'core_pct': 24.0})]
+    runs[2]['echo']['core_pct'] = 0.0            # an echo that did not run: no crash
+    rows = realclock._summary(500.0, runs)
+    assert rows[0] == '### 500 Hz over 3 runs: every target met in 2'
+    l1 = next(row for row in rows if row.startswith('| l1_node'))
+    assert l1.startswith('| l1_node | 24.0 | 20.0 – 27.0 | ')

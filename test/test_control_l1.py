@@ -465,13 +465,13 @@ def test_intervals_beyond_the_prefill_cost_no_matrix_exponential(cfg, monkeypatc
 
 
 @pytest.mark.parametrize('matched_only, bias_free', [(False, True), (True, True),
-                                                      (False, False)])
+                                                      (False, False), (True, False)])
 def test_the_fused_step_is_steps_one_to_three_one_product_at_a_time(cfg, matched_only,
                                                                     bias_free):
     """L1Axis.step applies one matrix per interval (_fuse); the same axis stepped as the
     module doc spells it (_step_unfused) on the same jittered stamps, states and references,
     with the clamp of σ̂ active now and then, gives the same u_a, x̂, σ̂ and filter states
-    to rounding."""
+    to rounding, across a reset part-way."""
     aug = L1Augmentation.from_config(cfg, matched_only=matched_only,
                                      bias_free_control=bias_free)
     ref_aug = L1Augmentation.from_config(cfg, matched_only=matched_only,
@@ -483,12 +483,18 @@ def test_the_fused_step_is_steps_one_to_three_one_product_at_a_time(cfg, matched
     for i, dt in enumerate(intervals):
         x = rng.normal(0.0, 0.02, 4) + (0.3 if i % 97 == 50 else 0.0)   # a kick: clamps σ̂
         r = float(rng.normal(0.0, 0.05))
+        if i == 300:
+            fused.reset()
+            plain.reset()
         u_f = fused.step(x, r, dt)
         u_p = plain._step_unfused(x, r, dt)
         assert u_f == pytest.approx(u_p, rel=1e-9, abs=1e-12)
         for got, want in ((fused.x_hat, plain.x_hat), (fused.sigma, plain.sigma),
-                          (fused._z_m, plain._z_m), (fused._z_u, plain._z_u)):
+                          (fused._z_m, plain._z_m), (fused._z_u, plain._z_u),
+                          (fused._s_ctl, plain._s_ctl)):
             np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
         clamped += bool(np.any(np.abs(fused.sigma) >= fused.sigma_limit))
     assert fused.disturbance_nm == pytest.approx(plain.disturbance_nm, rel=1e-9, abs=1e-12)
     assert clamped > 0                  # the clamp, the one non-linear part, was exercised
+    with pytest.raises(AttributeError):   # built into the step table: fixed at construction
+        fused.matched_only = not matched_only

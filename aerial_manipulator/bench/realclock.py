@@ -25,7 +25,9 @@ floor of the same run. Targets (issue 16): at 500 Hz ≥ 499 answers/s per node,
 ≤ 2.5× and p99 ≤ 4× the echo floor, ≤ 25 % of one core per node; at 100 Hz the same ratios.
 
 Each run also prints how busy the host was over the window (all processes, % of the whole
-machine, from /proc/stat) and the CPU time the hypervisor took from this guest (steal): on a
+machine, from /proc/stat), the share of it the benchmark's own processes took (the nodes,
+the echo, the vehicle and the probe, from /proc/<pid>/stat) and the CPU time the hypervisor
+took from this guest (steal): on a
 shared host the same node costs more CPU per tick when the host is contended (cold caches,
 preemption), the echo floor alike; then each target is checked and the run says which are
 met. ``--repeat N`` runs N windows per rate and ends with each node's median and range of
@@ -226,9 +228,12 @@ def _probe(seconds: float, pids: dict[str, int], vehicle) -> dict:
     ticks = {s for r, s in rx['imu'] if start_ns <= s < end_ns}
     window = (end_ns - start_ns) * 1e-9
     busy, steal, total = (b - a for a, b in zip(host0, host1))
+    ours = sum(cpu1[n] - cpu0[n] for n in pids)
     out = {'ticks': len(ticks), 'window_s': window, 'diagnostics': diag,
            'host_busy_pct': 100.0 * busy / max(total, 1),
-           'host_steal_pct': 100.0 * steal / max(total, 1)}
+           'host_steal_pct': 100.0 * steal / max(total, 1),
+           # the benchmark's processes (nodes, echo, vehicle, this probe), % of the machine
+           'bench_pct': 100.0 * ours / (window * (os.cpu_count() or 1))}
     for topic, who in ANSWERS.items():
         lat = np.array([(r - s) * 1e-6 for r, s in rx[topic] if s in ticks])
         answered = len({s for _, s in rx[topic] if s in ticks})
@@ -259,6 +264,8 @@ def run_rate(rate_hz: float, seconds: float, log_dir: Path) -> dict:
         try:
             pids = {p.name: p.popen.pid for p in group.procs}
             pids['echo'] = kids['echo'].pid
+            pids['vehicle'] = kids['vehicle'].pid
+            pids['probe'] = os.getpid()
             result = _probe(seconds, pids, kids['vehicle'])
             group.check_alive()
         finally:
@@ -316,14 +323,14 @@ def missed_targets(rate_hz: float, r: dict) -> list[str]:
     echo, out = r['echo'], []
     for who in NODES:
         n = r[who]
-        if rate_hz >= 500.0 and n['answers_per_s'] < MIN_ANSWERS_500:
+        if rate_hz == 500.0 and n['answers_per_s'] < MIN_ANSWERS_500:
             out.append(f"{who} answers {n['answers_per_s']:.1f}/s < {MIN_ANSWERS_500:g}")
         if not n['median_ms'] <= MEDIAN_RATIO * echo['median_ms']:
             out.append(f"{who} median {n['median_ms'] / echo['median_ms']:.2f} x echo > "
                        f"{MEDIAN_RATIO:g}")
         if not n['p99_ms'] <= P99_RATIO * echo['p99_ms']:
             out.append(f"{who} p99 {n['p99_ms'] / echo['p99_ms']:.2f} x echo > {P99_RATIO:g}")
-        if rate_hz >= 500.0 and n['core_pct'] > MAX_CORE_PCT:
+        if rate_hz == 500.0 and n['core_pct'] > MAX_CORE_PCT:
             out.append(f"{who} {n['core_pct']:.1f} % of a core > {MAX_CORE_PCT:g}")
     return out
 
@@ -333,8 +340,9 @@ def _table(rate_hz: float, r: dict) -> list[str]:
     missed = missed_targets(rate_hz, r)
     rows = [f"### {rate_hz:g} Hz: {r['ticks']} ticks in {r['window_s']:.1f} s "
             f"({r['ticks'] / r['window_s']:.1f}/s); echo floor median {echo['median_ms']:.2f} ms,"
-            f" p99 {echo['p99_ms']:.2f} ms; host {r['host_busy_pct']:.0f} % busy, steal "
-            f"{r['host_steal_pct']:.0f} %", '',
+            f" p99 {echo['p99_ms']:.2f} ms; host {r['host_busy_pct']:.0f} % busy (this "
+            f"benchmark's processes {r['bench_pct']:.0f} %), steal {r['host_steal_pct']:.0f} %",
+            '',
             'targets: ' + ('all met' if not missed else 'missed: ' + '; '.join(missed)), '',
             '| node | CPU per tick (ms) | % of one core | answers/s | latency median (ms) | '
             'p99 (ms) | median / echo | p99 / echo |', '|---|---:|---:|---:|---:|---:|---:|---:|']
@@ -351,6 +359,22 @@ def _table(rate_hz: float, r: dict) -> list[str]:
         rows.append(f"{who} /diagnostics events (whole run): "
                     + (', '.join(f'{k} {v}' for k, v in sorted(ev.items())) or 'none')
                     + f"; oldest input answered {d.get('value.answered_age_max_ms', '?')} ms")
+    return rows
+
+
+def _summary(rate_hz: float, runs: list[dict]) -> list[str]:
+    """Each node's CPU over ``runs`` (median, min–max) and the runs that met every target."""
+    met = sum(not missed_targets(rate_hz, r) for r in runs)
+    rows = [f'### {rate_hz:g} Hz over {len(runs)} runs: every target met in {met}', '',
+            '| node | % of one core: median | min – max | × echo (median) |',
+            '|---|---:|---:|---:|']
+    for who in (*NODES, 'echo'):
+        pct = np.array([r[who]['core_pct'] for r in runs])
+        with np.errstate(divide='ignore', invalid='ignore'):   # an echo that never ran: inf
+            ratio = np.array([r[who]['core_pct'] for r in runs]) / np.array(
+                [r['echo']['core_pct'] for r in runs])
+        rows.append(f'| {who} | {np.median(pct):.1f} | {pct.min():.1f} – {pct.max():.1f} | '
+                    f'{np.median(ratio):.2f} |')
     return rows
 
 
@@ -387,20 +411,6 @@ def main(argv=None) -> int:
                 print('\n'.join(_summary(rate, runs)), flush=True)
                 print(flush=True)
     return 0
-
-
-def _summary(rate_hz: float, runs: list[dict]) -> list[str]:
-    """Each node's CPU over ``runs`` (median, min–max) and the runs that met every target."""
-    met = sum(not missed_targets(rate_hz, r) for r in runs)
-    rows = [f'### {rate_hz:g} Hz over {len(runs)} runs: every target met in {met}', '',
-            '| node | % of one core: median | min – max | × echo (median) |',
-            '|---|---:|---:|---:|']
-    for who in (*NODES, 'echo'):
-        pct = np.array([r[who]['core_pct'] for r in runs])
-        ratio = np.array([r[who]['core_pct'] / r['echo']['core_pct'] for r in runs])
-        rows.append(f'| {who} | {np.median(pct):.1f} | {pct.min():.1f} – {pct.max():.1f} | '
-                    f'{np.median(ratio):.2f} |')
-    return rows
 
 
 if __name__ == '__main__':

@@ -138,7 +138,7 @@ class L1Axis:
     def __init__(self, design: L1Design, *, sigma_limit_nm: float, j0: float,
                  matched_only: bool = False, bias_free_control: bool = True) -> None:
         self.design = design
-        self.matched_only = bool(matched_only)
+        self._matched_only = bool(matched_only)   # baked into the step table (_fuse)
         self.bias_free_control = bool(bias_free_control)
         self.sigma_limit = np.empty(4)
         self.sigma_limit[0] = positive_scalar('sigma_limit_nm', sigma_limit_nm)
@@ -155,8 +155,18 @@ class L1Axis:
         self.table.prefill(PREFILL_PERIODS * grid.steps_per_period)
         self.reset()
 
+    @property
+    def matched_only(self) -> bool:
+        """Whether the control law drops its unmatched term; fixed at construction (the step
+        table's fused matrices hold it)."""
+        return self._matched_only
+
     def reset(self) -> None:
-        """Forget the predictor, σ̂ and the filter states; the next update restarts at x̂ = x."""
+        """Forget the predictor, σ̂ and the filter states; the next update restarts at x̂ = x.
+
+        The state a step reads is ``_w`` (:meth:`_fuse`), written by each step;
+        ``x_hat``, ``sigma``, ``u_a`` and the filter states are what the last step left,
+        for reading: assigning them does not change the next step."""
         self.x_hat = np.zeros(4)
         self.sigma = np.zeros(4)
         self._s_ctl = np.zeros(4)
@@ -204,22 +214,28 @@ class L1Axis:
                          self._fuse(a, b, gain, fm[0], fm_b, fu[0], fu[1]))
 
     def _fuse(self, a, b, gain, fm_a, fm_b, fu_a, fu_b) -> np.ndarray:
-        """The linear part of one step as one matrix F: with the axis state
-        w = [x̂, z_m, z_u, σ̂, c, r] of the previous sample (c = the control law's input,
-        U σ̂ or σ̂; r the reference), F w = [x̂', z_m', z_u', K x̂', u'], where
+        """The linear part of one step as one matrix F (``_Discrete.fused``).
 
-        * x̂' = e^{A_m Δ} x̂ + Γ [r, u + σ̂₁, σ̂₂] (step 1), u = −c_m z_m − c_u z_u the
-          augmentation applied over the interval (without c_u z_u when matched-only);
-        * z_m' = A_fm z_m + b_fm c₁, z_u' = A_fu z_u + B_fu c₂ (step 3's filters, advanced
-          by the previous sample's input);
-        * K x̂' the predictor's share of σ̂' = clamp(K (x̂' − x)) (step 2), so that a step is
-          F w, K x, the clamp and U σ̂': four products instead of ten;
-        * u' = −c_m z_m' − c_u z_u', the new output.
+        Let w = [x̂, z_m, z_u, σ̂, c, r] be what the previous sample left: the prediction,
+        the two filters' states, σ̂, the control law's input c (U σ̂ bias-free, else σ̂) and
+        the reference. Steps 1–3 of the module doc over one interval are then:
 
-        Only the clamp is not linear: everything else of :meth:`step` is in F, built once
-        per interval with the rest of :class:`_Discrete`."""
+        * x̂' = e^{A_m Δ} x̂ + ``b`` [r, u + σ̂₁, σ̂₂], where ``b`` = ∫₀^Δ e^{A_m τ}dτ [B_r B_m
+          B_um] and u is the augmentation applied over the interval. u is the output of the
+          previous sample, u = −c_m z_m − c_u z_u (without c_u z_u when matched-only), a
+          linear function of w; this is why u itself is not part of w;
+        * z_m' = A_fm z_m + b_fm c₁ and z_u' = A_fu z_u + B_fu c₂: step 3's filters,
+          advanced by the previous sample's input;
+        * σ̂' = clamp(K x̂' − K x), with K the adaptation gain of the interval;
+        * c' = U σ̂' (or σ̂'), and u' = −c_m z_m' − c_u z_u', the new output.
+
+        F maps w to [x̂', z_m', z_u', K x̂', u']: every term that is linear in w, the
+        output included. What is left for :meth:`step` is K x, the clamp, U σ̂' and the new
+        w: three products a step (two without the bias-free input), where
+        :meth:`_step_unfused` forms ten. F is built once per interval, with the rest of
+        :class:`_Discrete`; the matched-only choice is built into it."""
         n, nm, nu = a.shape[0], fm_a.shape[0], fu_a.shape[0]
-        mo = 0.0 if self.matched_only else 1.0
+        mo = 0.0 if self._matched_only else 1.0
         iz_m, iz_u, i_s, i_c, i_r = n, n + nm, n + nm + nu, n + nm + nu + 4, n + nm + nu + 8
         z_rows = n + nm + nu
         f = np.zeros((z_rows + n + 1, i_r + 1))
