@@ -64,3 +64,12 @@ def test_the_summary_gives_each_nodes_median_and_range_and_the_runs_that_met_eve
     assert rows[0] == '### 500 Hz over 3 runs: every target met in 2'
     l1 = next(row for row in rows if row.startswith('| l1_node'))
     assert l1.startswith('| l1_node | 24.0 | 20.0 – 27.0 | ')
+
+
+def test_a_run_of_some_nodes_is_judged_on_those_alone():
+    r = _run()
+    del r['accel_estimator_node'], r['feedforward_node']
+    r['l1_node']['core_pct'] = 26.0
+    assert realclock.missed_targets(500.0, r) == ['l1_node 26.0 % of a core > 25']
+    assert [row.split(' |')[0] for row in realclock._summary(500.0, [r])[4:]] == [
+        '| l1_node', '| echo']

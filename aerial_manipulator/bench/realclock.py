@@ -36,8 +36,11 @@ CPU over them and how many runs met every target.
 First, per core (L1, complementary filter, feedforward with its servo estimator): the time
 per update on an exact 2 ms grid and on jittered stamps, same run (``--core``: only that).
 
+``--nodes`` runs only the nodes named (the others' processes are not started): the cost of
+one node on a host not also running the other two.
+
 ``python -m aerial_manipulator.bench.realclock [--rate 500 100] [--seconds 20] [--repeat 1]
-[--core]``
+[--nodes NODE ...] [--core]``
 """
 from __future__ import annotations
 
@@ -177,6 +180,11 @@ def _stamp_ns(data: bytes) -> int:
     return sec * 1_000_000_000 + nsec
 
 
+def _measured(r: dict) -> list[str]:
+    """The nodes run ``r`` measured (``--nodes``), in :data:`NODES` order."""
+    return [n for n in NODES if n in r]
+
+
 def _probe(seconds: float, pids: dict[str, int], vehicle) -> dict:
     """Receive the answers until the vehicle stops; the window's figures per answer topic."""
     import rclpy
@@ -235,6 +243,8 @@ def _probe(seconds: float, pids: dict[str, int], vehicle) -> dict:
            # the benchmark's processes (nodes, echo, vehicle, this probe), % of the machine
            'bench_pct': 100.0 * ours / (window * (os.cpu_count() or 1))}
     for topic, who in ANSWERS.items():
+        if who not in pids:
+            continue
         lat = np.array([(r - s) * 1e-6 for r, s in rx[topic] if s in ticks])
         answered = len({s for _, s in rx[topic] if s in ticks})
         cpu = cpu1[who] - cpu0[who]
@@ -246,12 +256,13 @@ def _probe(seconds: float, pids: dict[str, int], vehicle) -> dict:
     return out
 
 
-def run_rate(rate_hz: float, seconds: float, log_dir: Path) -> dict:
-    """One measurement at ``rate_hz`` (module doc)."""
+def run_rate(rate_hz: float, seconds: float, log_dir: Path, nodes=NODES) -> dict:
+    """One measurement at ``rate_hz`` (module doc) of ``nodes`` (a subset of
+    :data:`NODES`)."""
     from aerial_manipulator.harness.procs import ProcessGroup
     me = [sys.executable, os.path.abspath(__file__)]
     with ProcessGroup(log_dir) as group:
-        for name in NODES:
+        for name in nodes:
             group.start(name)
         kids = {}
         for role, args in (('echo', ['--echo']),
@@ -321,7 +332,7 @@ def missed_targets(rate_hz: float, r: dict) -> list[str]:
     """The issue's targets (module doc) that run ``r`` at ``rate_hz`` misses, each named with
     its figure; answers and CPU are targets at 500 Hz, the latency ratios at every rate."""
     echo, out = r['echo'], []
-    for who in NODES:
+    for who in _measured(r):
         n = r[who]
         if rate_hz == 500.0 and n['answers_per_s'] < MIN_ANSWERS_500:
             out.append(f"{who} answers {n['answers_per_s']:.1f}/s < {MIN_ANSWERS_500:g}")
@@ -346,14 +357,14 @@ def _table(rate_hz: float, r: dict) -> list[str]:
             'targets: ' + ('all met' if not missed else 'missed: ' + '; '.join(missed)), '',
             '| node | CPU per tick (ms) | % of one core | answers/s | latency median (ms) | '
             'p99 (ms) | median / echo | p99 / echo |', '|---|---:|---:|---:|---:|---:|---:|---:|']
-    for who in (*NODES, 'echo'):
+    for who in (*_measured(r), 'echo'):
         n = r[who]
         rows.append(f"| {who} | {n['cpu_ms_per_tick']:.3f} | {n['core_pct']:.1f} | "
                     f"{n['answers_per_s']:.1f} | {n['median_ms']:.2f} | {n['p99_ms']:.2f} | "
                     f"{n['median_ms'] / echo['median_ms']:.2f} | "
                     f"{n['p99_ms'] / echo['p99_ms']:.2f} |")
     rows.append('')
-    for who in NODES:
+    for who in _measured(r):
         d = next((v for k, v in r['diagnostics'].items() if who in k), {})
         ev = {k[6:]: v for k, v in d.items() if k.startswith('event.')}
         rows.append(f"{who} /diagnostics events (whole run): "
@@ -368,7 +379,7 @@ def _summary(rate_hz: float, runs: list[dict]) -> list[str]:
     rows = [f'### {rate_hz:g} Hz over {len(runs)} runs: every target met in {met}', '',
             '| node | % of one core: median | min – max | × echo (median) |',
             '|---|---:|---:|---:|']
-    for who in (*NODES, 'echo'):
+    for who in (*_measured(runs[0]), 'echo'):
         pct = np.array([r[who]['core_pct'] for r in runs])
         with np.errstate(divide='ignore', invalid='ignore'):   # an echo that never ran: inf
             ratio = np.array([r[who]['core_pct'] for r in runs]) / np.array(
@@ -382,6 +393,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog='bench.realclock', description=__doc__.split('\n')[0])
     ap.add_argument('--rate', type=float, nargs='+', default=[500.0, 100.0])
     ap.add_argument('--seconds', type=float, default=20.0)
+    ap.add_argument('--nodes', nargs='+', choices=NODES, default=list(NODES),
+                    help='the nodes to run (default all three; fewer: less contention)')
     ap.add_argument('--repeat', type=int, default=1,
                     help='windows per rate; then each node\'s median and range over them')
     ap.add_argument('--core', action='store_true',
@@ -404,7 +417,8 @@ def main(argv=None) -> int:
         for rate in args.rate:
             runs = []
             for k in range(max(args.repeat, 1)):
-                runs.append(run_rate(rate, args.seconds, Path(tmp) / f'{rate:g}_{k}'))
+                runs.append(run_rate(rate, args.seconds, Path(tmp) / f'{rate:g}_{k}',
+                                     tuple(n for n in NODES if n in args.nodes)))
                 print('\n'.join(_table(rate, runs[-1])), flush=True)
                 print(flush=True)
             if len(runs) > 1:
