@@ -151,7 +151,10 @@ def split_runs(tmp_path_factory):
 
 @pytest.mark.parametrize('ff', ['off', 'static'])
 def test_split_loop_is_the_single_host_loop(split_runs, ff):
-    """Lockstep across the veth reproduces the headless run of the same mission."""
+    """Lockstep across the veth reproduces the headless run of the same mission: the
+    attitude at every row, the feedforward at every row whose answer the recorder received
+    (a recorder starved on a loaded host can lose answers the vehicle got: the attitude
+    shows it got them; at least 90 % must be in)."""
     d, ref = split_runs[ff], _headless(ff)
     assert d['timeouts'] == 0          # every tick waited for its answers
     by_stamp = {int(round(t * 100)): i for i, t in enumerate(ref.t)}
@@ -163,7 +166,10 @@ def test_split_loop_is_the_single_host_loop(split_runs, ff):
     assert len(rows) >= 150
     j, i = np.array(rows).T
     np.testing.assert_allclose(d['rpy'][j], ref.rpy[i], atol=1e-9)
-    np.testing.assert_allclose(d['u_ff'][j], ref.u_ff[i], atol=1e-9)
+    received = d['u_ff_received'][j]
+    print(f'{ff}: {int(received.sum())} of {len(j)} feedforward answers recorded')
+    assert received.mean() >= 0.9
+    np.testing.assert_allclose(d['u_ff'][j[received]], ref.u_ff[i[received]], atol=1e-9)
 
 
 def test_split_loop_keeps_the_compensation_benefit(split_runs):

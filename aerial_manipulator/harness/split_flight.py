@@ -246,8 +246,14 @@ def _write_result(out_dir: Path, f: SplitFlight, tap, sigma: dict, diag: dict,
     sc = mission_scenario(f.mission, duration_s=f.duration_s, payload_kg=f.payload_kg)
     traj = tap.trajectory(f.name, sc.hold, sc.metric_window_s, until_s=f.end_s)
     sig = np.array([sigma.get(int(round(t * 1e9)), math.nan) for t in traj.t])
+    # which of the rows' answers the recorder received (the others read 0 in u_ff / u_l1): a
+    # reliable writer keeps 10 samples, so a recorder stalled longer than that on a loaded
+    # host loses some for good, though the vehicle got them
+    got = {t: np.array([int(round(s * 1e9)) in tap.data[t] for s in traj.t], dtype=bool)
+           for t in ('control/feedforward', 'control/l1')}
     np.savez(out_dir / 'trajectory.npz', t=traj.t, rpy=traj.rpy, rpy_ref=traj.rpy_ref,
-             u_ff=traj.u_ff, u_l1=traj.u_l1, sigma_hat=sig, position=traj.position)
+             u_ff=traj.u_ff, u_l1=traj.u_l1, sigma_hat=sig, position=traj.position,
+             u_ff_received=got['control/feedforward'], u_l1_received=got['control/l1'])
     lo, hi = traj.window
     m = (traj.t >= lo) & (traj.t <= hi) & np.isfinite(sig)
     in_window = bool(np.any((traj.t >= lo) & (traj.t <= hi)))
