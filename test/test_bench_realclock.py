@@ -9,7 +9,8 @@ from aerial_manipulator.bench import realclock
 
 def _run(**over) -> dict:
     """A run that meets every target at 500 Hz; ``over``: node → figures to change."""
-    node = {'answers_per_s': 500.0, 'median_ms': 1.0, 'p99_ms': 3.0, 'core_pct': 20.0}
+    node = {'answers_per_s': 500.0, 'median_ms': 1.0, 'p99_ms': 3.0, 'core_pct': 20.0,
+            'cpu_ms_per_tick': 0.4}
     r = {who: dict(node) for who in (*realclock.NODES, 'echo')}
     r['echo'].update(median_ms=1.0, p99_ms=2.0, core_pct=30.0)
     for who, fig in over.items():
@@ -73,3 +74,14 @@ def test_a_run_of_some_nodes_is_judged_on_those_alone():
     assert realclock.missed_targets(500.0, r) == ['l1_node 26.0 % of a core > 25']
     assert [row.split(' |')[0] for row in realclock._summary(500.0, [r])[4:]] == [
         '| l1_node', '| echo']
+
+
+def test_the_run_header_gives_the_host_and_the_instruments_own_cost():
+    r = _run()
+    r['diagnostics'] = {}
+    r.update(ticks=7500, window_s=15.0, host_busy_pct=93.0, host_steal_pct=1.0, bench_pct=92.0,
+             instrument_pct={'vehicle': 20.4, 'probe': 33.0})
+    head = realclock._table(500.0, r)[0]
+    assert head.startswith('### 500 Hz: 7500 ticks in 15.0 s (500.0/s)')
+    assert head.endswith("host 93 % busy (this benchmark's processes 92 %), steal 1 %; "
+                         'vehicle 20 % of a core; probe 33 % of a core')

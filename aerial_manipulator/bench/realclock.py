@@ -26,10 +26,11 @@ floor of the same run. Targets (issue 16): at 500 Hz ≥ 499 answers/s per node,
 
 Each run also prints how busy the host was over the window (all processes, % of the whole
 machine, from /proc/stat), the share of it the benchmark's own processes took (the nodes,
-the echo, the vehicle and the probe, from /proc/<pid>/stat) and the CPU time the hypervisor
-took from this guest (steal): on a
-shared host the same node costs more CPU per tick when the host is contended (cold caches,
-preemption), the echo floor alike; then each target is checked and the run says which are
+the echo, the vehicle and the probe, from /proc/<pid>/stat), the CPU time the hypervisor
+took from this guest (steal) and the vehicle's and the probe's own cost (% of one core: the
+instrument's share, which a real vehicle on its own processor does not take from the
+ground's cores): on a shared host the same node costs more CPU per tick when the host is
+contended (cold caches, preemption), the echo floor alike; then each target is checked and the run says which are
 met. ``--repeat N`` runs N windows per rate and ends with each node's median and range of
 CPU over them and how many runs met every target.
 
@@ -241,7 +242,10 @@ def _probe(seconds: float, pids: dict[str, int], vehicle) -> dict:
            'host_busy_pct': 100.0 * busy / max(total, 1),
            'host_steal_pct': 100.0 * steal / max(total, 1),
            # the benchmark's processes (nodes, echo, vehicle, this probe), % of the machine
-           'bench_pct': 100.0 * ours / (window * (os.cpu_count() or 1))}
+           'bench_pct': 100.0 * ours / (window * (os.cpu_count() or 1)),
+           # the instrument itself, % of one core: what a real vehicle does not cost the host
+           'instrument_pct': {n: 100.0 * (cpu1[n] - cpu0[n]) / window
+                              for n in ('vehicle', 'probe') if n in pids}}
     for topic, who in ANSWERS.items():
         if who not in pids:
             continue
@@ -352,7 +356,9 @@ def _table(rate_hz: float, r: dict) -> list[str]:
     rows = [f"### {rate_hz:g} Hz: {r['ticks']} ticks in {r['window_s']:.1f} s "
             f"({r['ticks'] / r['window_s']:.1f}/s); echo floor median {echo['median_ms']:.2f} ms,"
             f" p99 {echo['p99_ms']:.2f} ms; host {r['host_busy_pct']:.0f} % busy (this "
-            f"benchmark's processes {r['bench_pct']:.0f} %), steal {r['host_steal_pct']:.0f} %",
+            f"benchmark's processes {r['bench_pct']:.0f} %), steal {r['host_steal_pct']:.0f} %"
+            + ''.join(f"; {who} {pct:.0f} % of a core"
+                      for who, pct in r.get('instrument_pct', {}).items()),
             '',
             'targets: ' + ('all met' if not missed else 'missed: ' + '; '.join(missed)), '',
             '| node | CPU per tick (ms) | % of one core | answers/s | latency median (ms) | '
