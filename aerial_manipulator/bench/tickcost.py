@@ -52,7 +52,7 @@ WARMUP_S = 3.0
 
 
 class _TimedWaitSet:
-    """A WaitSet whose ``wait`` and ``clear_entities`` (the start of a refill) are timed."""
+    """A WaitSet whose ``wait`` is timed (into ``wait``); everything else is the real one's."""
 
     def __init__(self, real, cpu: dict) -> None:
         self._real, self._cpu = real, cpu
@@ -70,8 +70,9 @@ class _TimedWaitSet:
 
 class PhaseTimedExecutor(LeanExecutor):
     """LeanExecutor that adds the spinning thread's CPU time (ns) per phase into
-    :attr:`cpu` (keys :data:`PHASES`, ``spin``, ``publish``, ``topic.<name>``), counts takes
-    (``takes``, ``empty_takes``, ``topic.<name>``: messages taken) and keeps each ``spin_once``'s CPU in :attr:`spins` while
+    :attr:`cpu` (keys :data:`PHASES`, ``spin``, ``publish``, ``topic.<name>``), counts
+    takes in :attr:`counts` (``takes``, ``empty_takes``; ``topic.<name>``: messages taken
+    into its callback) and keeps each ``spin_once``'s CPU in :attr:`spins` while
     :attr:`recording`."""
 
     def __init__(self, *, context=None) -> None:
@@ -216,8 +217,8 @@ def measure(node_name: str, rate_hz: float, seconds: float, log_dir: Path) -> di
     cls, topic, reliability = NODES[node_name]
     realclock = [sys.executable, '-m', 'aerial_manipulator.bench.realclock']
     kids = {}
-    for role, argv in (('reader', [sys.executable, '-m', 'aerial_manipulator.bench.tickcost', '--reader', topic,
-                                   reliability]),
+    reader = [sys.executable, '-m', 'aerial_manipulator.bench.tickcost', '--reader']
+    for role, argv in (('reader', reader + [topic, reliability]),
                        ('echo', realclock + ['--echo'])):
         log = open(log_dir / f'{role}.log', 'wb')  # noqa: SIM115 - the child's
         kids[role] = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
