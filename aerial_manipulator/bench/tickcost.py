@@ -13,14 +13,18 @@ Per tick (CPU time over the window / the ``imu`` samples the node took in it):
 * the spinning thread (``time.thread_time_ns`` around each part of a ``spin_once``):
   ``wait`` (inside ``rcl_wait``), ``fill`` (refilling the wait set), ``take`` (rcl takes,
   the empty one that ends each subscription's queue included), ``callbacks`` (the node's
-  subscription callbacks, their own and what they call), of which ``publish`` (the node's
-  publishers), and ``executor`` (the rest of ``spin_once``: dispatch, bookkeeping);
-* the process' other threads (Fast DDS' receive and event threads), from /proc/self/task;
+  subscription callbacks, their own work and what they call), of which ``publish`` (the
+  node's publishing from them), ``other_callbacks`` (timers: ``/diagnostics``, the matcher's
+  timeouts, the follow checks; QoS events) and ``executor`` (the rest of ``spin_once``:
+  dispatch, the plan, the rare parameter request, and the instrument's bookkeeping);
+* the same thread outside ``spin_once`` (this benchmark's loop);
+* the process' other threads (Fast DDS' receive and event threads), from
+  /proc/self/task/*/schedstat;
 * the echo's whole process, from /proc: the floor of an rclpy node on the same host, then.
 
-Then the callbacks' CPU per topic, and the median and p99 of the spinning thread's CPU per
-``spin_once``. The instrumentation's own cost (two clock reads around each timed part) is in
-the figures; it is small against the parts (0.1–0.2 µs a read).
+The parts add up to the process. Then the subscription callbacks' CPU per topic, and the
+median and p99 of the spinning thread's CPU per ``spin_once``. The instrumentation's own
+cost (two clock reads around each timed part, ~0.1–0.2 µs a read) is in the figures.
 
 ``python -m aerial_manipulator.bench.tickcost [--node l1_node] [--rate 500] [--seconds 10]``
 """
@@ -28,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -37,7 +42,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aerial_manipulator.runtime.executor import LeanExecutor
+from aerial_manipulator.runtime.executor import MAX_TAKES, LeanExecutor
 
 #: Node → (its class, as module:attribute; the answer topic; the answer's reliability).
 NODES = {
@@ -47,20 +52,23 @@ NODES = {
     'accel_estimator_node': ('aerial_manipulator.nodes.accel_estimator_node:'
                              'AccelEstimatorNode', 'angular_acceleration', 'best_effort'),
 }
-PHASES = ('wait', 'fill', 'take', 'callbacks', 'executor')
+#: The spinning thread's parts of a ``spin_once`` (module doc), in report order.
+PHASES = ('wait', 'fill', 'take', 'callbacks', 'other_callbacks', 'executor')
 WARMUP_S = 3.0
 
 
 class _TimedWaitSet:
-    """A WaitSet whose ``wait`` is timed (into ``wait``); everything else is the real one's."""
+    """A WaitSet whose ``wait`` is timed (into ``cpu['wait']``) and counted (``waits``);
+    everything else is the real one's."""
 
-    def __init__(self, real, cpu: dict) -> None:
-        self._real, self._cpu = real, cpu
+    def __init__(self, real, cpu: dict, counts: dict) -> None:
+        self._real, self._cpu, self._counts = real, cpu, counts
 
     def __getattr__(self, name):
         return getattr(self._real, name)
 
     def wait(self, timeout_ns: int):
+        self._counts['waits'] += 1
         t0 = time.thread_time_ns()
         try:
             return self._real.wait(timeout_ns)
@@ -70,25 +78,36 @@ class _TimedWaitSet:
 
 class PhaseTimedExecutor(LeanExecutor):
     """LeanExecutor that adds the spinning thread's CPU time (ns) per phase into
-    :attr:`cpu` (keys :data:`PHASES`, ``spin``, ``publish``, ``topic.<name>``), counts
-    takes in :attr:`counts` (``takes``, ``empty_takes``; ``topic.<name>``: messages taken
-    into its callback) and keeps each ``spin_once``'s CPU in :attr:`spins` while
-    :attr:`recording`."""
+    :attr:`cpu` (keys :data:`PHASES`; ``spin``, the whole of every ``spin_once``;
+    ``publish``, the node's publishing inside its subscription callbacks; ``topic.<name>``,
+    each topic's callbacks), counts in :attr:`counts` (``takes``, ``empty_takes``, ``waits``,
+    ``fallback_spins``: a ``spin_once`` that went to rclpy's own implementation, untimed;
+    ``topic.<name>``: messages taken into its callback) and keeps each ``spin_once``'s CPU in
+    :attr:`spins` while :attr:`recording`.
+
+    ``other_callbacks`` are the timers', guard conditions' and QoS events' (``/diagnostics``,
+    the nodes' follow and matcher timers); ``executor`` is what no timed part took: dispatch,
+    the plan, the services' rare requests and this class' own bookkeeping."""
 
     def __init__(self, *, context=None) -> None:
         super().__init__(context=context)
         self.cpu: dict[str, int] = dict.fromkeys((*PHASES, 'spin', 'publish'), 0)
-        self.counts = {'takes': 0, 'empty_takes': 0}
+        self.counts = dict.fromkeys(('takes', 'empty_takes', 'waits', 'fallback_spins'), 0)
         self.spins: list[int] = []
         self.recording = True
-        self._topics: dict[int, str] = {}
+        self._topics: dict = {}          # subscription → its topic (one read per entity)
+        self._in_subscription = False    # a subscription's callback is running
 
     def time_publishers(self, node) -> None:
-        """Time every ``publish`` of ``node``'s publishers (into ``publish``)."""
+        """Time every ``publish`` of ``node``'s publishers made inside a subscription
+        callback (into ``publish``)."""
         for pub in node.publishers:
             real = pub.publish
 
             def timed(msg, _real=real) -> None:
+                if not self._in_subscription:
+                    _real(msg)
+                    return
                 t0 = time.thread_time_ns()
                 try:
                     _real(msg)
@@ -108,6 +127,7 @@ class PhaseTimedExecutor(LeanExecutor):
         return self.counts.get(f'topic.{topic}', 0)
 
     def spin_once(self, timeout_sec: float | None = None) -> None:
+        waits = self.counts['waits']
         t0 = time.thread_time_ns()
         try:
             super().spin_once(timeout_sec)
@@ -116,13 +136,14 @@ class PhaseTimedExecutor(LeanExecutor):
             self.cpu['spin'] += spent
             if self.recording:
                 self.spins.append(spent)
-            # the executor's own share: what no timed part took
-            self.cpu['executor'] = self.cpu['spin'] - sum(self.cpu[p] for p in PHASES[:4])
+            if self.counts['waits'] == waits and not self._is_shutdown:
+                self.counts['fallback_spins'] += 1
+            self.cpu['executor'] = self.cpu['spin'] - sum(self.cpu[p] for p in PHASES[:-1])
 
     def _current_plan(self, nodes):
         plan = super()._current_plan(nodes)
         if not isinstance(plan.wait_set, _TimedWaitSet):
-            plan.wait_set = _TimedWaitSet(plan.wait_set, self.cpu)
+            plan.wait_set = _TimedWaitSet(plan.wait_set, self.cpu, self.counts)
             fill = plan.fill
 
             def timed_fill(with_services, _fill=fill) -> None:
@@ -135,21 +156,39 @@ class PhaseTimedExecutor(LeanExecutor):
         return plan
 
     def _topic(self, sub) -> str:
-        name = self._topics.get(id(sub))
+        name = self._topics.get(sub)
         if name is None:
             try:
                 name = sub.topic_name.lstrip('/')
             except Exception:   # destroyed by a callback earlier in this pass
                 name = '?'
-            self._topics[id(sub)] = name
+            self._topics[sub] = name
         return name
+
+    def _run(self, callback, *args) -> None:
+        """LeanExecutor's, timed: a subscription's callback (from :meth:`_take_all`) into
+        ``callbacks``, any other into ``other_callbacks``."""
+        t0 = time.thread_time_ns()
+        try:
+            super()._run(callback, *args)
+        finally:
+            if not self._in_subscription:
+                self.cpu['other_callbacks'] += time.thread_time_ns() - t0
+
+    def _run_waitable(self, waitable) -> None:
+        t0 = time.thread_time_ns()
+        try:
+            super()._run_waitable(waitable)
+        finally:
+            self.cpu['other_callbacks'] += time.thread_time_ns() - t0
 
     def _take_all(self, sub) -> bool:
         """LeanExecutor's, timed: each take apart from the callback it feeds."""
         message_only = sub._callback_type is sub.CallbackType.MessageOnly
         handle, msg_type, raw = sub.handle, sub.msg_type, sub.raw
-        cpu, counts, topic = self.cpu, self.counts, self._topic(sub)
-        for n in range(50):
+        cpu, counts = self.cpu, self.counts
+        key = f'topic.{self._topic(sub)}'
+        for n in range(MAX_TAKES):
             t0 = time.thread_time_ns()
             taken = handle.take_message(msg_type, raw)
             t1 = time.thread_time_ns()
@@ -158,31 +197,34 @@ class PhaseTimedExecutor(LeanExecutor):
             if taken is None:
                 counts['empty_takes'] += 1
                 return n > 0
-            if message_only:
-                self._run(sub.callback, taken[0])
-            else:
-                self._run(sub.callback, *taken)
-            spent = time.thread_time_ns() - t1
+            self._in_subscription = True
+            try:
+                if message_only:
+                    self._run(sub.callback, taken[0])
+                else:
+                    self._run(sub.callback, *taken)
+            finally:
+                self._in_subscription = False
+                spent = time.thread_time_ns() - t1
             cpu['callbacks'] += spent
-            key = f'topic.{topic}'
             cpu[key] = cpu.get(key, 0) + spent
             counts[key] = counts.get(key, 0) + 1
         return True
 
 
 def _thread_cpu_ns(exclude: int) -> int:
-    """CPU time (ns) of this process' threads other than native id ``exclude``."""
-    total, tick = 0, os.sysconf('SC_CLK_TCK')
+    """CPU time (ns, from schedstat) of this process' threads other than native id
+    ``exclude``."""
+    total = 0
     for tid in os.listdir('/proc/self/task'):
         if int(tid) == exclude:
             continue
         try:
-            with open(f'/proc/self/task/{tid}/stat') as f:
-                fields = f.read().rsplit(')', 1)[1].split()
+            with open(f'/proc/self/task/{tid}/schedstat') as f:
+                total += int(f.read().split()[0])
         except OSError:   # the thread ended
             continue
-        total += int(fields[11]) + int(fields[12])
-    return total * 1_000_000_000 // tick
+    return total
 
 
 def run_reader(topic: str, reliability: str) -> int:
@@ -199,8 +241,10 @@ def run_reader(topic: str, reliability: str) -> int:
                              QoSProfile(depth=10, reliability=rel), raw=True)
     try:
         rclpy.spin(node)
-    except (KeyboardInterrupt, Exception):
+    except KeyboardInterrupt:
         pass
+    except Exception as exc:   # the parent reads it in reader.log
+        print(f'bench.tickcost --reader: {type(exc).__name__}: {exc}', file=sys.stderr)
     rclpy.try_shutdown()
     return 0
 
@@ -210,33 +254,38 @@ def _load(path: str):
     return getattr(__import__(module, fromlist=[attr]), attr)
 
 
+def _start(argv: list[str], log_path: Path) -> subprocess.Popen:
+    with open(log_path, 'wb') as log:   # the child keeps its own descriptor
+        return subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, start_new_session=True)
+
+
+def _answer_readers(node, topic: str) -> int:
+    return sum(p.get_subscription_count() for p in node.publishers
+               if p.topic_name.lstrip('/') == topic)
+
+
 def measure(node_name: str, rate_hz: float, seconds: float, log_dir: Path) -> dict:
-    """One window (module doc); returns the figures as a dict."""
+    """One window (module doc); returns the figures as a dict. Every child is stopped and
+    the node destroyed whatever fails; the children's logs are in ``log_dir``."""
     import rclpy
     from aerial_manipulator.bench.realclock import _cpu_s
     cls, topic, reliability = NODES[node_name]
     realclock = [sys.executable, '-m', 'aerial_manipulator.bench.realclock']
-    kids = {}
     reader = [sys.executable, '-m', 'aerial_manipulator.bench.tickcost', '--reader']
-    for role, argv in (('reader', reader + [topic, reliability]),
-                       ('echo', realclock + ['--echo'])):
-        log = open(log_dir / f'{role}.log', 'wb')  # noqa: SIM115 - the child's
-        kids[role] = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
-                                      stdin=subprocess.DEVNULL, start_new_session=True)
-        log.close()
-    rclpy.init()
+    kids: dict[str, subprocess.Popen] = {}
+    node = ex = None
     try:
+        kids['reader'] = _start(reader + [topic, reliability], log_dir / 'reader.log')
+        kids['echo'] = _start(realclock + ['--echo'], log_dir / 'echo.log')
+        rclpy.init()
         node = _load(cls)()
         ex = PhaseTimedExecutor()
         ex.add_node(node)
         ex.time_publishers(node)
-        log = open(log_dir / 'vehicle.log', 'wb')  # noqa: SIM115 - the child's
-        kids['vehicle'] = subprocess.Popen(
-            realclock + ['--vehicle', '--rate', str(rate_hz), '--seconds',
-                         str(seconds + WARMUP_S + 3.0)],
-            stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            start_new_session=True)
-        log.close()
+        kids['vehicle'] = _start(realclock + ['--vehicle', '--rate', str(rate_hz), '--seconds',
+                                              str(seconds + WARMUP_S + 3.0)],
+                                 log_dir / 'vehicle.log')
         main_tid = threading.get_native_id()
         ex.recording = False
         first = None
@@ -249,28 +298,32 @@ def measure(node_name: str, rate_hz: float, seconds: float, log_dir: Path) -> di
         else:
             raise RuntimeError(f'the vehicle stopped before {node_name} took its first imu '
                                f'sample (logs in {log_dir})')
-        if not any(p.get_subscription_count() for p in node.publishers
-                   if p.topic_name.lstrip('/') == topic):
+        if not _answer_readers(node, topic):
             raise RuntimeError(f'the reader of {topic} did not match within the warm-up '
                                f'(logs in {log_dir})')
         ex.reset()
         ex.recording = True
-        t0, other0, echo0 = time.monotonic(), _thread_cpu_ns(main_tid), _cpu_s(kids['echo'].pid)
+        t0, main0 = time.monotonic(), time.thread_time_ns()
+        other0, echo0 = _thread_cpu_ns(main_tid), _cpu_s(kids['echo'].pid)
         while time.monotonic() - t0 < seconds:
             if kids['vehicle'].poll() is not None:
                 raise RuntimeError(f'the vehicle stopped inside the window (logs in {log_dir})')
             ex.spin_once(timeout_sec=0.05)
+        main = time.thread_time_ns() - main0
         window = time.monotonic() - t0
         other = _thread_cpu_ns(main_tid) - other0
         echo = _cpu_s(kids['echo'].pid) - echo0
-        ticks = ex.samples('imu')
-        readers = sum(p.get_subscription_count() for p in node.publishers
-                      if p.topic_name.lstrip('/') == topic)
-        cpu, spins = dict(ex.cpu), np.array(ex.spins, dtype=float)
-        counts = dict(ex.counts)
-        ex.shutdown()
-        node.destroy_node()
+        readers = _answer_readers(node, topic)
+        result = {'node': node_name, 'rate_hz': rate_hz, 'window_s': window,
+                  'ticks': ex.samples('imu'), 'cpu_ns': dict(ex.cpu), 'main_ns': main,
+                  'other_threads_ns': other, 'echo_ns': int(echo * 1e9),
+                  'counts': dict(ex.counts), 'spins_ns': np.array(ex.spins, dtype=float),
+                  'answer': topic, 'readers': readers}
     finally:
+        if ex is not None:
+            ex.shutdown()
+        if node is not None:
+            node.destroy_node()
         rclpy.try_shutdown()
         for k in kids.values():
             k.terminate()
@@ -279,35 +332,45 @@ def measure(node_name: str, rate_hz: float, seconds: float, log_dir: Path) -> di
             except subprocess.TimeoutExpired:
                 k.kill()
                 k.wait()
-    return {'node': node_name, 'rate_hz': rate_hz, 'window_s': window, 'ticks': ticks,
-            'cpu_ns': cpu, 'other_threads_ns': other, 'echo_ns': int(echo * 1e9),
-            'counts': counts, 'spins_ns': spins, 'answer': topic, 'readers': readers}
+    return result
+
+
+#: Report rows: (label, key of the parts in :func:`report`).
+_ROWS = (('wait (`rcl_wait`)', 'wait'), ('wait-set refill', 'fill'),
+         ('takes (the empty one ending each queue included)', 'take'),
+         ('subscription callbacks', 'callbacks'), ('  of which publishing', 'publish'),
+         ('timer and event callbacks', 'other_callbacks'),
+         ("the executor's rest (dispatch, plan, bookkeeping)", 'executor'),
+         ('the benchmark loop outside spin_once', 'loop'),
+         ("the process' other threads (Fast DDS)", 'other_threads'))
 
 
 def report(r: dict) -> list[str]:
-    """The window's figures as markdown (module doc)."""
+    """The window's figures as markdown (module doc): the parts of the process (all but
+    ``publishing``, which is inside the subscription callbacks) add up to its total."""
     ticks = max(r['ticks'], 1)
-    cpu = r['cpu_ns']
+    parts = dict(r['cpu_ns'], loop=r['main_ns'] - r['cpu_ns']['spin'],
+                 other_threads=r['other_threads_ns'])
+    total = r['main_ns'] + r['other_threads_ns']
     per_tick = lambda ns: ns / ticks / 1e3   # noqa: E731 - µs per tick
     pct = lambda ns: 100.0 * ns / (r['window_s'] * 1e9)   # noqa: E731 - % of one core
-    node_total = cpu['spin'] + r['other_threads_ns']
     rows = [f"### {r['node']} at {r['rate_hz']:g} Hz: {r['ticks']} ticks in "
-            f"{r['window_s']:.1f} s; the process {pct(node_total):.1f} % of a core, the echo "
-            f"{pct(r['echo_ns']):.1f} % ({node_total / max(r['echo_ns'], 1):.2f} × the echo); "
+            f"{r['window_s']:.1f} s; the process {pct(total):.1f} % of a core, the echo "
+            f"{pct(r['echo_ns']):.1f} % ({total / max(r['echo_ns'], 1):.2f} × the echo); "
             f"{r['answer']}: {r['readers']} reader(s)",
             '', '| part | µs per tick | % of one core | share of the process |',
             '|---|---:|---:|---:|']
-    parts = [(p, cpu[p]) for p in PHASES]
-    parts.insert(4, ('  of which publish', cpu['publish']))
-    parts.append(('other threads (Fast DDS)', r['other_threads_ns']))
-    for name, ns in parts:
-        rows.append(f'| {name} | {per_tick(ns):.1f} | {pct(ns):.1f} | '
-                    f'{100.0 * ns / max(node_total, 1):.0f} % |')
-    rows.append(f"| the echo's process | {per_tick(r['echo_ns']):.1f} | "
+    for label, key in _ROWS:
+        ns = parts[key]
+        rows.append(f'| {label} | {per_tick(ns):.1f} | {pct(ns):.1f} | '
+                    f'{100.0 * ns / max(total, 1):.0f} % |')
+    rows.append(f'| **the process** | **{per_tick(total):.1f}** | **{pct(total):.1f}** | '
+                '100 % |')
+    rows.append(f"| the echo's process, same window | {per_tick(r['echo_ns']):.1f} | "
                 f"{pct(r['echo_ns']):.1f} | |")
     rows.append('')
-    topics = sorted((k[6:], v) for k, v in cpu.items() if k.startswith('topic.') and v)
-    rows.append('callbacks by topic, µs per tick: ' + ', '.join(
+    topics = sorted((k[6:], v) for k, v in parts.items() if k.startswith('topic.') and v)
+    rows.append('subscription callbacks by topic, µs per tick: ' + ', '.join(
         f'{t} {per_tick(v):.1f}' for t, v in topics))
     n = r['counts']
     spins = r['spins_ns'] / 1e3
@@ -315,6 +378,9 @@ def report(r: dict) -> list[str]:
                 f" spin_once per tick {spins.size / ticks:.2f}, its CPU median "
                 f'{np.median(spins):.1f} µs, p99 {np.percentile(spins, 99):.1f} µs'
                 if spins.size else 'no spin_once in the window')
+    if n.get('fallback_spins'):
+        rows.append(f"{n['fallback_spins']} spin_once went to rclpy's own implementation "
+                    '(a task or a service client): their parts are in the executor row')
     return rows
 
 
@@ -333,9 +399,15 @@ def main(argv=None) -> int:
     from aerial_manipulator.dds import apply_dds_defaults
     from aerial_manipulator.harness.procs import reserved_domain
     apply_dds_defaults()
-    with reserved_domain(), tempfile.TemporaryDirectory(prefix='bench_tickcost_') as tmp:
-        print('\n'.join(report(measure(args.node, args.rate, args.seconds, Path(tmp)))),
-              flush=True)
+    log_dir = Path(tempfile.mkdtemp(prefix='bench_tickcost_'))
+    with reserved_domain():
+        try:
+            r = measure(args.node, args.rate, args.seconds, log_dir)
+        except RuntimeError as exc:   # the logs it names are kept
+            print(f'bench.tickcost: {exc}', file=sys.stderr)
+            return 1
+    shutil.rmtree(log_dir, ignore_errors=True)
+    print('\n'.join(report(r)), flush=True)
     return 0
 
 
