@@ -202,12 +202,15 @@ def test_pause_stops_answering_while_the_vehicle_runs_on(vehicle):
     sock.connect(vcf.address)
     try:
         echo = p.packet(p.Port.LINK, p.LinkChannel.ECHO, b'1')
+        assert _wait(lambda: backend.time_s() > 0.0)        # its loop has stepped once
         t0 = backend.time_s()
         vcf.pause(0.5)
         assert _ask(sock, echo, timeout_s=0.2) is None
         assert vcf.stats.lost_while_paused == 1
         assert _wait(lambda: not vcf.paused, 2.0)
         assert _ask(sock, echo) == echo
-        assert backend.time_s() - t0 > 0.45                 # sim time kept running
+        # the vehicle ran on through the pause (a frozen one stays at t0): at 1 × real time
+        # it is 0.5 s on once its thread has had the CPU to get there
+        assert _wait(lambda: backend.time_s() - t0 > 0.45, 5.0), backend.time_s() - t0
     finally:
         sock.close()

@@ -11,6 +11,7 @@ from rclpy.node import Node
 from std_srvs.srv import SetBool
 
 from aerial_manipulator.harness.procs import ProcessError, ProcessGroup, wait_until
+from aerial_manipulator.nodes.bridge_node import NO_ANSWER
 
 #: The ground nodes behind the bridge, in start order (``l1_node`` only when asked).
 GROUND_NODES = ('mocap_node', 'accel_estimator_node', 'feedforward_node', 'l1_node')
@@ -29,15 +30,23 @@ def ground_params(feedforward: str, l1: bool, l1_params: dict | None = None
     return out
 
 
-def arm(probe: Node, spin, group: ProcessGroup, on: bool = True) -> str:
+def arm(probe: Node, spin, group: ProcessGroup, on: bool = True, *, attempts: int = 3) -> str:
     """Arm (or disarm) through the bridge's ``arm`` service (the supervisor's arming
     request), spinning ``probe``'s executor with ``spin(dt)``; the bridge's reply message.
-    A refusal raises :class:`ProcessError` with the bridge's reason."""
+
+    A request the vehicle did not answer (``bridge_node.NO_ANSWER``) is sent again, ``attempts`` in
+    all, as a ground station does over a link that drops datagrams; a refusal with a reason
+    raises :class:`ProcessError` at once, and so does the last unanswered attempt."""
     client = probe.create_client(SetBool, 'arm')
     wait_until(client.service_is_ready, spin=spin, timeout_s=30.0, what='the arm service',
                group=group)
-    future = client.call_async(SetBool.Request(data=on))
-    wait_until(future.done, spin=spin, timeout_s=15.0, what='arming', group=group)
-    if not future.result().success:
-        raise ProcessError(f'arm({on}) refused: {future.result().message}')
-    return future.result().message
+    for attempt in range(1, attempts + 1):
+        future = client.call_async(SetBool.Request(data=on))
+        wait_until(future.done, spin=spin, timeout_s=15.0, what='arming', group=group)
+        reply = future.result()
+        if reply.success:
+            return reply.message
+        if reply.message != NO_ANSWER or attempt == attempts:
+            break
+    raise ProcessError(f'arm({on}) refused: {reply.message}'
+                       + (f' ({attempts} attempts)' if reply.message == NO_ANSWER else ''))

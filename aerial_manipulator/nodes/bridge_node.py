@@ -80,6 +80,9 @@ from aerial_manipulator.runtime.common import COMMAND_QOS, SENSOR_QOS, GraphNode
 from aerial_manipulator.runtime.params import NodeParams, param
 from aerial_manipulator.sim.failsafe import FailsafeParams
 
+#: ``arm``'s message when the supervisor did not answer the arming request within the link's
+#: wait: the datagram or its answer was lost, or the vehicle was late (worth asking again).
+NO_ANSWER = 'no answer from the vehicle'
 _VECTOR_TOPICS = {'attitude_ref': 'control/attitude_reference',
                   'rate_integral': 'control/rate_integral',
                   'attitude_integral': 'control/attitude_integral'}
@@ -374,7 +377,7 @@ class BridgeNode(GraphNode):
             self.guard.rearm()
         reply = self.link.request_arming(bool(request.data))
         if reply is None:
-            response.success, response.message = False, 'no answer from the vehicle'
+            response.success, response.message = False, NO_ANSWER
         else:
             response.success = reply[0] and reply[1] == bool(request.data)
             response.message = f'accepted={reply[0]} armed={reply[1]}'
