@@ -57,6 +57,15 @@ PHASES = ('wait', 'fill', 'take', 'callbacks', 'other_callbacks', 'executor')
 WARMUP_S = 3.0
 
 
+def _timed(cpu: dict, key: str, fn, *args):
+    """``fn(*args)``, its thread CPU time (ns) added to ``cpu[key]``, raise or return."""
+    t0 = time.thread_time_ns()
+    try:
+        return fn(*args)
+    finally:
+        cpu[key] += time.thread_time_ns() - t0
+
+
 class _TimedWaitSet:
     """A WaitSet whose ``wait`` is timed (into ``cpu['wait']``) and counted (``waits``);
     everything else is the real one's."""
@@ -69,11 +78,7 @@ class _TimedWaitSet:
 
     def wait(self, timeout_ns: int):
         self._counts['waits'] += 1
-        t0 = time.thread_time_ns()
-        try:
-            return self._real.wait(timeout_ns)
-        finally:
-            self._cpu['wait'] += time.thread_time_ns() - t0
+        return _timed(self._cpu, 'wait', self._real.wait, timeout_ns)
 
 
 class PhaseTimedExecutor(LeanExecutor):
@@ -105,14 +110,10 @@ class PhaseTimedExecutor(LeanExecutor):
             real = pub.publish
 
             def timed(msg, _real=real) -> None:
-                if not self._in_subscription:
+                if self._in_subscription:
+                    _timed(self.cpu, 'publish', _real, msg)
+                else:
                     _real(msg)
-                    return
-                t0 = time.thread_time_ns()
-                try:
-                    _real(msg)
-                finally:
-                    self.cpu['publish'] += time.thread_time_ns() - t0
             pub.publish = timed
 
     def reset(self) -> None:
@@ -145,14 +146,7 @@ class PhaseTimedExecutor(LeanExecutor):
         if not isinstance(plan.wait_set, _TimedWaitSet):
             plan.wait_set = _TimedWaitSet(plan.wait_set, self.cpu, self.counts)
             fill = plan.fill
-
-            def timed_fill(with_services, _fill=fill) -> None:
-                t0 = time.thread_time_ns()
-                try:
-                    _fill(with_services)
-                finally:
-                    self.cpu['fill'] += time.thread_time_ns() - t0
-            plan.fill = timed_fill
+            plan.fill = lambda with_services: _timed(self.cpu, 'fill', fill, with_services)
         return plan
 
     def _topic(self, sub) -> str:
@@ -176,11 +170,7 @@ class PhaseTimedExecutor(LeanExecutor):
                 self.cpu['other_callbacks'] += time.thread_time_ns() - t0
 
     def _run_waitable(self, waitable) -> None:
-        t0 = time.thread_time_ns()
-        try:
-            super()._run_waitable(waitable)
-        finally:
-            self.cpu['other_callbacks'] += time.thread_time_ns() - t0
+        _timed(self.cpu, 'other_callbacks', super()._run_waitable, waitable)
 
     def _take_all(self, sub) -> bool:
         """LeanExecutor's, timed: each take apart from the callback it feeds."""
