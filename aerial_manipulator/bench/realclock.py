@@ -30,8 +30,8 @@ the echo, the vehicle and the probe, from /proc/<pid>/stat), the CPU time the hy
 took from this guest (steal) and the vehicle's and the probe's own cost (% of one core: the
 instrument's share, which a real vehicle on its own processor does not take from the
 ground's cores): on a shared host the same node costs more CPU per tick when the host is
-contended (cold caches, preemption), the echo floor alike; then each target is checked and the run says which are
-met. ``--repeat N`` runs N windows per rate and ends with each node's median and range of
+contended (cold caches, preemption), the echo floor alike; then each target is checked
+and the run says which are met. ``--repeat N`` runs N windows per rate and ends with each node's median and range of
 CPU over them and how many runs met every target.
 
 First, per core (L1, complementary filter, feedforward with its servo estimator): the time
@@ -260,6 +260,26 @@ def _probe(seconds: float, pids: dict[str, int], vehicle) -> dict:
     return out
 
 
+def start_child(argv: list[str], log_path: Path) -> subprocess.Popen:
+    """Start one of the benchmark's own processes (vehicle, echo, reader) in its own session,
+    its output into ``log_path``."""
+    with open(log_path, 'wb') as log:   # the child keeps its own descriptor
+        return subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, start_new_session=True)
+
+
+def stop_children(kids) -> None:
+    """SIGTERM each of ``kids``, SIGKILL one still there after 10 s (stuck in rclpy's
+    shutdown: the window is in by then)."""
+    for k in kids:
+        k.terminate()
+        try:
+            k.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            k.kill()
+            k.wait()
+
+
 def run_rate(rate_hz: float, seconds: float, log_dir: Path, nodes=NODES) -> dict:
     """One measurement at ``rate_hz`` (module doc) of ``nodes`` (a subset of
     :data:`NODES`)."""
@@ -269,14 +289,11 @@ def run_rate(rate_hz: float, seconds: float, log_dir: Path, nodes=NODES) -> dict
         for name in nodes:
             group.start(name)
         kids = {}
-        for role, args in (('echo', ['--echo']),
-                           ('vehicle', ['--vehicle', '--rate', str(rate_hz), '--seconds',
-                                        str(seconds + WARMUP_S + 3.0)])):
-            log = open(log_dir / f'{role}.log', 'wb')  # noqa: SIM115 - the child's
-            kids[role] = subprocess.Popen(me + args, stdout=log, stderr=subprocess.STDOUT,
-                                          stdin=subprocess.DEVNULL, start_new_session=True)
-            log.close()
         try:
+            for role, args in (('echo', ['--echo']),
+                               ('vehicle', ['--vehicle', '--rate', str(rate_hz), '--seconds',
+                                            str(seconds + WARMUP_S + 3.0)])):
+                kids[role] = start_child(me + args, log_dir / f'{role}.log')
             pids = {p.name: p.popen.pid for p in group.procs}
             pids['echo'] = kids['echo'].pid
             pids['vehicle'] = kids['vehicle'].pid
@@ -284,13 +301,7 @@ def run_rate(rate_hz: float, seconds: float, log_dir: Path, nodes=NODES) -> dict
             result = _probe(seconds, pids, kids['vehicle'])
             group.check_alive()
         finally:
-            for k in kids.values():
-                k.terminate()
-                try:
-                    k.wait(timeout=10)
-                except subprocess.TimeoutExpired:   # stuck in rclpy's shutdown: the window is in
-                    k.kill()
-                    k.wait()
+            stop_children(kids.values())
     return result
 
 

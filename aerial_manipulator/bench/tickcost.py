@@ -244,55 +244,55 @@ def _load(path: str):
     return getattr(__import__(module, fromlist=[attr]), attr)
 
 
-def _start(argv: list[str], log_path: Path) -> subprocess.Popen:
-    with open(log_path, 'wb') as log:   # the child keeps its own descriptor
-        return subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, start_new_session=True)
-
-
 def _answer_readers(node, topic: str) -> int:
     return sum(p.get_subscription_count() for p in node.publishers
                if p.topic_name.lstrip('/') == topic)
+
+
+def _warm_up(ex: PhaseTimedExecutor, node, vehicle, topic: str, log_dir: Path) -> None:
+    """Spin until :data:`WARMUP_S` after the first ``imu`` sample, with the answer's reader
+    matched; raise RuntimeError (naming ``log_dir``) if the vehicle stops first."""
+    ex.recording = False
+    first = None
+    while vehicle.poll() is None:
+        ex.spin_once(timeout_sec=0.05)
+        if first is None and ex.samples('imu'):
+            first = time.monotonic()
+        if first is not None and time.monotonic() - first > WARMUP_S:
+            break
+    else:
+        raise RuntimeError(f'the vehicle stopped before the node took its first imu sample '
+                           f'(logs in {log_dir})')
+    if not _answer_readers(node, topic):
+        raise RuntimeError(f'the reader of {topic} did not match within the warm-up '
+                           f'(logs in {log_dir})')
+    ex.reset()
+    ex.recording = True
 
 
 def measure(node_name: str, rate_hz: float, seconds: float, log_dir: Path) -> dict:
     """One window (module doc); returns the figures as a dict. Every child is stopped and
     the node destroyed whatever fails; the children's logs are in ``log_dir``."""
     import rclpy
-    from aerial_manipulator.bench.realclock import _cpu_s
+    from aerial_manipulator.bench.realclock import _cpu_s, start_child, stop_children
     cls, topic, reliability = NODES[node_name]
     realclock = [sys.executable, '-m', 'aerial_manipulator.bench.realclock']
     reader = [sys.executable, '-m', 'aerial_manipulator.bench.tickcost', '--reader']
     kids: dict[str, subprocess.Popen] = {}
     node = ex = None
     try:
-        kids['reader'] = _start(reader + [topic, reliability], log_dir / 'reader.log')
-        kids['echo'] = _start(realclock + ['--echo'], log_dir / 'echo.log')
+        kids['reader'] = start_child(reader + [topic, reliability], log_dir / 'reader.log')
+        kids['echo'] = start_child(realclock + ['--echo'], log_dir / 'echo.log')
         rclpy.init()
         node = _load(cls)()
         ex = PhaseTimedExecutor()
         ex.add_node(node)
         ex.time_publishers(node)
-        kids['vehicle'] = _start(realclock + ['--vehicle', '--rate', str(rate_hz), '--seconds',
-                                              str(seconds + WARMUP_S + 3.0)],
-                                 log_dir / 'vehicle.log')
+        kids['vehicle'] = start_child(realclock + ['--vehicle', '--rate', str(rate_hz),
+                                                   '--seconds', str(seconds + WARMUP_S + 3.0)],
+                                      log_dir / 'vehicle.log')
         main_tid = threading.get_native_id()
-        ex.recording = False
-        first = None
-        while kids['vehicle'].poll() is None:
-            ex.spin_once(timeout_sec=0.05)
-            if first is None and ex.samples('imu'):
-                first = time.monotonic()
-            if first is not None and time.monotonic() - first > WARMUP_S:
-                break
-        else:
-            raise RuntimeError(f'the vehicle stopped before {node_name} took its first imu '
-                               f'sample (logs in {log_dir})')
-        if not _answer_readers(node, topic):
-            raise RuntimeError(f'the reader of {topic} did not match within the warm-up '
-                               f'(logs in {log_dir})')
-        ex.reset()
-        ex.recording = True
+        _warm_up(ex, node, kids['vehicle'], topic, log_dir)
         t0, main0 = time.monotonic(), time.thread_time_ns()
         other0, echo0 = _thread_cpu_ns(main_tid), _cpu_s(kids['echo'].pid)
         while time.monotonic() - t0 < seconds:
@@ -303,26 +303,18 @@ def measure(node_name: str, rate_hz: float, seconds: float, log_dir: Path) -> di
         window = time.monotonic() - t0
         other = _thread_cpu_ns(main_tid) - other0
         echo = _cpu_s(kids['echo'].pid) - echo0
-        readers = _answer_readers(node, topic)
-        result = {'node': node_name, 'rate_hz': rate_hz, 'window_s': window,
-                  'ticks': ex.samples('imu'), 'cpu_ns': dict(ex.cpu), 'main_ns': main,
-                  'other_threads_ns': other, 'echo_ns': int(echo * 1e9),
-                  'counts': dict(ex.counts), 'spins_ns': np.array(ex.spins, dtype=float),
-                  'answer': topic, 'readers': readers}
+        return {'node': node_name, 'rate_hz': rate_hz, 'window_s': window,
+                'ticks': ex.samples('imu'), 'cpu_ns': dict(ex.cpu), 'main_ns': main,
+                'other_threads_ns': other, 'echo_ns': int(echo * 1e9),
+                'counts': dict(ex.counts), 'spins_ns': np.array(ex.spins, dtype=float),
+                'answer': topic, 'readers': _answer_readers(node, topic)}
     finally:
         if ex is not None:
             ex.shutdown()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-        for k in kids.values():
-            k.terminate()
-            try:
-                k.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                k.kill()
-                k.wait()
-    return result
+        stop_children(kids.values())
 
 
 #: Report rows: (label, key of the parts in :func:`report`).
